@@ -1,0 +1,359 @@
+"""Mission configuration: a TOML file, validated, with documented defaults.
+
+Every value has a default (below, with its source) and every value can be
+set in the TOML file; the command line overrides a few of them. A bad
+value raises :class:`~planck_bayes.errors.InputError` naming the field.
+
+The TOML layout (every key optional)::
+
+    seed = 20080701
+
+    [mission]
+    start = "2008-07-01"          # UTC date of ring 0
+    n_rings = 10950               # one ring per hour: 456 days
+    strategy = "sinusoidal"       # or "precessional"
+    ring_hours = 1.0
+    planets = ["mars", "jupiter", "saturn", "uranus", "neptune"]
+    detectors = "all"             # or a list of names
+    channels = "all"              # or a list of GHz
+    focal_plane = ""              # a user ECSV/CSV; "" = built in
+    boresight_deg = 85.0
+    observer_distance_km = 1.5e6  # L2 beyond the Earth-Moon barycentre
+    aberration = true
+
+    [scanning]
+    theta_arcmin = 2.5
+    amplitude_deg = 10.0
+    n_s = 2.0
+    n_p = 2.05
+
+    [noise]
+    sigma_nu_arcsec = 1.0
+    star_tracker_arcsec = 1.0
+    nutation_arcsec = 1.0
+    snr_min = 30.0
+    n_circles = 60.0
+    spin_rpm = 1.0
+    phase_coefficient = 1.7
+
+    [truth]
+    psi_ref0_arcsec = 10.0 ...
+    detector_offsets = "none"     # "none", "focal-length" or "random"
+    focal_length_fraction = 1e-4
+    offset_sigma_arcsec = 0.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import astropy.units as u
+import erfa
+from astropy.time import Time
+
+from .errors import InputError
+
+__all__ = [
+    "MissionConfig",
+    "ScanningConfig",
+    "NoiseConfig",
+    "TruthConfig",
+    "Config",
+    "load_config",
+    "DE421_START",
+    "DE421_END",
+]
+
+DE421_START = "1899-07-30"  # the first day is kept free for the light time
+DE421_END = "2053-10-09"
+KNOWN_PLANETS = ("mars", "jupiter", "saturn", "uranus", "neptune")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """The mission: when, how long, which scanning law, which instrument.
+
+    ``n_rings = 10950`` (456 days at one ring per hour): Planck's nominal
+    mission of about 15 months, which holds the two full sky surveys the
+    mission was designed for (each survey needs the spin axis to turn by
+    180 deg, about six months at 1 deg/day) with the margin the nominal
+    plan carried.
+    """
+
+    start: str = "2008-07-01"
+    n_rings: int = 10950
+    strategy: str = "sinusoidal"
+    ring_hours: float = 1.0
+    planets: tuple = KNOWN_PLANETS
+    detectors: object = "all"
+    channels: object = "all"
+    focal_plane: str = ""
+    boresight_deg: float = 85.0
+    observer_distance_km: float = 1.5e6
+    aberration: bool = True
+
+
+@dataclass(frozen=True)
+class ScanningConfig:
+    """The paper's scanning-law parameters (Section 4.1)."""
+
+    theta_arcmin: float = 2.5
+    amplitude_deg: float = 10.0
+    n_s: float = 2.0
+    n_p: float = 2.05
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Errors of the simulation (the paper's Section 5, first paragraph).
+
+    * ``sigma_nu_arcsec = 1``: error of the velocity-phase relation from
+      the star tracker, eq. (9) (paper).
+    * ``star_tracker_arcsec = 1``: error in each spin-axis coordinate per
+      ring, common to every detection of the ring (paper).
+    * ``nutation_arcsec = 1``: nutation amplitude (paper).
+    * ``snr_min = 30``: minimum signal-to-noise ratio of a detection (paper).
+    * ``n_circles = 60``, ``spin_rpm = 1``: circles per ring and spin rate,
+      for the ring noise (paper's Section 1: "roughly 60 or so circles").
+    * ``phase_coefficient = 1.7``: eq. (9)'s empirical coefficient.
+    """
+
+    sigma_nu_arcsec: float = 1.0
+    star_tracker_arcsec: float = 1.0
+    nutation_arcsec: float = 1.0
+    snr_min: float = 30.0
+    n_circles: float = 60.0
+    spin_rpm: float = 1.0
+    phase_coefficient: float = 1.7
+
+
+@dataclass(frozen=True)
+class TruthConfig:
+    """The true calibration offsets and drifts [arcsec] and detector offsets.
+
+    The defaults are illustrative pre-launch misalignments, non-zero so
+    that every estimator has something to find. ``detector_offsets``:
+    ``"none"``; ``"focal-length"``: each detector displaced radially from
+    the FRP by ``focal_length_fraction`` of its distance (the paper's
+    Figure 3 uses 0.01 %, i.e. 1e-4); ``"random"``: Gaussian offsets of
+    ``offset_sigma_arcsec`` in each direction. The two add if both are
+    set by choosing ``"focal-length+random"``.
+    """
+
+    psi_ref0_arcsec: float = 10.0
+    psi_ref1_arcsec: float = 5.0
+    alpha_frp0_arcsec: float = 20.0
+    alpha_frp1_arcsec: float = -10.0
+    rho0_arcsec: float = 60.0
+    rho1_arcsec: float = 30.0
+    detector_offsets: str = "none"
+    focal_length_fraction: float = 1e-4
+    offset_sigma_arcsec: float = 0.0
+
+
+_SECTIONS = {
+    "mission": MissionConfig,
+    "scanning": ScanningConfig,
+    "noise": NoiseConfig,
+    "truth": TruthConfig,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole configuration. Build it with :func:`load_config` or
+    :meth:`from_dict`; change it with :meth:`override`."""
+
+    seed: int = 20080701
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    scanning: ScanningConfig = field(default_factory=ScanningConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    truth: TruthConfig = field(default_factory=TruthConfig)
+
+    @classmethod
+    def from_dict(cls, data: dict, *, source: str = "configuration") -> "Config":
+        """Validate a nested dict (as from TOML) into a Config.
+
+        Raises
+        ------
+        InputError
+            Unknown section or key, wrong type, or a value out of range.
+        """
+        if not isinstance(data, dict):
+            raise InputError(source, data, "must be a table")
+        unknown = set(data) - {"seed", *_SECTIONS}
+        if unknown:
+            key = sorted(unknown)[0]
+            raise InputError(f"{source}: {key}", data[key], "unknown key or section")
+        kwargs = {}
+        if "seed" in data:
+            kwargs["seed"] = _coerce(f"{source}: seed", data["seed"], 0)
+        for name, klass in _SECTIONS.items():
+            section = data.get(name, {})
+            if not isinstance(section, dict):
+                raise InputError(f"{source}: {name}", section, "must be a table")
+            kwargs[name] = _build_section(klass, section, f"{source}: {name}")
+        config = cls(**kwargs)
+        config.validate(source=source)
+        return config
+
+    def to_dict(self) -> dict:
+        """Plain nested dict (TOML/JSON-safe)."""
+        out = {"seed": self.seed}
+        for name in _SECTIONS:
+            section = dataclasses.asdict(getattr(self, name))
+            out[name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in section.items()}
+        return out
+
+    def override(self, **changes) -> "Config":
+        """A copy with ``section__key=value`` (or ``seed=``) changes, validated.
+
+        ``None`` values are ignored, so command-line options that were
+        not given can be passed straight through.
+        """
+        data = self.to_dict()
+        for key, value in changes.items():
+            if value is None:
+                continue
+            if key == "seed":
+                data["seed"] = value
+                continue
+            section, _, name = key.partition("__")
+            data[section][name] = value
+        return Config.from_dict(data, source="override")
+
+    def validate(self, *, source: str = "configuration") -> None:
+        """Check ranges and names; raise InputError naming the field."""
+        m, n, t = self.mission, self.noise, self.truth
+        if self.seed < 0:
+            raise InputError(f"{source}: seed", self.seed, "must be a non-negative integer")
+        if m.n_rings <= 0:
+            raise InputError(f"{source}: mission.n_rings", m.n_rings, "must be a positive integer")
+        if m.ring_hours <= 0:
+            raise InputError(f"{source}: mission.ring_hours", m.ring_hours, "must be positive")
+        start = _parse_date(f"{source}: mission.start", m.start)
+        end = start + m.n_rings * m.ring_hours * u.hour
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", erfa.ErfaWarning)  # "dubious year" far from now
+            if (start.tdb.jd < Time(DE421_START, scale="tdb").jd
+                    or end.tdb.jd > Time(DE421_END, scale="tdb").jd):
+                raise InputError(
+                    f"{source}: mission.start", m.start,
+                    f"the mission ({start.iso[:10]} .. {end.iso[:10]}) must lie within the "
+                    f"DE421 ephemeris, {DE421_START} .. {DE421_END}",
+                )
+        if m.strategy not in ("sinusoidal", "precessional"):
+            raise InputError(
+                f"{source}: mission.strategy", m.strategy, "must be 'sinusoidal' or 'precessional'"
+            )
+        for p in m.planets:
+            if str(p).lower() not in KNOWN_PLANETS:
+                raise InputError(
+                    f"{source}: mission.planets", p, f"unknown planet; known: {', '.join(KNOWN_PLANETS)}"
+                )
+        if not m.planets:
+            raise InputError(f"{source}: mission.planets", [], "at least one planet is needed")
+        if not 0 < m.boresight_deg < 180:
+            raise InputError(f"{source}: mission.boresight_deg", m.boresight_deg, "must be in (0, 180)")
+        if m.observer_distance_km < 0:
+            raise InputError(
+                f"{source}: mission.observer_distance_km", m.observer_distance_km, "must be >= 0"
+            )
+        for name in ("sigma_nu_arcsec", "star_tracker_arcsec", "nutation_arcsec"):
+            if getattr(n, name) < 0:
+                raise InputError(f"{source}: noise.{name}", getattr(n, name), "must be >= 0")
+        for name in ("snr_min", "n_circles", "spin_rpm", "phase_coefficient"):
+            if getattr(n, name) <= 0:
+                raise InputError(f"{source}: noise.{name}", getattr(n, name), "must be positive")
+        modes = {"none", "focal-length", "random", "focal-length+random"}
+        if t.detector_offsets not in modes:
+            raise InputError(
+                f"{source}: truth.detector_offsets", t.detector_offsets,
+                f"must be one of {', '.join(sorted(modes))}",
+            )
+        if t.offset_sigma_arcsec < 0:
+            raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
+
+    @property
+    def start_time(self) -> Time:
+        """Start of ring 0, UTC."""
+        return _parse_date("mission.start", self.mission.start)
+
+
+def _parse_date(field_name, value) -> Time:
+    try:
+        return Time(str(value), scale="utc")
+    except Exception:
+        raise InputError(field_name, value, "not a date (use ISO, e.g. 2008-07-01)") from None
+
+
+def _coerce(field_name, value, default):
+    """Coerce ``value`` to the type of ``default``, or raise InputError."""
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        raise InputError(field_name, value, "must be true or false")
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+            raise InputError(field_name, value, "must be an integer")
+        return int(value)
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(field_name, value, "must be a number")
+        value = float(value)
+        if value != value or value in (float("inf"), float("-inf")):
+            raise InputError(field_name, value, "must be finite")
+        return value
+    if isinstance(default, tuple):
+        if isinstance(value, str) or not isinstance(value, (list, tuple)):
+            raise InputError(field_name, value, "must be a list")
+        return tuple(str(v).lower() for v in value)
+    if field_name.endswith(("detectors", "channels")):
+        if value == "all":
+            return "all"
+        if isinstance(value, (list, tuple)) and value:
+            if field_name.endswith("channels"):
+                return tuple(_coerce(field_name, v, 0) for v in value)
+            return tuple(str(v) for v in value)
+        raise InputError(field_name, value, "must be \"all\" or a non-empty list")
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InputError(field_name, value, "must be a string")
+        return value
+    return value
+
+
+def _build_section(klass, section: dict, where: str):
+    defaults = {f.name: f.default for f in dataclasses.fields(klass)}
+    unknown = set(section) - set(defaults)
+    if unknown:
+        key = sorted(unknown)[0]
+        raise InputError(f"{where}.{key}", section[key], f"unknown key; known: {', '.join(defaults)}")
+    values = {k: _coerce(f"{where}.{k}", v, defaults[k]) for k, v in section.items()}
+    return klass(**values)
+
+
+def load_config(path=None) -> Config:
+    """Read a TOML configuration; ``None`` gives the built-in default.
+
+    Raises
+    ------
+    InputError
+        Unreadable or malformed file, or a bad value (naming the field).
+    """
+    if path is None:
+        return Config()
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError("config", str(path), f"cannot read: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError("config", str(path), f"malformed TOML: {exc}") from None
+    return Config.from_dict(data, source=str(path))

@@ -1,0 +1,60 @@
+"""Configuration: defaults, TOML files, overrides and bad values."""
+
+from pathlib import Path
+
+import pytest
+
+from planck_bayes.config import Config, load_config
+from planck_bayes.errors import InputError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_defaults_are_the_papers():
+    c = Config()
+    assert c.mission.start == "2008-07-01" and c.mission.strategy == "sinusoidal"
+    assert c.scanning.theta_arcmin == 2.5 and c.scanning.n_p == 2.05
+    assert c.noise.snr_min == 30 and c.noise.sigma_nu_arcsec == 1.0
+    assert c.noise.star_tracker_arcsec == 1.0 and c.noise.nutation_arcsec == 1.0
+
+
+@pytest.mark.parametrize("name", ["sinusoidal.toml", "precessional.toml", "early_start.toml"])
+def test_example_configs_load(name):
+    c = load_config(EXAMPLES / name)
+    assert c.mission.strategy in ("sinusoidal", "precessional")
+    assert Config.from_dict(c.to_dict()) == c
+
+
+def test_override_and_round_trip():
+    c = Config().override(mission__start="2008-01-01", mission__n_rings=6000, seed=3, mission__strategy=None)
+    assert c.mission.start == "2008-01-01" and c.mission.n_rings == 6000 and c.seed == 3
+    assert c.mission.strategy == "sinusoidal"
+
+
+@pytest.mark.parametrize("text, field", [
+    ("[mission]\nn_rings = 0\n", "mission.n_rings"),
+    ("[mission]\nn_rings = -5\n", "mission.n_rings"),
+    ("[mission]\nn_rings = 1.5\n", "mission.n_rings"),
+    ("[mission]\nstart = \"1850-01-01\"\n", "mission.start"),
+    ("[mission]\nstart = \"2053-10-01\"\n", "mission.start"),
+    ("[mission]\nstart = \"not a date\"\n", "mission.start"),
+    ("[mission]\nstrategy = \"cycloid\"\n", "mission.strategy"),
+    ("[mission]\nplanets = [\"pluto\"]\n", "mission.planets"),
+    ("[mission]\nbogus = 1\n", "mission.bogus"),
+    ("[noise]\nsnr_min = \"high\"\n", "noise.snr_min"),
+    ("[noise]\nstar_tracker_arcsec = -1\n", "noise.star_tracker_arcsec"),
+    ("[nonsense]\na = 1\n", "nonsense"),
+    ("[truth]\ndetector_offsets = \"lots\"\n", "truth.detector_offsets"),
+    ("[mission\n", "malformed TOML"),
+])
+def test_bad_values_name_the_field(tmp_path, text, field):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(InputError) as info:
+        load_config(path)
+    assert field in str(info.value)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InputError, match="cannot read"):
+        load_config(tmp_path / "absent.toml")
