@@ -235,10 +235,10 @@ class Config:
             raise InputError(f"{source}: mission.n_rings", m.n_rings, "must be a positive integer")
         if m.ring_hours <= 0:
             raise InputError(f"{source}: mission.ring_hours", m.ring_hours, "must be positive")
-        start = _parse_date(f"{source}: mission.start", m.start)
-        end = start + m.n_rings * m.ring_hours * u.hour
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", erfa.ErfaWarning)  # "dubious year" far from now
+            start = _parse_date(f"{source}: mission.start", m.start)
+            end = start + m.n_rings * m.ring_hours * u.hour
             if (start.tdb.jd < Time(DE421_START, scale="tdb").jd
                     or end.tdb.jd > Time(DE421_END, scale="tdb").jd):
                 raise InputError(

@@ -1,0 +1,111 @@
+"""The command line: outputs, JSON schema, and bad input (exit 2, one line,
+no traceback, no half-written file)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from planck_bayes.cli import main
+
+KEYS = {"planet", "start", "end", "first_ring", "last_ring", "n_rings", "n_detections"}
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "planck_bayes", *args],
+                          capture_output=True, text=True)
+
+
+def test_transits_json_early_start(capsys):
+    assert main(["transits", "--start", "2008-01-01", "--rings", "6000", "--json", "-"]) == 0
+    transits = json.loads(capsys.readouterr().out)
+    assert all(set(t) == KEYS for t in transits)
+    first = {}
+    for t in transits:
+        first.setdefault(t["planet"], t["start"][:7])
+    assert first == {"mars": "2008-03", "jupiter": "2008-04", "saturn": "2008-05",
+                     "uranus": "2008-06", "neptune": "2008-05"}
+
+
+def test_transits_default_start_has_no_mars(tmp_path, capsys):
+    out = tmp_path / "t.json"
+    assert main(["transits", "--json", str(out)]) == 0
+    transits = json.loads(out.read_text())
+    assert transits and "mars" not in {t["planet"] for t in transits}
+    assert main(["transits", "--rings", "3000"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("| planet |") and "jupiter" in text
+
+
+def test_simulate_writes_three_files(tmp_path):
+    out = tmp_path / "sim.ecsv"
+    assert main(["simulate", "--start", "2008-09-20", "--rings", "300", "--seed", "5",
+                 "--strategy", "precessional", "-o", str(out)]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["sim.ecsv", "sim.rings.ecsv", "sim.truth.ecsv"]
+    assert "strategy: precessional" in out.read_text()
+
+
+def test_reproduce_prints_transits_and_counts(tmp_path, capsys):
+    assert main(["reproduce", "--rings", "4000", "--output-dir", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "## Transits of the focal plane" in text and "## Detections per channel" in text
+    assert (tmp_path / "reproduce.ecsv").exists()
+
+
+def test_config_file_and_override(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[mission]\nstart = "2008-01-01"\nn_rings = 2500\n')
+    assert main(["transits", "--config", str(cfg), "--json", "-"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["planet"] == "mars"
+    assert main(["transits", "--config", str(cfg), "--start", "2008-07-01", "--json", "-"]) == 0
+    assert "mars" not in {t["planet"] for t in json.loads(capsys.readouterr().out)}
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["transits", "--rings", "0"], "mission.n_rings"),
+    (["transits", "--rings", "-3"], "mission.n_rings"),
+    (["transits", "--start", "1700-01-01"], "mission.start"),
+    (["transits", "--start", "yesterday-ish"], "mission.start"),
+    (["transits", "--config", "/nonexistent/c.toml"], "config"),
+])
+def test_bad_input_exit_2_no_traceback(args, needle):
+    r = run(*args)
+    assert r.returncode == 2
+    assert needle in r.stderr
+    assert "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_bad_config_and_focal_plane_and_detector(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[mission]\nplanets = ["mars", "vulcan"]\n')
+    r = run("transits", "--config", str(bad))
+    assert r.returncode == 2 and "vulcan" in r.stderr and "Traceback" not in r.stderr
+    fp = tmp_path / "fp.csv"
+    fp.write_text("detector,channel_ghz,x_deg,y_deg,fwhm_arcmin,net_k_sqrt_s\nA,217,0.1,0.2,-5,3e-5\n")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[mission]\nfocal_plane = "{fp}"\n')
+    r = run("simulate", "--config", str(cfg), "-o", str(tmp_path / "o.ecsv"))
+    assert r.returncode == 2 and "fwhm_arcmin" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o.ecsv").exists()
+    cfg.write_text('[mission]\ndetectors = ["217-1", "LFI-99"]\n')
+    r = run("simulate", "--config", str(cfg), "-o", str(tmp_path / "o.ecsv"))
+    assert r.returncode == 2 and "LFI-99" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "c.toml", "fp.csv"]
+
+
+def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
+    """A failure while writing leaves neither a partial file nor a temporary."""
+    from astropy.table import Table
+
+    from planck_bayes import simulate as sim_mod
+
+    def boom(self, *a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Table, "write", boom)
+    out = tmp_path / "x.ecsv"
+    assert main(["simulate", "--rings", "50", "-o", str(out)]) == 130
+    assert list(tmp_path.iterdir()) == []
