@@ -62,6 +62,8 @@ __all__ = [
     "Simulation",
     "mission_geometry",
     "make_truth",
+    "PreparedMission",
+    "prepare",
     "simulate",
     "read_simulation",
     "find_transits",
@@ -191,9 +193,14 @@ class Truth:
         }
 
 
-def _seeds(seed: int):
+def _seeds(seed):
     """Independent streams: detector offsets, star tracker, nutation, detections."""
-    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)]
+    if isinstance(seed, np.random.SeedSequence):
+        # a fresh copy: spawning must not depend on what was spawned before
+        ss = np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key)
+    else:
+        ss = np.random.SeedSequence(seed)
+    return [np.random.default_rng(s) for s in ss.spawn(4)]
 
 
 def make_truth(config: Config, focal_plane: FocalPlane) -> Truth:
@@ -297,29 +304,60 @@ def _atomic_write_table(table: Table, path: Path) -> None:
         raise
 
 
-def simulate(config: Config, *, geometry: MissionGeometry | None = None,
-             truth: Truth | None = None) -> Simulation:
+@dataclass(frozen=True)
+class PreparedMission:
+    """What a Monte Carlo shares between realisations: the geometry, the
+    truth's deterministic part and the (ring, detector, planet) candidates.
+
+    Build it with :func:`prepare`."""
+
+    config: Config
+    geometry: MissionGeometry
+    truth: Truth
+    candidates: dict
+
+
+def prepare(config: Config, *, truth: Truth | None = None) -> PreparedMission:
+    """Geometry, truth and candidate crossings of ``config``, noise apart.
+
+    Parameters
+    ----------
+    config : Config
+    truth : Truth, optional
+        Overrides the truth built from ``config.truth`` (and its seed).
+    """
+    geo = mission_geometry(config)
+    truth = make_truth(config, geo.focal_plane) if truth is None else truth
+    cand = _candidates(geo, truth, config.noise.snr_min - _SNR_MARGIN)
+    return PreparedMission(config=config, geometry=geo, truth=truth, candidates=cand)
+
+
+def simulate(config: Config, *, prepared: PreparedMission | None = None,
+             noise_seed=None) -> Simulation:
     """Simulate the detection list of a mission.
 
     Parameters
     ----------
     config : Config
         The mission, noise and truth; ``config.seed`` seeds every draw.
-    geometry : MissionGeometry, optional
-        Precomputed :func:`mission_geometry` of ``config`` (for Monte Carlo
-        runs that share it).
-    truth : Truth, optional
-        Overrides the truth built from ``config.truth``.
+    prepared : PreparedMission, optional
+        :func:`prepare` of ``config``, shared by Monte Carlo realisations.
+    noise_seed : int or numpy.random.SeedSequence, optional
+        Seeds the noise (star tracker, nutation, amplitudes, phases)
+        instead of ``config.seed``; the truth stays that of
+        ``config.seed``. Monte Carlo realisations pass children of
+        ``SeedSequence.spawn``.
 
     Returns
     -------
     Simulation
     """
-    geo = mission_geometry(config) if geometry is None else geometry
+    prep = prepare(config) if prepared is None else prepared
+    geo = prep.geometry
     fp = geo.focal_plane
-    truth = make_truth(config, fp) if truth is None else truth
+    truth = prep.truth
     noise = config.noise
-    _, rng_st, rng_nut, rng_det = _seeds(config.seed)
+    _, rng_st, rng_nut, rng_det = _seeds(config.seed if noise_seed is None else noise_seed)
     n_rings = len(geo.rings)
 
     # ring-level errors, drawn for every ring whatever is detected
@@ -327,7 +365,7 @@ def simulate(config: Config, *, geometry: MissionGeometry | None = None,
     nutation_phase = rng_nut.uniform(0.0, 2.0 * np.pi, n_rings)
     truth = Truth(truth.calibration, truth.detectors, truth.dx, truth.dy, star_tracker, nutation_phase)
 
-    cand = _candidates(geo, truth, noise.snr_min - _SNR_MARGIN)
+    cand = prep.candidates
     ring, det, ip = cand["ring"], cand["det"], cand["planet"]
     s = geo.spin_axis[ring]
     q = geo.planet_vectors[ip, ring]
