@@ -67,6 +67,7 @@ __all__ = [
     "simulate",
     "read_simulation",
     "find_transits",
+    "transit_labels",
     "DETECTION_COLUMNS",
 ]
 
@@ -510,13 +511,46 @@ def _read_table(path: Path, required) -> Table:
     return t
 
 
-def find_transits(detections: Table, *, max_gap_rings: int = 720) -> list[dict]:
-    """Group detections into planetary transits of the focal plane.
+def transit_labels(rings, planets, *, max_gap_rings: int = 720):
+    """Label each detection with the planetary transit it belongs to.
 
     A transit is a run of rings with detections of one planet, with no gap
     longer than ``max_gap_rings`` (default 30 days of hourly rings; the
     focal plane is crossed in about a week, successive transits of a
     planet are months apart).
+
+    Parameters
+    ----------
+    rings : array_like of int, shape (N,)
+    planets : array_like of str, shape (N,)
+
+    Returns
+    -------
+    labels : ndarray of int, shape (N,)
+        Transit number of each detection, numbered by first ring.
+    """
+    rings = np.asarray(rings)
+    planets = np.asarray(planets).astype(str)
+    labels = np.empty(len(rings), dtype=np.int64)
+    firsts = []
+    for planet in np.unique(planets):
+        idx = np.nonzero(planets == planet)[0]
+        order = idx[np.argsort(rings[idx], kind="stable")]
+        r = rings[order]
+        chunk = np.concatenate([[0], np.cumsum(np.diff(r) > max_gap_rings)])
+        for c in np.unique(chunk):
+            members = order[chunk == c]
+            firsts.append((int(r[chunk == c][0]), str(planet), members))
+    firsts.sort(key=lambda f: (f[0], f[1]))
+    for k, (_, _, members) in enumerate(firsts):
+        labels[members] = k
+    return labels
+
+
+def find_transits(detections: Table, *, max_gap_rings: int = 720) -> list[dict]:
+    """The planetary transits of the focal plane in a detection list.
+
+    See :func:`transit_labels` for what makes a transit.
 
     Returns
     -------
@@ -525,26 +559,22 @@ def find_transits(detections: Table, *, max_gap_rings: int = 720) -> list[dict]:
         the first and last ring), first_ring, last_ring, n_rings (rings
         with at least one detection) and n_detections.
     """
-    out = []
     rings = np.asarray(detections["ring"])
     planets = np.asarray(detections["planet"]).astype(str)
     mjd = np.asarray(detections["mjd_tdb"])
-    for planet in np.unique(planets):
-        sel = planets == planet
-        r = rings[sel]
-        m = mjd[sel]
-        order = np.argsort(r, kind="stable")
-        r, m = r[order], m[order]
-        breaks = np.nonzero(np.diff(r) > max_gap_rings)[0] + 1
-        for chunk_r, chunk_m in zip(np.split(r, breaks), np.split(m, breaks)):
-            out.append({
-                "planet": str(planet),
-                "start": Time(chunk_m[0], format="mjd", scale="tdb").utc.iso[:10],
-                "end": Time(chunk_m[-1], format="mjd", scale="tdb").utc.iso[:10],
-                "first_ring": int(chunk_r[0]),
-                "last_ring": int(chunk_r[-1]),
-                "n_rings": int(len(np.unique(chunk_r))),
-                "n_detections": int(len(chunk_r)),
-            })
-    out.sort(key=lambda t: (t["first_ring"], t["planet"]))
+    labels = transit_labels(rings, planets, max_gap_rings=max_gap_rings)
+    out = []
+    for k in range(labels.max() + 1 if len(labels) else 0):
+        sel = labels == k
+        r, m = rings[sel], mjd[sel]
+        first, last = np.argmin(r), np.argmax(r)
+        out.append({
+            "planet": str(planets[sel][0]),
+            "start": Time(m[first], format="mjd", scale="tdb").utc.iso[:10],
+            "end": Time(m[last], format="mjd", scale="tdb").utc.iso[:10],
+            "first_ring": int(r[first]),
+            "last_ring": int(r[last]),
+            "n_rings": int(len(np.unique(r))),
+            "n_detections": int(sel.sum()),
+        })
     return out

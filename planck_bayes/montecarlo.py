@@ -1,0 +1,229 @@
+"""Monte Carlo of the least-squares method: R noise realisations of one
+mission, through any :class:`concurrent.futures.Executor`.
+
+Realisation ``k`` is seeded by the ``k``-th child of
+``SeedSequence(config.seed).spawn(R)`` (the truth stays that of
+``config.seed``), so the results do not depend on how many workers ran
+them, nor in which order they finished. Realisations are sent to the
+executor in chunks; each worker process prepares the mission (ephemeris,
+candidates) once and keeps it.
+
+A process pool is the default; a ``dask.distributed`` client's
+``get_executor()`` or ``mpi4py.futures.MPIPoolExecutor`` work unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config
+from .geometry import CalibrationParameters
+from .lsq import solve, solve_single_transit
+from .observations import Observations
+from .simulate import prepare, simulate
+
+__all__ = ["MonteCarloResult", "run_monte_carlo", "realisation"]
+
+NAMES = CalibrationParameters.NAMES
+SINGLE_NAMES = ("psi_ref0", "alpha_frp0", "rho0")
+
+_PREPARED: dict = {}
+
+
+def _prepared(config: Config):
+    key = json.dumps(config.to_dict(), sort_keys=True)
+    if key not in _PREPARED:
+        _PREPARED.clear()
+        _PREPARED[key] = prepare(config)
+    return _PREPARED[key]
+
+
+def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit: bool = True,
+                bias=None) -> dict:
+    """Simulate and solve one noise realisation.
+
+    Returns
+    -------
+    dict
+        ``theta``, ``err`` (shape (6,), rad), ``converged``, ``dx``,
+        ``dy``, ``dx_err``, ``dy_err`` (shape (n_det,), rad) and, if
+        ``single_transit``, ``single`` = {transit key: (estimates, errors)}
+        for psi_ref0, alpha_frp0, rho0, the key being ``planet#k`` for the
+        k-th transit of that planet.
+    """
+    prep = _prepared(config)
+    sim = simulate(config, prepared=prep, noise_seed=seed)
+    obs = Observations.from_simulation(sim, prep.geometry)
+    res = solve(obs, bias=bias)
+    out = {
+        "theta": res.calibration.as_vector(),
+        "err": np.array([res.errors[n] for n in NAMES]),
+        "converged": res.converged,
+        "dx": res.focal_plane.dx, "dy": res.focal_plane.dy,
+        "dx_err": res.focal_plane.dx_err, "dy_err": res.focal_plane.dy_err,
+    }
+    if single_transit:
+        single, seen = {}, {}
+        for k, planet in enumerate(obs.transit_planet):
+            seen[planet] = seen.get(planet, 0) + 1
+            r = solve_single_transit(obs, k)
+            single[f"{planet}#{seen[planet]}"] = (
+                np.array([getattr(r.calibration, n) for n in SINGLE_NAMES]),
+                np.array([r.errors[n] for n in SINGLE_NAMES]),
+            )
+        out["single"] = single
+    return out
+
+
+def _chunk(config_dict: dict, indices, seeds, single_transit, bias):
+    config = Config.from_dict(config_dict)
+    return [(i, realisation(config, s, single_transit=single_transit, bias=bias))
+            for i, s in zip(indices, seeds)]
+
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    """Realisations of the least-squares solution.
+
+    Attributes
+    ----------
+    config : Config
+    truth : ndarray, shape (6,) [rad]
+    theta, err : ndarray, shape (R, 6) [rad]
+        Estimates and formal errors, in :data:`NAMES` order.
+    converged : ndarray of bool, shape (R,)
+    detectors : ndarray of str, shape (D,)
+    true_dx, true_dy : ndarray, shape (D,) [rad]
+    dx, dy, dx_err, dy_err : ndarray, shape (R, D) [rad]
+    single : dict
+        ``{transit key: (estimates (R, 3), errors (R, 3))}`` for
+        psi_ref0, alpha_frp0, rho0 (instantaneous values).
+    """
+
+    config: Config
+    truth: np.ndarray
+    theta: np.ndarray
+    err: np.ndarray
+    converged: np.ndarray
+    detectors: np.ndarray
+    true_dx: np.ndarray
+    true_dy: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    dx_err: np.ndarray
+    dy_err: np.ndarray
+    single: dict
+
+    @property
+    def realisations(self) -> int:
+        return len(self.theta)
+
+    def summary(self) -> dict:
+        """Per parameter: mean, bias (mean - truth), dispersion and mean
+        formal error [rad]."""
+        return {
+            n: {"mean": float(self.theta[:, k].mean()),
+                "bias": float(self.theta[:, k].mean() - self.truth[k]),
+                "dispersion": float(self.theta[:, k].std(ddof=1)),
+                "formal_error": float(self.err[:, k].mean())}
+            for k, n in enumerate(NAMES)
+        }
+
+    def covariance(self) -> np.ndarray:
+        """Dispersion covariance of the six estimates, shape (6, 6) [rad^2]."""
+        return np.cov(self.theta, rowvar=False)
+
+    def formal_covariance(self) -> np.ndarray:
+        """Mean formal variances on the diagonal, shape (6, 6) [rad^2].
+
+        The phase and boresight fits are separate, so the formal covariance
+        of one realisation is block-diagonal; the diagonal is what the
+        tables need."""
+        return np.diag(np.mean(self.err**2, axis=0))
+
+
+def run_monte_carlo(config: Config, *, realisations: int = 500, executor: Executor | None = None,
+                    max_workers: int | None = None, chunk_size: int | None = None,
+                    single_transit: bool = True, bias=None, progress: bool = True,
+                    description: str = "Monte Carlo") -> MonteCarloResult:
+    """Run R realisations of simulate-then-solve.
+
+    Parameters
+    ----------
+    config : Config
+    realisations : int
+        R (the paper: 500).
+    executor : concurrent.futures.Executor, optional
+        Default: a process pool of ``max_workers`` (default: all cores).
+    chunk_size : int, optional
+        Realisations per task (default: about four tasks per worker).
+    single_transit : bool
+        Also solve each transit alone (Table 2).
+    bias : ndarray, shape (D, 2), optional
+        Focal-plane bias to subtract (see :func:`planck_bayes.lsq.solve`).
+    progress : bool
+        A progress bar on standard error.
+
+    Raises
+    ------
+    ValueError
+        For ``realisations < 2``.
+    """
+    if realisations < 2:
+        raise ValueError("realisations must be at least 2 to measure a dispersion")
+    seeds = np.random.SeedSequence(config.seed).spawn(realisations)
+    workers = max_workers or os.cpu_count() or 1
+    if chunk_size is None:
+        chunk_size = max(1, min(25, realisations // (4 * workers) or 1))
+    chunks = [list(range(i, min(i + chunk_size, realisations)))
+              for i in range(0, realisations, chunk_size)]
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=workers)
+    results: list = [None] * realisations
+    cfg = config.to_dict()
+    try:
+        futures = [executor.submit(_chunk, cfg, idx, [seeds[i] for i in idx], single_transit, bias)
+                   for idx in chunks]
+        bar = _progress(realisations, description) if progress else None
+        for fut in as_completed(futures):
+            for i, r in fut.result():
+                results[i] = r
+            if bar is not None:
+                bar.update(sum(1 for _ in fut.result()))
+        if bar is not None:
+            bar.close()
+    finally:
+        if own:
+            executor.shutdown(cancel_futures=True)
+    return _collect(config, results)
+
+
+def _progress(total, description):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=description, unit="real", leave=False)
+
+
+def _collect(config: Config, results) -> MonteCarloResult:
+    prep = _prepared(config)
+    truth = prep.truth
+    single = {}
+    keys = sorted({k for r in results for k in r.get("single", {})},
+                  key=lambda k: (k.split("#")[0], int(k.split("#")[1])))
+    for key in keys:
+        rows = [r["single"][key] for r in results if key in r.get("single", {})]
+        single[key] = (np.array([a for a, _ in rows]), np.array([b for _, b in rows]))
+    stack = lambda name: np.array([r[name] for r in results])  # noqa: E731
+    return MonteCarloResult(
+        config=config, truth=truth.calibration.as_vector(),
+        theta=stack("theta"), err=stack("err"), converged=stack("converged"),
+        detectors=np.asarray(truth.detectors), true_dx=truth.dx, true_dy=truth.dy,
+        dx=stack("dx"), dy=stack("dy"), dx_err=stack("dx_err"), dy_err=stack("dy_err"),
+        single=single,
+    )

@@ -1,0 +1,168 @@
+"""Detections as arrays ready for an estimator.
+
+The estimators (least squares, the likelihood) do not read files: they
+take an :class:`Observations`, which joins the detection list, the ring
+table (the spin axis as the star tracker reports it) and the mission's
+ephemeris into one set of arrays, one entry per detection.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from astropy.table import Table
+
+from .errors import InputError
+from .focalplane import FocalPlane
+from .geometry import lonlat_to_vector, mission_time
+from .simulate import MissionGeometry, Simulation, transit_labels
+from .units import ARCSEC, DEG
+
+__all__ = ["Observations"]
+
+
+@dataclass(frozen=True)
+class Observations:
+    """One entry per detection, radians throughout.
+
+    Attributes
+    ----------
+    ring, det, planet, transit : ndarray of int, shape (N,)
+        Ring number; index into ``focal_plane``; index into ``planets``;
+        transit number (see :func:`~planck_bayes.simulate.transit_labels`).
+    t : ndarray, shape (N,)
+        Mission time of eq. (1).
+    spin : ndarray, shape (N, 3)
+        Spin axis of the ring as reported (ecliptic unit vectors).
+    planet_vec : ndarray, shape (N, 3)
+        Apparent direction of the planet at mid-ring.
+    radius : ndarray, shape (N,)
+        Angular radius of the planet's disc.
+    phase, phase_err, amp, amp_err : ndarray, shape (N,)
+        Observed phase and its error [rad]; amplitude and its error [K].
+    focal_plane : FocalPlane
+        Nominal positions, beams.
+    planets : tuple of str
+    transit_planet : tuple of str
+        Planet of each transit.
+    ring_max : int
+    boresight : float
+        Nominal boresight angle [rad].
+    sigma_pointing : float
+        Per-ring error of the spin axis in each coordinate (star tracker
+        and nutation added in quadrature) [rad], for the effective
+        variance of the cross-scan fits.
+    """
+
+    ring: np.ndarray
+    det: np.ndarray
+    planet: np.ndarray
+    transit: np.ndarray
+    t: np.ndarray
+    spin: np.ndarray
+    planet_vec: np.ndarray
+    radius: np.ndarray
+    phase: np.ndarray
+    phase_err: np.ndarray
+    amp: np.ndarray
+    amp_err: np.ndarray
+    focal_plane: FocalPlane
+    planets: tuple
+    transit_planet: tuple
+    ring_max: int
+    boresight: float
+    sigma_pointing: float
+
+    def __len__(self) -> int:
+        return len(self.ring)
+
+    @property
+    def n_transits(self) -> int:
+        return len(self.transit_planet)
+
+    @property
+    def x(self) -> np.ndarray:
+        """Nominal scan offset of each detection's detector [rad]."""
+        return self.focal_plane.x[self.det]
+
+    @property
+    def y(self) -> np.ndarray:
+        """Nominal cross-scan offset of each detection's detector [rad]."""
+        return self.focal_plane.y[self.det]
+
+    @property
+    def sigma_beam(self) -> np.ndarray:
+        return self.focal_plane.sigma_beam[self.det]
+
+    @classmethod
+    def from_simulation(cls, sim: Simulation, geometry: MissionGeometry) -> "Observations":
+        """From a :class:`~planck_bayes.simulate.Simulation` and the
+        geometry of its mission (the estimator's own ephemeris)."""
+        return cls.from_tables(sim.detections, sim.rings, geometry)
+
+    @classmethod
+    def from_tables(cls, detections: Table, rings: Table, geometry: MissionGeometry) -> "Observations":
+        """Join a detection list, its ring table and the mission geometry.
+
+        Raises
+        ------
+        InputError
+            A detector not in the focal plane, a planet not in the mission,
+            or a ring missing from the ring table.
+        """
+        fp = geometry.focal_plane
+        names = np.asarray(detections["detector"]).astype(str)
+        lookup = {str(n): i for i, n in enumerate(fp.names)}
+        unknown = sorted(set(names) - set(lookup))
+        if unknown:
+            raise InputError("detections: detector", unknown[0], "not in the mission's focal plane")
+        det = np.array([lookup[n] for n in names], dtype=np.int64)
+        planet_names = np.char.lower(np.asarray(detections["planet"]).astype(str))
+        plookup = {p: i for i, p in enumerate(geometry.planets)}
+        missing = sorted(set(planet_names) - set(plookup))
+        if missing:
+            raise InputError("detections: planet", missing[0], "not among the mission's planets")
+        planet = np.array([plookup[p] for p in planet_names], dtype=np.int64)
+        ring = np.asarray(detections["ring"], dtype=np.int64)
+        ring_col = np.asarray(rings["ring"], dtype=np.int64)
+        pos = np.searchsorted(ring_col, ring)
+        bad = (pos >= len(ring_col)) | (ring_col[np.minimum(pos, len(ring_col) - 1)] != ring)
+        if bad.any():
+            raise InputError("detections: ring", int(ring[bad][0]), "not in the ring table")
+        spin = lonlat_to_vector(np.asarray(rings["spin_lon_deg"])[pos] * DEG,
+                                np.asarray(rings["spin_lat_deg"])[pos] * DEG)
+        labels = transit_labels(ring, planet_names)
+        n_transits = labels.max() + 1 if len(labels) else 0
+        transit_planet = tuple(str(planet_names[labels == k][0]) for k in range(n_transits))
+        noise = geometry.config.noise
+        sigma_pointing = np.hypot(noise.star_tracker_arcsec, noise.nutation_arcsec / np.sqrt(2)) * ARCSEC
+        return cls(
+            ring=ring, det=det, planet=planet, transit=labels,
+            t=mission_time(ring, geometry.ring_max),
+            spin=spin, planet_vec=geometry.planet_vectors[planet, ring],
+            radius=geometry.planet_radius[planet, ring],
+            phase=np.asarray(detections["phase_deg"], dtype=float) * DEG,
+            phase_err=np.asarray(detections["phase_err_arcsec"], dtype=float) * ARCSEC,
+            amp=np.asarray(detections["amplitude_k"], dtype=float),
+            amp_err=np.asarray(detections["amplitude_err_k"], dtype=float),
+            focal_plane=fp, planets=geometry.planets, transit_planet=transit_planet,
+            ring_max=geometry.ring_max, boresight=geometry.boresight,
+            sigma_pointing=float(sigma_pointing),
+        )
+
+    def subset(self, mask) -> "Observations":
+        """The detections where ``mask`` holds, transits renumbered."""
+        mask = np.asarray(mask)
+        kept = np.unique(self.transit[mask])
+        renumber = np.full(max(self.n_transits, 1), -1, dtype=np.int64)
+        renumber[kept] = np.arange(len(kept))
+        arrays = {
+            name: getattr(self, name)[mask]
+            for name in ("ring", "det", "planet", "t", "spin", "planet_vec", "radius",
+                         "phase", "phase_err", "amp", "amp_err")
+        }
+        return replace(
+            self, transit=renumber[self.transit[mask]],
+            transit_planet=tuple(self.transit_planet[k] for k in kept), **arrays,
+        )
