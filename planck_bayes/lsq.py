@@ -60,6 +60,7 @@ __all__ = [
     "predict",
     "fit_phases",
     "fit_cross_scan",
+    "disc_factor",
     "solve",
     "solve_single_transit",
 ]
@@ -174,7 +175,17 @@ class CrossScanFits:
     ok: np.ndarray
 
 
-def fit_cross_scan(obs: Observations, eta, *, n_iter=8) -> CrossScanFits:
+def disc_factor(obs: Observations) -> np.ndarray:
+    """Peak response of each detection's planetary disc relative to a unit
+    point-source normalisation: ``1 - exp(-R^2 / 2 sigma_b^2)``, shape (N,).
+
+    The planet's distance changes during a cross-scan transit, and with it
+    its disc; dividing the amplitudes by this factor (``correct_diameter``)
+    takes that change out of the Gaussian fit."""
+    return -np.expm1(-obs.radius**2 / (2 * obs.sigma_beam**2))
+
+
+def fit_cross_scan(obs: Observations, eta, *, n_iter=8, correct_diameter=False) -> CrossScanFits:
     """Step b's inner fits, vectorised over all (detector, transit) groups.
 
     ``A = A0 exp(-(eta - delta)^2 / 2 sigma_b^2)``, Gauss-Newton from a
@@ -185,12 +196,24 @@ def fit_cross_scan(obs: Observations, eta, *, n_iter=8) -> CrossScanFits:
     obs : Observations
     eta : ndarray, shape (N,)
         Predicted ordinates [rad].
+    correct_diameter : bool
+        Divide each amplitude (and its error) by the planet's disc factor
+        on its ring (:func:`disc_factor`, relative to its mean over the
+        group), so that the peak amplitude ``A0`` is constant over the
+        transit. The paper's method does not (``False``): the change of
+        the planet's apparent diameter across the transit then biases the
+        peak ordinate by about ``sigma_b^2 d(ln A0)/d(eta)``, the cross-scan
+        bias (docs/cross_scan_bias.md).
     """
     key = obs.det * max(obs.n_transits, 1) + obs.transit
     groups, g = np.unique(key, return_inverse=True)
     n_groups = len(groups)
     s2 = obs.sigma_beam**2
     amp, err = obs.amp, obs.amp_err
+    if correct_diameter:
+        f = disc_factor(obs)
+        f = f / (np.bincount(g, weights=f, minlength=n_groups) / np.bincount(g, minlength=n_groups))[g]
+        amp, err = amp / f, err / f
 
     def sums(v):
         return np.bincount(g, weights=v, minlength=n_groups)
@@ -207,7 +230,8 @@ def fit_cross_scan(obs: Observations, eta, *, n_iter=8) -> CrossScanFits:
     safe = np.where(ok, det_, 1.0)
     delta = np.where(ok, (s0 * s1y - s1 * sy) / safe, 0.0)
     a = np.where(ok, (s11 * sy - s1 * s1y) / safe, 0.0)
-    amp0 = np.exp(a + delta**2 / (2 * np.bincount(g, weights=s2, minlength=n_groups) / np.maximum(n, 1)))
+    s2_group = np.bincount(g, weights=s2, minlength=n_groups) / np.maximum(n, 1)
+    amp0 = np.exp(np.minimum(a + delta**2 / (2 * np.where(ok, s2_group, 1.0)), 700.0))
     for _ in range(n_iter):
         d = eta - delta[g]
         e = np.exp(-d * d / (2 * s2))
@@ -326,9 +350,9 @@ class LSQResult:
         return getattr(self.calibration, name)
 
 
-def _fit_boresight(obs, theta, channels, drifts):
+def _fit_boresight(obs, theta, channels, drifts, correct_diameter):
     _, eta = predict(obs, theta)
-    fits = fit_cross_scan(obs, eta)
+    fits = fit_cross_scan(obs, eta, correct_diameter=correct_diameter)
     points = _boresight_points(obs, fits, channels)
     tk, val, err = points[:, 1], points[:, 2], points[:, 3]
     if drifts:
@@ -351,7 +375,7 @@ def _fit_boresight(obs, theta, channels, drifts):
 
 def solve(obs: Observations, *, drifts: bool = True, channels=TOP_FOUR_CHANNELS,
           start: CalibrationParameters | None = None, tol: float = 1e-3, max_iter: int = 50,
-          focal_plane: bool = True, bias=None) -> LSQResult:
+          focal_plane: bool = True, bias=None, correct_diameter: bool = False) -> LSQResult:
     """The paper's least-squares solution of a detection set.
 
     Parameters
@@ -374,6 +398,11 @@ def solve(obs: Observations, *, drifts: bool = True, channels=TOP_FOUR_CHANNELS,
     bias : ndarray, shape (D, 2), optional
         Bias of (dx, dy) per detector of ``obs.focal_plane`` [rad],
         estimated by simulation, subtracted from the focal-plane solution.
+    correct_diameter : bool
+        Not the paper's method: take the change of the planet's apparent
+        diameter during each cross-scan transit out of the Gaussian fits
+        (see :func:`fit_cross_scan`), which removes the cross-scan bias at
+        its source.
 
     Returns
     -------
@@ -391,7 +420,8 @@ def solve(obs: Observations, *, drifts: bool = True, channels=TOP_FOUR_CHANNELS,
     for iteration in range(1, max_iter + 1):
         before = theta.as_vector()
         theta, cov_a, names_a = fit_phases(obs, theta, drifts=drifts)
-        theta, cov_b, names_b, points, fits = _fit_boresight(obs, theta, channels, drifts)
+        theta, cov_b, names_b, points, fits = _fit_boresight(obs, theta, channels, drifts,
+                                                             correct_diameter)
         names = names_a + names_b
         err = np.sqrt(np.concatenate([np.diag(cov_a), np.diag(cov_b)]))
         moved = np.array([getattr(theta, n) for n in names]) - np.array(

@@ -44,7 +44,7 @@ def _prepared(config: Config):
 
 
 def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit: bool = True,
-                bias=None) -> dict:
+                bias=None, correct_diameter: bool = False) -> dict:
     """Simulate and solve one noise realisation.
 
     Returns
@@ -59,10 +59,11 @@ def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit:
     prep = _prepared(config)
     sim = simulate(config, prepared=prep, noise_seed=seed)
     obs = Observations.from_simulation(sim, prep.geometry)
-    res = solve(obs, bias=bias)
+    res = solve(obs, bias=bias, correct_diameter=correct_diameter)
     out = {
         "theta": res.calibration.as_vector(),
         "err": np.array([res.errors[n] for n in NAMES]),
+        "cov": res.covariance,
         "converged": res.converged,
         "dx": res.focal_plane.dx, "dy": res.focal_plane.dy,
         "dx_err": res.focal_plane.dx_err, "dy_err": res.focal_plane.dy_err,
@@ -71,7 +72,7 @@ def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit:
         single, seen = {}, {}
         for k, planet in enumerate(obs.transit_planet):
             seen[planet] = seen.get(planet, 0) + 1
-            r = solve_single_transit(obs, k)
+            r = solve_single_transit(obs, k, correct_diameter=correct_diameter)
             single[f"{planet}#{seen[planet]}"] = (
                 np.array([getattr(r.calibration, n) for n in SINGLE_NAMES]),
                 np.array([r.errors[n] for n in SINGLE_NAMES]),
@@ -80,10 +81,9 @@ def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit:
     return out
 
 
-def _chunk(config_dict: dict, indices, seeds, single_transit, bias):
+def _chunk(config_dict: dict, indices, seeds, options):
     config = Config.from_dict(config_dict)
-    return [(i, realisation(config, s, single_transit=single_transit, bias=bias))
-            for i, s in zip(indices, seeds)]
+    return [(i, realisation(config, s, **options)) for i, s in zip(indices, seeds)]
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,8 @@ class MonteCarloResult:
     truth : ndarray, shape (6,) [rad]
     theta, err : ndarray, shape (R, 6) [rad]
         Estimates and formal errors, in :data:`NAMES` order.
+    cov : ndarray, shape (R, 6, 6) [rad^2]
+        Formal covariance of each realisation.
     converged : ndarray of bool, shape (R,)
     detectors : ndarray of str, shape (D,)
     true_dx, true_dy : ndarray, shape (D,) [rad]
@@ -109,6 +111,7 @@ class MonteCarloResult:
     truth: np.ndarray
     theta: np.ndarray
     err: np.ndarray
+    cov: np.ndarray
     converged: np.ndarray
     detectors: np.ndarray
     true_dx: np.ndarray
@@ -139,17 +142,15 @@ class MonteCarloResult:
         return np.cov(self.theta, rowvar=False)
 
     def formal_covariance(self) -> np.ndarray:
-        """Mean formal variances on the diagonal, shape (6, 6) [rad^2].
-
-        The phase and boresight fits are separate, so the formal covariance
-        of one realisation is block-diagonal; the diagonal is what the
-        tables need."""
-        return np.diag(np.mean(self.err**2, axis=0))
+        """Mean formal covariance over the realisations, shape (6, 6)
+        [rad^2] (block-diagonal: the phase and boresight fits are apart)."""
+        return self.cov.mean(axis=0)
 
 
 def run_monte_carlo(config: Config, *, realisations: int = 500, executor: Executor | None = None,
                     max_workers: int | None = None, chunk_size: int | None = None,
-                    single_transit: bool = True, bias=None, progress: bool = True,
+                    single_transit: bool = True, bias=None, correct_diameter: bool = False,
+                    progress: bool = True,
                     description: str = "Monte Carlo") -> MonteCarloResult:
     """Run R realisations of simulate-then-solve.
 
@@ -166,6 +167,9 @@ def run_monte_carlo(config: Config, *, realisations: int = 500, executor: Execut
         Also solve each transit alone (Table 2).
     bias : ndarray, shape (D, 2), optional
         Focal-plane bias to subtract (see :func:`planck_bayes.lsq.solve`).
+    correct_diameter : bool
+        Take the planet's changing diameter out of the cross-scan fits
+        (not the paper's method; see :func:`planck_bayes.lsq.solve`).
     progress : bool
         A progress bar on standard error.
 
@@ -188,7 +192,9 @@ def run_monte_carlo(config: Config, *, realisations: int = 500, executor: Execut
     results: list = [None] * realisations
     cfg = config.to_dict()
     try:
-        futures = [executor.submit(_chunk, cfg, idx, [seeds[i] for i in idx], single_transit, bias)
+        options = {"single_transit": single_transit, "bias": bias,
+                   "correct_diameter": correct_diameter}
+        futures = [executor.submit(_chunk, cfg, idx, [seeds[i] for i in idx], options)
                    for idx in chunks]
         bar = _progress(realisations, description) if progress else None
         for fut in as_completed(futures):
@@ -222,7 +228,7 @@ def _collect(config: Config, results) -> MonteCarloResult:
     stack = lambda name: np.array([r[name] for r in results])  # noqa: E731
     return MonteCarloResult(
         config=config, truth=truth.calibration.as_vector(),
-        theta=stack("theta"), err=stack("err"), converged=stack("converged"),
+        theta=stack("theta"), err=stack("err"), cov=stack("cov"), converged=stack("converged"),
         detectors=np.asarray(truth.detectors), true_dx=truth.dx, true_dy=truth.dy,
         dx=stack("dx"), dy=stack("dy"), dx_err=stack("dx_err"), dy_err=stack("dy_err"),
         single=single,
