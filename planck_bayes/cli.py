@@ -126,6 +126,109 @@ def _cmd_reproduce(args) -> int:
     for c in channels:
         row = [counts.get((c, p), 0) for p in planets]
         print(f"| {c} | " + " | ".join(str(v) for v in row) + f" | {sum(row)} |")
+    print()
+    _reproduce_lsq(config, sim, args)
+    return 0
+
+
+def _reproduce_lsq(config, sim, args) -> None:
+    from .lsq import solve
+    from .observations import Observations
+    from .simulate import prepare
+    from .units import ARCSEC
+
+    print("## Least-squares solution of this mission (the paper's method)\n")
+    prep = prepare(config)
+    res = solve(Observations.from_simulation(sim, prep.geometry))
+    truth = sim.truth.calibration
+    print(f"Converged: {res.converged} after {res.n_iterations} iterations.\n")
+    print("| parameter | truth (arcsec) | estimate (arcsec) | formal error (arcsec) |")
+    print("|---|---:|---:|---:|")
+    for n in res.names:
+        print(f"| {n} | {getattr(truth, n) / ARCSEC:.3f} | {res.estimate(n) / ARCSEC:.3f} "
+              f"| {res.errors[n] / ARCSEC:.3f} |")
+    print("\n## The paper's Tables 2-5 beside ours\n")
+    _, text, _ = _tables_text(config, args)
+    print(text)
+
+
+def _mc_options(p: argparse.ArgumentParser, default_r: int) -> None:
+    p.add_argument("--realisations", type=int, default=default_r, metavar="R",
+                   help=f"Monte Carlo noise realisations (default {default_r})")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (default: all cores)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _check_realisations(r: int) -> None:
+    if r < 2:
+        raise InputError("--realisations", r, "must be at least 2")
+
+
+def _tables_text(config, args):
+    from .tables import run_tables, to_markdown
+
+    _check_realisations(args.realisations)
+    t0 = time.perf_counter()
+    cells, mcs = run_tables(config, realisations=args.realisations, max_workers=args.workers,
+                            progress=not args.no_progress)
+    note = (f"{args.realisations} realisations per Monte Carlo, seed {config.seed}; "
+            f"{time.perf_counter() - t0:.0f} s.")
+    return cells, to_markdown(cells, realisations={k: note for k in (2, 3, 4, 5)}), mcs
+
+
+def _cmd_tables(args) -> int:
+    config = _config_from(args)
+    cells, text, _ = _tables_text(config, args)
+    sys.stdout.write(text)
+    if args.json:
+        _write_text_atomic(args.json, json.dumps(cells, indent=2) + "\n")
+        if args.json != "-":
+            print(f"wrote {args.json}", file=sys.stderr)
+    return 0
+
+
+def _bias_markdown(rows) -> str:
+    lines = ["| channel (GHz) | mean FWHM (arcmin) | cross-scan bias, paper's method (arcsec) "
+             "| with diameter correction (arcsec) | scan bias, paper's method (arcsec) "
+             "| paper (arcsec, magnitude) |", "|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        paper = "" if r["paper_arcsec"] is None else f"{r['paper_arcsec']:.2f}"
+        lines.append(
+            f"| {r['channel_ghz']} | {r['fwhm_arcmin']:.2f} | {r['dy_bias_paper_method']:+.3f} "
+            f"+- {r['dy_bias_paper_method_err']:.3f} | {r['dy_bias_diameter_corrected']:+.3f} "
+            f"+- {r['dy_bias_diameter_corrected_err']:.3f} | {r['dx_bias_paper_method']:+.3f} "
+            f"+- {r['dx_bias_paper_method_err']:.3f} | {paper} |")
+    return "\n".join(lines) + "\n"
+
+
+def _cmd_bias(args) -> int:
+    from .figures import bias_by_channel, plot_bias
+
+    config = _config_from(args)
+    _check_realisations(args.realisations)
+    rows = bias_by_channel(config, realisations=args.realisations, max_workers=args.workers,
+                           progress=not args.no_progress)
+    sys.stdout.write(_bias_markdown(rows))
+    png = plot_bias(rows, Path(args.output_dir) / "cross_scan_bias.png")
+    print(f"wrote {png}", file=sys.stderr)
+    if args.json:
+        _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+def _cmd_figures(args) -> int:
+    from .figures import figure2_data, figure3_data, plot_figure2, plot_figure3
+
+    config = _config_from(args)
+    _check_realisations(args.realisations)
+    kw = dict(realisations=args.realisations, max_workers=args.workers,
+              progress=not args.no_progress)
+    out = Path(args.output_dir)
+    p2 = plot_figure2(figure2_data(config, **kw), out / "figure2.png")
+    print(f"wrote {p2}", file=sys.stderr)
+    p3 = plot_figure3(figure3_data(config, **kw), out / "figure3.png")
+    print(f"wrote {p3}", file=sys.stderr)
     return 0
 
 
@@ -151,9 +254,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="run the main job on the configuration (default: built in)")
     _add_mission_options(p)
+    _mc_options(p, 50)
     p.add_argument("--output-dir", default="chains", metavar="DIR",
                    help="where to write the simulated mission (default chains/)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("tables", help="the paper's Tables 2-5 beside ours (Monte Carlo)")
+    _add_mission_options(p)
+    _mc_options(p, 500)
+    p.add_argument("--json", metavar="FILE", help="also write the cells as JSON (- for standard output)")
+    p.set_defaults(func=_cmd_tables)
+
+    p = sub.add_parser("figures", help="the paper's Figures 2 and 3 (PNG)")
+    _add_mission_options(p)
+    _mc_options(p, 50)
+    p.add_argument("--output-dir", default="chains", metavar="DIR",
+                   help="where to write figure2.png and figure3.png (default chains/)")
+    p.set_defaults(func=_cmd_figures)
+
+    p = sub.add_parser("bias", help="the cross-scan bias per channel against beam size")
+    _add_mission_options(p)
+    _mc_options(p, 100)
+    p.add_argument("--output-dir", default="chains", metavar="DIR",
+                   help="where to write cross_scan_bias.png (default chains/)")
+    p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    p.set_defaults(func=_cmd_bias)
     return parser
 
 

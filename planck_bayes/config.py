@@ -141,7 +141,9 @@ class TruthConfig:
     the FRP by ``focal_length_fraction`` of its distance (the paper's
     Figure 3 uses 0.01 %, i.e. 1e-4); ``"random"``: Gaussian offsets of
     ``offset_sigma_arcsec`` in each direction. The two add if both are
-    set by choosing ``"focal-length+random"``.
+    set by choosing ``"focal-length+random"``. ``offsets`` adds explicit
+    offsets, in TOML ``offsets = {"217-1" = [dx_arcsec, dy_arcsec]}``
+    (held as a tuple of ``(detector, dx, dy)``).
     """
 
     psi_ref0_arcsec: float = 10.0
@@ -153,6 +155,7 @@ class TruthConfig:
     detector_offsets: str = "none"
     focal_length_fraction: float = 1e-4
     offset_sigma_arcsec: float = 0.0
+    offsets: tuple = ()
 
 
 _SECTIONS = {
@@ -207,6 +210,7 @@ class Config:
         for name in _SECTIONS:
             section = dataclasses.asdict(getattr(self, name))
             out[name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in section.items()}
+        out["truth"]["offsets"] = {n: [dx, dy] for n, dx, dy in self.truth.offsets}
         return out
 
     def override(self, **changes) -> "Config":
@@ -308,6 +312,8 @@ def _coerce(field_name, value, default):
         if value != value or value in (float("inf"), float("-inf")):
             raise InputError(field_name, value, "must be finite")
         return value
+    if field_name.endswith("truth.offsets"):
+        return _coerce_offsets(field_name, value)
     if isinstance(default, tuple):
         if isinstance(value, str) or not isinstance(value, (list, tuple)):
             raise InputError(field_name, value, "must be a list")
@@ -325,6 +331,23 @@ def _coerce(field_name, value, default):
             raise InputError(field_name, value, "must be a string")
         return value
     return value
+
+
+def _coerce_offsets(field_name, value):
+    """``{name: [dx, dy]}`` or a sequence of ``(name, dx, dy)`` -> tuple."""
+    if isinstance(value, dict):
+        items = [(k, *v) if isinstance(v, (list, tuple)) else (k, v) for k, v in value.items()]
+    elif isinstance(value, (list, tuple)):
+        items = [tuple(v) if isinstance(v, (list, tuple)) else (v,) for v in value]
+    else:
+        raise InputError(field_name, value, 'must be a table {"detector" = [dx_arcsec, dy_arcsec]}')
+    out = []
+    for item in items:
+        if len(item) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                     for v in item[1:]):
+            raise InputError(f"{field_name}.{item[0]}", list(item[1:]), "must be [dx_arcsec, dy_arcsec]")
+        out.append((str(item[0]), float(item[1]), float(item[2])))
+    return tuple(out)
 
 
 def _build_section(klass, section: dict, where: str):

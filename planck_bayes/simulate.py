@@ -218,6 +218,10 @@ def make_truth(config: Config, focal_plane: FocalPlane) -> Truth:
     if "focal-length" in t.detector_offsets:
         dx += t.focal_length_fraction * focal_plane.x
         dy += t.focal_length_fraction * focal_plane.y
+    for name, ox, oy in t.offsets:
+        k = focal_plane.index(name)
+        dx[k] += ox * ARCSEC
+        dy[k] += oy * ARCSEC
     rng = _seeds(config.seed)[0]
     if "random" in t.detector_offsets:
         d = rng.standard_normal((n, 2)) * t.offset_sigma_arcsec * ARCSEC
