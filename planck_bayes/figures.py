@@ -49,10 +49,10 @@ def _atomic_savefig(fig, path: Path):
         raise
 
 
-def figure2_data(config: Config, *, inputs_arcsec=(-20, -10, -5, 0, 5, 10, 20), realisations=50,
+def figure2_data(config: Config, *, inputs_arcsec=(-10, -5, -2, 0, 2, 5, 10), realisations=50,
                  detectors=FIGURE2_DETECTORS, **mc_kwargs) -> dict:
-    """For each input offset v, the two detectors displaced by (v, v) and
-    the mission solved R times.
+    """For each detector and each input offset v, that detector alone
+    displaced by (v, v) from nominal and the mission solved R times.
 
     Returns
     -------
@@ -60,16 +60,15 @@ def figure2_data(config: Config, *, inputs_arcsec=(-20, -10, -5, 0, 5, 10, 20), 
         ``{detector: {"input": (V,), "dx_bias", "dy_bias", "dx_disp",
         "dy_disp", "dx_formal", "dy_formal": (V,)}}`` in arcsec.
     """
-    out = {d: {k: [] for k in ("input", "dx_bias", "dy_bias", "dx_disp", "dy_disp",
-                               "dx_formal", "dy_formal")} for d in detectors}
-    for v in inputs_arcsec:
-        cfg = config.override(truth__offsets={d: [float(v), float(v)] for d in detectors})
-        mc = run_monte_carlo(cfg, realisations=realisations, single_transit=False,
-                             description=f"Figure 2, offset {v:+g} arcsec", **mc_kwargs)
-        names = list(mc.detectors)
-        for d in detectors:
-            k = names.index(d)
-            o = out[d]
+    out = {}
+    for d in detectors:
+        o = {k: [] for k in ("input", "dx_bias", "dy_bias", "dx_disp", "dy_disp",
+                             "dx_formal", "dy_formal")}
+        for v in inputs_arcsec:
+            cfg = config.override(truth__offsets={d: [float(v), float(v)]})
+            mc = run_monte_carlo(cfg, realisations=realisations, single_transit=False,
+                                 description=f"Figure 2, {d} offset {v:+g} arcsec", **mc_kwargs)
+            k = list(mc.detectors).index(d)
             o["input"].append(float(v))
             o["dx_bias"].append(np.nanmean(mc.dx[:, k] - mc.true_dx[k]) / ARCSEC)
             o["dy_bias"].append(np.nanmean(mc.dy[:, k] - mc.true_dy[k]) / ARCSEC)
@@ -77,7 +76,8 @@ def figure2_data(config: Config, *, inputs_arcsec=(-20, -10, -5, 0, 5, 10, 20), 
             o["dy_disp"].append(np.nanstd(mc.dy[:, k], ddof=1) / ARCSEC)
             o["dx_formal"].append(np.nanmean(mc.dx_err[:, k]) / ARCSEC)
             o["dy_formal"].append(np.nanmean(mc.dy_err[:, k]) / ARCSEC)
-    return {d: {k: np.array(v) for k, v in o.items()} for d, o in out.items()}
+        out[d] = {k: np.array(v) for k, v in o.items()}
+    return out
 
 
 def plot_figure2(data: dict, path) -> Path:
@@ -95,7 +95,9 @@ def plot_figure2(data: dict, path) -> Path:
             bias = o[f"{comp}_bias"]
             mean = bias.mean()
             ax.errorbar(o["input"], bias, yerr=o[f"{comp}_disp"], fmt="k+", capsize=2)
-            ax.axhline(mean, color="0.5", label=f"mean {mean:+.3f} arcsec")
+            slope = np.polyfit(o["input"], bias, 1)[0] if len(bias) > 1 else 0.0
+            ax.axhline(mean, color="0.5",
+                       label=f"mean {mean:+.3f} arcsec; slope {slope:+.4f} per arcsec")
             spread = bias.std(ddof=1) if len(bias) > 1 else 0.0
             ax.axhline(mean + spread, color="0.5", ls="--")
             ax.axhline(mean - spread, color="0.5", ls="--")
@@ -195,7 +197,7 @@ def plot_bias(rows: list[dict], path) -> Path:
     plt = _agg()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     fwhm = np.array([r["fwhm_arcmin"] for r in rows])
-    for tag, fmt, label in (("paper_method", "ko", "paper's method"),
+    for tag, fmt, label in (("paper_method", "o", "paper's method"),
                             ("diameter_corrected", "s", "diameter-corrected fits")):
         ax.errorbar(fwhm, [r[f"dy_bias_{tag}"] for r in rows],
                     yerr=[r[f"dy_bias_{tag}_err"] for r in rows], fmt=fmt, capsize=3, label=label,
