@@ -33,3 +33,6 @@ class InputError(PlanckBayesError, ValueError):
         self.value = value
         self.reason = reason
         super().__init__(f"{field} = {value!r}: {reason}")
+
+    def __reduce__(self):  # picklable across process pools
+        return (type(self), (self.field, self.value, self.reason))

@@ -75,7 +75,11 @@ class NotConstrainedError(PlanckBayesError, ValueError):
 
     def __init__(self, parameter: str, reason: str):
         self.parameter = parameter
+        self.reason = reason
         super().__init__(f"parameter {parameter!r} is not constrained: {reason}")
+
+    def __reduce__(self):  # picklable across process pools
+        return (type(self), (self.parameter, self.reason))
 
 
 def _wrap(a):
