@@ -48,9 +48,12 @@ def test_simulate_writes_three_files(tmp_path):
 
 
 def test_reproduce_prints_transits_and_counts(tmp_path, capsys):
-    assert main(["reproduce", "--rings", "4000", "--output-dir", str(tmp_path)]) == 0
+    assert main(["reproduce", "--rings", "4000", "--output-dir", str(tmp_path),
+                 "--realisations", "3", "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "## Transits of the focal plane" in text and "## Detections per channel" in text
+    assert "## Least-squares solution" in text and "Converged: True" in text
+    assert "### Table 2" in text and "### Table 5" in text
     assert (tmp_path / "reproduce.ecsv").exists()
 
 
@@ -109,3 +112,19 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
     out = tmp_path / "x.ecsv"
     assert main(["simulate", "--rings", "50", "-o", str(out)]) == 130
     assert list(tmp_path.iterdir()) == []
+
+
+def test_figures_and_bias_write_pngs(tmp_path, capsys):
+    assert main(["figures", "--realisations", "2", "--output-dir", str(tmp_path), "--no-progress"]) == 0
+    assert main(["bias", "--realisations", "2", "--output-dir", str(tmp_path), "--no-progress",
+                 "--json", str(tmp_path / "bias.json")]) == 0
+    for name in ("figure2.png", "figure3.png", "cross_scan_bias.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = json.loads((tmp_path / "bias.json").read_text())
+    assert [r["channel_ghz"] for r in rows] == [30, 44, 70, 100, 143, 217, 353, 545, 857]
+    assert "| 30 |" in capsys.readouterr().out
+
+
+def test_realisations_below_two_refused():
+    r = run("tables", "--realisations", "1")
+    assert r.returncode == 2 and "--realisations" in r.stderr and "Traceback" not in r.stderr
