@@ -53,6 +53,9 @@ class Observations:
         Per-ring error of the spin axis in each coordinate (star tracker
         and nutation added in quadrature) [rad], for the effective
         variance of the cross-scan fits.
+    sigma_star_tracker, sigma_nutation : float
+        The two apart [rad]: star-tracker error per coordinate, nutation
+        amplitude.
     """
 
     ring: np.ndarray
@@ -73,6 +76,8 @@ class Observations:
     ring_max: int
     boresight: float
     sigma_pointing: float
+    sigma_star_tracker: float = 0.0
+    sigma_nutation: float = 0.0
 
     def __len__(self) -> int:
         return len(self.ring)
@@ -149,10 +154,13 @@ class Observations:
             focal_plane=fp, planets=geometry.planets, transit_planet=transit_planet,
             ring_max=geometry.ring_max, boresight=geometry.boresight,
             sigma_pointing=float(sigma_pointing),
+            sigma_star_tracker=noise.star_tracker_arcsec * ARCSEC,
+            sigma_nutation=noise.nutation_arcsec * ARCSEC,
         )
 
     def subset(self, mask) -> "Observations":
-        """The detections where ``mask`` holds, transits renumbered."""
+        """The detections where ``mask`` holds (a boolean mask, or an index
+        array, which also reorders), transits renumbered."""
         mask = np.asarray(mask)
         kept = np.unique(self.transit[mask])
         renumber = np.full(max(self.n_transits, 1), -1, dtype=np.int64)
