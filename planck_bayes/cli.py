@@ -16,6 +16,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
 from .config import Config, load_config
 from .errors import InputError, PlanckBayesError
@@ -232,6 +234,141 @@ def _cmd_figures(args) -> int:
     return 0
 
 
+def _summary_markdown(rows) -> str:
+    has_truth = any("truth" in r for r in rows)
+    head = ("| parameter | mean | sd | 68% HDI | ESS bulk | ESS tail | R-hat | tau (steps) |"
+            + (" truth |" if has_truth else ""))
+    lines = [head, "|---|" + "---:|" * (7 + has_truth)]
+    for r in rows:
+        tau = "" if r["tau"] is None else f"{r['tau']:.0f}"
+        line = (f"| {r['parameter']} | {r['mean']:.4f} | {r['sd']:.4f} | "
+                f"[{r['hdi_low']:.4f}, {r['hdi_high']:.4f}] | {r['ess_bulk']:.0f} | "
+                f"{r['ess_tail']:.0f} | {r['r_hat']:.3f} | {tau} |")
+        if has_truth:
+            line += f" {r['truth']:.4f} |" if "truth" in r else " |"
+        lines.append(line)
+    return "All in arcsec.\n\n" + "\n".join(lines) + "\n"
+
+
+def _detector_list(text):
+    if not text:
+        return ()
+    return tuple(d.strip() for d in text.split(",") if d.strip())
+
+
+def _sample(sim, args, run, config=None):
+    import warnings as _w
+
+    from .bayes import sample_posterior
+    from .sampling import ConvergenceWarning
+
+    with _w.catch_warnings(record=True) as caught:
+        _w.simplefilter("always", ConvergenceWarning)
+        _w.simplefilter("always", UserWarning)
+        out = sample_posterior(sim, run=run, chains_dir=args.chains_dir,
+                               detectors=_detector_list(args.detectors),
+                               ring_errors=not args.independent,
+                               model_diameter=not args.fixed_diameter, config=config,
+                               seed=args.sampler_seed, progress=not args.no_progress,
+                               max_steps=args.max_steps)
+    for w in caught:
+        if issubclass(w.category, UserWarning) and "arviz" not in str(w.message).lower():
+            print(f"planck-bayes: warning: {w.message}", file=sys.stderr)
+    return out
+
+
+def _cmd_sample(args) -> int:
+    from .simulate import read_simulation
+
+    sim = read_simulation(args.detections)
+    config = load_config(args.config) if args.config else None
+    run = args.run or Path(args.detections).stem
+    out = _sample(sim, args, run, config)
+    rows = out.summary()
+    print(f"# Posterior of {args.detections}\n")
+    print(f"{len(out.result.chain)} steps x {out.result.chain.shape[1]} walkers, "
+          f"converged: {out.result.converged}, burn-in {out.result.burn}, thin {out.result.thin}; "
+          f"wrote {out.h5_path} and {out.nc_path}.\n")
+    print(_summary_markdown(rows))
+    if args.json:
+        _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+def _cmd_corner(args) -> int:
+    from .plots import corner_plot, trace_plot
+
+    if not Path(args.run_nc).exists():
+        raise InputError("RUN.nc", args.run_nc, "file not found")
+    c = corner_plot(args.run_nc, args.output)
+    t = trace_plot(args.run_nc)
+    print(f"wrote {c}", file=sys.stderr)
+    print(f"wrote {t}", file=sys.stderr)
+    return 0
+
+
+def _compare_rows(nc_path, realisations, workers, progress):
+    from .inference import load_netcdf
+    from .montecarlo import NAMES, run_monte_carlo
+    from .tables import PAPER_TABLE3
+
+    idata = load_netcdf(nc_path)
+    rows_post = {r["parameter"]: r for r in __import__("planck_bayes.inference", fromlist=["summary"]).summary(idata)}
+    attrs = idata.posterior.attrs
+    config = Config.from_dict(json.loads(attrs["config"]))
+    cov = np.array(json.loads(attrs["lsq_covariance_arcsec2"]))
+    mc = run_monte_carlo(config, realisations=realisations, max_workers=workers,
+                         single_transit=False, progress=progress,
+                         description="least-squares Monte Carlo")
+    from .units import ARCSEC
+
+    strategy = config.mission.strategy
+    rows = []
+    for k, name in enumerate(NAMES):
+        rows.append({
+            "parameter": name,
+            "posterior_sd": rows_post[name]["sd"],
+            "lsq_formal_error": float(np.sqrt(cov[k, k])),
+            "lsq_mc_dispersion": float(mc.theta[:, k].std(ddof=1) / ARCSEC),
+            "paper": PAPER_TABLE3[name][strategy],
+        })
+    return rows
+
+
+def _compare_markdown(rows) -> str:
+    lines = ["| parameter | posterior sd | LSQ formal error | LSQ MC dispersion | paper (Table 3) |",
+             "|---|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['parameter']} | {r['posterior_sd']:.3f} | {r['lsq_formal_error']:.3f} "
+                     f"| {r['lsq_mc_dispersion']:.3f} | {r['paper']:.2f} |")
+    return "All in arcsec.\n\n" + "\n".join(lines) + "\n"
+
+
+def _cmd_compare(args) -> int:
+    if not Path(args.run_nc).exists():
+        raise InputError("RUN.nc", args.run_nc, "file not found; run `planck-bayes sample` first")
+    _check_realisations(args.realisations)
+    rows = _compare_rows(args.run_nc, args.realisations, args.workers, not args.no_progress)
+    sys.stdout.write(_compare_markdown(rows))
+    if args.json:
+        _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+def _sampler_options(p):
+    p.add_argument("--detectors", metavar="LIST", default="",
+                   help="comma-separated detectors whose offsets are sampled (default none)")
+    p.add_argument("--independent", action="store_true",
+                   help="treat detections as independent (no ring errors): for the honesty test")
+    p.add_argument("--fixed-diameter", action="store_true",
+                   help="hold each planet's disc at its transit mean (reproduces the LSQ bias)")
+    p.add_argument("--chains-dir", default="chains", metavar="DIR", help="default chains/")
+    p.add_argument("--sampler-seed", type=int, default=None, metavar="N",
+                   help="emcee seed (default: the configuration's seed)")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N",
+                   help="hard cap of the chain (default: sampling.max_steps)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="planck-bayes",
@@ -271,6 +408,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output-dir", default="chains", metavar="DIR",
                    help="where to write figure2.png and figure3.png (default chains/)")
     p.set_defaults(func=_cmd_figures)
+
+    p = sub.add_parser("sample", help="sample the posterior of a detection list with emcee")
+    p.add_argument("detections", metavar="DETECTIONS", help="detection list (ECSV) from simulate")
+    p.add_argument("--config", metavar="FILE", help="TOML whose [priors] and [sampling] to use")
+    p.add_argument("--run", metavar="NAME", help="run name (default: the file's stem)")
+    p.add_argument("--json", metavar="FILE", help="also write the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _sampler_options(p)
+    p.set_defaults(func=_cmd_sample)
+
+    p = sub.add_parser("corner", help="corner and trace plots of a run (PNG)")
+    p.add_argument("run_nc", metavar="RUN.nc")
+    p.add_argument("-o", "--output", metavar="PNG", help="default RUN_corner.png beside RUN.nc")
+    p.set_defaults(func=_cmd_corner)
+
+    p = sub.add_parser("compare", help="posterior sd beside least-squares errors and the paper")
+    p.add_argument("run_nc", metavar="RUN.nc")
+    _mc_options(p, 100)
+    p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("bias", help="the cross-scan bias per channel against beam size")
     _add_mission_options(p)

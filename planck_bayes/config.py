@@ -41,6 +41,18 @@ The TOML layout (every key optional)::
     detector_offsets = "none"     # "none", "focal-length" or "random"
     focal_length_fraction = 1e-4
     offset_sigma_arcsec = 0.0
+
+    [priors]                      # the posterior's (planck_bayes/priors.py)
+    global_sd_arcsec = 600.0
+    offset_sd_arcsec = 60.0
+    gauge_sd_arcsec = 0.01
+
+    [sampling]                    # emcee (planck_bayes/sampling.py)
+    n_walkers = 32
+    tau_factor = 50.0
+    tau_rtol = 0.01
+    max_steps = 20000
+    check_every = 250
 """
 
 from __future__ import annotations
@@ -62,6 +74,8 @@ __all__ = [
     "ScanningConfig",
     "NoiseConfig",
     "TruthConfig",
+    "PriorsConfig",
+    "SamplingConfig",
     "Config",
     "load_config",
     "DE421_START",
@@ -158,11 +172,39 @@ class TruthConfig:
     offsets: tuple = ()
 
 
+@dataclass(frozen=True)
+class PriorsConfig:
+    """Gaussian prior widths of the posterior [arcsec] (planck_bayes/priors.py):
+    10 arcmin on each global offset and drift, 1 arcmin on each sampled
+    detector offset, 0.01 arcsec on the gauge combinations when every
+    detector is sampled."""
+
+    global_sd_arcsec: float = 600.0
+    offset_sd_arcsec: float = 60.0
+    gauge_sd_arcsec: float = 0.01
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """emcee settings (planck_bayes/sampling.py): walkers; convergence when
+    the chain is longer than ``tau_factor`` tau and tau changes by less than
+    ``tau_rtol``; a hard cap ``max_steps``; a check (and a safe write of
+    the chain) every ``check_every`` steps."""
+
+    n_walkers: int = 32
+    tau_factor: float = 50.0
+    tau_rtol: float = 0.01
+    max_steps: int = 20000
+    check_every: int = 250
+
+
 _SECTIONS = {
     "mission": MissionConfig,
     "scanning": ScanningConfig,
     "noise": NoiseConfig,
     "truth": TruthConfig,
+    "priors": PriorsConfig,
+    "sampling": SamplingConfig,
 }
 
 
@@ -176,6 +218,8 @@ class Config:
     scanning: ScanningConfig = field(default_factory=ScanningConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)
+    priors: PriorsConfig = field(default_factory=PriorsConfig)
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
     @classmethod
     def from_dict(cls, data: dict, *, source: str = "configuration") -> "Config":
@@ -279,6 +323,13 @@ class Config:
                 f"{source}: truth.detector_offsets", t.detector_offsets,
                 f"must be one of {', '.join(sorted(modes))}",
             )
+        for name in ("global_sd_arcsec", "offset_sd_arcsec", "gauge_sd_arcsec"):
+            if getattr(self.priors, name) <= 0:
+                raise InputError(f"{source}: priors.{name}", getattr(self.priors, name), "must be positive")
+        sp = self.sampling
+        for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol"):
+            if getattr(sp, name) <= 0:
+                raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
         if t.offset_sigma_arcsec < 0:
             raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
 

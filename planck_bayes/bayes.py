@@ -1,0 +1,160 @@
+"""The Bayesian job, end to end: a detection list in, chains and arviz data
+out. Least squares gives the start and the reference point of the
+posterior; emcee samples it (planck_bayes/sampling.py); the result is
+saved as ``chains/RUN.h5`` (the emcee chain) and ``chains/RUN.nc`` (arviz).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import Config
+from .inference import save_netcdf, summary, to_inference_data
+from .likelihood import GLOBAL_NAMES, Posterior
+from .lsq import LSQResult, solve
+from .observations import Observations
+from .priors import Priors
+from .sampling import SamplerResult, SamplerSettings, run_sampler
+from .simulate import Simulation, mission_geometry
+from .units import ARCSEC
+
+__all__ = ["PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec"]
+
+
+@dataclass
+class PosteriorRun:
+    """What :func:`sample_posterior` produced."""
+
+    idata: object
+    result: SamplerResult
+    lsq: LSQResult
+    posterior: Posterior
+    h5_path: Path
+    nc_path: Path
+    truth: dict | None
+
+    def summary(self) -> list[dict]:
+        return summary(self.idata, truth=self.truth)
+
+
+def truth_arcsec(sim: Simulation, names) -> dict | None:
+    """The simulation's truth for the parameters ``names`` [arcsec]."""
+    if sim.truth is None:
+        return None
+    out = dict(zip(GLOBAL_NAMES, sim.truth.calibration.as_vector() / ARCSEC))
+    offsets = sim.truth.offsets_arcsec()
+    for name in names:
+        if name.startswith(("dx[", "dy[")):
+            det = name[3:-1]
+            if det in offsets:
+                out[name] = offsets[det][0 if name.startswith("dx") else 1]
+    return {k: v for k, v in out.items() if k in names}
+
+
+def build_posterior(sim: Simulation, *, detectors=(), ring_errors=True, model_diameter=True,
+                    config: Config | None = None):
+    """Observations, least-squares start and the posterior of a simulation
+    (or of any detection list read with :func:`~planck_bayes.simulate.read_simulation`)."""
+    config = sim.config if config is None else config
+    geometry = mission_geometry(sim.config)
+    obs = Observations.from_tables(sim.detections, sim.rings, geometry)
+    lsq = solve(obs, focal_plane=bool(detectors))
+    p = config.priors
+    post = Posterior(obs, detectors=detectors, reference=lsq.calibration,
+                     priors=Priors(p.global_sd_arcsec, p.offset_sd_arcsec, p.gauge_sd_arcsec),
+                     ring_errors=ring_errors, model_diameter=model_diameter)
+    center = [lsq.estimate(n) / ARCSEC for n in GLOBAL_NAMES]
+    blocks = [lsq.covariance / ARCSEC**2]
+    if detectors:
+        fp = lsq.focal_plane
+        names = list(np.asarray(fp.detectors).astype(str))
+        for d in detectors:
+            k = names.index(d)
+            center += [fp.dx[k] / ARCSEC, fp.dy[k] / ARCSEC]
+            blocks.append(fp.cov[k] / ARCSEC**2)
+    n = sum(b.shape[0] for b in blocks)
+    cov = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        cov[i:i + len(b), i:i + len(b)] = b
+        i += len(b)
+    return obs, lsq, post, np.array(center), cov
+
+
+def _digest(table) -> str:
+    h = hashlib.sha256()
+    for col in ("ring", "phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k"):
+        h.update(np.ascontiguousarray(np.asarray(table[col], dtype=float)).tobytes())
+    h.update("|".join(np.asarray(table["detector"]).astype(str)).encode())
+    return h.hexdigest()[:16]
+
+
+def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", detectors=(),
+                     ring_errors=True, model_diameter=True, config: Config | None = None,
+                     seed: int | None = None, progress=True, max_steps=None) -> PosteriorRun:
+    """Sample the posterior of a detection list; write RUN.h5 and RUN.nc.
+
+    Parameters
+    ----------
+    sim : Simulation
+        Detections, ring table, the mission's configuration, and (for a
+        simulation) the truth.
+    run : str
+        Name of the run: ``chains_dir/run.h5`` and ``chains_dir/run.nc``.
+    detectors : sequence of str
+        Detectors whose offsets are sampled.
+    ring_errors, model_diameter : bool
+        Model switches (see :class:`~planck_bayes.likelihood.Posterior`).
+    config : Config, optional
+        Priors and sampling settings (default: the detection file's).
+    seed : int, optional
+        Sampler seed (default: the configuration's seed).
+    """
+    config = sim.config if config is None else config
+    obs, lsq, post, center, cov = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
+                                                  model_diameter=model_diameter, config=config)
+    sp = config.sampling
+    settings = SamplerSettings(n_walkers=sp.n_walkers, tau_factor=sp.tau_factor,
+                               tau_rtol=sp.tau_rtol,
+                               max_steps=sp.max_steps if max_steps is None else int(max_steps),
+                               check_every=sp.check_every,
+                               seed=config.seed if seed is None else int(seed))
+    identity = {
+        "detections": _digest(sim.detections),
+        "detectors": list(detectors),
+        "ring_errors": bool(ring_errors),
+        "model_diameter": bool(model_diameter),
+        "priors": json.loads(json.dumps(config.to_dict()["priors"])),
+        "tau_factor": settings.tau_factor, "tau_rtol": settings.tau_rtol,
+    }
+    chains_dir = Path(chains_dir)
+    h5 = chains_dir / f"{run}.h5"
+    result = run_sampler(post, center, cov, names=post.names, path=h5, settings=settings,
+                         identity=identity, progress=progress)
+    truth = truth_arcsec(sim, post.names)
+    det = sim.detections
+    observed = {c: np.asarray(det[c], dtype=float) for c in
+                ("phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k")}
+    attrs = {
+        "config": json.dumps(sim.config.to_dict()),
+        "seed": int(settings.seed),
+        "identity": json.dumps(identity),
+        "lsq_estimate_arcsec": json.dumps(center.tolist()),
+        "lsq_covariance_arcsec2": json.dumps(cov.tolist()),
+        "converged": int(result.converged),
+        "steps": int(len(result.chain)),
+        "burn": int(result.burn), "thin": int(result.thin),
+    }
+    if truth is not None:
+        attrs["truth_arcsec"] = json.dumps(truth)
+    idata = to_inference_data(result.samples(), result.log_prob[result.burn::result.thin],
+                              result.acceptance, post.names, observed=observed, attrs=attrs,
+                              tau=result.tau)
+    nc = save_netcdf(idata, chains_dir / f"{run}.nc")
+    return PosteriorRun(idata=idata, result=result, lsq=lsq, posterior=post, h5_path=h5,
+                        nc_path=nc, truth=truth)

@@ -1,0 +1,138 @@
+"""Posterior samples as arviz data (NetCDF) and their summary table.
+
+Works with the arviz that installs on Python 3.11 (0.2x, InferenceData);
+the functions used (``from_dict``, ``ess``, ``rhat``, ``hdi``) exist in
+both 0.2x and 1.x.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import warnings
+
+import numpy as np
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore", FutureWarning)  # arviz 0.2x's notice of its 1.x refactor
+    import arviz as az
+
+from . import __version__
+
+__all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
+           "parameter_names_from"]
+
+HDI_PROB = 0.68
+"""Probability of the summary's highest-density interval (1 sigma)."""
+
+
+def _split_name(name):
+    """'dx[217-1]' -> ('dx', '217-1'); 'rho0' -> ('rho0', None)."""
+    if name.endswith("]") and "[" in name:
+        var, det = name[:-1].split("[", 1)
+        return var, det
+    return name, None
+
+
+def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, attrs=None,
+                      tau=None):
+    """Posterior samples (draws, walkers, ndim) [arcsec] -> InferenceData.
+
+    Globals become scalar variables; detector offsets the variables ``dx``
+    and ``dy`` with a ``detector`` dimension. Walkers are arviz chains.
+    """
+    samples = np.asarray(samples)
+    post = {}
+    detectors = []
+    for k, name in enumerate(names):
+        var, det = _split_name(name)
+        if det is None:
+            post[var] = samples[:, :, k].T
+        elif det not in detectors:
+            detectors.append(det)
+    dims, coords = {}, {}
+    if detectors:
+        for var in ("dx", "dy"):
+            idx = [names.index(f"{var}[{d}]") for d in detectors]
+            post[var] = np.transpose(samples[:, :, idx], (1, 0, 2))
+            dims[var] = ["detector"]
+        coords["detector"] = detectors
+    stats = {
+        "lp": np.asarray(log_prob).T,
+        "acceptance_rate": np.broadcast_to(np.asarray(acceptance)[:, None],
+                                           (samples.shape[1], samples.shape[0])).copy(),
+    }
+    attrs = dict(attrs or {})
+    attrs.setdefault("package", "planck_bayes")
+    attrs.setdefault("version", __version__)
+    attrs["parameter_names"] = json.dumps(list(names))
+    attrs["units"] = "arcsec"
+    if tau is not None:
+        attrs["tau"] = json.dumps([float(t) for t in tau])
+    kwargs = dict(posterior=post, sample_stats=stats, coords=coords, dims=dims, attrs=attrs)
+    if observed:
+        kwargs["observed_data"] = {k: np.asarray(v) for k, v in observed.items()}
+    idata = az.from_dict(**kwargs)
+    idata.posterior.attrs.update(attrs)  # where readers look for them
+    return idata
+
+
+def save_netcdf(idata, path) -> Path:
+    """Write atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        idata.to_netcdf(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_netcdf(path):
+    """Read what :func:`save_netcdf` wrote."""
+    return az.from_netcdf(str(path))
+
+
+def parameter_names_from(idata) -> list:
+    return json.loads(idata.posterior.attrs["parameter_names"])
+
+
+def _draws(idata, name):
+    var, det = _split_name(name)
+    da = idata.posterior[var]
+    if det is not None:
+        da = da.sel(detector=det)
+    return np.asarray(da)  # (chain, draw)
+
+
+def summary(idata, *, truth=None) -> list[dict]:
+    """Per parameter: mean, sd, hdi_low, hdi_high (68 %), ess_bulk,
+    ess_tail, r_hat, tau and the truth when known [arcsec]."""
+    names = parameter_names_from(idata)
+    tau = json.loads(idata.posterior.attrs.get("tau", "null")) or [None] * len(names)
+    rows = []
+    for k, name in enumerate(names):
+        x = _draws(idata, name)
+        hdi = np.asarray(az.hdi(x.ravel(), hdi_prob=HDI_PROB)).ravel()
+        row = {
+            "parameter": name,
+            "mean": float(x.mean()),
+            "sd": float(x.std(ddof=1)),
+            "hdi_low": float(hdi[0]),
+            "hdi_high": float(hdi[1]),
+            "ess_bulk": float(az.ess(x, method="bulk")),
+            "ess_tail": float(az.ess(x, method="tail")),
+            "r_hat": float(az.rhat(x)),
+            "tau": None if tau[k] is None else float(tau[k]),
+        }
+        if truth is not None and name in truth:
+            row["truth"] = float(truth[name])
+        rows.append(row)
+    return rows
