@@ -20,8 +20,8 @@ tests/test_likelihood.py:
    10 arcmin). The planet's own angle and phase about the reported spin
    axis are data, computed exactly once.
 2. Amplitude profile: the disc-in-beam response of each detection to third
-   order in the ordinate about its reference value (relative error below
-   1e-6 within 20 arcsec).
+   order in the ordinate about its reference value, within 5 arcsec of it
+   (error below 1e-6 of the peak); beyond, the exact response.
 
 Nuisances, marginalised analytically:
 
@@ -80,6 +80,7 @@ __all__ = ["Posterior", "GLOBAL_NAMES"]
 GLOBAL_NAMES = CalibrationParameters.NAMES
 _H_GEOM = 1e-4  # step of the geometry expansion [rad]
 _H_RING = 1e-7  # step of the ring-error responses [rad]
+_PROFILE_RANGE = 5 * ARCSEC  # beyond this from the reference, the exact profile
 
 
 def _wrap(a):
@@ -211,7 +212,8 @@ class Posterior:
             mean_r = np.bincount(self._g, weights=radius) / np.bincount(self._g)
             radius = mean_r[self._g]
         sb = obs.sigma_beam
-        hs = sb / 50.0
+        self._radius, self._sigma_b = radius, sb
+        hs = sb / 200.0
         vals = [disc_beam_response(eta_ref + k * hs, radius, sb, 1.0) for k in (-2, -1, 0, 1, 2)]
         self._s0 = vals[2]
         self._s1 = (vals[3] - vals[1]) / (2 * hs)
@@ -372,6 +374,12 @@ class Posterior:
         eta = self._alpha_p - alpha_d
         de = eta - self._eta_ref
         profile = self._s0 + self._blur + de * (self._s1 + de * (self._s2 / 2 + de * self._s3 / 6))
+        far = np.abs(de) > _PROFILE_RANGE
+        if far.any():  # outside the expansion's range: the exact profile
+            cols = np.nonzero(far)[1]
+            blur = self._blur if np.ndim(self._blur) == 0 else self._blur[cols]
+            profile[far] = disc_beam_response(eta[far], self._radius[cols], self._sigma_b[cols],
+                                              1.0) + blur
         return r_psi, profile, eta
 
     @staticmethod
