@@ -152,6 +152,28 @@ def _reproduce_lsq(config, sim, args) -> None:
     print("\n## The paper's Tables 2-5 beside ours\n")
     _, text, _ = _tables_text(config, args)
     print(text)
+    _reproduce_bayes(sim, args)
+
+
+def _reproduce_bayes(sim, args) -> None:
+    from .plots import corner_plot, trace_plot
+
+    print("## Posterior of this mission (emcee)\n")
+    args.detectors = getattr(args, "detectors", "")
+    args.independent = False
+    args.fixed_diameter = False
+    args.chains_dir = args.output_dir
+    args.sampler_seed = None
+    t0 = time.perf_counter()
+    out = _sample(sim, args, "reproduce")
+    print(f"{len(out.result.chain)} steps x {out.result.chain.shape[1]} walkers in "
+          f"{time.perf_counter() - t0:.0f} s, converged: {out.result.converged}; wrote "
+          f"{out.h5_path} and {out.nc_path}.\n")
+    print(_summary_markdown(out.summary()))
+    print("## Posterior against least squares and the paper\n")
+    print(_compare_markdown(_compare_rows(out.nc_path, args.realisations, args.workers,
+                                          not args.no_progress)))
+    print(f"Corner plot: {corner_plot(out.nc_path)}; traces: {trace_plot(out.nc_path)}.")
 
 
 def _mc_options(p: argparse.ArgumentParser, default_r: int) -> None:
@@ -393,7 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mission_options(p)
     _mc_options(p, 50)
     p.add_argument("--output-dir", default="chains", metavar="DIR",
-                   help="where to write the simulated mission (default chains/)")
+                   help="where to write the simulated mission, chains and plots (default chains/)")
+    p.add_argument("--max-steps", type=int, default=4000, metavar="N",
+                   help="cap of the posterior chain (default 4000)")
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("tables", help="the paper's Tables 2-5 beside ours (Monte Carlo)")

@@ -49,8 +49,11 @@ def test_simulate_writes_three_files(tmp_path):
 
 def test_reproduce_prints_transits_and_counts(tmp_path, capsys):
     assert main(["reproduce", "--rings", "4000", "--output-dir", str(tmp_path),
-                 "--realisations", "3", "--no-progress"]) == 0
+                 "--realisations", "3", "--no-progress", "--max-steps", "300"]) == 0
     text = capsys.readouterr().out
+    assert "## Posterior of this mission" in text and "## Posterior against least squares" in text
+    for name in ("reproduce.h5", "reproduce.nc", "reproduce_corner.png", "reproduce_trace.png"):
+        assert (tmp_path / name).exists(), name
     assert "## Transits of the focal plane" in text and "## Detections per channel" in text
     assert "## Least-squares solution" in text and "Converged: True" in text
     assert "### Table 2" in text and "### Table 5" in text
@@ -128,3 +131,46 @@ def test_figures_and_bias_write_pngs(tmp_path, capsys):
 def test_realisations_below_two_refused():
     r = run("tables", "--realisations", "1")
     assert r.returncode == 2 and "--realisations" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sample_corner_compare(tmp_path, capsys):
+    sim = tmp_path / "s.ecsv"
+    assert main(["simulate", "--start", "2008-09-15", "--rings", "1500", "-o", str(sim)]) == 0
+    chains = tmp_path / "chains"
+    out = tmp_path / "summary.json"
+    assert main(["sample", str(sim), "--max-steps", "300", "--chains-dir", str(chains),
+                 "--detectors", "217-1", "--json", str(out), "--no-progress"]) == 0
+    rows = json.loads(out.read_text())
+    keys = {"parameter", "mean", "sd", "hdi_low", "hdi_high", "ess_bulk", "ess_tail", "r_hat",
+            "tau", "truth"}
+    assert all(set(r) == keys for r in rows)
+    assert [r["parameter"] for r in rows][-2:] == ["dx[217-1]", "dy[217-1]"]
+    assert (chains / "s.h5").exists() and (chains / "s.nc").exists()
+    assert main(["corner", str(chains / "s.nc")]) == 0
+    assert (chains / "s_corner.png").exists() and (chains / "s_trace.png").exists()
+    cmp_json = tmp_path / "compare.json"
+    assert main(["compare", str(chains / "s.nc"), "--realisations", "3", "--no-progress",
+                 "--json", str(cmp_json)]) == 0
+    rows = json.loads(cmp_json.read_text())
+    assert {r["parameter"] for r in rows} == {"psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1",
+                                              "rho0", "rho1"}
+    assert all(r["posterior_sd"] > 0 and r["lsq_mc_dispersion"] > 0 for r in rows)
+    # resuming with another model is refused, naming the difference
+    r = run("sample", str(sim), "--max-steps", "600", "--chains-dir", str(chains), "--independent",
+            "--detectors", "217-1")
+    assert r.returncode == 2 and "ring_errors" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sample_refuses_bad_detection_file(tmp_path):
+    sim = tmp_path / "s.ecsv"
+    assert main(["simulate", "--start", "2008-09-20", "--rings", "200", "-o", str(sim)]) == 0
+    lines = sim.read_text().splitlines()
+    header = [i for i, l in enumerate(lines) if not l.startswith("#")][0]
+    cols = lines[header].split()
+    k = cols.index("phase_err_arcsec")
+    row = lines[header + 3].split()
+    row[k] = "nan"
+    lines[header + 3] = " ".join(row)
+    sim.write_text("\n".join(lines) + "\n")
+    r = run("sample", str(sim), "--max-steps", "100", "--chains-dir", str(tmp_path / "c"))
+    assert r.returncode == 2 and "phase_err_arcsec" in r.stderr and "rows 3" in r.stderr

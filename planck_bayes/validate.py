@@ -1,0 +1,156 @@
+"""Are the credible intervals honest? The coverage of the posterior over
+simulated realisations.
+
+For each realisation (seeded by ``SeedSequence(config.seed).spawn(R)``,
+the truth fixed): simulate, solve by least squares, sample the posterior
+with emcee (in memory, fixed length), and record whether the central 68 %
+and 95 % credible intervals of each parameter contain the truth. Over R
+realisations the fractions should be within binomial errors of 0.68 and
+0.95. ``ring_errors=False`` is the negative control: treating detections
+as independent gives intervals far too narrow.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import emcee
+import numpy as np
+
+from .config import Config
+from .likelihood import Posterior
+from .lsq import solve
+from .montecarlo import _prepared
+from .observations import Observations
+from .sampling import initial_walkers
+from .simulate import simulate
+from .units import ARCSEC
+
+__all__ = ["CoverageResult", "coverage", "binomial_band"]
+
+DEFAULT_DETECTORS = ("217-1", "LFI-27M")
+
+
+def binomial_band(p, n, k=2.0):
+    """Nominal fraction ``p`` plus or minus ``k`` binomial sigma for ``n`` trials."""
+    s = np.sqrt(p * (1 - p) / n)
+    return p - k * s, p + k * s
+
+
+def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn):
+    prep = _prepared(config)
+    sim = simulate(config, prepared=prep, noise_seed=seed)
+    obs = Observations.from_simulation(sim, prep.geometry)
+    lsq = solve(obs, focal_plane=bool(detectors))
+    post = Posterior(obs, detectors=detectors, reference=lsq.calibration, ring_errors=ring_errors)
+    center = list(lsq.calibration.as_vector() / ARCSEC)
+    blocks = [lsq.covariance / ARCSEC**2]
+    names = list(np.asarray(lsq.focal_plane.detectors).astype(str)) if detectors else []
+    truth = list(prep.truth.calibration.as_vector() / ARCSEC)
+    for d in detectors:
+        k = names.index(d)
+        center += [lsq.focal_plane.dx[k] / ARCSEC, lsq.focal_plane.dy[k] / ARCSEC]
+        blocks.append(lsq.focal_plane.cov[k] / ARCSEC**2)
+        truth += [prep.truth.dx[k] / ARCSEC, prep.truth.dy[k] / ARCSEC]
+    n = post.ndim
+    cov = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        cov[i:i + len(b), i:i + len(b)] = b
+        i += len(b)
+    rng = np.random.default_rng(seed)
+    walkers = max(n_walkers, 2 * n + 2)
+    p0 = initial_walkers(np.array(center), cov, walkers, rng, post)
+    sampler = emcee.EnsembleSampler(walkers, n, post, vectorize=True)
+    sampler.random_state = np.random.RandomState(int(rng.integers(2**32 - 1))).get_state()
+    sampler.run_mcmc(p0, steps, progress=False)
+    x = sampler.get_chain(discard=burn, flat=True)
+    truth = np.array(truth)
+    inside = {}
+    for level in (0.68, 0.95):
+        lo, hi = np.quantile(x, [(1 - level) / 2, (1 + level) / 2], axis=0)
+        inside[level] = (lo <= truth) & (truth <= hi)
+    return {"names": post.names, "in68": inside[0.68], "in95": inside[0.95],
+            "sd": x.std(0), "error": x.mean(0) - truth}
+
+
+def _chunk(config_dict, indices, seeds, options):
+    config = Config.from_dict(config_dict)
+    return [(i, _one(config, s, **options)) for i, s in zip(indices, seeds)]
+
+
+@dataclass(frozen=True)
+class CoverageResult:
+    """Coverage fractions per parameter.
+
+    Attributes
+    ----------
+    names : list of str
+    in68, in95 : ndarray of bool, shape (R, ndim)
+    sd, error : ndarray, shape (R, ndim) [arcsec]
+        Posterior sd, and posterior mean minus truth.
+    ring_errors : bool
+    """
+
+    names: list
+    in68: np.ndarray
+    in95: np.ndarray
+    sd: np.ndarray
+    error: np.ndarray
+    ring_errors: bool
+
+    @property
+    def realisations(self) -> int:
+        return len(self.in68)
+
+    def rows(self) -> list[dict]:
+        n = self.realisations
+        lo68, hi68 = binomial_band(0.68, n)
+        lo95, hi95 = binomial_band(0.95, n)
+        out = []
+        for k, name in enumerate(self.names):
+            f68, f95 = float(self.in68[:, k].mean()), float(self.in95[:, k].mean())
+            out.append({"parameter": name, "coverage_68": f68, "coverage_95": f95,
+                        "within_2sigma_68": bool(lo68 <= f68 <= hi68),
+                        "within_2sigma_95": bool(lo95 <= f95 <= min(hi95, 1.0) + 1e-12),
+                        "mean_posterior_sd": float(self.sd[:, k].mean()),
+                        "rms_error": float(np.sqrt(np.mean(self.error[:, k] ** 2)))})
+        return out
+
+
+def coverage(config: Config, *, realisations=50, detectors=DEFAULT_DETECTORS, ring_errors=True,
+             n_walkers=24, steps=600, burn=200, max_workers=None, progress=True) -> CoverageResult:
+    """Coverage of the posterior's 68 % and 95 % intervals over realisations.
+
+    The parameters are the six globals and the offsets of ``detectors``
+    (by default one 217 GHz and one 30 GHz detector).
+    """
+    seeds = np.random.SeedSequence(config.seed).spawn(realisations)
+    workers = max_workers or os.cpu_count() or 1
+    size = max(1, realisations // (4 * workers))
+    chunks = [list(range(i, min(i + size, realisations))) for i in range(0, realisations, size)]
+    options = dict(detectors=tuple(detectors), ring_errors=ring_errors, n_walkers=n_walkers,
+                   steps=steps, burn=burn)
+    results = [None] * realisations
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=realisations, desc="coverage", unit="real", leave=False)
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        futures = [ex.submit(_chunk, config.to_dict(), idx, [seeds[i] for i in idx], options)
+                   for idx in chunks]
+        for fut in as_completed(futures):
+            for i, r in fut.result():
+                results[i] = r
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
+    stack = lambda k: np.array([r[k] for r in results])  # noqa: E731
+    return CoverageResult(names=results[0]["names"], in68=stack("in68"), in95=stack("in95"),
+                          sd=stack("sd"), error=stack("error"), ring_errors=ring_errors)
+
+

@@ -1,0 +1,43 @@
+"""The examples run (with small arguments) and say what they claim."""
+
+import runpy
+import sys
+from pathlib import Path
+
+import numpy as np
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _load(name):
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        return runpy.run_path(str(EXAMPLES / f"{name}.py"), run_name="example")
+    finally:
+        sys.path.remove(str(EXAMPLES))
+
+
+def test_sample_posterior_and_corner(tmp_path, capsys):
+    run = _load("sample_posterior")["main"](["--max-steps", "500", "--out", str(tmp_path)])
+    assert (tmp_path / "example.h5").exists() and (tmp_path / "example.nc").exists()
+    rows = {r["parameter"]: r for r in run.summary()}
+    assert set(rows) >= {"psi_ref0", "dy[217-1]", "dx[LFI-27M]"}
+    # the truth within 5 posterior sd for the globals
+    for name in ("psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1", "rho0", "rho1"):
+        r = rows[name]
+        assert abs(r["mean"] - r["truth"]) < 5 * r["sd"], name
+    _load("corner_diagnostics")["main"]([str(tmp_path / "example.nc")])
+    assert (tmp_path / "example_corner.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "example_trace.png").exists()
+    assert "r_hat" in capsys.readouterr().out
+
+
+def test_validate_uncertainties_negative_control_fails(capsys):
+    full, control = _load("validate_uncertainties")["main"](
+        ["--realisations", "6", "--control", "6", "--steps", "300"])
+    assert full.realisations == 6 and control.realisations == 6
+    # ignoring the ring errors, the boresight's intervals miss the truth
+    k = control.names.index("alpha_frp0")
+    assert control.in95[:, k].mean() < 0.5
+    assert np.mean(control.sd[:, k]) < 0.2 * np.mean(full.sd[:, k])
+    assert "Negative control" in capsys.readouterr().out
