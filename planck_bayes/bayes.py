@@ -96,7 +96,8 @@ def _digest(table) -> str:
 
 def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", detectors=(),
                      ring_errors=True, model_diameter=True, config: Config | None = None,
-                     seed: int | None = None, progress=True, max_steps=None) -> PosteriorRun:
+                     seed: int | None = None, progress=True, max_steps=None,
+                     marginalise_offsets: bool = False) -> PosteriorRun:
     """Sample the posterior of a detection list; write RUN.h5 and RUN.nc.
 
     Parameters
@@ -114,10 +115,23 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
         Priors and sampling settings (default: the detection file's).
     seed : int, optional
         Sampler seed (default: the configuration's seed).
+    marginalise_offsets : bool
+        Sample the six globals with the detector offsets marginalised
+        analytically, then draw the offsets from their conditional
+        (planck_bayes/highdim.py): the way to sample the whole focal
+        plane. The chain file then holds the globals only.
     """
     config = sim.config if config is None else config
+    if detectors == "all" or detectors == ("all",):
+        detectors = tuple(np.asarray(mission_geometry(sim.config).focal_plane.names).astype(str))
     obs, lsq, post, center, cov = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
                                                   model_diameter=model_diameter, config=config)
+    target, t_names, t_center, t_cov = post, post.names, center, cov
+    if marginalise_offsets and detectors:
+        from .highdim import MarginalOffsets
+
+        target = MarginalOffsets(post)
+        t_names, t_center, t_cov = target.names, center[:6], cov[:6, :6]
     sp = config.sampling
     settings = SamplerSettings(n_walkers=sp.n_walkers, tau_factor=sp.tau_factor,
                                tau_rtol=sp.tau_rtol,
@@ -131,11 +145,20 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
         "model_diameter": bool(model_diameter),
         "priors": json.loads(json.dumps(config.to_dict()["priors"])),
         "tau_factor": settings.tau_factor, "tau_rtol": settings.tau_rtol,
+        "marginalise_offsets": bool(marginalise_offsets and detectors),
     }
     chains_dir = Path(chains_dir)
     h5 = chains_dir / f"{run}.h5"
-    result = run_sampler(post, center, cov, names=post.names, path=h5, settings=settings,
+    result = run_sampler(target, t_center, t_cov, names=t_names, path=h5, settings=settings,
                          identity=identity, progress=progress)
+    samples = result.samples()
+    tau = result.tau
+    if target is not post:
+        rng = np.random.default_rng(np.random.SeedSequence([settings.seed, 1]))
+        flat = samples.reshape(-1, 6)
+        offsets = target.draw_offsets(flat, rng).reshape(samples.shape[0], samples.shape[1], -1)
+        samples = np.concatenate([samples, offsets], axis=2)
+        tau = np.concatenate([tau, np.full(offsets.shape[2], np.nan)])
     truth = truth_arcsec(sim, post.names)
     det = sim.detections
     observed = {c: np.asarray(det[c], dtype=float) for c in
@@ -152,9 +175,9 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
     }
     if truth is not None:
         attrs["truth_arcsec"] = json.dumps(truth)
-    idata = to_inference_data(result.samples(), result.log_prob[result.burn::result.thin],
+    idata = to_inference_data(samples, result.log_prob[result.burn::result.thin],
                               result.acceptance, post.names, observed=observed, attrs=attrs,
-                              tau=result.tau)
+                              tau=tau)
     nc = save_netcdf(idata, chains_dir / f"{run}.nc")
     return PosteriorRun(idata=idata, result=result, lsq=lsq, posterior=post, h5_path=h5,
                         nc_path=nc, truth=truth)

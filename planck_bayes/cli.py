@@ -292,7 +292,8 @@ def _sample(sim, args, run, config=None):
                                ring_errors=not args.independent,
                                model_diameter=not args.fixed_diameter, config=config,
                                seed=args.sampler_seed, progress=not args.no_progress,
-                               max_steps=args.max_steps)
+                               max_steps=args.max_steps,
+                               marginalise_offsets=getattr(args, "marginalise_offsets", False))
     for w in caught:
         if issubclass(w.category, UserWarning) and "arviz" not in str(w.message).lower():
             print(f"planck-bayes: warning: {w.message}", file=sys.stderr)
@@ -379,7 +380,11 @@ def _cmd_compare(args) -> int:
 
 def _sampler_options(p):
     p.add_argument("--detectors", metavar="LIST", default="",
-                   help="comma-separated detectors whose offsets are sampled (default none)")
+                   help="comma-separated detectors whose offsets are sampled, or 'all' "
+                        "(default none)")
+    p.add_argument("--marginalise-offsets", action="store_true",
+                   help="sample the globals with the offsets marginalised analytically, then "
+                        "draw the offsets from their conditional (for many detectors)")
     p.add_argument("--independent", action="store_true",
                    help="treat detections as independent (no ring errors): for the honesty test")
     p.add_argument("--fixed-diameter", action="store_true",

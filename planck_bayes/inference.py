@@ -71,7 +71,7 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
     attrs["parameter_names"] = json.dumps(list(names))
     attrs["units"] = "arcsec"
     if tau is not None:
-        attrs["tau"] = json.dumps([float(t) for t in tau])
+        attrs["tau"] = json.dumps([float(t) if np.isfinite(t) else None for t in tau])
     kwargs = dict(posterior=post, sample_stats=stats, coords=coords, dims=dims, attrs=attrs)
     if observed:
         kwargs["observed_data"] = {k: np.asarray(v) for k, v in observed.items()}
@@ -130,7 +130,7 @@ def summary(idata, *, truth=None) -> list[dict]:
             "ess_bulk": float(az.ess(x, method="bulk")),
             "ess_tail": float(az.ess(x, method="tail")),
             "r_hat": float(az.rhat(x)),
-            "tau": None if tau[k] is None else float(tau[k]),
+            "tau": None if tau[k] is None or not np.isfinite(tau[k]) else float(tau[k]),
         }
         if truth is not None and name in truth:
             row["truth"] = float(truth[name])

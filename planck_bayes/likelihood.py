@@ -430,6 +430,46 @@ class Posterior:
                 chi2 = chi2 - np.sum(z * z, axis=1)
         return -0.5 * chi2
 
+    def _c_inv(self, r_psi, r_amp):
+        """C^-1 applied to residual vectors (white noise plus ring errors)."""
+        u_psi = r_psi * self._w_psi
+        u_amp = None if r_amp is None else r_amp * self._w_a
+        if self._linv is not None:
+            m = self._m
+            v = r_psi[None] * self._jw_psi_t[:, None, :]
+            if r_amp is not None:
+                v = v + r_amp[None] * self._kw_amp_t[:, None, :]
+            b = np.add.reduceat(v, self._ring_starts, axis=2)
+            mb = sum(self._minv_t[:, k, None, :] * b[k][None] for k in range(m))
+            mbd = mb[:, :, self._r]
+            u_psi = u_psi - sum(self._jw_psi_t[k] * mbd[k] for k in range(m))
+            if r_amp is not None:
+                u_amp = u_amp - sum(self._kw_amp_t[k] * mbd[k] for k in range(m))
+        return u_psi, u_amp
+
+    def apply_pi(self, r_psi, r_amp=None):
+        """``Pi r``: the precision of the residuals with every nuisance
+        marginalised, applied to (W, N) phase and amplitude residuals.
+        ``-(r . Pi r) / 2`` is :meth:`log_likelihood`."""
+        u_psi, u_amp = self._c_inv(r_psi, r_amp if self.use_amplitudes else None)
+        if self.use_amplitudes:
+            w_count, n_g = r_psi.shape[0], self.n_groups
+            gi = (self._g + n_g * np.arange(w_count)[:, None]).ravel()
+            y = np.bincount(gi, weights=(u_amp * self._s0).ravel(),
+                            minlength=w_count * n_g).reshape(w_count, n_g)
+            coef = np.zeros_like(y)
+            for idx, linv in self._c_blocks:
+                coef[:, idx] = (y[:, idx] @ linv.T) @ linv
+            c_psi, c_amp = self._c_inv(np.zeros_like(r_psi), coef[:, self._g] * self._s0)
+            u_psi, u_amp = u_psi - c_psi, u_amp - c_amp
+        return u_psi, u_amp
+
+    def residuals(self, params):
+        """Phase and amplitude residuals of the model, each (W, N)."""
+        r_psi, profile, _ = self.model(params)
+        r_amp = self._amp - self._c_ref[self._g] * profile if self.use_amplitudes else None
+        return r_psi, r_amp
+
     def log_prior(self, params):
         theta, offsets = self.split(params)
         return self.priors.log_prior(theta / ARCSEC, offsets / ARCSEC, self.gauge)

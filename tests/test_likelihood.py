@@ -149,3 +149,14 @@ def test_bad_input(setup):
     with pytest.raises(ValueError, match="expected 6 parameters"):
         post(np.zeros(5))
     assert post(np.full(6, np.nan)) == -np.inf
+
+
+def test_apply_pi_is_the_likelihood_metric(setup):
+    _, _, lsq, post = setup
+    rng = np.random.default_rng(5)
+    p = np.array([_point(post, lsq, rng, 0.05) for _ in range(3)])
+    r_psi, r_amp = post.residuals(p)
+    p_psi, p_amp = post.apply_pi(r_psi, r_amp)
+    chi2 = np.sum(r_psi * p_psi, 1) + np.sum(r_amp * p_amp, 1)
+    # equal to the ~1e-2 rounding of the marginalised chi-square (terms of 1e7 cancel)
+    assert np.allclose(-0.5 * chi2, post.log_likelihood(p), rtol=0, atol=0.05)

@@ -1,0 +1,106 @@
+"""The whole focal plane: sample the globals with the detector offsets
+marginalised analytically, then draw the offsets from their conditional.
+
+The model is linear in the detector offsets: a detector moved by
+(dx, dy) arcsec changes its phase lead and opening angle linearly to
+1e-10 rad (the second-order terms are products of arcsec offsets). With
+the residuals ``r(theta, delta) = r0(theta) - A delta``, ``A`` built once at
+the reference point (the least-squares solution), and the Gaussian prior
+``Lambda`` on the offsets (with the gauge prior when every detector is
+sampled), the offsets integrate out exactly::
+
+    log p(theta) = log p0(theta) - r0.Pi r0 / 2 + b.H^-1 b / 2
+    b = A^T Pi r0,   H = A^T Pi A + Lambda     (constant)
+
+and ``delta | theta ~ N(H^-1 b, H^-1)``. emcee then samples six
+parameters instead of 154; every retained sample of the globals gets one
+conditional draw of the offsets. The approximation is that ``A`` is taken
+at the reference point (its change within the posterior is a relative
+1e-5); `tests/test_highdim.py` validates the result against plain emcee over
+all parameters on a reduced focal plane.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .likelihood import Posterior
+from .units import ARCSEC
+
+__all__ = ["MarginalOffsets"]
+
+
+class MarginalOffsets:
+    """The globals' posterior with ``post``'s detector offsets marginalised.
+
+    Parameters
+    ----------
+    post : Posterior
+        Built with the detectors whose offsets are to be marginalised.
+
+    Call it with globals of shape (W, 6) [arcsec]; :meth:`draw_offsets`
+    gives the conditional draws.
+    """
+
+    def __init__(self, post: Posterior):
+        self.post = post
+        self.ndim = 6
+        self.names = list(post.names[:6])
+        d2 = post.ndim - 6
+        if d2 == 0:
+            raise ValueError("the posterior has no detector offsets to marginalise")
+        ref = np.concatenate([post.reference.as_vector() / ARCSEC, np.zeros(d2)])
+        h = 1.0  # arcsec: the model is linear in the offsets to 1e-10 rad
+        cols = np.tile(ref, (d2, 1))
+        cols[:, 6:] += h * np.eye(d2)
+        base_psi, base_amp = post.residuals(ref[None])
+        r_psi, r_amp = post.residuals(cols)
+        self._a_psi = -(r_psi - base_psi) / h  # (2D, N): d model / d offset
+        self._a_amp = None if r_amp is None else -(r_amp - base_amp) / h
+        p_psi, p_amp = post.apply_pi(self._a_psi, self._a_amp)
+        big_h = self._a_psi @ p_psi.T
+        if p_amp is not None:
+            big_h = big_h + self._a_amp @ p_amp.T
+        big_h = 0.5 * (big_h + big_h.T)
+        lam = np.eye(d2) / post.priors.offset_sd_arcsec**2
+        if post.gauge is not None:
+            lam = lam + post.gauge.T @ post.gauge / post.priors.gauge_sd_arcsec**2
+        self._h = big_h + lam
+        self._chol = np.linalg.cholesky(self._h)
+        self._hinv = np.linalg.inv(self._h)
+
+    def _b(self, theta):
+        full = np.concatenate([theta, np.zeros((len(theta), self.post.ndim - 6))], axis=1)
+        r_psi, r_amp = self.post.residuals(full)
+        p_psi, p_amp = self.post.apply_pi(r_psi, r_amp)
+        b = p_psi @ self._a_psi.T
+        chi2 = np.sum(r_psi * p_psi, 1)
+        if p_amp is not None:
+            b = b + p_amp @ self._a_amp.T
+            chi2 = chi2 + np.sum(r_amp * p_amp, 1)
+        return b, chi2
+
+    def __call__(self, theta):
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        b, chi2 = self._b(theta)
+        quad = np.sum(b * (b @ self._hinv), axis=1)
+        lp = -0.5 * np.sum((theta / self.post.priors.global_sd_arcsec) ** 2, 1) - 0.5 * chi2 + 0.5 * quad
+        lp = np.where(np.isfinite(lp), lp, -np.inf)
+        return lp
+
+    def draw_offsets(self, theta, rng):
+        """One draw of the offsets [arcsec] given each row of ``theta``.
+
+        Returns
+        -------
+        ndarray, shape (len(theta), 2 D), in the posterior's order
+        (dx, dy of each detector).
+        """
+        theta = np.atleast_2d(theta)
+        b = np.concatenate([self._b(theta[i:i + 256])[0] for i in range(0, len(theta), 256)])
+        mean = b @ self._hinv
+        z = rng.standard_normal(mean.shape)
+        # H = L L^T: a draw with covariance H^-1 is L^-T z
+        return mean + np.linalg.solve(self._chol.T, z.T).T
+
+

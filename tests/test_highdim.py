@@ -1,0 +1,61 @@
+"""The marginalised-offsets sampler against plain emcee over all
+parameters, on a reduced focal plane: means and standard deviations agree
+within their Monte Carlo errors."""
+
+import emcee
+import numpy as np
+import pytest
+
+from planck_bayes.config import Config
+from planck_bayes.highdim import MarginalOffsets
+from planck_bayes.likelihood import Posterior
+from planck_bayes.lsq import solve
+from planck_bayes.observations import Observations
+from planck_bayes.sampling import initial_walkers
+from planck_bayes.simulate import prepare, simulate
+from planck_bayes.units import ARCSEC
+
+DETECTORS = ("217-1", "LFI-27M")
+
+
+@pytest.mark.slow
+def test_marginal_sampler_matches_plain_emcee():
+    config = Config()
+    prep = prepare(config)
+    obs = Observations.from_simulation(simulate(config, prepared=prep), prep.geometry)
+    lsq = solve(obs)
+    post = Posterior(obs, detectors=DETECTORS, reference=lsq.calibration)
+    marg = MarginalOffsets(post)
+    rng = np.random.default_rng(11)
+    x0 = lsq.calibration.as_vector() / ARCSEC
+    cov = lsq.covariance / ARCSEC**2
+    names = list(lsq.focal_plane.detectors)
+    start = list(x0)
+    full_cov = np.zeros((post.ndim, post.ndim))
+    full_cov[:6, :6] = cov
+    for j, d in enumerate(DETECTORS):
+        k = names.index(d)
+        start += [lsq.focal_plane.dx[k] / ARCSEC, lsq.focal_plane.dy[k] / ARCSEC]
+        full_cov[6 + 2 * j:8 + 2 * j, 6 + 2 * j:8 + 2 * j] = lsq.focal_plane.cov[k] / ARCSEC**2
+
+    plain = emcee.EnsembleSampler(24, post.ndim, post, vectorize=True)
+    plain.random_state = np.random.RandomState(1).get_state()
+    plain.run_mcmc(initial_walkers(np.array(start), full_cov, 24, rng, post), 3000, progress=False)
+    tau_p = plain.get_autocorr_time(tol=0)
+    xp = plain.get_chain(discard=int(3 * tau_p.max()), flat=True)
+
+    fast = emcee.EnsembleSampler(16, 6, marg, vectorize=True)
+    fast.random_state = np.random.RandomState(2).get_state()
+    fast.run_mcmc(initial_walkers(x0, cov, 16, rng, marg), 2000, progress=False)
+    tau_m = fast.get_autocorr_time(tol=0)
+    th = fast.get_chain(discard=int(3 * tau_m.max()), thin=5, flat=True)
+    xm = np.concatenate([th, marg.draw_offsets(th, rng)], axis=1)
+
+    ess_p = len(xp) / tau_p
+    ess_m = np.full(post.ndim, len(th) * 5 / tau_m.max())
+    for k, name in enumerate(post.names):
+        sp, sm = xp[:, k].std(), xm[:, k].std()
+        err_mean = np.hypot(sp / np.sqrt(ess_p[k]), sm / np.sqrt(ess_m[k]))
+        assert abs(xp[:, k].mean() - xm[:, k].mean()) < 4 * err_mean, name
+        err_ratio = np.sqrt(1 / (2 * ess_p[k]) + 1 / (2 * ess_m[k]))
+        assert abs(sm / sp - 1) < 4 * err_ratio, name
