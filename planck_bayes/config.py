@@ -42,6 +42,9 @@ The TOML layout (every key optional)::
     focal_length_fraction = 1e-4
     offset_sigma_arcsec = 0.0
 
+    [brightness]                  # replace entries of Table 1 [K]
+    jupiter = {"217" = 172.0}
+
     [priors]                      # the posterior's (planck_bayes/priors.py)
     global_sd_arcsec = 600.0
     offset_sd_arcsec = 60.0
@@ -74,6 +77,7 @@ __all__ = [
     "ScanningConfig",
     "NoiseConfig",
     "TruthConfig",
+    "BrightnessConfig",
     "PriorsConfig",
     "SamplingConfig",
     "Config",
@@ -173,6 +177,20 @@ class TruthConfig:
 
 
 @dataclass(frozen=True)
+class BrightnessConfig:
+    """Brightness temperatures [K] that replace entries of the paper's
+    Table 1 (planck_bayes/photometry.py), per planet:
+    ``jupiter = {"217" = 170.0}`` in TOML (held as ``((channel, K), ...)``).
+    Empty: Table 1 as published."""
+
+    mars: tuple = ()
+    jupiter: tuple = ()
+    saturn: tuple = ()
+    uranus: tuple = ()
+    neptune: tuple = ()
+
+
+@dataclass(frozen=True)
 class PriorsConfig:
     """Gaussian prior widths of the posterior [arcsec] (planck_bayes/priors.py):
     10 arcmin on each global offset and drift, 1 arcmin on each sampled
@@ -203,6 +221,7 @@ _SECTIONS = {
     "scanning": ScanningConfig,
     "noise": NoiseConfig,
     "truth": TruthConfig,
+    "brightness": BrightnessConfig,
     "priors": PriorsConfig,
     "sampling": SamplingConfig,
 }
@@ -218,6 +237,7 @@ class Config:
     scanning: ScanningConfig = field(default_factory=ScanningConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)
+    brightness: BrightnessConfig = field(default_factory=BrightnessConfig)
     priors: PriorsConfig = field(default_factory=PriorsConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
@@ -255,6 +275,8 @@ class Config:
             section = dataclasses.asdict(getattr(self, name))
             out[name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in section.items()}
         out["truth"]["offsets"] = {n: [dx, dy] for n, dx, dy in self.truth.offsets}
+        out["brightness"] = {p: {str(c): t for c, t in getattr(self.brightness, p)}
+                             for p in KNOWN_PLANETS}
         return out
 
     def override(self, **changes) -> "Config":
@@ -333,6 +355,15 @@ class Config:
         if t.offset_sigma_arcsec < 0:
             raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
 
+    def brightness_table(self) -> dict:
+        """Table 1 with this configuration's replacements, ``{planet: {GHz: K}}``."""
+        from .photometry import BRIGHTNESS_TEMPERATURE_K
+
+        table = {p: dict(row) for p, row in BRIGHTNESS_TEMPERATURE_K.items()}
+        for p in KNOWN_PLANETS:
+            table[p].update(dict(getattr(self.brightness, p)))
+        return table
+
     @property
     def start_time(self) -> Time:
         """Start of ring 0, UTC."""
@@ -365,6 +396,8 @@ def _coerce(field_name, value, default):
         return value
     if field_name.endswith("truth.offsets"):
         return _coerce_offsets(field_name, value)
+    if ": brightness." in field_name or field_name.startswith("brightness."):
+        return _coerce_brightness(field_name, value)
     if isinstance(default, tuple):
         if isinstance(value, str) or not isinstance(value, (list, tuple)):
             raise InputError(field_name, value, "must be a list")
@@ -399,6 +432,24 @@ def _coerce_offsets(field_name, value):
             raise InputError(f"{field_name}.{item[0]}", list(item[1:]), "must be [dx_arcsec, dy_arcsec]")
         out.append((str(item[0]), float(item[1]), float(item[2])))
     return tuple(out)
+
+
+def _coerce_brightness(field_name, value):
+    """``{channel: K}`` (or pairs) -> sorted tuple of (int channel, float K)."""
+    items = value.items() if isinstance(value, dict) else value
+    try:
+        pairs = [(int(c), t) for c, t in items]
+    except (TypeError, ValueError):
+        raise InputError(field_name, value, 'must be a table {"217" = 172.0, ...} of K by GHz') from None
+    known = (30, 44, 70, 100, 143, 217, 353, 545, 857)
+    out = []
+    for c, t in pairs:
+        if c not in known:
+            raise InputError(f"{field_name}.{c}", t, f"unknown channel; known: {known}")
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not t > 0:
+            raise InputError(f"{field_name}.{c}", t, "must be a positive temperature [K]")
+        out.append((c, float(t)))
+    return tuple(sorted(out))
 
 
 def _build_section(klass, section: dict, where: str):

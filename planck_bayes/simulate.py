@@ -391,9 +391,10 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     sigma_b = fp.sigma_beam[det]
     alpha_d = geo.boresight + d_alpha + y  # opening angle for the scan speed (first order)
     t_b = np.empty(len(ring))
+    table = config.brightness_table()
     for k, planet in enumerate(geo.planets):
         sel = ip == k
-        t_b[sel] = brightness_temperature(planet, fp.channel_ghz[det[sel]])
+        t_b[sel] = brightness_temperature(planet, fp.channel_ghz[det[sel]], table)
     signal = disc_beam_response(eta, geo.planet_radius[ip, ring], sigma_b, t_b)
     sigma_a = ring_noise(fp.net_k_sqrt_s[det], fp.fwhm[det], alpha_d,
                          n_circles=noise.n_circles, spin_rpm=noise.spin_rpm)
@@ -462,9 +463,10 @@ def _candidates(geo: MissionGeometry, truth: Truth, snr_floor: float) -> dict:
     # loose bound on |eta| first (nutation and star tracker move eta by
     # arcsec; the floor is 10 sigma below the threshold)
     t_b = np.zeros(len(ring))
+    table = geo.config.brightness_table()
     for k, planet in enumerate(geo.planets):
         sel = ip == k
-        t_b[sel] = brightness_temperature(planet, fp.channel_ghz[det[sel]])
+        t_b[sel] = brightness_temperature(planet, fp.channel_ghz[det[sel]], table)
     signal = disc_beam_response(np.abs(eta) - 10 * ARCSEC, geo.planet_radius[ip, ring],
                                 fp.sigma_beam[det], t_b)
     sigma_a = ring_noise(fp.net_k_sqrt_s[det], fp.fwhm[det], geo.boresight + y,

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from planck_bayes.config import Config, load_config
@@ -58,3 +59,33 @@ def test_bad_values_name_the_field(tmp_path, text, field):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="cannot read"):
         load_config(tmp_path / "absent.toml")
+
+
+def test_brightness_overrides(tmp_path):
+    path = tmp_path / "b.toml"
+    path.write_text('[brightness]\njupiter = {"217" = 150.0}\n')
+    c = load_config(path)
+    table = c.brightness_table()
+    assert table["jupiter"][217] == 150.0 and table["jupiter"][30] == 172.4
+    assert Config.from_dict(c.to_dict()) == c
+    path.write_text('[brightness]\njupiter = {"218" = 150.0}\n')
+    with pytest.raises(InputError, match="218"):
+        load_config(path)
+    path.write_text('[brightness]\nsaturn = {"30" = -1}\n')
+    with pytest.raises(InputError, match="positive"):
+        load_config(path)
+
+
+def test_brightness_scales_the_simulated_amplitudes():
+    from planck_bayes.simulate import simulate
+
+    base = Config().override(mission__start="2008-09-24", mission__n_rings=200, mission__channels=[217])
+    a = simulate(base).detections
+    b = simulate(base.override(brightness__jupiter={"217": 86.0})).detections
+    common = min(len(a), len(b))
+    assert len(b) <= len(a)
+    # the brightest detections: half the temperature, half the amplitude
+    i = int(np.argmax(a["amplitude_k"]))
+    j = int(np.argmax(b["amplitude_k"]))
+    assert abs(b["amplitude_k"][j] / a["amplitude_k"][i] - 0.5) < 0.01
+    assert common > 0
