@@ -39,12 +39,13 @@ def binomial_band(p, n, k=2.0):
     return p - k * s, p + k * s
 
 
-def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn):
+def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, model_diameter=True):
     prep = _prepared(config)
     sim = simulate(config, prepared=prep, noise_seed=seed)
     obs = Observations.from_simulation(sim, prep.geometry)
     lsq = solve(obs, focal_plane=bool(detectors))
-    post = Posterior(obs, detectors=detectors, reference=lsq.calibration, ring_errors=ring_errors)
+    post = Posterior(obs, detectors=detectors, reference=lsq.calibration, ring_errors=ring_errors,
+                     model_diameter=model_diameter)
     center = list(lsq.calibration.as_vector() / ARCSEC)
     blocks = [lsq.covariance / ARCSEC**2]
     names = list(np.asarray(lsq.focal_plane.detectors).astype(str)) if detectors else []
@@ -121,18 +122,20 @@ class CoverageResult:
 
 
 def coverage(config: Config, *, realisations=50, detectors=DEFAULT_DETECTORS, ring_errors=True,
-             n_walkers=24, steps=600, burn=200, max_workers=None, progress=True) -> CoverageResult:
+             n_walkers=24, steps=600, burn=200, max_workers=None, progress=True,
+             model_diameter=True) -> CoverageResult:
     """Coverage of the posterior's 68 % and 95 % intervals over realisations.
 
     The parameters are the six globals and the offsets of ``detectors``
-    (by default one 217 GHz and one 30 GHz detector).
+    (by default one 217 GHz and one 30 GHz detector). ``model_diameter=False``
+    holds each planet's disc at its transit mean (the least squares' bias).
     """
     seeds = np.random.SeedSequence(config.seed).spawn(realisations)
     workers = max_workers or os.cpu_count() or 1
     size = max(1, realisations // (4 * workers))
     chunks = [list(range(i, min(i + size, realisations))) for i in range(0, realisations, size)]
     options = dict(detectors=tuple(detectors), ring_errors=ring_errors, n_walkers=n_walkers,
-                   steps=steps, burn=burn)
+                   steps=steps, burn=burn, model_diameter=model_diameter)
     results = [None] * realisations
     bar = None
     if progress:
