@@ -61,6 +61,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
 from .errors import InputError
 from .geometry import (
@@ -196,6 +197,8 @@ class Posterior:
         alpha_exp, lead_exp = _detector_expansions(fp.x, fp.y, obs.boresight)
         self._alpha_coef = self._coefficients(alpha_exp, obs.det)
         self._lead_coef = self._coefficients(lead_exp, obs.det)
+        self._alpha_fast = self._roll_boresight_coefficients(self._alpha_coef)
+        self._lead_fast = self._roll_boresight_coefficients(self._lead_coef)
         self._w_psi = 1.0 / obs.phase_err**2
 
         # --- reference ordinates, amplitude profile expansion
@@ -268,10 +271,20 @@ class Posterior:
             self._jw_psi = j_psi * self._w_psi[:, None]
             self._kw_amp = k_amp / var_a[:, None]
             self._m = m
-            # component-first copies for the per-walker sums
-            self._jw_psi_t = np.ascontiguousarray(self._jw_psi.T)  # (m, N)
-            self._kw_amp_t = np.ascontiguousarray(self._kw_amp.T)
-            self._minv_t = np.ascontiguousarray(np.transpose(self._minv, (1, 2, 0)))  # (m, m, R)
+            # sparse (ring x component, detection) matrices: b = P r sums each
+            # ring's weighted residuals; P^T maps M^-1 b back to detections
+            rows = (self._r[:, None] * m + np.arange(m)).ravel()
+            cols = np.repeat(np.arange(len(self._r)), m)
+            shape = (n_r * m, len(self._r))
+            self._p_psi = sparse.csr_matrix((self._jw_psi.ravel(), (rows, cols)), shape=shape)
+            self._p_amp = sparse.csr_matrix((self._kw_amp.ravel(), (rows, cols)), shape=shape)
+            self._p_psi_t = self._p_psi.T.tocsr()
+            self._p_amp_t = self._p_amp.T.tocsr()
+            # unweighted responses (detection, ring x component) and the prior
+            # precision, for the stable form of the quadratic
+            self._q_psi = sparse.csr_matrix((j_psi.ravel(), (cols, rows)), shape=shape[::-1])
+            self._q_amp = sparse.csr_matrix((k_amp.ravel(), (cols, rows)), shape=shape[::-1])
+            self._p_inv = np.tile(1.0 / prior_var, n_r)[:, None]
         self._w_a = 1.0 / var_a
         if self.use_amplitudes:
             self._build_amplitude_projection(obs)
@@ -352,6 +365,11 @@ class Posterior:
         d_alpha = theta[:, 2:3] + theta[:, 3:4] * t
         rho = theta[:, 4:5] + theta[:, 5:6] * t
         x, y = self._x, self._y
+        if (not offsets.shape[1] or not np.any(offsets)) and np.max(np.abs(rho)) < 1e-3:
+            # detectors at nominal: the series as a polynomial in roll and boresight
+            alpha_d = self._fast(self._alpha_fast, rho, d_alpha)
+            lead = self._fast(self._lead_fast, rho, d_alpha)
+            return self._finish(alpha_d, lead, psi_ref)
         if offsets.shape[1]:
             n_det = len(self.obs.focal_plane)
             full = np.zeros((theta.shape[0], n_det, 2))
@@ -370,6 +388,9 @@ class Posterior:
         prods = (dx, dy, db, dx * dx, dy * dy, db * db, dx * dy, dx * db, dy * db)
         alpha_d = self._series(self._alpha_coef, prods)
         lead = self._series(self._lead_coef, prods)
+        return self._finish(alpha_d, lead, psi_ref)
+
+    def _finish(self, alpha_d, lead, psi_ref):
         r_psi = self._dpsi + lead - psi_ref
         eta = self._alpha_p - alpha_d
         de = eta - self._eta_ref
@@ -390,6 +411,22 @@ class Posterior:
         return (e.v0[det], g[:, 0], g[:, 1], g[:, 2], 0.5 * h[:, 0, 0], 0.5 * h[:, 1, 1],
                 0.5 * h[:, 2, 2], h[:, 0, 1], h[:, 0, 2], h[:, 1, 2])
 
+    def _roll_boresight_coefficients(self, coef):
+        """The same series with the detectors at nominal, as a polynomial in
+        the roll and the boresight change to second order: with
+        dx = y rho - x rho^2/2, dy = -x rho - y rho^2/2, db = d_alpha
+        (third-order terms below 1e-11 rad for |rho| < 1e-3 rad)."""
+        v0, gx, gy, gb, hxx, hyy, hbb, hxy, hxb, hyb = coef  # h_ii are H_ii / 2
+        x, y = self._x, self._y
+        return (v0, gx * y - gy * x, gb,
+                -(gx * x + gy * y) / 2 + hxx * y * y + hyy * x * x - hxy * x * y,
+                hxb * y - hyb * x, hbb)
+
+    @staticmethod
+    def _fast(coef, rho, d_alpha):
+        v0, c_r, c_a, c_rr, c_ra, c_aa = coef
+        return v0 + rho * (c_r + rho * c_rr + d_alpha * c_ra) + d_alpha * (c_a + d_alpha * c_aa)
+
     @staticmethod
     def _series(coef, prods):
         out = coef[0] + coef[1] * prods[0]
@@ -399,52 +436,76 @@ class Posterior:
 
     def log_likelihood(self, params):
         """Log-likelihood with the nuisances marginalised, shape (W,),
-        up to a constant: ``-r^T Pi r / 2``."""
-        r_psi, profile, _ = self.model(params)
+        up to a constant: ``-r^T Pi r / 2``.
+
+        Computed in the stable form ``min over the nuisances of the
+        chi-square plus their prior term`` (a sum of positive terms): first
+        the groups' amplitudes at their generalised-least-squares values,
+        then the ring errors at their conditional means."""
+        r_psi, r_amp = self.residuals(params)
+        if self._linv is None:
+            if self.use_amplitudes:
+                r_amp = r_amp - self._group_fit(r_amp * self._w_a)[:, self._g] * self._s0
+            return -0.5 * self._stable_quad(r_psi, r_amp)
         w_count = r_psi.shape[0]
-        u_psi = r_psi * self._w_psi  # N^-1 r
-        chi2 = np.sum(r_psi * u_psi, axis=1)
-        if self.use_amplitudes:
-            r_amp = self._amp - self._c_ref[self._g] * profile
-            u_amp = r_amp * self._w_a
-            chi2 = chi2 + np.sum(r_amp * u_amp, axis=1)
-        if self._linv is not None:
-            m = self._m
-            v = r_psi[None] * self._jw_psi_t[:, None, :]  # (m, W, N)
-            if self.use_amplitudes:
-                v += r_amp[None] * self._kw_amp_t[:, None, :]
-            b = np.add.reduceat(v, self._ring_starts, axis=2)  # (m, W, rings)
-            mb = sum(self._minv_t[:, k, None, :] * b[k][None] for k in range(m))  # M^-1 b
-            chi2 = chi2 - np.sum(b * mb, axis=(0, 2))
-            if self.use_amplitudes:
-                # C^-1 r on the amplitudes: N^-1 r - N^-1 K M^-1 b
-                mbd = mb[:, :, self._r]
-                u_amp = u_amp - sum(self._kw_amp_t[k] * mbd[k] for k in range(m))
-        if self.use_amplitudes:
-            n_g = self.n_groups
-            gi = (self._g + n_g * np.arange(w_count)[:, None]).ravel()
-            y = np.bincount(gi, weights=(u_amp * self._s0).ravel(),
-                            minlength=w_count * n_g).reshape(w_count, n_g)
-            for idx, linv in self._c_blocks:
-                z = y[:, idx] @ linv.T
-                chi2 = chi2 - np.sum(z * z, axis=1)
-        return -0.5 * chi2
+        b_psi = self._p_psi @ r_psi.T
+        if not self.use_amplitudes:
+            return -0.5 * self._stable_quad(r_psi, None, b_psi)
+        b_amp = self._p_amp @ r_amp.T
+        mb = np.matmul(self._minv, (b_psi + b_amp).reshape(-1, self._m, w_count)).reshape(b_psi.shape)
+        u_amp = r_amp * self._w_a - (self._p_amp_t @ mb).T
+        r_amp = r_amp - self._group_fit(u_amp)[:, self._g] * self._s0
+        return -0.5 * self._stable_quad(r_psi, r_amp, b_psi)
+
+    def _group_fit(self, u_amp):
+        """Gram^-1 S^T C^-1 r: the groups' amplitude corrections, (W, G)."""
+        w_count, n_g = u_amp.shape[0], self.n_groups
+        gi = (self._g + n_g * np.arange(w_count)[:, None]).ravel()
+        y = np.bincount(gi, weights=(u_amp * self._s0).ravel(),
+                        minlength=w_count * n_g).reshape(w_count, n_g)
+        coef = np.zeros_like(y)
+        for idx, linv in self._c_blocks:
+            coef[:, idx] = (y[:, idx] @ linv.T) @ linv
+        return coef
+
+    def _stable_quad(self, r_psi, r_amp, b_psi=None):
+        """r^T C^-1 r as (r - J u)^T N^-1 (r - J u) + u^T P^-1 u at u = M^-1 b."""
+        if self._linv is None:
+            chi2 = np.sum(r_psi**2 * self._w_psi, axis=1)
+            if r_amp is not None:
+                chi2 = chi2 + np.sum(r_amp**2 * self._w_a, axis=1)
+            return chi2
+        b = self._p_psi @ r_psi.T if b_psi is None else b_psi
+        if r_amp is not None:
+            b = b + self._p_amp @ r_amp.T
+        w_count = r_psi.shape[0]
+        u = np.matmul(self._minv, b.reshape(-1, self._m, w_count)).reshape(b.shape)
+        e_psi = r_psi - (self._q_psi @ u).T
+        chi2 = np.sum(e_psi**2 * self._w_psi, axis=1) + np.sum(u * u * self._p_inv, axis=0)
+        if r_amp is not None:
+            e_amp = r_amp - (self._q_amp @ u).T
+            chi2 = chi2 + np.sum(e_amp**2 * self._w_a, axis=1)
+        return chi2
+
+    def _ring_sums(self, r_psi, r_amp):
+        """b = J^T N^-1 r per ring and M^-1 b, each (rings * m, W)."""
+        b = self._p_psi @ r_psi.T
+        if r_amp is not None:
+            b = b + self._p_amp @ r_amp.T
+        w_count = r_psi.shape[0]
+        bb = b.reshape(-1, self._m, w_count)
+        mb = np.matmul(self._minv, bb).reshape(b.shape)
+        return b, mb
 
     def _c_inv(self, r_psi, r_amp):
         """C^-1 applied to residual vectors (white noise plus ring errors)."""
         u_psi = r_psi * self._w_psi
         u_amp = None if r_amp is None else r_amp * self._w_a
         if self._linv is not None:
-            m = self._m
-            v = r_psi[None] * self._jw_psi_t[:, None, :]
+            _, mb = self._ring_sums(r_psi, r_amp)
+            u_psi = u_psi - (self._p_psi_t @ mb).T
             if r_amp is not None:
-                v = v + r_amp[None] * self._kw_amp_t[:, None, :]
-            b = np.add.reduceat(v, self._ring_starts, axis=2)
-            mb = sum(self._minv_t[:, k, None, :] * b[k][None] for k in range(m))
-            mbd = mb[:, :, self._r]
-            u_psi = u_psi - sum(self._jw_psi_t[k] * mbd[k] for k in range(m))
-            if r_amp is not None:
-                u_amp = u_amp - sum(self._kw_amp_t[k] * mbd[k] for k in range(m))
+                u_amp = u_amp - (self._p_amp_t @ mb).T
         return u_psi, u_amp
 
     def apply_pi(self, r_psi, r_amp=None):
@@ -453,13 +514,7 @@ class Posterior:
         ``-(r . Pi r) / 2`` is :meth:`log_likelihood`."""
         u_psi, u_amp = self._c_inv(r_psi, r_amp if self.use_amplitudes else None)
         if self.use_amplitudes:
-            w_count, n_g = r_psi.shape[0], self.n_groups
-            gi = (self._g + n_g * np.arange(w_count)[:, None]).ravel()
-            y = np.bincount(gi, weights=(u_amp * self._s0).ravel(),
-                            minlength=w_count * n_g).reshape(w_count, n_g)
-            coef = np.zeros_like(y)
-            for idx, linv in self._c_blocks:
-                coef[:, idx] = (y[:, idx] @ linv.T) @ linv
+            coef = self._group_fit(u_amp)
             c_psi, c_amp = self._c_inv(np.zeros_like(r_psi), coef[:, self._g] * self._s0)
             u_psi, u_amp = u_psi - c_psi, u_amp - c_amp
         return u_psi, u_amp

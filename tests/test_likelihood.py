@@ -43,8 +43,10 @@ def test_expansions_match_the_exact_forward_model(setup):
     rng = np.random.default_rng(0)
     o = post.obs  # ring-ordered
     fp = o.focal_plane
-    for scale in (1.0, 20.0):
+    for scale, zero_offsets in ((1.0, False), (20.0, False), (1.0, True), (20.0, True)):
         p = _point(post, lsq, rng, scale)
+        if zero_offsets:  # the polynomial fast path in roll and boresight
+            p[6:] = 0.0
         r_psi, _, eta = post.model(p)
         theta = p[:6] * ARCSEC
         dx = np.zeros(len(fp))
