@@ -15,7 +15,6 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import numpy as np  # noqa: E402
 
 from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.montecarlo import run_monte_carlo  # noqa: E402

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import atomic_path
 from .config import Config
 from .focalplane import default_focal_plane
 from .montecarlo import run_monte_carlo
@@ -34,19 +35,8 @@ def _agg():
 
 
 def _atomic_savefig(fig, path: Path):
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
 
 
 def figure2_data(config: Config, *, inputs_arcsec=(-10, -5, -2, 0, 2, 5, 10), realisations=50,

@@ -8,8 +8,6 @@ both 0.2x and 1.x.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import warnings
@@ -21,6 +19,7 @@ with warnings.catch_warnings():
     import arviz as az
 
 from . import __version__
+from ._io import atomic_path
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
            "parameter_names_from"]
@@ -82,17 +81,9 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
 
 def save_netcdf(idata, path) -> Path:
     """Write atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        idata.to_netcdf(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    with atomic_path(path, ".tmp") as tmp:
+        idata.to_netcdf(str(tmp))
+    return Path(path)
 
 
 def load_netcdf(path):

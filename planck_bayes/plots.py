@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import atomic_path
 from .inference import _draws, load_netcdf, parameter_names_from
 
 __all__ = ["corner_plot", "trace_plot"]
@@ -90,15 +91,5 @@ def trace_plot(nc_path, out_path=None) -> Path:
 
 
 def _save(fig, path: Path):
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")

@@ -28,8 +28,6 @@ kind of draw, so the same seed gives the same bytes.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +38,7 @@ from astropy.time import Time
 
 from . import __version__
 from . import ephemeris as _eph
+from ._io import atomic_path
 from .config import Config
 from .errors import InputError
 from .focalplane import FocalPlane, load_focal_plane
@@ -297,16 +296,8 @@ def _truth_table(truth: Truth, rings) -> Table:
 
 def _atomic_write_table(table: Table, path: Path) -> None:
     """Write an ECSV next to ``path``, then rename: never a half file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, ".tmp") as tmp:
         table.write(tmp, format="ascii.ecsv", overwrite=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 @dataclass(frozen=True)

@@ -106,7 +106,6 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
     """A failure while writing leaves neither a partial file nor a temporary."""
     from astropy.table import Table
 
-    from planck_bayes import simulate as sim_mod
 
     def boom(self, *a, **k):
         raise KeyboardInterrupt

@@ -1,7 +1,6 @@
 """The posterior: each approximation against the exact computation it
 stands for, vectorisation, the independence switch, bad input."""
 
-from dataclasses import replace
 
 import numpy as np
 import pytest

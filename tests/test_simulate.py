@@ -4,11 +4,10 @@ likelihood)."""
 
 import numpy as np
 import pytest
-from astropy.table import Table
 
 from planck_bayes.config import Config
 from planck_bayes.errors import InputError
-from planck_bayes.geometry import CalibrationParameters, lonlat_to_vector, mission_time, transit
+from planck_bayes.geometry import lonlat_to_vector, mission_time, transit
 from planck_bayes.photometry import brightness_temperature, disc_beam_response
 from planck_bayes.simulate import (
     DETECTION_COLUMNS,
