@@ -1,6 +1,6 @@
 """Are the credible intervals honest? Coverage over simulated realisations.
 
-    python examples/validate_uncertainties.py [--realisations R] [--control R2] [--steps N]
+    python examples/validate_uncertainties.py [--realisations R] [--control R2] [--steps N] [--seed S]
 
 For R realisations of the default mission (default 50), the fraction of
 the posterior's 68 % and 95 % central intervals that contain the truth,
@@ -35,8 +35,9 @@ def main(argv=None):
     ap.add_argument("--realisations", type=int, default=50)
     ap.add_argument("--control", type=int, default=20)
     ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--seed", type=int, default=None, help="seed of the realisations")
     args = ap.parse_args(argv)
-    config = Config()
+    config = Config() if args.seed is None else Config().override(seed=args.seed)
     print("Full model (ring errors and amplitudes marginalised):")
     full = coverage(config, realisations=args.realisations, steps=args.steps,
                     burn=args.steps // 3, progress=False)
