@@ -9,7 +9,7 @@ from astropy.table import Table
 
 from .errors import InputError
 
-__all__ = ["read_detections", "check_detections", "REQUIRED_COLUMNS"]
+__all__ = ["read_detections", "read_ecsv", "check_detections", "REQUIRED_COLUMNS"]
 
 REQUIRED_COLUMNS = {
     "ring": "int",
@@ -36,14 +36,24 @@ def read_detections(path) -> Table:
         Missing or unreadable file, missing column, bad values (naming the
         column and the 1-based data rows).
     """
+    table = read_ecsv(path, what="detections")
+    check_detections(table, source=str(path))
+    return table
+
+
+def read_ecsv(path, *, what="file", required=()) -> Table:
+    """Read an ECSV table; a missing or unreadable file, or a missing
+    required column, is an InputError naming it."""
     path = Path(path)
     try:
         table = Table.read(path, format="ascii.ecsv")
     except FileNotFoundError:
-        raise InputError("detections", str(path), "file not found") from None
+        raise InputError(what, str(path), "file not found") from None
     except Exception as exc:
-        raise InputError("detections", str(path), f"not a readable ECSV detection list ({exc})") from None
-    check_detections(table, source=str(path))
+        raise InputError(what, str(path), f"not a readable ECSV table ({exc})") from None
+    for col in required:
+        if col not in table.colnames:
+            raise InputError(f"{path}: column", col, "missing")
     return table
 
 

@@ -40,7 +40,6 @@ from . import __version__
 from . import ephemeris as _eph
 from ._io import atomic_path
 from .config import Config
-from .errors import InputError
 from .focalplane import FocalPlane, load_focal_plane
 from .geometry import (
     CalibrationParameters,
@@ -474,17 +473,18 @@ def read_simulation(path) -> Simulation:
     InputError
         A missing or malformed file (naming the file, column or row).
     """
-    from .detections import read_detections
+    from .detections import read_detections, read_ecsv
 
     det = read_detections(path)
     base = Path(path).parent
     ring_path = base / det.meta.get("rings_file", Path(path).stem + ".rings.ecsv")
     truth_path = base / det.meta.get("truth_file", Path(path).stem + ".truth.ecsv")
-    rings = _read_table(ring_path, ("ring", "mjd_tdb", "spin_lon_deg", "spin_lat_deg"))
+    rings = read_ecsv(ring_path, what="rings", required=("ring", "mjd_tdb", "spin_lon_deg",
+                                                         "spin_lat_deg"))
     config = Config.from_dict(det.meta.get("config", {}), source=f"{path}: config")
     truth = None
     if truth_path.exists():
-        tt = _read_table(truth_path, ("ring",))
+        tt = read_ecsv(truth_path, what="truth", required=("ring",))
         cal = CalibrationParameters.from_arcsec(**tt.meta["calibration_arcsec"])
         offs = tt.meta["detector_offsets_arcsec"]
         names = np.array(list(offs), dtype=str)
@@ -493,19 +493,6 @@ def read_simulation(path) -> Simulation:
         truth = Truth(cal, names, dxy[:, 0], dxy[:, 1], np.asarray(st) * ARCSEC,
                       np.asarray(tt["nutation_phase_deg"]) * DEG)
     return Simulation(detections=det, rings=rings, truth=truth, config=config)
-
-
-def _read_table(path: Path, required) -> Table:
-    try:
-        t = Table.read(path, format="ascii.ecsv")
-    except FileNotFoundError:
-        raise InputError("file", str(path), "not found") from None
-    except Exception as exc:
-        raise InputError("file", str(path), f"not a readable ECSV table ({exc})") from None
-    for col in required:
-        if col not in t.colnames:
-            raise InputError(f"{path}: column", col, "missing")
-    return t
 
 
 def transit_labels(rings, planets, *, max_gap_rings: int = 720):
