@@ -1,5 +1,38 @@
 """planck_bayes: geometric calibration of a spinning CMB satellite from
 planet transits (Harrison & van Leeuwen), by the paper's least squares and
-by Bayesian inference."""
+by Bayesian inference.
+
+The public API, imported on first use::
+
+    Config, load_config                       configuration (TOML)
+    simulate, read_simulation                 detection lists
+    Observations                              detections as arrays
+    solve, solve_single_transit               the paper's least squares
+    run_monte_carlo                           its Monte Carlo
+    Posterior, MarginalOffsets                the posterior
+    sample_posterior                          emcee, chains, arviz
+    coverage                                  honesty of the intervals
+"""
 
 __version__ = "0.1.0"
+
+_API = {
+    "Config": "config", "load_config": "config",
+    "simulate": "simulate", "read_simulation": "simulate",
+    "Observations": "observations",
+    "solve": "lsq", "solve_single_transit": "lsq",
+    "run_monte_carlo": "montecarlo",
+    "Posterior": "likelihood", "MarginalOffsets": "highdim",
+    "sample_posterior": "bayes",
+    "coverage": "validate",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name):
+    if name in _API:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_API[name]}", __name__), name)
+    raise AttributeError(f"module 'planck_bayes' has no attribute {name!r}")
