@@ -27,7 +27,7 @@ from .lsq import solve, solve_single_transit
 from .observations import Observations
 from .simulate import prepare, simulate
 
-__all__ = ["MonteCarloResult", "run_monte_carlo", "realisation"]
+__all__ = ["MonteCarloResult", "run_monte_carlo", "realisation", "map_realisations"]
 
 NAMES = CalibrationParameters.NAMES
 SINGLE_NAMES = ("psi_ref0", "alpha_frp0", "rho0")
@@ -81,9 +81,50 @@ def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit:
     return out
 
 
-def _chunk(config_dict: dict, indices, seeds, options):
+def _chunk(fn, config_dict: dict, indices, seeds, options):
     config = Config.from_dict(config_dict)
-    return [(i, realisation(config, s, **options)) for i, s in zip(indices, seeds)]
+    return [(i, fn(config, s, **options)) for i, s in zip(indices, seeds)]
+
+
+def map_realisations(fn, config: Config, realisations: int, options: dict, *,
+                     executor: Executor | None = None, max_workers: int | None = None,
+                     chunk_size: int | None = None, progress: bool = True,
+                     description: str = "realisations") -> list:
+    """``[fn(config, seed_k, **options) for k in range(R)]`` through an executor.
+
+    ``seed_k`` is the k-th child of ``SeedSequence(config.seed).spawn(R)``;
+    realisations go out in chunks (default about four per worker) and come
+    back in order, whatever the executor (default: a process pool of
+    ``max_workers``) and however many workers ran them. ``fn`` must be a
+    module-level function (it is pickled).
+    """
+    seeds = np.random.SeedSequence(config.seed).spawn(realisations)
+    workers = max_workers or os.cpu_count() or 1
+    if chunk_size is None:
+        chunk_size = max(1, min(25, realisations // (4 * workers) or 1))
+    chunks = [list(range(i, min(i + chunk_size, realisations)))
+              for i in range(0, realisations, chunk_size)]
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=workers)
+    results: list = [None] * realisations
+    cfg = config.to_dict()
+    try:
+        futures = [executor.submit(_chunk, fn, cfg, idx, [seeds[i] for i in idx], options)
+                   for idx in chunks]
+        bar = _progress(realisations, description) if progress else None
+        for fut in as_completed(futures):
+            done = fut.result()
+            for i, r in done:
+                results[i] = r
+            if bar is not None:
+                bar.update(len(done))
+        if bar is not None:
+            bar.close()
+    finally:
+        if own:
+            executor.shutdown(cancel_futures=True)
+    return results
 
 
 @dataclass(frozen=True)
@@ -180,33 +221,11 @@ def run_monte_carlo(config: Config, *, realisations: int = 500, executor: Execut
     """
     if realisations < 2:
         raise ValueError("realisations must be at least 2 to measure a dispersion")
-    seeds = np.random.SeedSequence(config.seed).spawn(realisations)
-    workers = max_workers or os.cpu_count() or 1
-    if chunk_size is None:
-        chunk_size = max(1, min(25, realisations // (4 * workers) or 1))
-    chunks = [list(range(i, min(i + chunk_size, realisations)))
-              for i in range(0, realisations, chunk_size)]
-    own = executor is None
-    if own:
-        executor = ProcessPoolExecutor(max_workers=workers)
-    results: list = [None] * realisations
-    cfg = config.to_dict()
-    try:
-        options = {"single_transit": single_transit, "bias": bias,
-                   "correct_diameter": correct_diameter}
-        futures = [executor.submit(_chunk, cfg, idx, [seeds[i] for i in idx], options)
-                   for idx in chunks]
-        bar = _progress(realisations, description) if progress else None
-        for fut in as_completed(futures):
-            for i, r in fut.result():
-                results[i] = r
-            if bar is not None:
-                bar.update(sum(1 for _ in fut.result()))
-        if bar is not None:
-            bar.close()
-    finally:
-        if own:
-            executor.shutdown(cancel_futures=True)
+    options = {"single_transit": single_transit, "bias": bias,
+               "correct_diameter": correct_diameter}
+    results = map_realisations(realisation, config, realisations, options, executor=executor,
+                               max_workers=max_workers, chunk_size=chunk_size,
+                               progress=progress, description=description)
     return _collect(config, results)
 
 

@@ -12,8 +12,6 @@ as independent gives intervals far too narrow.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import emcee
@@ -22,7 +20,7 @@ import numpy as np
 from .config import Config
 from .likelihood import Posterior
 from .lsq import solve
-from .montecarlo import _prepared
+from .montecarlo import _prepared, map_realisations
 from .observations import Observations
 from .sampling import initial_walkers
 from .simulate import simulate
@@ -77,11 +75,6 @@ def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, m
             "sd": x.std(0), "error": x.mean(0) - truth}
 
 
-def _chunk(config_dict, indices, seeds, options):
-    config = Config.from_dict(config_dict)
-    return [(i, _one(config, s, **options)) for i, s in zip(indices, seeds)]
-
-
 @dataclass(frozen=True)
 class CoverageResult:
     """Coverage fractions per parameter.
@@ -130,28 +123,10 @@ def coverage(config: Config, *, realisations=50, detectors=DEFAULT_DETECTORS, ri
     (by default one 217 GHz and one 30 GHz detector). ``model_diameter=False``
     holds each planet's disc at its transit mean (the least squares' bias).
     """
-    seeds = np.random.SeedSequence(config.seed).spawn(realisations)
-    workers = max_workers or os.cpu_count() or 1
-    size = max(1, realisations // (4 * workers))
-    chunks = [list(range(i, min(i + size, realisations))) for i in range(0, realisations, size)]
     options = dict(detectors=tuple(detectors), ring_errors=ring_errors, n_walkers=n_walkers,
                    steps=steps, burn=burn, model_diameter=model_diameter)
-    results = [None] * realisations
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=realisations, desc="coverage", unit="real", leave=False)
-    with ProcessPoolExecutor(max_workers=workers) as ex:
-        futures = [ex.submit(_chunk, config.to_dict(), idx, [seeds[i] for i in idx], options)
-                   for idx in chunks]
-        for fut in as_completed(futures):
-            for i, r in fut.result():
-                results[i] = r
-                if bar is not None:
-                    bar.update(1)
-    if bar is not None:
-        bar.close()
+    results = map_realisations(_one, config, realisations, options, max_workers=max_workers,
+                               progress=progress, description="coverage")
     stack = lambda k: np.array([r[k] for r in results])  # noqa: E731
     return CoverageResult(names=results[0]["names"], in68=stack("in68"), in95=stack("in95"),
                           sd=stack("sd"), error=stack("error"), ring_errors=ring_errors)
