@@ -57,11 +57,24 @@ def truth_arcsec(sim: Simulation, names) -> dict | None:
 
 
 def build_posterior(sim: Simulation, *, detectors=(), ring_errors=True, model_diameter=True,
-                    config: Config | None = None):
+                    config: Config | None = None, geometry=None):
     """Observations, least-squares start and the posterior of a simulation
-    (or of any detection list read with :func:`~planck_bayes.simulate.read_simulation`)."""
+    (or of any detection list read with :func:`~planck_bayes.simulate.read_simulation`).
+
+    The posterior is built twice: at the least-squares solution, then at
+    its own mode (:meth:`Posterior.mode`), where its ring-error responses
+    and the groups' amplitudes are accurate enough for the roll
+    (see :class:`~planck_bayes.likelihood.Posterior`).
+
+    Returns
+    -------
+    obs, lsq, post, center, cov
+        The observations, the least-squares result, the posterior, and the
+        least-squares estimate and covariance in the posterior's parameters
+        [arcsec, arcsec^2] (the sampler's start).
+    """
     config = sim.config if config is None else config
-    geometry = mission_geometry(sim.config)
+    geometry = mission_geometry(sim.config) if geometry is None else geometry
     obs = Observations.from_tables(sim.detections, sim.rings, geometry)
     lsq = solve(obs, focal_plane=bool(detectors))
     p = config.priors
@@ -83,7 +96,9 @@ def build_posterior(sim: Simulation, *, detectors=(), ring_errors=True, model_di
     for b in blocks:
         cov[i:i + len(b), i:i + len(b)] = b
         i += len(b)
-    return obs, lsq, post, np.array(center), cov
+    center = np.array(center)
+    post = post.recentred(post.mode(center)[0])
+    return obs, lsq, post, center, cov
 
 
 def _digest(table) -> str:

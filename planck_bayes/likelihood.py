@@ -82,6 +82,7 @@ GLOBAL_NAMES = CalibrationParameters.NAMES
 _H_GEOM = 1e-4  # step of the geometry expansion [rad]
 _H_RING = 1e-7  # step of the ring-error responses [rad]
 _PROFILE_RANGE = 5 * ARCSEC  # beyond this from the reference, the exact profile
+_AMPLITUDE_ITERATIONS = 2  # refits of the groups' amplitudes with the ring errors
 
 
 def _wrap(a):
@@ -125,6 +126,90 @@ def _detector_expansions(x, y, boresight):
     return alpha, lead
 
 
+def _second_order_nuisances(j_eta, prior_var, nutation, weight, ring, n_rings, rank=1):
+    """The second-order effect of the ring errors on the ordinate, as
+    unit-variance ring nuisances.
+
+    With ``z`` the ring errors in units of their sd, detection ``d`` of a
+    ring sees ``deta_d = jh_d . z`` (``jh = j_eta sd``). Split ``jh_d`` into
+    the ring's weighted mean ``jbar`` and the deviation ``dj_d``, written on
+    the ring's ``rank`` principal directions ``e_k`` as ``t_dk``; then,
+    with ``v = jbar . z`` and ``w_k = e_k . z``,
+
+        deta_d^2 = v^2 + 2 sum_k t_dk v w_k + O(dj^2),
+
+    the dropped terms being quadratic in the detections' spread of response
+    over the ring (tests/test_likelihood.py measures their size against the
+    amplitude noise). The features ``v^2`` and ``v w_k`` are quadratic forms
+    ``z^T A z``; their covariance follows from the fourth moments of ``z``:
+    Gaussian for the star tracker, and for the nutation -- a tilt of fixed
+    amplitude towards a uniformly random direction, ``z = sqrt(2) (cos phi,
+    sin phi)`` -- half the Gaussian fourth moments, so that
+
+        cov(z^T A z, z^T B z) = 2 tr(A B)
+                                - (tr A_nn tr B_nn + 2 tr(A_nn B_nn)) / 2
+
+    (``_nn``: the nutation block). The features are uncorrelated with the
+    first-order terms (odd moments vanish). Their covariance per ring,
+    ``U diag(lam) U^T``, gives the columns ``features U sqrt(lam)``.
+
+    Parameters
+    ----------
+    j_eta : ndarray, shape (N, m)
+        d(ordinate)/d(ring error) per detection.
+    prior_var : ndarray, shape (m,)
+        Variances of the ring errors [rad^2].
+    nutation : ndarray of bool, shape (m,)
+        Which ring errors are the nutation's components.
+    weight : ndarray, shape (N,)
+        Importance of each detection's second-order term (its squared
+        coefficient over its amplitude variance), for the ring's mean and
+        principal directions.
+    ring : ndarray of int, shape (N,)
+        Ring index of each detection, in ``0 .. n_rings - 1``.
+
+    Returns
+    -------
+    ndarray, shape (N, q)
+        Each detection's ``deta^2`` response to ``q = 1 + rank``
+        unit-variance nuisances of its ring [rad^2].
+    """
+    m = j_eta.shape[1]
+    rank = min(rank, m)
+    jh = j_eta * np.sqrt(prior_var)
+    wsum = np.bincount(ring, weights=weight, minlength=n_rings)
+    wsum = np.where(wsum > 0, wsum, 1.0)
+    jbar = np.stack([np.bincount(ring, weights=weight * jh[:, k], minlength=n_rings)
+                     for k in range(m)], axis=1) / wsum[:, None]
+    dj = jh - jbar[ring]
+    scatter = np.zeros((n_rings, m, m))
+    np.add.at(scatter, ring, weight[:, None, None] * dj[:, :, None] * dj[:, None, :])
+    e = np.linalg.eigh(scatter)[1][:, :, ::-1][:, :, :rank]  # (n_rings, m, rank)
+    t = np.einsum("nk,nkl->nl", dj, e[ring])
+    features = np.concatenate([np.ones((len(ring), 1)), 2.0 * t], axis=1)  # (N, q)
+    # quadratic forms per ring: v^2 and sym(v w_k)
+    a = [jbar[:, :, None] * jbar[:, None, :]]
+    for k in range(rank):
+        ev = e[:, :, k]
+        a.append(0.5 * (jbar[:, :, None] * ev[:, None, :] + ev[:, :, None] * jbar[:, None, :]))
+    a = np.stack(a, axis=1)  # (n_rings, q, m, m)
+    cov = 2.0 * np.einsum("raij,rbji->rab", a, a)
+    if nutation.any():
+        ann = a[:, :, nutation][:, :, :, nutation]
+        tr = np.einsum("raii->ra", ann)
+        cov -= 0.5 * (tr[:, :, None] * tr[:, None, :] + 2.0 * np.einsum("raij,rbji->rab", ann, ann))
+    lam, u = np.linalg.eigh(cov)
+    root = u * np.sqrt(np.clip(lam, 0.0, None))[:, None, :]  # (n_rings, q, q)
+    return np.einsum("nq,nqp->np", features, root[ring])
+
+
+def _monomials(theta):
+    """The globals' monomials of :meth:`Posterior._monomial_matrix`, (W, 17)."""
+    p0, p1, a0, a1, r0, r1 = theta.T
+    return np.stack([np.ones_like(p0), p0, p1, a0, a1, r0, r1, r0 * r0, r0 * r1, r1 * r1,
+                     r0 * a0, r0 * a1, r1 * a0, r1 * a1, a0 * a0, a0 * a1, a1 * a1], axis=1)
+
+
 class Posterior:
     """Log-posterior of the calibration, vectorised over walkers.
 
@@ -134,8 +219,13 @@ class Posterior:
     detectors : sequence of str
         Detectors whose offsets are sampled (may be empty).
     reference : CalibrationParameters, optional
-        Where the expansions and the ring-error responses are built
-        (default: zero offsets; pass the least-squares solution).
+        Where the expansions, the ring-error responses and the groups'
+        peak amplitudes are built (default: zero offsets). Build it first
+        at the least-squares solution, then at the posterior's mode
+        (:meth:`recentred`, :meth:`mode`): see the class notes.
+    reference_offsets : array_like, shape (D, 2), optional
+        Offsets [rad] of the sampled detectors at the reference point
+        (default: zero).
     priors : Priors
     ring_errors : bool
         Marginalise the ring-common star-tracker and nutation errors.
@@ -152,11 +242,28 @@ class Posterior:
 
     Call it with parameters of shape (W, ndim) (or (ndim,)) in arcsec, in
     :attr:`names` order; it returns the log-posterior, shape (W,).
+
+    Notes
+    -----
+    The ring errors' amplitude responses scale with each group's peak
+    amplitude and with the profile's slope at the reference ordinate. Both
+    must be right to a part in 1e4: Jupiter's detections respond to a
+    1 arcsec ring error by up to 3000 times their noise. So the peak
+    amplitudes are fitted with the ring errors marginalised (a fit under
+    white noise alone is biased by the ring errors themselves, 0.2 % rms),
+    and the reference must be the posterior's mode, not the least-squares
+    solution, whose roll is off by arcsec and the ordinates by up to
+    0.2 arcsec. With either left out the roll's posterior is 20-25 % too
+    narrow once the nutation's floor is removed (docs/bayes.md).
     """
 
     def __init__(self, obs: Observations, *, detectors=(), reference=None, priors=None,
                  ring_errors=True, model_diameter=True, use_amplitudes=True, gauge="auto",
-                 sigma_star_tracker=None, sigma_nutation=None):
+                 sigma_star_tracker=None, sigma_nutation=None, reference_offsets=None):
+        self._options = dict(detectors=detectors, priors=priors, ring_errors=ring_errors,
+                             model_diameter=model_diameter, use_amplitudes=use_amplitudes,
+                             gauge=gauge, sigma_star_tracker=sigma_star_tracker,
+                             sigma_nutation=sigma_nutation)
         fp = obs.focal_plane
         if len(obs) == 0:
             raise InputError("detections", 0, "there are no detections to fit")
@@ -182,6 +289,11 @@ class Posterior:
             raise InputError("gauge", gauge, "must be 'auto', 'on' or 'off'")
         use_gauge = gauge == "on" or (gauge == "auto" and len(self.detectors) == len(fp) > 1)
         self.gauge = gauge_matrix(fp.x[self.sampled], fp.y[self.sampled]) if use_gauge else None
+        ref_off = np.zeros((len(self.sampled), 2))
+        if reference_offsets is not None:
+            ref_off = np.asarray(reference_offsets, dtype=float).reshape(len(self.sampled), 2)
+        self.reference_offsets = ref_off
+        self.reference_params = np.concatenate([self.reference.as_vector(), ref_off.ravel()]) / ARCSEC
 
         # --- data-only geometry: the planet about the reported spin axis
         s, q = obs.spin, obs.planet_vec
@@ -199,12 +311,16 @@ class Posterior:
         self._lead_coef = self._coefficients(lead_exp, obs.det)
         self._alpha_fast = self._roll_boresight_coefficients(self._alpha_coef)
         self._lead_fast = self._roll_boresight_coefficients(self._lead_coef)
+        self._fast_matrix = self._monomial_matrix()
         self._w_psi = 1.0 / obs.phase_err**2
 
         # --- reference ordinates, amplitude profile expansion
         ref = self.reference
+        full = np.zeros((len(fp), 2))
+        full[self.sampled] = ref_off
+        x_ref, y_ref = self._x + full[obs.det, 0], self._y + full[obs.det, 1]
         psi_ref, d_alpha, rho = ref.at(obs.t)
-        phase_ref, eta_ref = transit(s, q, self._x, self._y, boresight=obs.boresight + d_alpha,
+        phase_ref, eta_ref = transit(s, q, x_ref, y_ref, boresight=obs.boresight + d_alpha,
                                      psi_ref=psi_ref, roll=rho)
         self._eta_ref = eta_ref
         key = obs.det * max(obs.n_transits, 1) + obs.transit
@@ -238,28 +354,54 @@ class Posterior:
         var_a = obs.amp_err**2
         self._rings, self._r = np.unique(obs.ring, return_inverse=True)
         self._ring_starts = np.flatnonzero(np.r_[True, np.diff(self._r) != 0])
-        n_r = len(self._rings)
         self._linv = None
         self._minv = None
         self._blur = 0.0
+        self._w_a = 1.0 / var_a
+        self._responses = None
         if self.ring_errors and (st > 0 or nut > 0):
-            j_psi, j_eta = self._ring_responses(s, q, e_n, e_t, phase_ref - psi_ref, ref)
+            j_psi, j_eta = self._ring_responses(s, q, e_n, e_t, phase_ref - psi_ref, ref,
+                                                x_ref, y_ref)
             prior_var = np.array([st**2, st**2, nut**2 / 2, nut**2 / 2])
             keep = prior_var > 0
-            j_psi, j_eta, prior_var = j_psi[:, keep], j_eta[:, keep], prior_var[keep]
+            self._responses = (j_psi[:, keep], j_eta[:, keep], prior_var[keep],
+                               np.array([False, False, True, True])[keep])
+        self._build_nuisances(c_ref)
+        if self._responses is not None and self.use_amplitudes:
+            # the ring errors' amplitude responses scale with each group's
+            # peak amplitude: the white-noise fit above is biased by the
+            # ring errors themselves (0.2 % rms, up to 0.8 %, against
+            # responses of up to 3000 sigma); replace it by the fit with the
+            # ring errors marginalised, and rebuild
+            for _ in range(_AMPLITUDE_ITERATIONS):
+                r_psi, r_amp = self.residuals(self.reference_params[None])
+                _, u_amp = self._c_inv(r_psi, r_amp)
+                c_ref = c_ref + self._group_fit(u_amp)[0]
+                self._build_nuisances(c_ref)
+
+    def _build_nuisances(self, c_ref):
+        """The ring-error factors (Woodbury, per ring) and the amplitude
+        projection, for the groups' peak amplitudes ``c_ref``."""
+        self._c_ref = c_ref
+        obs = self.obs
+        n_r = len(self._rings)
+        var_a = obs.amp_err**2
+        if self._responses is not None:
+            j_psi, j_eta, prior_var, nutation = self._responses
             k_amp = (c_ref[self._g] * self._s1)[:, None] * j_eta
             var_eta = np.sum(j_eta**2 * prior_var, axis=1)
             # second order: the ring errors blur the profile (mean
-            # S'' var_eta / 2) and add S'' (deta^2 - var_eta) / 2, common to
-            # the ring: one more ring nuisance with that column and the
-            # variance 2 var_eta^2 of a squared Gaussian
+            # S'' var_eta / 2, exact) and add S'' (deta^2 - var_eta) / 2,
+            # common to the ring but not equal across its detections:
+            # ring nuisances from _second_order_nuisances
             self._blur = 0.5 * self._s2 * var_eta
-            var_ring = np.bincount(self._r, weights=var_eta) / np.bincount(self._r)
-            j_psi = np.concatenate([j_psi, np.zeros((len(j_psi), 1))], axis=1)
-            k_amp = np.concatenate([k_amp, 0.5 * (c_ref[self._g] * self._s2)[:, None]], axis=1)
-            prior_var = np.concatenate([prior_var, [1.0]])
-            self._w_scale = np.sqrt(2.0) * var_ring  # sd of deta^2 per ring
-            k_amp[:, -1] *= self._w_scale[self._r]
+            coef2 = 0.5 * c_ref[self._g] * self._s2
+            cols2 = _second_order_nuisances(j_eta, prior_var, nutation, coef2**2 / var_a,
+                                            self._r, n_r)
+            k2 = coef2[:, None] * cols2
+            j_psi = np.concatenate([j_psi, np.zeros_like(k2)], axis=1)
+            k_amp = np.concatenate([k_amp, k2], axis=1)
+            prior_var = np.concatenate([prior_var, np.ones(k2.shape[1])])
             m = len(prior_var)
             mat = np.zeros((n_r, m, m))
             np.add.at(mat, self._r, j_psi[:, :, None] * j_psi[:, None, :] * self._w_psi[:, None, None])
@@ -285,9 +427,9 @@ class Posterior:
             self._q_psi = sparse.csr_matrix((j_psi.ravel(), (cols, rows)), shape=shape[::-1])
             self._q_amp = sparse.csr_matrix((k_amp.ravel(), (cols, rows)), shape=shape[::-1])
             self._p_inv = np.tile(1.0 / prior_var, n_r)[:, None]
-        self._w_a = 1.0 / var_a
         if self.use_amplitudes:
             self._build_amplitude_projection(obs)
+
 
     def _build_amplitude_projection(self, obs):
         """Cholesky factors of the Gram matrix of the groups' reference
@@ -315,31 +457,80 @@ class Posterior:
             blocks.append((idx, np.linalg.inv(np.linalg.cholesky(block))))
         self._c_blocks = blocks
 
-    def _ring_responses(self, s, q, e_n, e_t, frp_phase, ref):
+    def _ring_responses(self, s, q, e_n, e_t, frp_phase, ref, x, y):
         """d(phase, eta)/d(ring error): star tracker along e_n and e_t (the
         reported axis is the true one plus the error), nutation tilt
-        components a, b."""
+        components a, b; for detectors at (x, y)."""
         h = _H_RING
         psi_ref, d_alpha, rho = ref.at(self._t)
         kw = dict(boresight=self.obs.boresight + d_alpha, psi_ref=psi_ref, roll=rho)
-        p0, e0 = transit(s, q, self._x, self._y, **kw)
+        p0, e0 = transit(s, q, x, y, **kw)
         cols_p, cols_e = [], []
         for direction in (e_n, e_t):
             s_true = s - h * direction
             s_true /= np.linalg.norm(s_true, axis=1)[:, None]
-            p, e = transit(s_true, q, self._x, self._y, **kw)
+            p, e = transit(s_true, q, x, y, **kw)
             cols_p.append(_wrap(p - p0) / h)
             cols_e.append((e - e0) / h)
         n_psi = np.cos(frp_phase)[:, None] * e_n + np.sin(frp_phase)[:, None] * e_t
         n_perp = -np.sin(frp_phase)[:, None] * e_n + np.cos(frp_phase)[:, None] * e_t
         for direction in (n_psi, n_perp):
             q_tilt = rotate_small(q, -h * np.cross(s, direction))
-            p, e = transit(s, q_tilt, self._x, self._y, **kw)
+            p, e = transit(s, q_tilt, x, y, **kw)
             cols_p.append(_wrap(p - p0) / h)
             cols_e.append((e - e0) / h)
         return np.stack(cols_p, axis=1), np.stack(cols_e, axis=1)
 
     # ------------------------------------------------------------------
+    def recentred(self, params) -> "Posterior":
+        """The same posterior rebuilt with its reference at ``params``
+        (arcsec, :attr:`names` order), typically :meth:`mode`'s result."""
+        theta, offsets = self.split(params)
+        return Posterior(self.obs, reference=CalibrationParameters.from_vector(theta[0]),
+                         reference_offsets=offsets[0], **self._options)
+
+    def mode(self, start=None, *, iterations=4, step=0.01):
+        """The posterior's mode by Gauss-Newton, and the inverse Hessian
+        there (the Laplace approximation of its covariance).
+
+        Parameters
+        ----------
+        start : array_like, shape (ndim,), optional
+            Starting point [arcsec] (default: the reference).
+        iterations : int
+            Gauss-Newton steps; the residuals are nearly linear, so two
+            reach the mode to a small fraction of the posterior's sd.
+        step : float
+            Central-difference step of the Jacobian [arcsec].
+
+        Returns
+        -------
+        x : ndarray, shape (ndim,) [arcsec]
+        cov : ndarray, shape (ndim, ndim) [arcsec^2]
+        """
+        x = self.reference_params.copy() if start is None else np.array(start, dtype=float)
+        if x.shape != (self.ndim,):
+            raise ValueError(f"start must have {self.ndim} parameters, got shape {x.shape}")
+        lam = self.priors.precision(len(self.detectors), self.gauge)
+        for _ in range(int(iterations)):
+            eye = np.eye(self.ndim) * step
+            r_psi, r_amp = self.residuals(np.concatenate([x + eye, x - eye, x[None]]))
+            n = self.ndim
+            j_psi = (r_psi[:n] - r_psi[n:2 * n]) / (2 * step)  # d residual / d param
+            u_psi, u_amp = self.apply_pi(np.concatenate([j_psi, r_psi[-1:]]),
+                                         None if r_amp is None else
+                                         np.concatenate([(r_amp[:n] - r_amp[n:2 * n]) / (2 * step),
+                                                         r_amp[-1:]]))
+            hess = j_psi @ u_psi[:n].T
+            grad = j_psi @ u_psi[n]
+            if r_amp is not None:
+                j_amp = (r_amp[:n] - r_amp[n:2 * n]) / (2 * step)
+                hess = hess + j_amp @ u_amp[:n].T
+                grad = grad + j_amp @ u_amp[n]
+            hess = 0.5 * (hess + hess.T) + lam
+            x = x - np.linalg.solve(hess, grad + lam @ x)
+        return x, np.linalg.inv(hess)
+
     def split(self, params):
         """(theta [rad] (W, 6), offsets [rad] (W, D, 2)) from arcsec params."""
         p = np.atleast_2d(np.asarray(params, dtype=float)) * ARCSEC
@@ -361,15 +552,17 @@ class Posterior:
         """
         theta, offsets = self.split(params)
         t = self._t
+        if ((not offsets.shape[1] or not np.any(offsets))
+                and np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t))) < 1e-3):
+            # detectors at nominal: phase residual and ordinate are quadratic
+            # in the globals, one matrix product for all walkers
+            out = _monomials(theta) @ self._fast_matrix
+            n = len(t)
+            return self._profile(out[:, :n], out[:, n:])
         psi_ref = theta[:, 0:1] + theta[:, 1:2] * t
         d_alpha = theta[:, 2:3] + theta[:, 3:4] * t
         rho = theta[:, 4:5] + theta[:, 5:6] * t
         x, y = self._x, self._y
-        if (not offsets.shape[1] or not np.any(offsets)) and np.max(np.abs(rho)) < 1e-3:
-            # detectors at nominal: the series as a polynomial in roll and boresight
-            alpha_d = self._fast(self._alpha_fast, rho, d_alpha)
-            lead = self._fast(self._lead_fast, rho, d_alpha)
-            return self._finish(alpha_d, lead, psi_ref)
         if offsets.shape[1]:
             n_det = len(self.obs.focal_plane)
             full = np.zeros((theta.shape[0], n_det, 2))
@@ -391,8 +584,9 @@ class Posterior:
         return self._finish(alpha_d, lead, psi_ref)
 
     def _finish(self, alpha_d, lead, psi_ref):
-        r_psi = self._dpsi + lead - psi_ref
-        eta = self._alpha_p - alpha_d
+        return self._profile(self._dpsi + lead - psi_ref, self._alpha_p - alpha_d)
+
+    def _profile(self, r_psi, eta):
         de = eta - self._eta_ref
         profile = self._s0 + self._blur + de * (self._s1 + de * (self._s2 / 2 + de * self._s3 / 6))
         far = np.abs(de) > _PROFILE_RANGE
@@ -426,6 +620,30 @@ class Posterior:
     def _fast(coef, rho, d_alpha):
         v0, c_r, c_a, c_rr, c_ra, c_aa = coef
         return v0 + rho * (c_r + rho * c_rr + d_alpha * c_ra) + d_alpha * (c_a + d_alpha * c_aa)
+
+    def _monomial_matrix(self):
+        """B such that ``_monomials(theta) @ B`` is ``[r_psi, eta]`` with
+        the detectors at nominal: :meth:`_fast` of the roll and boresight
+        series, with ``rho = rho0 + rho1 t`` and ``d_alpha = a0 + a1 t``
+        expanded into the globals' monomials."""
+        t = self._t
+        one = np.ones_like(t)
+
+        def rows(coef, sign):
+            v0, c_r, c_a, c_rr, c_ra, c_aa = coef
+            # monomials: 1, p0, p1, a0, a1, r0, r1, r0^2, r0 r1, r1^2, r0 a0,
+            # r0 a1, r1 a0, r1 a1, a0^2, a0 a1, a1^2
+            return sign * np.stack([v0, 0 * one, 0 * one, c_a, c_a * t, c_r, c_r * t,
+                                    c_rr, 2 * c_rr * t, c_rr * t * t, c_ra, c_ra * t, c_ra * t,
+                                    c_ra * t * t, c_aa, 2 * c_aa * t, c_aa * t * t])
+
+        psi = rows(self._lead_fast, 1.0)
+        psi[0] += self._dpsi
+        psi[1] -= one
+        psi[2] -= t
+        eta = rows(self._alpha_fast, -1.0)
+        eta[0] += self._alpha_p
+        return np.concatenate([psi, eta], axis=1)
 
     @staticmethod
     def _series(coef, prods):
@@ -494,7 +712,10 @@ class Posterior:
             b = b + self._p_amp @ r_amp.T
         w_count = r_psi.shape[0]
         bb = b.reshape(-1, self._m, w_count)
-        mb = np.matmul(self._minv, bb).reshape(b.shape)
+        # M^-1 b as L^-T (L^-1 b): the explicit M^-1 loses digits that the
+        # cancellations in C^-1 r (terms 1e7 times the result) expose
+        lb = np.matmul(self._linv, bb)
+        mb = np.matmul(np.swapaxes(self._linv, 1, 2), lb).reshape(b.shape)
         return b, mb
 
     def _c_inv(self, r_psi, r_amp):

@@ -57,6 +57,19 @@ class Priors:
                 lp = lp - 0.5 * np.sum((flat @ gauge.T / self.gauge_sd_arcsec) ** 2, axis=-1)
         return lp
 
+    def precision(self, n_detectors, gauge=None):
+        """The prior's precision matrix [arcsec^-2] over the six globals
+        and ``n_detectors`` (dx, dy) pairs: minus the Hessian of
+        :meth:`log_prior`, which is exactly quadratic."""
+        n = 6 + 2 * int(n_detectors)
+        lam = np.zeros((n, n))
+        lam[:6, :6] = np.eye(6) / self.global_sd_arcsec**2
+        if n > 6:
+            lam[6:, 6:] = np.eye(n - 6) / self.offset_sd_arcsec**2
+            if gauge is not None:
+                lam[6:, 6:] += gauge.T @ gauge / self.gauge_sd_arcsec**2
+        return lam
+
 
 def gauge_matrix(x, y):
     """The three gauge combinations of detector offsets, shape (3, 2 D).

@@ -17,14 +17,11 @@ from dataclasses import dataclass
 import emcee
 import numpy as np
 
+from .bayes import build_posterior, truth_arcsec
 from .config import Config
-from .likelihood import Posterior
-from .lsq import solve
 from .montecarlo import _prepared, map_realisations
-from .observations import Observations
 from .sampling import initial_walkers
 from .simulate import simulate
-from .units import ARCSEC
 
 __all__ = ["CoverageResult", "coverage", "binomial_band"]
 
@@ -37,37 +34,34 @@ def binomial_band(p, n, k=2.0):
     return p - k * s, p + k * s
 
 
-def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, model_diameter=True):
+_Z68, _Z95 = 0.9944578832097535, 1.959963984540054  # Gaussian central intervals [sd]
+
+
+def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, model_diameter=True,
+         method="mcmc"):
     prep = _prepared(config)
     sim = simulate(config, prepared=prep, noise_seed=seed)
-    obs = Observations.from_simulation(sim, prep.geometry)
-    lsq = solve(obs, focal_plane=bool(detectors))
-    post = Posterior(obs, detectors=detectors, reference=lsq.calibration, ring_errors=ring_errors,
-                     model_diameter=model_diameter)
-    center = list(lsq.calibration.as_vector() / ARCSEC)
-    blocks = [lsq.covariance / ARCSEC**2]
-    names = list(np.asarray(lsq.focal_plane.detectors).astype(str)) if detectors else []
-    truth = list(prep.truth.calibration.as_vector() / ARCSEC)
-    for d in detectors:
-        k = names.index(d)
-        center += [lsq.focal_plane.dx[k] / ARCSEC, lsq.focal_plane.dy[k] / ARCSEC]
-        blocks.append(lsq.focal_plane.cov[k] / ARCSEC**2)
-        truth += [prep.truth.dx[k] / ARCSEC, prep.truth.dy[k] / ARCSEC]
+    _, _, post, center, cov = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
+                                              model_diameter=model_diameter,
+                                              geometry=prep.geometry)
+    t = truth_arcsec(sim, post.names)
+    truth = np.array([t[n] for n in post.names])
+    inside = {}
+    if method == "laplace":
+        mean, laplace_cov = post.mode(center)
+        sd = np.sqrt(np.diag(laplace_cov))
+        for level, z in ((0.68, _Z68), (0.95, _Z95)):
+            inside[level] = np.abs(mean - truth) <= z * sd
+        return {"names": post.names, "in68": inside[0.68], "in95": inside[0.95], "sd": sd,
+                "error": mean - truth}
     n = post.ndim
-    cov = np.zeros((n, n))
-    i = 0
-    for b in blocks:
-        cov[i:i + len(b), i:i + len(b)] = b
-        i += len(b)
     rng = np.random.default_rng(seed)
     walkers = max(n_walkers, 2 * n + 2)
-    p0 = initial_walkers(np.array(center), cov, walkers, rng, post)
+    p0 = initial_walkers(center, cov, walkers, rng, post)
     sampler = emcee.EnsembleSampler(walkers, n, post, vectorize=True)
     sampler.random_state = np.random.RandomState(int(rng.integers(2**32 - 1))).get_state()
     sampler.run_mcmc(p0, steps, progress=False)
     x = sampler.get_chain(discard=burn, flat=True)
-    truth = np.array(truth)
-    inside = {}
     for level in (0.68, 0.95):
         lo, hi = np.quantile(x, [(1 - level) / 2, (1 + level) / 2], axis=0)
         inside[level] = (lo <= truth) & (truth <= hi)
@@ -116,15 +110,25 @@ class CoverageResult:
 
 def coverage(config: Config, *, realisations=50, detectors=DEFAULT_DETECTORS, ring_errors=True,
              n_walkers=24, steps=600, burn=200, max_workers=None, progress=True,
-             model_diameter=True) -> CoverageResult:
+             model_diameter=True, method="mcmc") -> CoverageResult:
     """Coverage of the posterior's 68 % and 95 % intervals over realisations.
 
     The parameters are the six globals and the offsets of ``detectors``
     (by default one 217 GHz and one 30 GHz detector). ``model_diameter=False``
     holds each planet's disc at its transit mean (the least squares' bias).
+
+    ``method="mcmc"`` samples each posterior with emcee (``steps`` x
+    ``n_walkers``, the first ``burn`` discarded) and takes the central
+    intervals of the samples. ``method="laplace"`` takes the Gaussian
+    intervals about the posterior's mode with its inverse Hessian
+    (:meth:`Posterior.mode`): a hundred times faster, so that hundreds of
+    realisations measure the coverage to a few per cent; the emcee runs
+    check that the posterior is Gaussian enough for it.
     """
+    if method not in ("mcmc", "laplace"):
+        raise ValueError(f"method must be 'mcmc' or 'laplace', got {method!r}")
     options = dict(detectors=tuple(detectors), ring_errors=ring_errors, n_walkers=n_walkers,
-                   steps=steps, burn=burn, model_diameter=model_diameter)
+                   steps=steps, burn=burn, model_diameter=model_diameter, method=method)
     results = map_realisations(_one, config, realisations, options, max_workers=max_workers,
                                progress=progress, description="coverage")
     stack = lambda k: np.array([r[k] for r in results])  # noqa: E731

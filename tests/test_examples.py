@@ -41,3 +41,14 @@ def test_validate_uncertainties_negative_control_fails(capsys):
     assert control.in95[:, k].mean() < 0.5
     assert np.mean(control.sd[:, k]) < 0.2 * np.mean(full.sd[:, k])
     assert "Negative control" in capsys.readouterr().out
+
+
+def test_validate_uncertainties_laplace(capsys):
+    """The Laplace variant: the same parameters, and its negative control
+    fails as the emcee one does."""
+    full, control = _load("validate_uncertainties")["main"](
+        ["--realisations", "6", "--control", "4", "--laplace"])
+    assert full.names[:6] == ["psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1", "rho0", "rho1"]
+    k = control.names.index("alpha_frp0")
+    assert np.mean(control.sd[:, k]) < 0.2 * np.mean(full.sd[:, k])
+    assert "laplace" in capsys.readouterr().out

@@ -111,7 +111,7 @@ def test_woodbury_and_projection_match_dense_algebra(setup):
         j[i, cols] = post._jw_psi[i] / post._w_psi[i]
         j[n + i, cols] = post._kw_amp[i] / post._w_a[i]
     st, nut = post.sigma_star_tracker, post.sigma_nutation
-    prior = np.tile([st**2, st**2, nut**2 / 2, nut**2 / 2, 1.0][:m], n_r)
+    prior = np.tile(np.r_[st**2, st**2, nut**2 / 2, nut**2 / 2, np.ones(m - 4)], n_r)
     c = big_n + j @ np.diag(prior) @ j.T
     s = np.zeros((2 * n, post.n_groups))
     s[n + np.arange(n), post._g] = post._s0
@@ -159,5 +159,148 @@ def test_apply_pi_is_the_likelihood_metric(setup):
     r_psi, r_amp = post.residuals(p)
     p_psi, p_amp = post.apply_pi(r_psi, r_amp)
     chi2 = np.sum(r_psi * p_psi, 1) + np.sum(r_amp * p_amp, 1)
-    # equal to the ~1e-2 rounding of the marginalised chi-square (terms of 1e7 cancel)
-    assert np.allclose(-0.5 * chi2, post.log_likelihood(p), rtol=0, atol=0.05)
+    # terms of 1e7 cancel in r . Pi r: equal to 1e-3 (it was 5e-2 with the
+    # explicit inverse of each ring's Woodbury matrix)
+    assert np.allclose(-0.5 * chi2, post.log_likelihood(p), rtol=0, atol=1e-3)
+
+
+def test_second_order_nuisances_absorb_the_beam_curvature(setup):
+    """The ring errors' second-order effect on the amplitudes,
+    ``S'' (j_d . u)^2 / 2`` per detection, lies in the span of each ring's
+    second-order nuisances to a small fraction of the amplitude noise, for
+    ring errors drawn as the simulator draws them (Gaussian star tracker,
+    fixed-amplitude nutation); without them it is many sigma."""
+    from planck_bayes.likelihood import _second_order_nuisances
+
+    _, _, _, post = setup
+    j_eta, prior_var, nutation = post._responses[1], post._responses[2], post._responses[3]
+    ring, n_rings = post._r, len(post._rings)
+    err = post.obs.amp_err
+    coef2 = 0.5 * post._c_ref[post._g] * post._s2
+    cols = coef2[:, None] * _second_order_nuisances(j_eta, prior_var, nutation, coef2**2 / err**2,
+                                                    ring, n_rings)
+    var_eta = np.sum(j_eta**2 * prior_var, axis=1)
+    rng = np.random.default_rng(3)
+    worst, worst_without = 0.0, 0.0
+    for _ in range(10):
+        u = rng.standard_normal((n_rings, len(prior_var))) * np.sqrt(prior_var)
+        phi = rng.uniform(0, 2 * np.pi, n_rings)
+        amp = np.sqrt(2 * prior_var[nutation][0])
+        u[:, nutation] = amp * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        exact = coef2 * (np.sum(j_eta * u[ring], axis=1) ** 2 - var_eta)
+        for k in range(n_rings):
+            idx = np.flatnonzero(ring == k)
+            fit = np.linalg.lstsq(cols[idx] / err[idx, None], exact[idx] / err[idx], rcond=None)[0]
+            worst = max(worst, np.abs(exact[idx] - cols[idx] @ fit).max() / err[idx].min())
+        worst_without = max(worst_without, np.abs(exact / err).max())
+    assert worst_without > 10
+    assert worst < 0.1
+
+
+def test_second_order_nuisance_covariance_matches_draws():
+    """The covariance of the features v^2 and v w for the mixed ring errors
+    (two Gaussian, two fixed-amplitude nutation components) against draws."""
+    from planck_bayes.likelihood import _second_order_nuisances
+
+    rng = np.random.default_rng(11)
+    prior_var = np.array([1.0, 1.0, 0.5, 0.5])
+    nutation = np.array([False, False, True, True])
+    # one ring, two detections whose responses differ by 5 %, as in a ring
+    j = rng.normal(size=4) + 0.05 * rng.normal(size=(2, 4))
+    cols = _second_order_nuisances(j, prior_var, nutation, np.ones(2), np.zeros(2, int), 1)
+    # the model's covariance of the two detections' deta^2
+    model = cols @ cols.T
+    n = 400_000
+    u = rng.standard_normal((n, 4))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    u[:, 2], u[:, 3] = np.cos(phi), np.sin(phi)  # amplitude 1: variance 1/2 each
+    d2 = (u @ j.T) ** 2
+    drawn = np.cov(d2.T)
+    assert np.allclose(model, drawn, rtol=0.02, atol=0.02 * drawn.max())
+
+
+def test_ring_error_responses_use_accurate_peak_amplitudes():
+    """The ring errors' amplitude responses scale with each group's peak
+    amplitude. Against the amplitudes fitted from the same detections with
+    the exact, error-free pointing: with the white-noise fit, or built at the
+    least-squares solution, the responses are wrong by several amplitude
+    sigma; fitted with the ring errors marginalised and rebuilt at the
+    mode, by a small fraction of one."""
+    import planck_bayes.likelihood as likelihood
+
+    config = SHORT.override(noise__nutation_arcsec=0.0)
+    quiet = config.override(noise__star_tracker_arcsec=0.0)
+    prep = prepare(config)
+    obs = Observations.from_simulation(simulate(config, prepared=prep), prep.geometry)
+    prep_q = prepare(quiet)
+    obs_q = Observations.from_simulation(simulate(quiet, prepared=prep_q), prep_q.geometry)
+    assert np.array_equal(obs.amp, obs_q.amp)  # the star tracker errs in the report only
+    truth = prep.truth.calibration
+    exact = Posterior(obs_q, reference=truth, ring_errors=False)
+    profile = exact.model(truth.as_vector() / ARCSEC)[1][0]
+    w = 1.0 / exact.obs.amp_err**2
+    c_true = (np.bincount(exact._g, weights=w * exact._amp * profile)
+              / np.bincount(exact._g, weights=w * profile**2))
+
+    def response_error(post):
+        """Largest error of a 1-sigma ring error's amplitude response [amplitude sd]."""
+        _, j_eta, prior_var, _ = post._responses
+        resp = np.abs(post._s1[:, None] * j_eta * np.sqrt(prior_var)).max(1)
+        rel = post._c_ref / c_true - 1
+        return np.max(np.abs(rel[post._g] * post._c_ref[post._g] * resp) / post.obs.amp_err)
+
+    lsq = solve(obs, focal_plane=False)
+    at_lsq = Posterior(obs, reference=lsq.calibration)
+    at_mode = at_lsq.recentred(at_lsq.mode()[0])
+    assert response_error(at_mode) < 0.5
+    assert response_error(at_lsq) > 2
+    saved = likelihood._AMPLITUDE_ITERATIONS
+    try:
+        likelihood._AMPLITUDE_ITERATIONS = 0  # the white-noise fit
+        white = Posterior(obs, reference=lsq.calibration)
+        assert response_error(white.recentred(white.mode()[0])) > 2
+    finally:
+        likelihood._AMPLITUDE_ITERATIONS = saved
+
+
+def test_mode_and_laplace_covariance_match_emcee(setup):
+    """Posterior.mode's Gauss-Newton mode and inverse Hessian against an
+    emcee run of the same posterior: means within 4 Monte Carlo errors,
+    sd within 10 %."""
+    import emcee
+
+    _, _, lsq, post = setup
+    x0 = np.concatenate([lsq.calibration.as_vector() / ARCSEC, np.zeros(4)])
+    mode, cov = post.mode(x0)
+    sd = np.sqrt(np.diag(cov))
+    rng = np.random.default_rng(8)
+    p0 = mode + 0.5 * rng.standard_normal((32, post.ndim)) * sd
+    sampler = emcee.EnsembleSampler(32, post.ndim, post, vectorize=True)
+    sampler.random_state = np.random.RandomState(8).get_state()
+    sampler.run_mcmc(p0, 2500, progress=False)
+    x = sampler.get_chain(discard=500, flat=True)
+    tau = np.max(sampler.get_autocorr_time(discard=500, quiet=True))
+    mc_err = x.std(0) * np.sqrt(tau / len(x))
+    assert np.all(np.abs(x.mean(0) - mode) < 4 * mc_err + 1e-3 * sd)
+    assert np.allclose(x.std(0) / sd, 1, atol=0.1)
+    with pytest.raises(ValueError, match="start must have"):
+        post.mode(np.zeros(3))
+
+
+def test_monomial_matrix_equals_the_roll_boresight_series(setup):
+    """The detectors-at-nominal path (one matrix product over the globals'
+    monomials) equals the roll and boresight series it expands."""
+    _, _, lsq, _ = setup
+    post = Posterior(setup[1], reference=lsq.calibration)
+    rng = np.random.default_rng(2)
+    x = lsq.calibration.as_vector() / ARCSEC + rng.normal(0, 2.0, (8, 6))
+    r_psi, profile, eta = post.model(x)
+    theta, _ = post.split(x)
+    t = post._t
+    psi_ref = theta[:, 0:1] + theta[:, 1:2] * t
+    d_alpha = theta[:, 2:3] + theta[:, 3:4] * t
+    rho = theta[:, 4:5] + theta[:, 5:6] * t
+    r2, p2, e2 = post._finish(post._fast(post._alpha_fast, rho, d_alpha),
+                              post._fast(post._lead_fast, rho, d_alpha), psi_ref)
+    assert np.abs(r_psi - r2).max() < 1e-14 and np.abs(eta - e2).max() < 1e-14
+    assert np.allclose(profile, p2, rtol=1e-12, atol=0)
