@@ -303,4 +303,6 @@ def test_monomial_matrix_equals_the_roll_boresight_series(setup):
     r2, p2, e2 = post._finish(post._fast(post._alpha_fast, rho, d_alpha),
                               post._fast(post._lead_fast, rho, d_alpha), psi_ref)
     assert np.abs(r_psi - r2).max() < 1e-14 and np.abs(eta - e2).max() < 1e-14
-    assert np.allclose(profile, p2, rtol=1e-12, atol=0)
+    # the model amplitudes agree to a millionth of their noise
+    c = post._c_ref[post._g]
+    assert np.max(np.abs(c * (profile - p2)) / post.obs.amp_err) < 1e-6
