@@ -5,7 +5,7 @@ The model is linear in the detector offsets: a detector moved by
 (dx, dy) arcsec changes its phase lead and opening angle linearly to
 1e-10 rad (the second-order terms are products of arcsec offsets). With
 the residuals ``r(theta, delta) = r0(theta) - A delta``, ``A`` built once at
-the reference point (the least-squares solution), and the Gaussian prior
+the reference point (the posterior's mode), and the Gaussian prior
 ``Lambda`` on the offsets (with the gauge prior when every detector is
 sampled), the offsets integrate out exactly::
 
@@ -25,7 +25,6 @@ from __future__ import annotations
 import numpy as np
 
 from .likelihood import Posterior
-from .units import ARCSEC
 
 __all__ = ["MarginalOffsets"]
 
@@ -49,7 +48,7 @@ class MarginalOffsets:
         d2 = post.ndim - 6
         if d2 == 0:
             raise ValueError("the posterior has no detector offsets to marginalise")
-        ref = np.concatenate([post.reference.as_vector() / ARCSEC, np.zeros(d2)])
+        ref = post.reference_params
         h = 1.0  # arcsec: the model is linear in the offsets to 1e-10 rad
         cols = np.tile(ref, (d2, 1))
         cols[:, 6:] += h * np.eye(d2)

@@ -9,8 +9,9 @@ amplitude.
 The model is the package's forward model (:mod:`planck_bayes.geometry`
 for phase and ordinate, :func:`planck_bayes.photometry.disc_beam_response`
 for the amplitude). For speed it is evaluated through local expansions of
-that same model, built once at a reference point (by default the
-least-squares solution), each with a test of its size in
+that same model, built once at a reference point (the posterior's mode,
+found from the least-squares solution: see :class:`Posterior`), each with a
+test of its size in
 tests/test_likelihood.py:
 
 1. Detector geometry: each detector's opening angle and phase lead, as
@@ -32,8 +33,9 @@ Nuisances, marginalised analytically:
   of the simulator's fixed-amplitude, random-phase tilt). Their effect on
   phases and amplitudes is linearised at the reference point: a rank-4
   covariance per ring, handled by the Woodbury identity. Their
-  second-order effect on the amplitude (the curvature of the beam) is
-  added to the amplitude variance;
+  second-order effect on the amplitude (the curvature of the beam) blurs
+  the profile by its mean and adds two more ring nuisances
+  (:func:`_second_order_nuisances`);
 * the peak amplitude of each (detector, transit) -- unknown brightness and
   calibration -- with a flat prior, which enters linearly: it is
   marginalised jointly with the ring errors, by projecting the
