@@ -6,9 +6,11 @@ Simulates the default mission with random detector offsets (1 arcsec rms),
 samples the six globals with the 148 offsets marginalised analytically and
 draws the offsets from their conditional (planck_bayes/highdim.py), in
 chunks of 250 steps until every parameter's bulk ESS reaches 200; prints
-the wall time, the smallest ESS of the globals and of the offsets, and the
-rms of (posterior mean - truth) / sd over the offsets. Target (issue 4):
-under 15 minutes on this 2-core machine.
+the wall time, the smallest ESS of the globals and of the offsets, the
+offsets' pulls against the truth in the gauge (the gauge prior removes the
+truth's own mean and rotation), their chi-square in the Laplace covariance
+of all 154 parameters, and the largest distance of an emcee mean from the
+Laplace mode. Target (issue 4): under 15 minutes on this 2-core machine.
 """
 
 import os
@@ -44,13 +46,32 @@ def main():
         if ess.min() >= 200:
             break
     wall = time.perf_counter() - t0
-    pull = np.array([(r["mean"] - r["truth"]) / r["sd"] for r in rows[6:] if "truth" in r])
+    mean = np.array([r["mean"] for r in rows[6:]])
+    sd = np.array([r["sd"] for r in rows[6:]])
+    truth = np.array([r["truth"] for r in rows[6:]])
+    # the gauge prior sets the offsets' mean and rotation to zero: the
+    # posterior estimates the truth without its own mean and rotation
+    g = run.posterior.gauge
+    gauged = truth - g.T @ np.linalg.solve(g @ g.T, g @ truth)
+    pull = (mean - gauged) / sd
+    # the offsets are strongly correlated (each row of detectors shares its
+    # rings' errors and no ring with the other rows), so the pulls are not
+    # independent: the whitened residual is the honest summary. With the
+    # Laplace approximation (Posterior.mode over all 154 parameters) rather
+    # than the samples' covariance, whose 148 x 148 estimate is too noisy
+    mode, cov = run.posterior.mode(np.array([r["mean"] for r in rows]))
+    resid = mode[6:] - gauged
+    chi2 = resid @ np.linalg.solve(cov[6:, 6:], resid)
+    agree = np.max(np.abs(np.array([r["mean"] for r in rows]) - mode) / np.sqrt(np.diag(cov)))
     print(f"{len(rows)} parameters: min bulk ESS {ess.min():.0f} (globals {ess[:6].min():.0f}, "
           f"offsets {ess[6:].min():.0f}) after {steps} steps x {run.result.chain.shape[1]} walkers "
           f"in {wall:.0f} s (target: ESS >= 200 in < 900 s)")
-    print(f"offsets: rms of (posterior mean - truth) / sd = {np.sqrt(np.mean(pull**2)):.2f} "
-          f"over {len(pull)} (1 for honest errors; the gauge fixes the mean and rotation of the "
-          f"offsets, so the truth's own mean and rotation appear as a shift)")
+    print(f"offsets: rms of (posterior mean - truth in the gauge) / sd = "
+          f"{np.sqrt(np.mean(pull**2)):.2f} over {len(pull)}; against the raw truth "
+          f"{np.sqrt(np.mean(((mean - truth) / sd) ** 2)):.2f}")
+    print(f"offsets: (mode - truth in the gauge) whitened by the Laplace covariance: "
+          f"chi2 {chi2:.0f} for {len(pull)} (expected {len(pull)} +- {np.sqrt(2 * len(pull)):.0f}); "
+          f"emcee means within {agree:.2f} sd of the mode")
 
 
 if __name__ == "__main__":

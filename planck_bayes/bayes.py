@@ -1,7 +1,8 @@
 """The Bayesian job, end to end: a detection list in, chains and arviz data
-out. Least squares gives the start and the reference point of the
-posterior; emcee samples it (planck_bayes/sampling.py); the result is
-saved as ``chains/RUN.h5`` (the emcee chain) and ``chains/RUN.nc`` (arviz).
+out. Least squares gives the sampler's start and the first reference
+point of the posterior, which is then rebuilt about its own mode; emcee
+samples it (planck_bayes/sampling.py); the result is saved as
+``chains/RUN.h5`` (the emcee chain) and ``chains/RUN.nc`` (arviz).
 """
 
 from __future__ import annotations

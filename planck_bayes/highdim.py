@@ -12,7 +12,10 @@ sampled), the offsets integrate out exactly::
     log p(theta) = log p0(theta) - r0.Pi r0 / 2 + b.H^-1 b / 2
     b = A^T Pi r0,   H = A^T Pi A + Lambda     (constant)
 
-and ``delta | theta ~ N(H^-1 b, H^-1)``. emcee then samples six
+and ``delta | theta ~ N(H^-1 b, H^-1)``. The expansion is about the
+reference offsets (the posterior's mode), and ``b`` is re-evaluated at the
+first step's offsets (:meth:`MarginalOffsets._conditional`): the amplitudes
+are not linear in the ordinate. emcee then samples six
 parameters instead of 154; every retained sample of the globals gets one
 conditional draw of the offsets. The approximation is that ``A`` is taken
 at the reference point (its change within the posterior is a relative
@@ -36,13 +39,17 @@ class MarginalOffsets:
     ----------
     post : Posterior
         Built with the detectors whose offsets are to be marginalised.
+    refine : int
+        Gauss-Newton refinements of the offsets' conditional mode after the
+        first step from the reference offsets (see :meth:`_conditional`).
 
     Call it with globals of shape (W, 6) [arcsec]; :meth:`draw_offsets`
     gives the conditional draws.
     """
 
-    def __init__(self, post: Posterior):
+    def __init__(self, post: Posterior, *, refine: int = 2):
         self.post = post
+        self.refine = int(refine)
         self.ndim = 6
         self.names = list(post.names[:6])
         d2 = post.ndim - 6
@@ -64,24 +71,46 @@ class MarginalOffsets:
         lam = np.eye(d2) / post.priors.offset_sd_arcsec**2
         if post.gauge is not None:
             lam = lam + post.gauge.T @ post.gauge / post.priors.gauge_sd_arcsec**2
+        self._lam = lam
+        self._ref_offsets = ref[6:]
         self._h = big_h + lam
         self._chol = np.linalg.cholesky(self._h)
         self._hinv = np.linalg.inv(self._h)
 
-    def _b(self, theta):
-        full = np.concatenate([theta, np.zeros((len(theta), self.post.ndim - 6))], axis=1)
-        r_psi, r_amp = self.post.residuals(full)
+    def _b(self, theta, offsets):
+        """``b = A^T Pi r - Lambda delta`` and ``r.Pi r + delta.Lambda delta``,
+        with ``r`` the residuals at ``(theta, delta = offsets)``."""
+        r_psi, r_amp = self.post.residuals(np.concatenate([theta, offsets], axis=1))
         p_psi, p_amp = self.post.apply_pi(r_psi, r_amp)
-        b = p_psi @ self._a_psi.T
-        chi2 = np.sum(r_psi * p_psi, 1)
+        lam_d = offsets @ self._lam
+        b = p_psi @ self._a_psi.T - lam_d
+        chi2 = np.sum(r_psi * p_psi, 1) + np.sum(offsets * lam_d, 1)
         if p_amp is not None:
             b = b + p_amp @ self._a_amp.T
             chi2 = chi2 + np.sum(r_amp * p_amp, 1)
         return b, chi2
 
+    def _conditional(self, theta):
+        """The offsets' conditional mode given ``theta``, and ``b`` and the
+        chi-square there.
+
+        Gauss-Newton with the constant ``H``, from the reference offsets
+        (the posterior's mode): the model is linear in the offsets, but the
+        amplitudes are not linear in the ordinate, so the first step from
+        the reference is refined by ``refine`` more. An arcsec offset moves
+        Jupiter's amplitudes by ``S'' dy^2 / 2``, several times their noise
+        at 217 GHz (tests/test_highdim.py measures what is left).
+        """
+        delta = np.tile(self._ref_offsets, (len(theta), 1))
+        for _ in range(1 + self.refine):
+            b, chi2 = self._b(theta, delta)
+            step = b @ self._hinv
+            delta = delta + step
+        return delta - step, b, chi2
+
     def __call__(self, theta):
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
-        b, chi2 = self._b(theta)
+        _, b, chi2 = self._conditional(theta)
         quad = np.sum(b * (b @ self._hinv), axis=1)
         lp = -0.5 * np.sum((theta / self.post.priors.global_sd_arcsec) ** 2, 1) - 0.5 * chi2 + 0.5 * quad
         lp = np.where(np.isfinite(lp), lp, -np.inf)
@@ -96,8 +125,11 @@ class MarginalOffsets:
         (dx, dy of each detector).
         """
         theta = np.atleast_2d(theta)
-        b = np.concatenate([self._b(theta[i:i + 256])[0] for i in range(0, len(theta), 256)])
-        mean = b @ self._hinv
+        parts = []
+        for i in range(0, len(theta), 256):
+            delta, b, _ = self._conditional(theta[i:i + 256])
+            parts.append(delta + b @ self._hinv)
+        mean = np.concatenate(parts)
         z = rng.standard_normal(mean.shape)
         # H = L L^T: a draw with covariance H^-1 is L^-T z
         return mean + np.linalg.solve(self._chol.T, z.T).T

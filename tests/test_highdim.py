@@ -59,3 +59,35 @@ def test_marginal_sampler_matches_plain_emcee():
         assert abs(xp[:, k].mean() - xm[:, k].mean()) < 4 * err_mean, name
         err_ratio = np.sqrt(1 / (2 * ess_p[k]) + 1 / (2 * ess_m[k]))
         assert abs(sm / sp - 1) < 4 * err_ratio, name
+
+
+def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
+    """With true detector offsets of arcsec (every detector that saw a
+    planet, random 1 arcsec, on the short mission) the marginal of the
+    globals equals the full posterior at the offsets' conditional mode, up
+    to a constant, across draws of the globals' posterior: the spread of the
+    difference is below 0.5 with the default refinement (0.19 measured; 1.5
+    with none). The first version, expanded about zero offsets, was wrong by
+    a spread of hundreds and a gradient of 95 sd in the boresight on the
+    full mission."""
+    from planck_bayes.bayes import build_posterior
+
+    config = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
+                               truth__detector_offsets="random", truth__offset_sigma_arcsec=1.0)
+    sim = simulate(config)
+    detectors = tuple(dict.fromkeys(np.asarray(sim.detections["detector"]).astype(str)))
+    _, _, post, center, _ = build_posterior(sim, detectors=detectors)
+    mode, cov = post.mode(center)
+    draws = np.random.default_rng(4).multivariate_normal(mode[:6], cov[:6, :6], 8)
+    converged = MarginalOffsets(post, refine=8)
+
+    def spread(marg):
+        gaps = []
+        for t in draws:
+            delta, b, _ = converged._conditional(t[None])
+            full = post(np.concatenate([t, (delta + b @ converged._hinv)[0]])[None])[0]
+            gaps.append(full - marg(t[None])[0])
+        return np.ptp(gaps)
+
+    assert spread(MarginalOffsets(post)) < 0.5
+    assert spread(MarginalOffsets(post, refine=0)) > 1.0
