@@ -1,8 +1,10 @@
 """Posterior samples as arviz data (NetCDF) and their summary table.
 
-Works with the arviz that installs on Python 3.11 (0.2x, InferenceData);
-the functions used (``from_dict``, ``ess``, ``rhat``, ``hdi``) exist in
-both 0.2x and 1.x.
+Works with the arviz that installs on Python 3.11 (0.2x, InferenceData)
+and with arviz 1.x (DataTree): the two differ in ``from_dict`` (groups as
+keywords, or one dict of groups), in the name of the HDI's probability
+(``hdi_prob``, ``prob``) and in the tail ESS, whose quantiles 1.x asks for
+(0.05 and 0.95, 0.2x's default). tests/test_sampling.py runs on either.
 """
 
 from __future__ import annotations
@@ -20,6 +22,9 @@ with warnings.catch_warnings():
 
 from . import __version__
 from ._io import atomic_path
+
+ARVIZ_1 = int(az.__version__.split(".")[0]) >= 1
+_TAIL = (0.05, 0.95)  # quantiles of the tail ESS
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
            "parameter_names_from"]
@@ -71,11 +76,15 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
     attrs["units"] = "arcsec"
     if tau is not None:
         attrs["tau"] = json.dumps([float(t) if np.isfinite(t) else None for t in tau])
-    kwargs = dict(posterior=post, sample_stats=stats, coords=coords, dims=dims, attrs=attrs)
+    groups = {"posterior": post, "sample_stats": stats}
     if observed:
-        kwargs["observed_data"] = {k: np.asarray(v) for k, v in observed.items()}
-    idata = az.from_dict(**kwargs)
-    idata.posterior.attrs.update(attrs)  # where readers look for them
+        groups["observed_data"] = {k: np.asarray(v) for k, v in observed.items()}
+    if ARVIZ_1:
+        # the posterior's attributes are where readers look for them
+        return az.from_dict(groups, coords=coords, dims=dims,
+                            attrs={"posterior": attrs, "/": attrs})
+    idata = az.from_dict(**groups, coords=coords, dims=dims, attrs=attrs)
+    idata.posterior.attrs.update(attrs)
     return idata
 
 
@@ -111,7 +120,12 @@ def summary(idata, *, truth=None) -> list[dict]:
     rows = []
     for k, name in enumerate(names):
         x = _draws(idata, name)
-        hdi = np.asarray(az.hdi(x.ravel(), hdi_prob=HDI_PROB)).ravel()
+        if ARVIZ_1:
+            hdi = np.asarray(az.hdi(x.ravel(), prob=HDI_PROB)).ravel()
+            ess_tail = az.ess(x, method="tail", prob=_TAIL)
+        else:
+            hdi = np.asarray(az.hdi(x.ravel(), hdi_prob=HDI_PROB)).ravel()
+            ess_tail = az.ess(x, method="tail")
         row = {
             "parameter": name,
             "mean": float(x.mean()),
@@ -119,7 +133,7 @@ def summary(idata, *, truth=None) -> list[dict]:
             "hdi_low": float(hdi[0]),
             "hdi_high": float(hdi[1]),
             "ess_bulk": float(az.ess(x, method="bulk")),
-            "ess_tail": float(az.ess(x, method="tail")),
+            "ess_tail": float(ess_tail),
             "r_hat": float(az.rhat(x)),
             "tau": None if tau[k] is None or not np.isfinite(tau[k]) else float(tau[k]),
         }
