@@ -2,9 +2,12 @@
 simulated realisations.
 
 For each realisation (seeded by ``SeedSequence(config.seed).spawn(R)``,
-the truth fixed): simulate, solve by least squares, sample the posterior
-with emcee (in memory, fixed length), and record whether the central 68 %
-and 95 % credible intervals of each parameter contain the truth. Over R
+the truth fixed): simulate, build the posterior as the Bayesian job does
+(:func:`~planck_bayes.bayes.build_posterior`: least squares, then the
+posterior rebuilt at its mode), sample it with emcee (in memory, fixed
+length) -- or, with ``method="laplace"``, take the Gaussian about its mode
+-- and record whether the central 68 % and 95 % credible intervals of each
+parameter contain the truth. Over R
 realisations the fractions should be within binomial errors of 0.68 and
 0.95. ``ring_errors=False`` is the negative control: treating detections
 as independent gives intervals far too narrow.
@@ -16,6 +19,7 @@ from dataclasses import dataclass
 
 import emcee
 import numpy as np
+from scipy.stats import norm
 
 from .bayes import build_posterior, truth_arcsec
 from .config import Config
@@ -34,9 +38,6 @@ def binomial_band(p, n, k=2.0):
     return p - k * s, p + k * s
 
 
-_Z68, _Z95 = 0.9944578832097535, 1.959963984540054  # Gaussian central intervals [sd]
-
-
 def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, model_diameter=True,
          method="mcmc"):
     prep = _prepared(config)
@@ -50,8 +51,8 @@ def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, m
     if method == "laplace":
         mean, laplace_cov = post.mode(center)
         sd = np.sqrt(np.diag(laplace_cov))
-        for level, z in ((0.68, _Z68), (0.95, _Z95)):
-            inside[level] = np.abs(mean - truth) <= z * sd
+        for level in (0.68, 0.95):
+            inside[level] = np.abs(mean - truth) <= norm.ppf((1 + level) / 2) * sd
         return {"names": post.names, "in68": inside[0.68], "in95": inside[0.95], "sd": sd,
                 "error": mean - truth}
     n = post.ndim
