@@ -314,6 +314,7 @@ class Posterior:
         self._alpha_fast = self._roll_boresight_coefficients(self._alpha_coef)
         self._lead_fast = self._roll_boresight_coefficients(self._lead_coef)
         self._fast_matrix = self._monomial_matrix()
+        self._offset_rows = np.flatnonzero(np.isin(obs.det, self.sampled))
         self._w_psi = 1.0 / obs.phase_err**2
 
         # --- reference ordinates, amplitude profile expansion
@@ -554,36 +555,51 @@ class Posterior:
         """
         theta, offsets = self.split(params)
         t = self._t
-        if ((not offsets.shape[1] or not np.any(offsets))
-                and np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t))) < 1e-3):
-            # detectors at nominal: phase residual and ordinate are quadratic
-            # in the globals, one matrix product for all walkers
+        moved = offsets.shape[1] and np.any(offsets)
+        if np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t))) < 1e-3:
+            # phase residual and ordinate of the detectors at nominal are
+            # quadratic in the globals: one matrix product for all walkers;
+            # the sampled detectors' detections by the general series
             out = _monomials(theta) @ self._fast_matrix
             n = len(t)
-            return self._profile(out[:, :n], out[:, n:])
-        psi_ref = theta[:, 0:1] + theta[:, 1:2] * t
+            r_psi, eta = out[:, :n], out[:, n:]
+            if moved:
+                rows = self._offset_rows
+                alpha_d, lead = self._general(theta, offsets, rows)
+                r_psi[:, rows] = self._dpsi[rows] + lead - (theta[:, 0:1] + theta[:, 1:2] * t[rows])
+                eta[:, rows] = self._alpha_p[rows] - alpha_d
+            return self._profile(r_psi, eta)
+        alpha_d, lead = self._general(theta, offsets if moved else offsets[:, :0], slice(None))
+        return self._finish(alpha_d, lead, theta[:, 0:1] + theta[:, 1:2] * t)
+
+    def _general(self, theta, offsets, rows):
+        """Opening angle and phase lead of the detections ``rows`` by the
+        second-order series in the rolled offsets and the boresight."""
+        t = self._t[rows]
         d_alpha = theta[:, 2:3] + theta[:, 3:4] * t
         rho = theta[:, 4:5] + theta[:, 5:6] * t
-        x, y = self._x, self._y
+        x0, y0 = self._x[rows], self._y[rows]
+        x, y = x0, y0
         if offsets.shape[1]:
             n_det = len(self.obs.focal_plane)
             full = np.zeros((theta.shape[0], n_det, 2))
             full[:, self.sampled] = offsets
-            x = x + full[:, self._det, 0]
-            y = y + full[:, self._det, 1]
+            det = self._det[rows]
+            x = x + full[:, det, 0]
+            y = y + full[:, det, 1]
         if np.max(np.abs(rho)) < 1e-2:
             r2 = rho * rho
             cr = 1.0 - r2 / 2 + r2 * r2 / 24
             sr = rho * (1.0 - r2 / 6 + r2 * r2 / 120)
         else:
             cr, sr = np.cos(rho), np.sin(rho)
-        dx = x * cr + y * sr - self._x
-        dy = -x * sr + y * cr - self._y
+        dx = x * cr + y * sr - x0
+        dy = -x * sr + y * cr - y0
         db = np.broadcast_to(d_alpha, dx.shape)
         prods = (dx, dy, db, dx * dx, dy * dy, db * db, dx * dy, dx * db, dy * db)
-        alpha_d = self._series(self._alpha_coef, prods)
-        lead = self._series(self._lead_coef, prods)
-        return self._finish(alpha_d, lead, psi_ref)
+        alpha_d = self._series(tuple(c[rows] for c in self._alpha_coef), prods)
+        lead = self._series(tuple(c[rows] for c in self._lead_coef), prods)
+        return alpha_d, lead
 
     def _finish(self, alpha_d, lead, psi_ref):
         return self._profile(self._dpsi + lead - psi_ref, self._alpha_p - alpha_d)

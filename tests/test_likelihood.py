@@ -306,3 +306,23 @@ def test_monomial_matrix_equals_the_roll_boresight_series(setup):
     # the model amplitudes agree to a millionth of their noise
     c = post._c_ref[post._g]
     assert np.max(np.abs(c * (profile - p2)) / post.obs.amp_err) < 1e-6
+
+
+def test_sampled_offsets_path_equals_the_general_series(setup):
+    """With sampled offsets, the nominal detectors by the monomial matrix and
+    the sampled detectors' detections by the series equal the series for
+    every detection."""
+    _, _, lsq, post = setup
+    rng = np.random.default_rng(6)
+    x = np.array([_point(post, lsq, rng) for _ in range(5)])
+    r_psi, profile, eta = post.model(x)
+    theta, offsets = post.split(x)
+    alpha_d, lead = post._general(theta, offsets, slice(None))
+    r2, p2, e2 = post._finish(alpha_d, lead, theta[:, 0:1] + theta[:, 1:2] * post._t)
+    assert 0 < len(post._offset_rows) < len(post._t)
+    # the monomial matrix drops the roll's third-order terms (below 1e-11 rad
+    # for |rho| < 1e-3, see Posterior._roll_boresight_coefficients)
+    assert np.abs(r_psi - r2).max() < 1e-11 and np.abs(eta - e2).max() < 1e-11
+    # which moves the amplitudes by less than 1e-3 of their noise
+    c = post._c_ref[post._g]
+    assert np.max(np.abs(c * (profile - p2)) / post.obs.amp_err) < 1e-3
