@@ -556,7 +556,8 @@ class Posterior:
         theta, offsets = self.split(params)
         t = self._t
         moved = offsets.shape[1] and np.any(offsets)
-        if np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t))) < 1e-3:
+        every = moved and len(self._offset_rows) == len(t)  # nothing left at nominal
+        if not every and np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t))) < 1e-3:
             # phase residual and ordinate of the detectors at nominal are
             # quadratic in the globals: one matrix product for all walkers;
             # the sampled detectors' detections by the general series
