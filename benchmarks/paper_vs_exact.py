@@ -86,6 +86,24 @@ def planet_at(spin_lon, spin_lat, psi_p, alpha_p):
     return s, q
 
 
+def transit_grid(x, y, x_scan, y_scan, fwhm, boresight):
+    """Planets on the scan circle of detectors at (x_scan, y_scan), at
+    ``ETA_IN_FWHM`` beams from it, over :func:`ring_grid`'s spin axes and
+    phases: spin axes, planets, the detectors' (x, y) and the spin axes'
+    longitude and latitude, each shaped (detectors, rings, ordinates)."""
+    lon, lat, psi = ring_grid()
+    eta_off = np.asarray(ETA_IN_FWHM)
+    alpha_d, _ = geo.detector_in_spin_frame(x_scan, y_scan, boresight)
+    alpha_p = (alpha_d[:, None, None] + fwhm[:, None, None] * eta_off[None, None, :]
+               + 0.0 * lon[None, :, None])
+    shape = alpha_p.shape
+    grid = [np.broadcast_to(v[None, :, None], shape) for v in (lon, lat, psi)]
+    s, q = planet_at(*grid, alpha_p)
+    X = np.broadcast_to(x[:, None, None], shape)
+    Y = np.broadcast_to(y[:, None, None], shape)
+    return s, q, X, Y, grid[0], grid[1]
+
+
 def differences(x, y, fwhm, *, roll=0.0, boresight=BORESIGHT):
     """Exact minus paper, phase and ordinate, on every test ring.
 
@@ -99,27 +117,15 @@ def differences(x, y, fwhm, *, roll=0.0, boresight=BORESIGHT):
         Wrapped phase difference and ordinate difference; the ring axis
         runs over spin axes, planet phases and ordinates.
     """
-    lon, lat, psi = ring_grid()
-    eta_off = np.asarray(ETA_IN_FWHM)
-    # detectors x rings x eta
     xr, yr = geo.roll_offsets(x, y, roll)
-    alpha_d, _ = geo.detector_in_spin_frame(xr, yr, boresight)
-    alpha_p = (alpha_d[:, None, None] + fwhm[:, None, None] * eta_off[None, None, :]
-               + 0.0 * lon[None, :, None])
-    shape = alpha_p.shape
-    LON = np.broadcast_to(lon[None, :, None], shape)
-    LAT = np.broadcast_to(lat[None, :, None], shape)
-    PSI = np.broadcast_to(psi[None, :, None], shape)
-    s, q = planet_at(LON, LAT, PSI, alpha_p)
-    X = np.broadcast_to(x[:, None, None], shape)
-    Y = np.broadcast_to(y[:, None, None], shape)
+    s, q, X, Y, LON, LAT = transit_grid(x, y, xr, yr, fwhm, boresight)
     phase_e, eta_e = geo.transit(s, q, X, Y, boresight=boresight, roll=roll)
     p_lon, p_lat = geo.vector_to_lonlat(q)
-    XR = np.broadcast_to(xr[:, None, None], shape)
-    YR = np.broadcast_to(yr[:, None, None], shape)
+    XR = np.broadcast_to(xr[:, None, None], X.shape)
+    YR = np.broadcast_to(yr[:, None, None], X.shape)
     phase_p = geo.paper_expected_phase(LON, LAT, p_lon, p_lat, XR)
     eta_p = geo.paper_ordinate(LON, LAT, p_lon, p_lat, boresight, YR)
-    n = shape[0]
+    n = X.shape[0]
     return wrap(phase_e - phase_p).reshape(n, -1), (eta_e - eta_p).reshape(n, -1)
 
 
@@ -343,20 +349,10 @@ def roll_change(x, y, fwhm, rho):
     -------
     d_phase, d_eta : ndarray, shape (n_det, n_rings) [rad]
     """
-    lon, lat, psi = ring_grid()
-    eta_off = np.asarray(ETA_IN_FWHM)
-    alpha_d, _ = geo.detector_in_spin_frame(x, y, BORESIGHT)
-    alpha_p = alpha_d[:, None, None] + fwhm[:, None, None] * eta_off[None, None, :] + 0.0 * lon[None, :, None]
-    shape = alpha_p.shape
-    LON = np.broadcast_to(lon[None, :, None], shape)
-    LAT = np.broadcast_to(lat[None, :, None], shape)
-    PSI = np.broadcast_to(psi[None, :, None], shape)
-    s, q = planet_at(LON, LAT, PSI, alpha_p)
-    X = np.broadcast_to(x[:, None, None], shape)
-    Y = np.broadcast_to(y[:, None, None], shape)
+    s, q, X, Y, _, _ = transit_grid(x, y, x, y, fwhm, BORESIGHT)
     ph0, et0 = geo.transit(s, q, X, Y, boresight=BORESIGHT)
     ph1, et1 = geo.transit(s, q, X, Y, boresight=BORESIGHT, roll=rho)
-    n = shape[0]
+    n = X.shape[0]
     return wrap(ph1 - ph0).reshape(n, -1), (et1 - et0).reshape(n, -1)
 
 

@@ -356,7 +356,6 @@ class Posterior:
         self.sigma_star_tracker, self.sigma_nutation = float(st), float(nut)
         var_a = obs.amp_err**2
         self._rings, self._r = np.unique(obs.ring, return_inverse=True)
-        self._ring_starts = np.flatnonzero(np.r_[True, np.diff(self._r) != 0])
         self._linv = None
         self._minv = None
         self._blur = 0.0
