@@ -1,4 +1,4 @@
-"""Time planck_bayes.ephemeris.apparent_vectors for a whole mission.
+"""Time planck_bayes.mission.ephemeris.apparent_vectors for a whole mission.
 
 10,000 hourly epochs x 5 planets in one vectorised call (best of 5),
 compared with a per-epoch Python loop (one call per epoch, all planets)
@@ -16,14 +16,13 @@ import time
 import numpy as np
 
 try:
-    from planck_bayes import ephemeris as eph
+    from planck_bayes.mission import ephemeris as eph
 except ImportError:  # run from a checkout without installing the package
     import os
     import sys
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from planck_bayes import ephemeris as eph
-
+    from planck_bayes.mission import ephemeris as eph
 N_EPOCHS = 10_000
 N_LOOP = 200
 REPEATS = 5

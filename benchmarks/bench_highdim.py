@@ -23,9 +23,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.bayes import sample_posterior  # noqa: E402
-from planck_bayes.config import Config  # noqa: E402
-from planck_bayes.simulate import simulate  # noqa: E402
+from planck_bayes.bayes.job import sample_posterior  # noqa: E402
+from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 
 def main():

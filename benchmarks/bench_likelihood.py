@@ -18,11 +18,11 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.config import Config  # noqa: E402
-from planck_bayes.likelihood import Posterior  # noqa: E402
-from planck_bayes.lsq import solve  # noqa: E402
-from planck_bayes.observations import Observations  # noqa: E402
-from planck_bayes.simulate import prepare, simulate  # noqa: E402
+from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.bayes.posterior import Posterior  # noqa: E402
+from planck_bayes.lsq.method import solve  # noqa: E402
+from planck_bayes.detections.observations import Observations  # noqa: E402
+from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 

@@ -18,11 +18,11 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.bayes import build_posterior  # noqa: E402
-from planck_bayes.config import Config  # noqa: E402
-from planck_bayes.inference import az  # noqa: E402
-from planck_bayes.sampling import SamplerSettings, run_sampler  # noqa: E402
-from planck_bayes.simulate import simulate  # noqa: E402
+from planck_bayes.bayes.job import build_posterior  # noqa: E402
+from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.bayes.inference import az  # noqa: E402
+from planck_bayes.bayes.sampling import SamplerSettings, run_sampler  # noqa: E402
+from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 
 def main():

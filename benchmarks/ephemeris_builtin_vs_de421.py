@@ -7,7 +7,7 @@ from the Earth-Moon barycentre twice with astropy's
 / plan94 series) and once with the DE421 kernel shipped by skyfield-data,
 and print the angular separation (median, 95th percentile, max) in arcsec.
 As a sanity check it also prints the largest separation between astropy's
-DE421 result and planck_bayes.ephemeris (observer at the EMB, no
+DE421 result and planck_bayes.mission.ephemeris (observer at the EMB, no
 aberration), which should be well below a milliarcsecond.
 
 Run from the repository root::
@@ -23,14 +23,13 @@ from astropy.coordinates import get_body_barycentric
 from astropy.time import Time
 
 try:
-    from planck_bayes import ephemeris as eph
+    from planck_bayes.mission import ephemeris as eph
 except ImportError:  # run from a checkout without installing the package
     import os
     import sys
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from planck_bayes import ephemeris as eph
-
+    from planck_bayes.mission import ephemeris as eph
 C_KM_S = eph.C_KM_S
 
 

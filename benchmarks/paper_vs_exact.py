@@ -1,8 +1,8 @@
 """How far the paper's approximate equations are from the exact model.
 
 For every detector of the default focal plane this compares
-:func:`planck_bayes.geometry.transit` (exact, on the sphere) with the
-paper's equations as implemented in :mod:`planck_bayes.geometry`:
+:func:`planck_bayes.model.geometry.transit` (exact, on the sphere) with the
+paper's equations as implemented in :mod:`planck_bayes.model.geometry`:
 
 (a) phase: exact observed phase vs ``paper_expected_phase`` (eq. 3, the
     scan offset entering as a flat phase offset ``x``);
@@ -43,15 +43,14 @@ import argparse
 import numpy as np
 
 try:
-    from planck_bayes import geometry as geo
+    from planck_bayes.model import geometry as geo
 except ImportError:  # run from a checkout without installing the package
     import os
     import sys
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from planck_bayes import geometry as geo
-
-from planck_bayes.focalplane import default_focal_plane
+    from planck_bayes.model import geometry as geo
+from planck_bayes.mission.focalplane import default_focal_plane
 from planck_bayes.units import ARCMIN, ARCSEC, DEG
 
 BORESIGHT = geo.NOMINAL_BORESIGHT
@@ -61,7 +60,7 @@ PLANET_PHASE_DEG = (5.0, 90.0, 160.0, 270.0, 330.0)
 ETA_IN_FWHM = (-1.0, 0.0, 1.0)
 ROLLS = (60.0 * ARCSEC, 10.0 * ARCMIN)
 BORESIGHT_SHIFT = 60.0 * ARCSEC
-# rho0, rho1, alpha_FRP0, alpha_FRP1 [arcsec]: the default truth of planck_bayes.config
+# rho0, rho1, alpha_FRP0, alpha_FRP1 [arcsec]: the default truth of planck_bayes.mission.config
 DRIFTS_ARCSEC = (60.0, 30.0, 20.0, -10.0)
 
 
@@ -133,7 +132,7 @@ def brute_force_check(x, y, fwhm, *, roll=ROLLS[1]):
     """Largest disagreement of transit() with a brute-force crossing search.
 
     For each test ring the FRP phase at which the detector (built by
-    :func:`planck_bayes.geometry.detector_direction`) crosses the planet's
+    :func:`planck_bayes.model.geometry.detector_direction`) crosses the planet's
     meridian is found by bisection on ``q . (s x d(psi))``, starting from a
     bracket of +-0.2 rad around the paper's phase, and the angular distance
     of the planet from the detector at that phase is compared with |eta|.
@@ -207,7 +206,7 @@ def main(argv=None):
     bs_eta = np.median(deta_b, axis=1) - const_eta
 
     a = 1.0 / ARCSEC
-    print("Exact model (planck_bayes.geometry.transit) minus the paper's equations")
+    print("Exact model (planck_bayes.model.geometry.transit) minus the paper's equations")
     print(f"default focal plane, {len(fp)} detectors; boresight {BORESIGHT / DEG:.1f} deg; "
           f"{n_rings} test rings per detector:")
     print(f"  spin axis lon {SPIN_LON_DEG} deg x lat {SPIN_LAT_DEG} deg,")

@@ -19,8 +19,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.config import Config  # noqa: E402
-from planck_bayes.validate import coverage  # noqa: E402
+from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.bayes.validate import coverage  # noqa: E402
 
 
 def main():

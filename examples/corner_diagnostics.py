@@ -12,8 +12,8 @@ of each parameter.
 import sys
 from pathlib import Path
 
-from planck_bayes.inference import load_netcdf, summary
-from planck_bayes.plots import corner_plot, trace_plot
+from planck_bayes.bayes.inference import load_netcdf, summary
+from planck_bayes.bayes.plots import corner_plot, trace_plot
 
 
 def main(argv=None):

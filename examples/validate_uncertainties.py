@@ -23,8 +23,8 @@ import argparse
 
 import numpy as np
 
-from planck_bayes.config import Config
-from planck_bayes.validate import binomial_band, coverage
+from planck_bayes.mission.config import Config
+from planck_bayes.bayes.validate import binomial_band, coverage
 
 
 def report(cv):

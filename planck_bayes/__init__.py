@@ -17,14 +17,14 @@ The public API, imported on first use::
 __version__ = "0.1.0"
 
 _API = {
-    "Config": "config", "load_config": "config",
-    "simulate": "simulate", "read_simulation": "simulate",
-    "Observations": "observations",
-    "solve": "lsq", "solve_single_transit": "lsq",
-    "run_monte_carlo": "montecarlo",
-    "Posterior": "likelihood", "MarginalOffsets": "highdim",
-    "sample_posterior": "bayes",
-    "coverage": "validate",
+    "Config": "mission.config", "load_config": "mission.config",
+    "simulate": "simulation.simulator", "read_simulation": "simulation.simulator",
+    "Observations": "detections.observations",
+    "solve": "lsq.method", "solve_single_transit": "lsq.method",
+    "run_monte_carlo": "lsq.montecarlo",
+    "Posterior": "bayes.posterior", "MarginalOffsets": "bayes.marginal",
+    "sample_posterior": "bayes.job",
+    "coverage": "bayes.validate",
 }
 
 __all__ = ["__version__", *_API]

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from ._io import atomic_path
-from .config import Config, load_config
-from .errors import InputError, PlanckBayesError
+from planck_bayes import __version__
+from planck_bayes._io import atomic_path
+from planck_bayes.mission.config import Config, load_config
+from planck_bayes.errors import InputError, PlanckBayesError
 
 __all__ = ["main"]
 
@@ -63,7 +63,7 @@ def _markdown_transits(transits) -> str:
 
 
 def _cmd_simulate(args) -> int:
-    from .simulate import simulate
+    from planck_bayes.simulation.simulator import simulate
 
     config = _config_from(args)
     t0 = time.perf_counter()
@@ -80,7 +80,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_transits(args) -> int:
-    from .simulate import find_transits, simulate
+    from planck_bayes.simulation.simulator import find_transits, simulate
 
     config = _config_from(args)
     transits = find_transits(simulate(config).detections)
@@ -94,7 +94,7 @@ def _cmd_transits(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from .simulate import find_transits, simulate
+    from planck_bayes.simulation.simulator import find_transits, simulate
 
     config = _config_from(args)
     m = config.mission
@@ -125,10 +125,10 @@ def _cmd_reproduce(args) -> int:
 
 
 def _reproduce_lsq(config, sim, args) -> None:
-    from .lsq import solve
-    from .observations import Observations
-    from .simulate import prepare
-    from .units import ARCSEC
+    from planck_bayes.lsq.method import solve
+    from planck_bayes.detections.observations import Observations
+    from planck_bayes.simulation.simulator import prepare
+    from planck_bayes.units import ARCSEC
 
     print("## Least-squares solution of this mission (the paper's method)\n")
     prep = prepare(config)
@@ -147,7 +147,7 @@ def _reproduce_lsq(config, sim, args) -> None:
 
 
 def _reproduce_bayes(sim, args) -> None:
-    from .plots import corner_plot, trace_plot
+    from planck_bayes.bayes.plots import corner_plot, trace_plot
 
     print("## Posterior of this mission (emcee)\n")
     args.detectors = getattr(args, "detectors", "")
@@ -181,7 +181,7 @@ def _check_realisations(r: int) -> None:
 
 
 def _tables_text(config, args):
-    from .tables import run_tables, to_markdown
+    from planck_bayes.lsq.tables import run_tables, to_markdown
 
     _check_realisations(args.realisations)
     t0 = time.perf_counter()
@@ -218,7 +218,7 @@ def _bias_markdown(rows) -> str:
 
 
 def _cmd_bias(args) -> int:
-    from .figures import bias_by_channel, plot_bias
+    from planck_bayes.lsq.figures import bias_by_channel, plot_bias
 
     config = _config_from(args)
     _check_realisations(args.realisations)
@@ -233,7 +233,7 @@ def _cmd_bias(args) -> int:
 
 
 def _cmd_figures(args) -> int:
-    from .figures import figure2_data, figure3_data, plot_figure2, plot_figure3
+    from planck_bayes.lsq.figures import figure2_data, figure3_data, plot_figure2, plot_figure3
 
     config = _config_from(args)
     _check_realisations(args.realisations)
@@ -272,8 +272,8 @@ def _detector_list(text):
 def _sample(sim, args, run, config=None):
     import warnings as _w
 
-    from .bayes import sample_posterior
-    from .sampling import ConvergenceWarning
+    from planck_bayes.bayes.job import sample_posterior
+    from planck_bayes.bayes.sampling import ConvergenceWarning
 
     with _w.catch_warnings(record=True) as caught:
         _w.simplefilter("always", ConvergenceWarning)
@@ -292,7 +292,7 @@ def _sample(sim, args, run, config=None):
 
 
 def _cmd_sample(args) -> int:
-    from .simulate import read_simulation
+    from planck_bayes.simulation.simulator import read_simulation
 
     sim = read_simulation(args.detections)
     config = load_config(args.config) if args.config else None
@@ -310,7 +310,7 @@ def _cmd_sample(args) -> int:
 
 
 def _cmd_corner(args) -> int:
-    from .plots import corner_plot, trace_plot
+    from planck_bayes.bayes.plots import corner_plot, trace_plot
 
     if not Path(args.run_nc).exists():
         raise InputError("RUN.nc", args.run_nc, "file not found")
@@ -322,19 +322,19 @@ def _cmd_corner(args) -> int:
 
 
 def _compare_rows(nc_path, realisations, workers, progress):
-    from .inference import load_netcdf
-    from .montecarlo import NAMES, run_monte_carlo
-    from .tables import PAPER_TABLE3
+    from planck_bayes.bayes.inference import load_netcdf
+    from planck_bayes.lsq.montecarlo import NAMES, run_monte_carlo
+    from planck_bayes.lsq.tables import PAPER_TABLE3
 
     idata = load_netcdf(nc_path)
-    rows_post = {r["parameter"]: r for r in __import__("planck_bayes.inference", fromlist=["summary"]).summary(idata)}
+    rows_post = {r["parameter"]: r for r in __import__("planck_bayes.bayes.inference", fromlist=["summary"]).summary(idata)}
     attrs = idata.posterior.attrs
     config = Config.from_dict(json.loads(attrs["config"]))
     cov = np.array(json.loads(attrs["lsq_covariance_arcsec2"]))
     mc = run_monte_carlo(config, realisations=realisations, max_workers=workers,
                          single_transit=False, progress=progress,
                          description="least-squares Monte Carlo")
-    from .units import ARCSEC
+    from planck_bayes.units import ARCSEC
 
     strategy = config.mission.strategy
     rows = []

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planck_bayes.config import Config, load_config
+from planck_bayes.mission.config import Config, load_config
 from planck_bayes.errors import InputError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -77,7 +77,7 @@ def test_brightness_overrides(tmp_path):
 
 
 def test_brightness_scales_the_simulated_amplitudes():
-    from planck_bayes.simulate import simulate
+    from planck_bayes.simulation.simulator import simulate
 
     base = Config().override(mission__start="2008-09-24", mission__n_rings=200, mission__channels=[217])
     a = simulate(base).detections

@@ -1,4 +1,4 @@
-"""Tests of planck_bayes.ephemeris."""
+"""Tests of planck_bayes.mission.ephemeris."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from astropy.time import Time
 from jplephem.spk import SPK
 from scipy.optimize import brentq
 
-from planck_bayes import ephemeris as eph
+from planck_bayes.mission import ephemeris as eph
 from planck_bayes.errors import InputError
 from planck_bayes.units import ARCSEC
 

@@ -1,4 +1,4 @@
-"""Tests of planck_bayes.focalplane and the shipped focal-plane table."""
+"""Tests of planck_bayes.mission.focalplane and the shipped focal-plane table."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from astropy.table import Table
 
-from planck_bayes import focalplane as fpmod
-from planck_bayes._make_focalplane_table import LEVEL_S_SCAN_SIGN, build_table
+from planck_bayes.mission import focalplane as fpmod
+from planck_bayes.mission._make_focalplane_table import LEVEL_S_SCAN_SIGN, build_table
 from planck_bayes.errors import InputError
-from planck_bayes.focalplane import (
+from planck_bayes.mission.focalplane import (
     TOP_FOUR_CHANNELS,
     FocalPlane,
     default_focal_plane,

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planck_bayes.geometry import (
+from planck_bayes.model.geometry import (
     NOMINAL_BORESIGHT,
     CalibrationParameters,
     detector_direction,

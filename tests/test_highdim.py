@@ -6,13 +6,13 @@ import emcee
 import numpy as np
 import pytest
 
-from planck_bayes.config import Config
-from planck_bayes.highdim import MarginalOffsets
-from planck_bayes.likelihood import Posterior
-from planck_bayes.lsq import solve
-from planck_bayes.observations import Observations
-from planck_bayes.sampling import initial_walkers
-from planck_bayes.simulate import prepare, simulate
+from planck_bayes.mission.config import Config
+from planck_bayes.bayes.marginal import MarginalOffsets
+from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.lsq.method import solve
+from planck_bayes.detections.observations import Observations
+from planck_bayes.bayes.sampling import initial_walkers
+from planck_bayes.simulation.simulator import prepare, simulate
 from planck_bayes.units import ARCSEC
 
 DETECTORS = ("217-1", "LFI-27M")
@@ -70,7 +70,7 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
     with none). The first version, expanded about zero offsets, was wrong by
     a spread of hundreds and a gradient of 95 sd in the boresight on the
     full mission."""
-    from planck_bayes.bayes import build_posterior
+    from planck_bayes.bayes.job import build_posterior
 
     config = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
                                truth__detector_offsets="random", truth__offset_sigma_arcsec=1.0)

@@ -5,14 +5,14 @@ stands for, vectorisation, the independence switch, bad input."""
 import numpy as np
 import pytest
 
-from planck_bayes.config import Config
+from planck_bayes.mission.config import Config
 from planck_bayes.errors import InputError
-from planck_bayes.geometry import transit
-from planck_bayes.likelihood import Posterior
-from planck_bayes.lsq import solve
-from planck_bayes.observations import Observations
-from planck_bayes.photometry import disc_beam_response
-from planck_bayes.simulate import prepare, simulate
+from planck_bayes.model.geometry import transit
+from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.lsq.method import solve
+from planck_bayes.detections.observations import Observations
+from planck_bayes.model.photometry import disc_beam_response
+from planck_bayes.simulation.simulator import prepare, simulate
 from planck_bayes.units import ARCSEC
 
 # a short mission: the autumn 2008 transit of Jupiter and Neptune's
@@ -170,7 +170,7 @@ def test_second_order_nuisances_absorb_the_beam_curvature(setup):
     second-order nuisances to a small fraction of the amplitude noise, for
     ring errors drawn as the simulator draws them (Gaussian star tracker,
     fixed-amplitude nutation); without them it is many sigma."""
-    from planck_bayes.likelihood import _second_order_nuisances
+    from planck_bayes.bayes.posterior import _second_order_nuisances
 
     _, _, _, post = setup
     j_eta, prior_var, nutation = post._responses[1], post._responses[2], post._responses[3]
@@ -200,7 +200,7 @@ def test_second_order_nuisances_absorb_the_beam_curvature(setup):
 def test_second_order_nuisance_covariance_matches_draws():
     """The covariance of the features v^2 and v w for the mixed ring errors
     (two Gaussian, two fixed-amplitude nutation components) against draws."""
-    from planck_bayes.likelihood import _second_order_nuisances
+    from planck_bayes.bayes.posterior import _second_order_nuisances
 
     rng = np.random.default_rng(11)
     prior_var = np.array([1.0, 1.0, 0.5, 0.5])
@@ -226,7 +226,7 @@ def test_ring_error_responses_use_accurate_peak_amplitudes():
     least-squares solution, the responses are wrong by several amplitude
     sigma; fitted with the ring errors marginalised and rebuilt at the
     mode, by a small fraction of one."""
-    import planck_bayes.likelihood as likelihood
+    import planck_bayes.bayes.posterior as likelihood
 
     config = SHORT.override(noise__nutation_arcsec=0.0)
     quiet = config.override(noise__star_tracker_arcsec=0.0)

@@ -6,9 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planck_bayes.config import Config
-from planck_bayes.geometry import CalibrationParameters
-from planck_bayes.lsq import (
+from planck_bayes.mission.config import Config
+from planck_bayes.model.geometry import CalibrationParameters
+from planck_bayes.lsq.method import (
     NotConstrainedError,
     _wrap,
     disc_factor,
@@ -18,9 +18,9 @@ from planck_bayes.lsq import (
     solve,
     solve_single_transit,
 )
-from planck_bayes.montecarlo import run_monte_carlo
-from planck_bayes.observations import Observations
-from planck_bayes.simulate import prepare, simulate
+from planck_bayes.lsq.montecarlo import run_monte_carlo
+from planck_bayes.detections.observations import Observations
+from planck_bayes.simulation.simulator import prepare, simulate
 from planck_bayes.units import ARCSEC
 
 
@@ -152,7 +152,7 @@ def test_monte_carlo_unbiased_globals_and_honest_phase_errors(monte_carlo):
 
 
 def _channel_bias(mc, channel):
-    from planck_bayes.focalplane import default_focal_plane
+    from planck_bayes.mission.focalplane import default_focal_plane
 
     fp = default_focal_plane()
     idx = np.nonzero(fp.channel_ghz == channel)[0]

@@ -6,8 +6,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from planck_bayes.config import Config
-from planck_bayes.montecarlo import run_monte_carlo
+from planck_bayes.mission.config import Config
+from planck_bayes.lsq.montecarlo import run_monte_carlo
 
 CONFIG = Config().override(mission__start="2008-09-15", mission__n_rings=1500)
 
@@ -60,7 +60,7 @@ def test_too_few_realisations():
 def test_worker_errors_arrive_intact():
     """A parameter the data cannot constrain is reported from the worker
     as the same clear error, not as a broken pool."""
-    from planck_bayes.lsq import NotConstrainedError
+    from planck_bayes.lsq.method import NotConstrainedError
 
     one_transit = Config().override(mission__start="2008-09-15", mission__n_rings=600)
     with pytest.raises(NotConstrainedError) as info:

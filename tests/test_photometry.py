@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planck_bayes.errors import InputError
-from planck_bayes.photometry import (
+from planck_bayes.model.photometry import (
     BRIGHTNESS_TEMPERATURE_K,
     brightness_temperature,
     disc_beam_response,

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from planck_bayes.errors import InputError
-from planck_bayes.inference import load_netcdf, save_netcdf, summary, to_inference_data
-from planck_bayes.sampling import ConvergenceWarning, SamplerSettings, run_sampler
+from planck_bayes.bayes.inference import load_netcdf, save_netcdf, summary, to_inference_data
+from planck_bayes.bayes.sampling import ConvergenceWarning, SamplerSettings, run_sampler
 
 MEAN = np.array([1.0, -2.0, 0.5])
 SD = np.array([0.1, 2.0, 0.01])

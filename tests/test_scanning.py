@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planck_bayes.errors import InputError
-from planck_bayes.scanning import PrecessionalLaw, SinusoidalLaw, TableLaw, get_law
+from planck_bayes.mission.scanning import PrecessionalLaw, SinusoidalLaw, TableLaw, get_law
 from planck_bayes.units import ARCMIN, DEG
 
 

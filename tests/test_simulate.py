@@ -5,11 +5,11 @@ likelihood)."""
 import numpy as np
 import pytest
 
-from planck_bayes.config import Config
+from planck_bayes.mission.config import Config
 from planck_bayes.errors import InputError
-from planck_bayes.geometry import lonlat_to_vector, mission_time, transit
-from planck_bayes.photometry import brightness_temperature, disc_beam_response
-from planck_bayes.simulate import (
+from planck_bayes.model.geometry import lonlat_to_vector, mission_time, transit
+from planck_bayes.model.photometry import brightness_temperature, disc_beam_response
+from planck_bayes.simulation.simulator import (
     DETECTION_COLUMNS,
     find_transits,
     mission_geometry,

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from planck_bayes.cli import main
-from planck_bayes.geometry import NOMINAL_BORESIGHT
-from planck_bayes.tables import los_errors
+from planck_bayes.model.geometry import NOMINAL_BORESIGHT
+from planck_bayes.lsq.tables import los_errors
 from planck_bayes.units import ARCSEC, DEG
 
 

@@ -79,7 +79,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import InputError
+from planck_bayes.errors import InputError
 
 __all__ = [
     "PLANETS",

@@ -29,9 +29,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import detector_in_spin_frame, roll_offsets
-from .montecarlo import NAMES, SINGLE_NAMES, MonteCarloResult
-from .units import ARCSEC
+from planck_bayes.model.geometry import detector_in_spin_frame, roll_offsets
+from planck_bayes.lsq.montecarlo import NAMES, SINGLE_NAMES, MonteCarloResult
+from planck_bayes.units import ARCSEC
 
 __all__ = [
     "PAPER_TABLE2",
@@ -157,7 +157,7 @@ def max_los_error(mc: MonteCarloResult, channel: int, *, formal=False, with_posi
                   n_times=101):
     """The maximum 1-sigma LOS error over the mission and the channel's
     detectors [rad]: (total, scan, cross-scan), each maximised apart."""
-    from .focalplane import default_focal_plane
+    from planck_bayes.mission.focalplane import default_focal_plane
 
     fp = default_focal_plane()
     sel = fp.channel_ghz == channel
@@ -243,7 +243,7 @@ def run_tables(config, *, realisations: int = 500, executor=None, max_workers=No
     mcs : dict
         ``{"table2": MonteCarloResult, "sinusoidal": ..., "precessional": ...}``
     """
-    from .montecarlo import run_monte_carlo
+    from planck_bayes.lsq.montecarlo import run_monte_carlo
 
     kw = dict(realisations=realisations, executor=executor, max_workers=max_workers,
               progress=progress)

@@ -70,7 +70,7 @@ import astropy.units as u
 import erfa
 from astropy.time import Time
 
-from .errors import InputError
+from planck_bayes.errors import InputError
 
 __all__ = [
     "MissionConfig",
@@ -357,7 +357,7 @@ class Config:
 
     def brightness_table(self) -> dict:
         """Table 1 with this configuration's replacements, ``{planet: {GHz: K}}``."""
-        from .photometry import BRIGHTNESS_TEMPERATURE_K
+        from planck_bayes.model.photometry import BRIGHTNESS_TEMPERATURE_K
 
         table = {p: dict(row) for p, row in BRIGHTNESS_TEMPERATURE_K.items()}
         for p in KNOWN_PLANETS:

@@ -1,6 +1,6 @@
 """The paper's Figures 2 and 3, and the cross-scan bias against beam size,
 from Monte Carlo runs of the least-squares method. Plotting only: the
-numbers come from :mod:`planck_bayes.montecarlo`.
+numbers come from :mod:`planck_bayes.lsq.montecarlo`.
 """
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_path
-from .config import Config
-from .focalplane import default_focal_plane
-from .montecarlo import run_monte_carlo
-from .units import ARCMIN, ARCSEC
+from planck_bayes._io import atomic_path
+from planck_bayes.mission.config import Config
+from planck_bayes.mission.focalplane import default_focal_plane
+from planck_bayes.lsq.montecarlo import run_monte_carlo
+from planck_bayes.units import ARCMIN, ARCSEC
 
 __all__ = ["FIGURE2_DETECTORS", "figure2_data", "plot_figure2", "figure3_data", "plot_figure3",
            "bias_by_channel", "plot_bias", "PAPER_BIAS_ARCSEC"]

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .likelihood import Posterior
+from planck_bayes.bayes.posterior import Posterior
 
 __all__ = ["MarginalOffsets"]
 

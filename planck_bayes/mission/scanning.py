@@ -18,8 +18,8 @@ from typing import Protocol
 
 import numpy as np
 
-from .errors import InputError
-from .units import ARCMIN, DEG
+from planck_bayes.errors import InputError
+from planck_bayes.units import ARCMIN, DEG
 
 __all__ = [
     "ScanningLaw",

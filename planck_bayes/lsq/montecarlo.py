@@ -21,11 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config
-from .geometry import CalibrationParameters
-from .lsq import solve, solve_single_transit
-from .observations import Observations
-from .simulate import prepare, simulate
+from planck_bayes.mission.config import Config
+from planck_bayes.model.geometry import CalibrationParameters
+from planck_bayes.lsq.method import solve, solve_single_transit
+from planck_bayes.detections.observations import Observations
+from planck_bayes.simulation.simulator import prepare, simulate
 
 __all__ = ["MonteCarloResult", "run_monte_carlo", "realisation", "map_realisations"]
 
@@ -207,10 +207,10 @@ def run_monte_carlo(config: Config, *, realisations: int = 500, executor: Execut
     single_transit : bool
         Also solve each transit alone (Table 2).
     bias : ndarray, shape (D, 2), optional
-        Focal-plane bias to subtract (see :func:`planck_bayes.lsq.solve`).
+        Focal-plane bias to subtract (see :func:`planck_bayes.lsq.method.solve`).
     correct_diameter : bool
         Take the planet's changing diameter out of the cross-scan fits
-        (not the paper's method; see :func:`planck_bayes.lsq.solve`).
+        (not the paper's method; see :func:`planck_bayes.lsq.method.solve`).
     progress : bool
         A progress bar on standard error.
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_path
-from .inference import _draws, load_netcdf, parameter_names_from
+from planck_bayes._io import atomic_path
+from planck_bayes.bayes.inference import _draws, load_netcdf, parameter_names_from
 
 __all__ = ["corner_plot", "trace_plot"]
 

@@ -20,7 +20,7 @@ Inside a :class:`FocalPlane` every angle is in radians; files and
 The package ships a table of all 74 detectors (22 LFI radiometers, 52 HFI
 bolometers) derived from the Level-S focal-plane database v6.1
 (planck_levels_fp_database_v6.1.txt); see
-:mod:`planck_bayes._make_focalplane_table`.
+:mod:`planck_bayes.mission._make_focalplane_table`.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .units import ARCMIN, DEG, FWHM_TO_SIGMA
-from ._make_focalplane_table import (
+from planck_bayes.errors import InputError
+from planck_bayes.units import ARCMIN, DEG, FWHM_TO_SIGMA
+from planck_bayes.mission._make_focalplane_table import (
     LEVEL_S_BORESIGHT_DEG,
     LEVEL_S_SCAN_SIGN,
     level_s_to_xy,

@@ -3,7 +3,7 @@ simulated realisations.
 
 For each realisation (seeded by ``SeedSequence(config.seed).spawn(R)``,
 the truth fixed): simulate, build the posterior as the Bayesian job does
-(:func:`~planck_bayes.bayes.build_posterior`: least squares, then the
+(:func:`~planck_bayes.bayes.job.build_posterior`: least squares, then the
 posterior rebuilt at its mode), sample it with emcee (in memory, fixed
 length) -- or, with ``method="laplace"``, take the Gaussian about its mode
 -- and record whether the central 68 % and 95 % credible intervals of each
@@ -21,11 +21,11 @@ import emcee
 import numpy as np
 from scipy.stats import norm
 
-from .bayes import build_posterior, truth_arcsec
-from .config import Config
-from .montecarlo import _prepared, map_realisations
-from .sampling import initial_walkers
-from .simulate import simulate
+from planck_bayes.bayes.job import build_posterior, truth_arcsec
+from planck_bayes.mission.config import Config
+from planck_bayes.lsq.montecarlo import _prepared, map_realisations
+from planck_bayes.bayes.sampling import initial_walkers
+from planck_bayes.simulation.simulator import simulate
 
 __all__ = ["CoverageResult", "coverage", "binomial_band"]
 

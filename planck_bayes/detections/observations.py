@@ -13,11 +13,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from astropy.table import Table
 
-from .errors import InputError
-from .focalplane import FocalPlane
-from .geometry import lonlat_to_vector, mission_time
-from .simulate import MissionGeometry, Simulation, transit_labels
-from .units import ARCSEC, DEG
+from planck_bayes.errors import InputError
+from planck_bayes.mission.focalplane import FocalPlane
+from planck_bayes.model.geometry import lonlat_to_vector, mission_time
+from planck_bayes.simulation.simulator import MissionGeometry, Simulation, transit_labels
+from planck_bayes.units import ARCSEC, DEG
 
 __all__ = ["Observations"]
 
@@ -30,7 +30,7 @@ class Observations:
     ----------
     ring, det, planet, transit : ndarray of int, shape (N,)
         Ring number; index into ``focal_plane``; index into ``planets``;
-        transit number (see :func:`~planck_bayes.simulate.transit_labels`).
+        transit number (see :func:`~planck_bayes.simulation.simulator.transit_labels`).
     t : ndarray, shape (N,)
         Mission time of eq. (1).
     spin : ndarray, shape (N, 3)
@@ -102,7 +102,7 @@ class Observations:
 
     @classmethod
     def from_simulation(cls, sim: Simulation, geometry: MissionGeometry) -> "Observations":
-        """From a :class:`~planck_bayes.simulate.Simulation` and the
+        """From a :class:`~planck_bayes.simulation.simulator.Simulation` and the
         geometry of its mission (the estimator's own ephemeris)."""
         return cls.from_tables(sim.detections, sim.rings, geometry)
 

@@ -30,7 +30,7 @@ import emcee
 import h5py
 import numpy as np
 
-from .errors import InputError
+from planck_bayes.errors import InputError
 
 __all__ = ["SamplerSettings", "SamplerResult", "run_sampler", "initial_walkers",
            "ConvergenceWarning", "settings_difference"]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import i0e
 
-from .errors import InputError
+from planck_bayes.errors import InputError
 
 __all__ = [
     "BRIGHTNESS_TEMPERATURE_K",

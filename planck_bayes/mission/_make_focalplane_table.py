@@ -2,7 +2,7 @@
 
 This is how ``planck_bayes/data/focalplane.ecsv`` was made::
 
-    python -m planck_bayes._make_focalplane_table \\
+    python -m planck_bayes.mission._make_focalplane_table \\
         planck_levels_fp_database_v6.1.txt planck_bayes/data/focalplane.ecsv
 
 The input is the Level-S focal-plane database v6.1
@@ -291,7 +291,7 @@ def build_table(path_to_database) -> Table:
                 "the telescope frame, so s = -1. See docs/focalplane.md.",
             ),
             ("boresight_deg", LEVEL_S_BORESIGHT_DEG),
-            ("made_by", "planck_bayes._make_focalplane_table.build_table"),
+            ("made_by", "planck_bayes.mission._make_focalplane_table.build_table"),
         ]
     )
     return t
@@ -306,7 +306,7 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not 1 <= len(argv) <= 2:
         print(
-            "usage: python -m planck_bayes._make_focalplane_table "
+            "usage: python -m planck_bayes.mission._make_focalplane_table "
             "DATABASE [OUTPUT.ecsv]",
             file=sys.stderr,
         )

@@ -6,8 +6,8 @@ offsets ``dx``, ``dy`` of any chosen set of detectors (the others stay at
 their nominal positions). Every detection contributes its phase and its
 amplitude.
 
-The model is the package's forward model (:mod:`planck_bayes.geometry`
-for phase and ordinate, :func:`planck_bayes.photometry.disc_beam_response`
+The model is the package's forward model (:mod:`planck_bayes.model.geometry`
+for phase and ordinate, :func:`planck_bayes.model.photometry.disc_beam_response`
 for the amplitude). For speed it is evaluated through local expansions of
 that same model, built once at a reference point (the posterior's mode,
 found from the least-squares solution: see :class:`Posterior`), each with a
@@ -65,18 +65,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
-from .errors import InputError
-from .geometry import (
+from planck_bayes.errors import InputError
+from planck_bayes.model.geometry import (
     CalibrationParameters,
     detector_in_spin_frame,
     rotate_small,
     spin_frame,
     transit,
 )
-from .observations import Observations
-from .photometry import disc_beam_response
-from .priors import Priors, gauge_matrix
-from .units import ARCSEC
+from planck_bayes.detections.observations import Observations
+from planck_bayes.model.photometry import disc_beam_response
+from planck_bayes.bayes.priors import Priors, gauge_matrix
+from planck_bayes.units import ARCSEC
 
 __all__ = ["Posterior", "GLOBAL_NAMES"]
 
@@ -236,7 +236,7 @@ class Posterior:
     use_amplitudes : bool
         Include the amplitudes (the cross-scan information).
     gauge : {"auto", "on", "off"}
-        The gauge prior (see :mod:`planck_bayes.priors`); "auto" applies it
+        The gauge prior (see :mod:`planck_bayes.bayes.priors`); "auto" applies it
         when every detector of the focal plane is sampled.
     sigma_star_tracker, sigma_nutation : float, optional
         Ring errors [rad]; default from the mission's noise configuration

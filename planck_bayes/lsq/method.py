@@ -19,7 +19,7 @@ d. the focal plane: per detector and per transit, the offsets in the
    by weighted mean; a bias estimated by simulation can be removed.
 
 Predictions use the package's one forward model
-(:func:`planck_bayes.geometry.transit`) with the detectors at their
+(:func:`planck_bayes.model.geometry.transit`) with the detectors at their
 nominal positions. The formal covariance of a and b is block-diagonal,
 as the two are separate fits in the paper's method.
 
@@ -41,16 +41,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import PlanckBayesError
-from .focalplane import TOP_FOUR_CHANNELS
-from .geometry import (
+from planck_bayes.errors import PlanckBayesError
+from planck_bayes.mission.focalplane import TOP_FOUR_CHANNELS
+from planck_bayes.model.geometry import (
     CalibrationParameters,
     detector_in_spin_frame,
     paper_nominal_offsets,
     roll_offsets,
     transit,
 )
-from .observations import Observations
+from planck_bayes.detections.observations import Observations
 
 __all__ = [
     "NotConstrainedError",

@@ -51,7 +51,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .units import ARCSEC, DEG
+from planck_bayes.units import ARCSEC, DEG
 
 __all__ = [
     "NOMINAL_BORESIGHT",

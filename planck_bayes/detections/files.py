@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from astropy.table import Table
 
-from .errors import InputError
+from planck_bayes.errors import InputError
 
 __all__ = ["read_detections", "read_ecsv", "check_detections", "REQUIRED_COLUMNS"]
 

@@ -20,8 +20,8 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore", FutureWarning)  # arviz 0.2x's notice of its 1.x refactor
     import arviz as az
 
-from . import __version__
-from ._io import atomic_path
+from planck_bayes import __version__
+from planck_bayes._io import atomic_path
 
 ARVIZ_1 = int(az.__version__.split(".")[0]) >= 1
 _TAIL = (0.05, 0.95)  # quantiles of the tail ESS

@@ -14,15 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config
-from .inference import save_netcdf, summary, to_inference_data
-from .likelihood import GLOBAL_NAMES, Posterior
-from .lsq import LSQResult, solve
-from .observations import Observations
-from .priors import Priors
-from .sampling import SamplerResult, SamplerSettings, run_sampler
-from .simulate import Simulation, mission_geometry
-from .units import ARCSEC
+from planck_bayes.mission.config import Config
+from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
+from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
+from planck_bayes.lsq.method import LSQResult, solve
+from planck_bayes.detections.observations import Observations
+from planck_bayes.bayes.priors import Priors
+from planck_bayes.bayes.sampling import SamplerResult, SamplerSettings, run_sampler
+from planck_bayes.simulation.simulator import Simulation, mission_geometry
+from planck_bayes.units import ARCSEC
 
 __all__ = ["PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec"]
 
@@ -60,12 +60,12 @@ def truth_arcsec(sim: Simulation, names) -> dict | None:
 def build_posterior(sim: Simulation, *, detectors=(), ring_errors=True, model_diameter=True,
                     config: Config | None = None, geometry=None):
     """Observations, least-squares start and the posterior of a simulation
-    (or of any detection list read with :func:`~planck_bayes.simulate.read_simulation`).
+    (or of any detection list read with :func:`~planck_bayes.simulation.simulator.read_simulation`).
 
     The posterior is built twice: at the least-squares solution, then at
     its own mode (:meth:`Posterior.mode`), where its ring-error responses
     and the groups' amplitudes are accurate enough for the roll
-    (see :class:`~planck_bayes.likelihood.Posterior`).
+    (see :class:`~planck_bayes.bayes.posterior.Posterior`).
 
     Returns
     -------
@@ -126,7 +126,7 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
     detectors : sequence of str
         Detectors whose offsets are sampled.
     ring_errors, model_diameter : bool
-        Model switches (see :class:`~planck_bayes.likelihood.Posterior`).
+        Model switches (see :class:`~planck_bayes.bayes.posterior.Posterior`).
     config : Config, optional
         Priors and sampling settings (default: the detection file's).
     seed : int, optional
@@ -144,7 +144,7 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
                                                   model_diameter=model_diameter, config=config)
     target, t_names, t_center, t_cov = post, post.names, center, cov
     if marginalise_offsets and detectors:
-        from .highdim import MarginalOffsets
+        from planck_bayes.bayes.marginal import MarginalOffsets
 
         target = MarginalOffsets(post)
         t_names, t_center, t_cov = target.names, center[:6], cov[:6, :6]

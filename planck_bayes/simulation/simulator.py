@@ -2,8 +2,8 @@
 out, as a Level-2 pipeline would deliver it.
 
 The simulator calls the package's one forward model
-(:func:`planck_bayes.geometry.transit` for phase and ordinate,
-:func:`planck_bayes.photometry.disc_beam_response` for the amplitude) and
+(:func:`planck_bayes.model.geometry.transit` for phase and ordinate,
+:func:`planck_bayes.model.photometry.disc_beam_response` for the amplitude) and
 adds the noise of the paper's Section 5:
 
 * star-tracker errors: the ring table reports the spin axis with a
@@ -16,7 +16,7 @@ adds the noise of the paper's Section 5:
   [0, 2 pi) and common to the ring (our model: the paper gives only the
   amplitude). It is linear in ``(A cos phi, A sin phi)`` per ring;
 * amplitude noise: white, ``sigma_A`` from the detector's NET and the time
-  a ring spends on a beam-sized patch (:func:`~planck_bayes.photometry.ring_noise`);
+  a ring spends on a beam-sized patch (:func:`~planck_bayes.model.photometry.ring_noise`);
 * phase noise: eq. (9), independent per detection;
 * selection: detections with observed SNR below ``noise.snr_min`` are
   dropped, as a pipeline would.
@@ -36,12 +36,12 @@ import numpy as np
 from astropy.table import Table
 from astropy.time import Time
 
-from . import __version__
-from . import ephemeris as _eph
-from ._io import atomic_path
-from .config import Config
-from .focalplane import FocalPlane, load_focal_plane
-from .geometry import (
+from planck_bayes import __version__
+from planck_bayes.mission import ephemeris as _eph
+from planck_bayes._io import atomic_path
+from planck_bayes.mission.config import Config
+from planck_bayes.mission.focalplane import FocalPlane, load_focal_plane
+from planck_bayes.model.geometry import (
     CalibrationParameters,
     lonlat_to_vector,
     mission_time,
@@ -50,9 +50,9 @@ from .geometry import (
     transit,
     vector_to_lonlat,
 )
-from .photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
-from .scanning import get_law
-from .units import ARCSEC, DEG
+from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
+from planck_bayes.mission.scanning import get_law
+from planck_bayes.units import ARCSEC, DEG
 
 __all__ = [
     "MissionGeometry",
@@ -473,7 +473,7 @@ def read_simulation(path) -> Simulation:
     InputError
         A missing or malformed file (naming the file, column or row).
     """
-    from .detections import read_detections, read_ecsv
+    from planck_bayes.detections.files import read_detections, read_ecsv
 
     det = read_detections(path)
     base = Path(path).parent

@@ -1,0 +1,2 @@
+"""The paper's least squares: the method, its Monte Carlo, Tables 2-5 and
+Figures 2-3."""

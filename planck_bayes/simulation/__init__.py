@@ -1,0 +1,1 @@
+"""The simulator: forward model plus noise, a detection list out."""
