@@ -68,12 +68,12 @@ from scipy import sparse
 from planck_bayes.errors import InputError
 from planck_bayes.model.geometry import (
     CalibrationParameters,
-    detector_in_spin_frame,
-    rotate_small,
+    detector_expansion,
     spin_frame,
     transit,
 )
 from planck_bayes.detections.observations import Observations
+from planck_bayes.model.perturbations import ring_error_responses
 from planck_bayes.model.photometry import disc_beam_response
 from planck_bayes.bayes.priors import Priors, gauge_matrix
 from planck_bayes.units import ARCSEC
@@ -102,27 +102,7 @@ class _Expansion:
 
 def _detector_expansions(x, y, boresight):
     """Second-order expansions of opening angle and lead about (x, y, b)."""
-    h = _H_GEOM
-    base = np.stack([x, y, np.full_like(x, boresight)], axis=1)
-    steps = np.eye(3) * h
-
-    def f(p):
-        a, lead = detector_in_spin_frame(p[..., 0], p[..., 1], p[..., 2])
-        return np.stack([a, lead], axis=-1)
-
-    f0 = f(base)
-    grad = np.empty((len(x), 3, 2))
-    hess = np.empty((len(x), 3, 3, 2))
-    for i in range(3):
-        fp, fm = f(base + steps[i]), f(base - steps[i])
-        grad[:, i] = (fp - fm) / (2 * h)
-        hess[:, i, i] = (fp - 2 * f0 + fm) / h**2
-        for j in range(i + 1, 3):
-            fpp = f(base + steps[i] + steps[j])
-            fpm = f(base + steps[i] - steps[j])
-            fmp = f(base - steps[i] + steps[j])
-            fmm = f(base - steps[i] - steps[j])
-            hess[:, i, j] = hess[:, j, i] = (fpp - fpm - fmp + fmm) / (4 * h**2)
+    f0, grad, hess = detector_expansion(x, y, boresight, step=_H_GEOM, order=2)
     alpha = _Expansion(f0[:, 0], grad[..., 0], hess[..., 0])
     lead = _Expansion(f0[:, 1], grad[..., 1], hess[..., 1])
     return alpha, lead
@@ -362,8 +342,7 @@ class Posterior:
         self._w_a = 1.0 / var_a
         self._responses = None
         if self.ring_errors and (st > 0 or nut > 0):
-            j_psi, j_eta = self._ring_responses(s, q, e_n, e_t, phase_ref - psi_ref, ref,
-                                                x_ref, y_ref)
+            j_psi, j_eta = self._ring_responses(s, q, ref, x_ref, y_ref)
             prior_var = np.array([st**2, st**2, nut**2 / 2, nut**2 / 2])
             keep = prior_var > 0
             self._responses = (j_psi[:, keep], j_eta[:, keep], prior_var[keep],
@@ -459,29 +438,12 @@ class Posterior:
             blocks.append((idx, np.linalg.inv(np.linalg.cholesky(block))))
         self._c_blocks = blocks
 
-    def _ring_responses(self, s, q, e_n, e_t, frp_phase, ref, x, y):
-        """d(phase, eta)/d(ring error): star tracker along e_n and e_t (the
-        reported axis is the true one plus the error), nutation tilt
-        components a, b; for detectors at (x, y)."""
-        h = _H_RING
+    def _ring_responses(self, s, q, ref, x, y):
+        """d(phase, eta)/d(ring error) (star tracker, nutation) for
+        detectors at (x, y): :func:`~planck_bayes.model.perturbations.ring_error_responses`."""
         psi_ref, d_alpha, rho = ref.at(self._t)
-        kw = dict(boresight=self.obs.boresight + d_alpha, psi_ref=psi_ref, roll=rho)
-        p0, e0 = transit(s, q, x, y, **kw)
-        cols_p, cols_e = [], []
-        for direction in (e_n, e_t):
-            s_true = s - h * direction
-            s_true /= np.linalg.norm(s_true, axis=1)[:, None]
-            p, e = transit(s_true, q, x, y, **kw)
-            cols_p.append(_wrap(p - p0) / h)
-            cols_e.append((e - e0) / h)
-        n_psi = np.cos(frp_phase)[:, None] * e_n + np.sin(frp_phase)[:, None] * e_t
-        n_perp = -np.sin(frp_phase)[:, None] * e_n + np.cos(frp_phase)[:, None] * e_t
-        for direction in (n_psi, n_perp):
-            q_tilt = rotate_small(q, -h * np.cross(s, direction))
-            p, e = transit(s, q_tilt, x, y, **kw)
-            cols_p.append(_wrap(p - p0) / h)
-            cols_e.append((e - e0) / h)
-        return np.stack(cols_p, axis=1), np.stack(cols_e, axis=1)
+        return ring_error_responses(s, q, x, y, boresight=self.obs.boresight + d_alpha,
+                                    psi_ref=psi_ref, roll=rho, step=_H_RING)
 
     # ------------------------------------------------------------------
     def recentred(self, params) -> "Posterior":

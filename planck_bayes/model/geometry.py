@@ -62,6 +62,7 @@ __all__ = [
     "vector_to_lonlat",
     "roll_offsets",
     "detector_in_spin_frame",
+    "detector_expansion",
     "transit",
     "detector_direction",
     "rotate_small",
@@ -239,6 +240,58 @@ def detector_in_spin_frame(x, y, boresight):
     alpha_d = np.arctan2(np.hypot(d_n, d_t), d_s)
     lead = np.arctan2(d_t, d_n)
     return alpha_d, lead
+
+
+def detector_expansion(x, y, boresight, *, step=1e-4, order=2):
+    """Taylor coefficients of :func:`detector_in_spin_frame` in
+    ``(x, y, boresight)``, by central differences: the one detector
+    Jacobian of the package (least squares, tables and posterior).
+
+    Parameters
+    ----------
+    x, y : array_like, shape (D,) [rad]
+        Expansion points (rolled focal-plane coordinates).
+    boresight : float or array_like, shape (D,) [rad]
+    step : float
+        Difference step [rad]; 1e-4 keeps the second derivatives' rounding
+        and truncation errors both below 1e-10 rad over arcmin offsets.
+    order : {1, 2}
+        1: value and gradient; 2: also the Hessian.
+
+    Returns
+    -------
+    value : ndarray, shape (D, 2)
+        ``(alpha_d, lead)`` [rad].
+    grad : ndarray, shape (D, 3, 2)
+        ``d(alpha_d, lead) / d(x, y, boresight)``.
+    hess : ndarray, shape (D, 3, 3, 2), or None when ``order == 1``.
+    """
+    if order not in (1, 2):
+        raise ValueError(f"order must be 1 or 2, got {order!r}")
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    base = np.stack([x, y, np.broadcast_to(np.asarray(boresight, dtype=float), x.shape)], axis=1)
+    h = float(step)
+    steps = np.eye(3) * h
+
+    def f(p):
+        return np.stack(detector_in_spin_frame(p[..., 0], p[..., 1], p[..., 2]), axis=-1)
+
+    f0 = f(base)
+    grad = np.empty((len(x), 3, 2))
+    hess = np.empty((len(x), 3, 3, 2)) if order == 2 else None
+    for i in range(3):
+        fp, fm = f(base + steps[i]), f(base - steps[i])
+        grad[:, i] = (fp - fm) / (2 * h)
+        if order == 2:
+            hess[:, i, i] = (fp - 2 * f0 + fm) / h**2
+            for j in range(i + 1, 3):
+                fpp = f(base + steps[i] + steps[j])
+                fpm = f(base + steps[i] - steps[j])
+                fmp = f(base - steps[i] + steps[j])
+                fmm = f(base - steps[i] - steps[j])
+                hess[:, i, j] = hess[:, j, i] = (fpp - fpm - fmp + fmm) / (4 * h**2)
+    return f0, grad, hess
 
 
 def detector_direction(spin_axis, x, y, *, boresight, roll=0.0, frp_phase=0.0):
