@@ -46,7 +46,7 @@ def fp():
 @pytest.fixture(scope="module")
 def shipped():
     return Table.read(
-        Path(fpmod.__file__).parent / "data" / "focalplane.ecsv", format="ascii.ecsv"
+        Path(fpmod.__file__).parents[1] / "data" / "focalplane.ecsv", format="ascii.ecsv"
     )
 
 

@@ -314,7 +314,7 @@ def main(argv=None) -> int:
     out = (
         Path(argv[1])
         if len(argv) == 2
-        else Path(__file__).resolve().parent / "data" / "focalplane.ecsv"
+        else Path(__file__).resolve().parents[1] / "data" / "focalplane.ecsv"
     )
     table = build_table(argv[0])
     out.parent.mkdir(parents=True, exist_ok=True)
