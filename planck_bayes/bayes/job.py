@@ -19,7 +19,6 @@ from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
 from planck_bayes.lsq.method import LSQResult, solve
 from planck_bayes.detections.observations import Observations
-from planck_bayes.bayes.priors import Priors
 from planck_bayes.bayes.sampling import SamplerResult, SamplerSettings, run_sampler
 from planck_bayes.simulation.simulator import Simulation, mission_geometry
 from planck_bayes.units import ARCSEC
@@ -80,7 +79,7 @@ def build_posterior(sim: Simulation, *, detectors=(), ring_errors=True, model_di
     lsq = solve(obs, focal_plane=bool(detectors))
     p = config.priors
     post = Posterior(obs, detectors=detectors, reference=lsq.calibration,
-                     priors=Priors(p.global_sd_arcsec, p.offset_sd_arcsec, p.gauge_sd_arcsec),
+                     priors=config.priors,
                      ring_errors=ring_errors, model_diameter=model_diameter)
     center = [lsq.estimate(n) / ARCSEC for n in GLOBAL_NAMES]
     blocks = [lsq.covariance / ARCSEC**2]

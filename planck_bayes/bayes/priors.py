@@ -24,51 +24,49 @@ no gauge prior is applied (``gauge="auto"``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-__all__ = ["Priors", "gauge_matrix"]
+from planck_bayes.mission.config import PriorsConfig
+
+__all__ = ["Priors", "log_prior", "prior_precision", "gauge_matrix"]
+
+#: The prior widths: the configuration's ``[priors]`` section, used as it is.
+Priors = PriorsConfig
 
 
-@dataclass(frozen=True)
-class Priors:
-    """Prior widths [arcsec]; see the module docstring for the defaults."""
+def log_prior(priors, theta_arcsec, offsets_arcsec, gauge=None):
+    """Log prior density (up to a constant).
 
-    global_sd_arcsec: float = 600.0
-    offset_sd_arcsec: float = 60.0
-    gauge_sd_arcsec: float = 0.01
+    Parameters
+    ----------
+    priors : PriorsConfig
+        The widths [arcsec].
+    theta_arcsec : ndarray, shape (W, 6)
+    offsets_arcsec : ndarray, shape (W, D, 2)
+    gauge : ndarray, shape (3, 2 D), optional
+        Gauge combinations (:func:`gauge_matrix`), constrained to zero.
+    """
+    lp = -0.5 * np.sum((theta_arcsec / priors.global_sd_arcsec) ** 2, axis=-1)
+    if offsets_arcsec.shape[-2]:
+        lp = lp - 0.5 * np.sum((offsets_arcsec / priors.offset_sd_arcsec) ** 2, axis=(-1, -2))
+        if gauge is not None:
+            flat = offsets_arcsec.reshape(offsets_arcsec.shape[0], -1)
+            lp = lp - 0.5 * np.sum((flat @ gauge.T / priors.gauge_sd_arcsec) ** 2, axis=-1)
+    return lp
 
-    def log_prior(self, theta_arcsec, offsets_arcsec, gauge=None):
-        """Log prior density (up to a constant).
 
-        Parameters
-        ----------
-        theta_arcsec : ndarray, shape (W, 6)
-        offsets_arcsec : ndarray, shape (W, D, 2)
-        gauge : ndarray, shape (3, 2 D), optional
-            Gauge combinations (:func:`gauge_matrix`), constrained to zero.
-        """
-        lp = -0.5 * np.sum((theta_arcsec / self.global_sd_arcsec) ** 2, axis=-1)
-        if offsets_arcsec.shape[-2]:
-            lp = lp - 0.5 * np.sum((offsets_arcsec / self.offset_sd_arcsec) ** 2, axis=(-1, -2))
-            if gauge is not None:
-                flat = offsets_arcsec.reshape(offsets_arcsec.shape[0], -1)
-                lp = lp - 0.5 * np.sum((flat @ gauge.T / self.gauge_sd_arcsec) ** 2, axis=-1)
-        return lp
-
-    def precision(self, n_detectors, gauge=None):
-        """The prior's precision matrix [arcsec^-2] over the six globals
-        and ``n_detectors`` (dx, dy) pairs: minus the Hessian of
-        :meth:`log_prior`, which is exactly quadratic."""
-        n = 6 + 2 * int(n_detectors)
-        lam = np.zeros((n, n))
-        lam[:6, :6] = np.eye(6) / self.global_sd_arcsec**2
-        if n > 6:
-            lam[6:, 6:] = np.eye(n - 6) / self.offset_sd_arcsec**2
-            if gauge is not None:
-                lam[6:, 6:] += gauge.T @ gauge / self.gauge_sd_arcsec**2
-        return lam
+def prior_precision(priors, n_detectors, gauge=None):
+    """The prior's precision matrix [arcsec^-2] over the six globals and
+    ``n_detectors`` (dx, dy) pairs: minus the Hessian of :func:`log_prior`,
+    which is exactly quadratic."""
+    n = 6 + 2 * int(n_detectors)
+    lam = np.zeros((n, n))
+    lam[:6, :6] = np.eye(6) / priors.global_sd_arcsec**2
+    if n > 6:
+        lam[6:, 6:] = np.eye(n - 6) / priors.offset_sd_arcsec**2
+        if gauge is not None:
+            lam[6:, 6:] += gauge.T @ gauge / priors.gauge_sd_arcsec**2
+    return lam
 
 
 def gauge_matrix(x, y):

@@ -45,7 +45,7 @@ The TOML layout (every key optional)::
     [brightness]                  # replace entries of Table 1 [K]
     jupiter = {"217" = 172.0}
 
-    [priors]                      # the posterior's (planck_bayes/priors.py)
+    [priors]                      # the posterior's (planck_bayes/bayes/priors.py)
     global_sd_arcsec = 600.0
     offset_sd_arcsec = 60.0
     gauge_sd_arcsec = 0.01
@@ -192,7 +192,7 @@ class BrightnessConfig:
 
 @dataclass(frozen=True)
 class PriorsConfig:
-    """Gaussian prior widths of the posterior [arcsec] (planck_bayes/priors.py):
+    """Gaussian prior widths of the posterior [arcsec] (planck_bayes/bayes/priors.py):
     10 arcmin on each global offset and drift, 1 arcmin on each sampled
     detector offset, 0.01 arcsec on the gauge combinations when every
     detector is sampled."""

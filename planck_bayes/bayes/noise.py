@@ -1,0 +1,304 @@
+"""The ring-noise operator: the covariance of the residuals with the ring
+errors and the groups' amplitudes marginalised, factorised once and
+applied many times (as celerite2's ``GaussianProcess.compute`` then
+``apply_inverse``).
+
+The residuals are the phases and the amplitudes of N detections. Their
+covariance is
+
+    C = N + J P J^T,
+
+``N`` the white noise (diagonal), ``J`` the residuals' responses to ``m``
+nuisances per ring and ``P`` their prior variances (diagonal): the ring
+blocks are independent, and each is inverted by the Woodbury identity
+through the Cholesky factor of ``M = P^-1 + J^T N^-1 J`` (m x m per ring).
+
+The peak amplitude of each group (detector, transit) enters the amplitude
+residuals linearly through its profile ``S`` and has a flat prior; it is
+projected out:
+
+    Pi = C^-1 - C^-1 S (S^T C^-1 S)^-1 S^T C^-1,
+
+with ``S^T C^-1 S`` block-diagonal over transits (groups of different
+transits share no ring). ``-r^T Pi r / 2 - logdet / 2`` is the marginal
+log-likelihood up to a constant. The second-order effect of the ring
+errors on the amplitudes enters as more ring nuisances
+(:func:`second_order_columns`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+
+__all__ = ["RingNoise", "second_order_columns"]
+
+
+class RingNoise:
+    """``C`` and ``Pi`` of the module notes, built once.
+
+    Parameters
+    ----------
+    ring : ndarray of int, shape (N,)
+        Ring of each detection (any labels).
+    phase_var : ndarray, shape (N,) [rad^2]
+        White-noise variance of the phases.
+    amp_var : ndarray, shape (N,) [K^2], optional
+        White-noise variance of the amplitudes; None: phases only.
+    j_psi, j_amp : ndarray, shape (N, m), optional
+        Responses of the phase and amplitude residuals to the ring
+        nuisances; None: no ring nuisances (C = N).
+    prior_var : ndarray, shape (m,)
+        Prior variances of the ring nuisances.
+    groups : ndarray of int, shape (N,), optional
+        Amplitude group of each detection, ``0 .. G - 1``; None: no
+        amplitude projection.
+    profile : ndarray, shape (N,)
+        Each detection's response to its group's peak amplitude (``S``).
+    group_block : ndarray of int, shape (G,)
+        Block (transit) of each group: groups of different blocks share no ring.
+    """
+
+    def __init__(self, ring, phase_var, amp_var=None, *, j_psi=None, j_amp=None, prior_var=None,
+                 groups=None, profile=None, group_block=None):
+        self._rings, self._r = np.unique(np.asarray(ring), return_inverse=True)
+        self.n = len(self._r)
+        self._w_psi = 1.0 / np.asarray(phase_var, dtype=float)
+        self.use_amplitudes = amp_var is not None
+        self._w_a = None if amp_var is None else 1.0 / np.asarray(amp_var, dtype=float)
+        self._white_logdet = -np.sum(np.log(self._w_psi))
+        if self.use_amplitudes:
+            self._white_logdet -= np.sum(np.log(self._w_a))
+        self._linv = None
+        if j_psi is not None:
+            self._build_rings(np.asarray(j_psi, float), None if j_amp is None else np.asarray(j_amp, float),
+                              np.asarray(prior_var, dtype=float))
+        self._blocks = None
+        if groups is not None and self.use_amplitudes:
+            self._build_projection(np.asarray(groups), np.asarray(profile, dtype=float),
+                                   np.asarray(group_block))
+
+    # -- construction --------------------------------------------------------
+    def _build_rings(self, j_psi, j_amp, prior_var):
+        n_r, m, r = len(self._rings), len(prior_var), self._r
+        mat = np.zeros((n_r, m, m))
+        np.add.at(mat, r, j_psi[:, :, None] * j_psi[:, None, :] * self._w_psi[:, None, None])
+        if self.use_amplitudes:
+            np.add.at(mat, r, j_amp[:, :, None] * j_amp[:, None, :] * self._w_a[:, None, None])
+        mat += np.diag(1.0 / prior_var)
+        chol = np.linalg.cholesky(mat)
+        self._ring_logdet = (2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)))
+                             + n_r * np.sum(np.log(prior_var)))
+        self._linv = np.linalg.inv(chol)  # (n_r, m, m)
+        self._minv = np.einsum("rki,rkj->rij", self._linv, self._linv)
+        self._m = m
+        # sparse (ring x component, detection): b = P r sums each ring's
+        # weighted residuals; Q maps ring nuisances to detections
+        rows = (r[:, None] * m + np.arange(m)).ravel()
+        cols = np.repeat(np.arange(self.n), m)
+        shape = (n_r * m, self.n)
+        self._p_psi = sparse.csr_matrix(((j_psi * self._w_psi[:, None]).ravel(), (rows, cols)), shape=shape)
+        self._q_psi = sparse.csr_matrix((j_psi.ravel(), (cols, rows)), shape=shape[::-1])
+        self._p_psi_t = self._p_psi.T.tocsr()
+        if self.use_amplitudes:
+            self._p_amp = sparse.csr_matrix(((j_amp * self._w_a[:, None]).ravel(), (rows, cols)),
+                                            shape=shape)
+            self._q_amp = sparse.csr_matrix((j_amp.ravel(), (cols, rows)), shape=shape[::-1])
+            self._p_amp_t = self._p_amp.T.tocsr()
+            self._kw_amp = j_amp * self._w_a[:, None]
+        self._p_inv = np.tile(1.0 / prior_var, n_r)[:, None]
+
+    def _build_projection(self, groups, s0, group_block):
+        """Cholesky factors of ``S^T C^-1 S``, one block per transit."""
+        self._g, self._s0 = groups, s0
+        n_g = len(group_block)
+        self.n_groups = n_g
+        gram = np.bincount(groups, weights=self._w_a * s0 * s0, minlength=n_g)
+        if self._linv is not None:
+            v = np.einsum("nk,nlk->nl", self._kw_amp * s0[:, None], self._linv[self._r])
+        blocks, logdet = [], 0.0
+        for b in np.unique(group_block):
+            idx = np.nonzero(group_block == b)[0]
+            block = np.diag(gram[idx])
+            if self._linv is not None:
+                local = -np.ones(n_g, dtype=np.int64)
+                local[idx] = np.arange(len(idx))
+                det_in = np.nonzero(np.isin(groups, idx))[0]
+                for r in np.unique(self._r[det_in]):
+                    members = det_in[self._r[det_in] == r]
+                    gl = local[groups[members]]
+                    vv = v[members]
+                    np.add.at(block, (gl[:, None], gl[None, :]), -(vv @ vv.T))
+            chol = np.linalg.cholesky(block)
+            logdet += 2.0 * np.sum(np.log(np.diag(chol)))
+            blocks.append((idx, np.linalg.inv(chol)))
+        self._blocks = blocks
+        self._gram_logdet = logdet
+
+    # -- the operator ----------------------------------------------------------
+    def logdet(self) -> float:
+        """``log det C + log det(S^T C^-1 S)``: the marginal likelihood's
+        normalisation, ``-logdet / 2`` (with the flat amplitude prior's
+        constant left out)."""
+        out = self._white_logdet
+        if self._linv is not None:
+            out += self._ring_logdet
+        if self._blocks is not None:
+            out += self._gram_logdet
+        return float(out)
+
+    def apply_inverse(self, r_psi, r_amp=None, *, project=True):
+        """``Pi r`` (``project``) or ``C^-1 r`` for (W, N) residuals.
+
+        Returns
+        -------
+        u_psi : ndarray, shape (W, N)
+        u_amp : ndarray, shape (W, N), or None without amplitudes
+        """
+        r_amp = r_amp if self.use_amplitudes else None
+        u_psi, u_amp = self._c_inv(r_psi, r_amp)
+        if project and self._blocks is not None:
+            coef = self._gram_solve(u_amp)
+            c_psi, c_amp = self._c_inv(np.zeros_like(r_psi), coef[:, self._g] * self._s0)
+            u_psi, u_amp = u_psi - c_psi, u_amp - c_amp
+        return u_psi, u_amp
+
+    def quad(self, r_psi, r_amp=None):
+        """``r^T Pi r`` for (W, N) residuals, shape (W,).
+
+        In the stable form (a sum of positive terms, no cancellation):
+        the groups' amplitudes at their generalised-least-squares values,
+        then ``(r - J u)^T N^-1 (r - J u) + u^T P^-1 u`` at the ring
+        nuisances' conditional mean ``u = M^-1 J^T N^-1 r``."""
+        r_amp = r_amp if self.use_amplitudes else None
+        if r_amp is not None and self._blocks is not None:
+            r_amp = r_amp - self.amplitude_fit(r_psi, r_amp)[:, self._g] * self._s0
+        if self._linv is None:
+            chi2 = np.sum(r_psi**2 * self._w_psi, axis=1)
+            if r_amp is not None:
+                chi2 = chi2 + np.sum(r_amp**2 * self._w_a, axis=1)
+            return chi2
+        u = self._ring_means(r_psi, r_amp)
+        e_psi = r_psi - (self._q_psi @ u).T
+        chi2 = np.sum(e_psi**2 * self._w_psi, axis=1) + np.sum(u * u * self._p_inv, axis=0)
+        if r_amp is not None:
+            e_amp = r_amp - (self._q_amp @ u).T
+            chi2 = chi2 + np.sum(e_amp**2 * self._w_a, axis=1)
+        return chi2
+
+    def amplitude_fit(self, r_psi, r_amp):
+        """The groups' peak amplitudes that best fit the residuals,
+        ``(S^T C^-1 S)^-1 S^T C^-1 r``, shape (W, G) [K]."""
+        return self._gram_solve(self._c_inv(r_psi, r_amp)[1])
+
+    # -- pieces --------------------------------------------------------------
+    def _ring_means(self, r_psi, r_amp):
+        """``M^-1 J^T N^-1 r``, (rings * m, W)."""
+        b = self._p_psi @ r_psi.T
+        if r_amp is not None:
+            b = b + self._p_amp @ r_amp.T
+        w = r_psi.shape[0]
+        return np.matmul(self._minv, b.reshape(-1, self._m, w)).reshape(b.shape)
+
+    def _c_inv(self, r_psi, r_amp):
+        u_psi = r_psi * self._w_psi
+        u_amp = None if r_amp is None else r_amp * self._w_a
+        if self._linv is not None:
+            b = self._p_psi @ r_psi.T
+            if r_amp is not None:
+                b = b + self._p_amp @ r_amp.T
+            w = r_psi.shape[0]
+            # M^-1 b as L^-T (L^-1 b): the explicit M^-1 loses digits that
+            # the cancellations in C^-1 r (terms 1e7 times the result) expose
+            lb = np.matmul(self._linv, b.reshape(-1, self._m, w))
+            mb = np.matmul(np.swapaxes(self._linv, 1, 2), lb).reshape(b.shape)
+            u_psi = u_psi - (self._p_psi_t @ mb).T
+            if r_amp is not None:
+                u_amp = u_amp - (self._p_amp_t @ mb).T
+        return u_psi, u_amp
+
+    def _gram_solve(self, u_amp):
+        """``(S^T C^-1 S)^-1 S^T u`` for ``u = C^-1 r`` (amplitude part), (W, G)."""
+        w, n_g = u_amp.shape[0], self.n_groups
+        gi = (self._g + n_g * np.arange(w)[:, None]).ravel()
+        y = np.bincount(gi, weights=(u_amp * self._s0).ravel(), minlength=w * n_g).reshape(w, n_g)
+        coef = np.zeros_like(y)
+        for idx, linv in self._blocks:
+            coef[:, idx] = (y[:, idx] @ linv.T) @ linv
+        return coef
+
+
+def second_order_columns(j_eta, prior_var, nutation, weight, ring, n_rings, rank=1):
+    """The second-order effect of the ring errors on the ordinate, as
+    unit-variance ring nuisances.
+
+    With ``z`` the ring errors in units of their sd, detection ``d`` of a
+    ring sees ``deta_d = jh_d . z`` (``jh = j_eta sd``). Split ``jh_d`` into
+    the ring's weighted mean ``jbar`` and the deviation ``dj_d``, written on
+    the ring's ``rank`` principal directions ``e_k`` as ``t_dk``; then,
+    with ``v = jbar . z`` and ``w_k = e_k . z``,
+
+        deta_d^2 = v^2 + 2 sum_k t_dk v w_k + O(dj^2),
+
+    the dropped terms being quadratic in the detections' spread of response
+    over the ring (tests/test_noise.py measures their size against the
+    amplitude noise). The features ``v^2`` and ``v w_k`` are quadratic forms
+    ``z^T A z``; their covariance follows from the fourth moments of ``z``:
+    Gaussian for the star tracker, and for the nutation -- a tilt of fixed
+    amplitude towards a uniformly random direction, ``z = sqrt(2) (cos phi,
+    sin phi)`` -- half the Gaussian fourth moments, so that
+
+        cov(z^T A z, z^T B z) = 2 tr(A B)
+                                - (tr A_nn tr B_nn + 2 tr(A_nn B_nn)) / 2
+
+    (``_nn``: the nutation block). The features are uncorrelated with the
+    first-order terms (odd moments vanish). Their covariance per ring,
+    ``U diag(lam) U^T``, gives the columns ``features U sqrt(lam)``.
+
+    Parameters
+    ----------
+    j_eta : ndarray, shape (N, m)
+        d(ordinate)/d(ring error) per detection.
+    prior_var : ndarray, shape (m,)
+        Variances of the ring errors [rad^2].
+    nutation : ndarray of bool, shape (m,)
+        Which ring errors are the nutation's components.
+    weight : ndarray, shape (N,)
+        Importance of each detection's second-order term (its squared
+        coefficient over its amplitude variance), for the ring's mean and
+        principal directions.
+    ring : ndarray of int, shape (N,)
+        Ring index of each detection, in ``0 .. n_rings - 1``.
+
+    Returns
+    -------
+    ndarray, shape (N, q)
+        Each detection's ``deta^2`` response to ``q = 1 + rank``
+        unit-variance nuisances of its ring [rad^2].
+    """
+    m = j_eta.shape[1]
+    rank = min(rank, m)
+    jh = j_eta * np.sqrt(prior_var)
+    wsum = np.bincount(ring, weights=weight, minlength=n_rings)
+    wsum = np.where(wsum > 0, wsum, 1.0)
+    jbar = np.stack([np.bincount(ring, weights=weight * jh[:, k], minlength=n_rings)
+                     for k in range(m)], axis=1) / wsum[:, None]
+    dj = jh - jbar[ring]
+    scatter = np.zeros((n_rings, m, m))
+    np.add.at(scatter, ring, weight[:, None, None] * dj[:, :, None] * dj[:, None, :])
+    e = np.linalg.eigh(scatter)[1][:, :, ::-1][:, :, :rank]  # (n_rings, m, rank)
+    t = np.einsum("nk,nkl->nl", dj, e[ring])
+    features = np.concatenate([np.ones((len(ring), 1)), 2.0 * t], axis=1)  # (N, q)
+    a = [jbar[:, :, None] * jbar[:, None, :]]
+    for k in range(rank):
+        ev = e[:, :, k]
+        a.append(0.5 * (jbar[:, :, None] * ev[:, None, :] + ev[:, :, None] * jbar[:, None, :]))
+    a = np.stack(a, axis=1)  # (n_rings, q, m, m)
+    cov = 2.0 * np.einsum("raij,rbji->rab", a, a)
+    if nutation.any():
+        ann = a[:, :, nutation][:, :, :, nutation]
+        tr = np.einsum("raii->ra", ann)
+        cov -= 0.5 * (tr[:, :, None] * tr[:, None, :] + 2.0 * np.einsum("raij,rbji->rab", ann, ann))
+    lam, u = np.linalg.eigh(cov)
+    root = u * np.sqrt(np.clip(lam, 0.0, None))[:, None, :]  # (n_rings, q, q)
+    return np.einsum("nq,nqp->np", features, root[ring])

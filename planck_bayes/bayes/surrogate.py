@@ -1,0 +1,290 @@
+"""The stand-in of the forward model: local expansions of
+:func:`planck_bayes.model.geometry.transit` and of the disc-in-beam profile
+(:func:`planck_bayes.model.photometry.disc_beam_response`), built once at a
+reference point, evaluated for many walkers at once.
+
+The exact counterpart, :meth:`ForwardExpansion.exact`, calls the forward
+model itself; tests/test_surrogate.py measures the distance between the two.
+
+1. Detector geometry: each detector's opening angle and phase lead, as
+   functions of its rolled focal-plane position and of the boresight, to
+   second order about its nominal position
+   (:func:`~planck_bayes.model.geometry.detector_expansion`; error below
+   1e-10 rad for offsets, boresight changes and roll-induced displacements
+   up to 10 arcmin). The planet's own angle and phase about the reported
+   spin axis are data, computed exactly once.
+2. With the detectors at nominal the series is a polynomial in the roll
+   and the boresight, so phase residual and ordinate are quadratic in the
+   six globals: one matrix product over their 17 monomials for all walkers
+   (the roll's third-order terms, below 1e-11 rad for ``|rho| < 1e-3``,
+   are dropped). Only the sampled detectors' detections go through the
+   general series.
+3. Amplitude profile: the response of each detection to third order in the
+   ordinate about its reference value, within 5 arcsec of it (error below
+   1e-6 of the peak); beyond, the exact response.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planck_bayes.model.geometry import detector_expansion, spin_frame, transit
+from planck_bayes.model.perturbations import ring_error_responses
+from planck_bayes.model.photometry import disc_beam_response
+from planck_bayes.units import ARCSEC
+
+__all__ = ["ForwardExpansion", "PROFILE_RANGE"]
+
+_H_GEOM = 1e-4  # step of the geometry expansion [rad]
+_H_RING = 1e-7  # step of the ring-error responses [rad]
+#: Beyond this distance from the reference ordinate, the exact profile [rad].
+PROFILE_RANGE = 5 * ARCSEC
+_FAST_LIMIT = 1e-3  # |rho| [rad] below which the monomial path holds
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _series_coefficients(value, grad, hess, det):
+    """Per-detection coefficients of the second-order series in
+    (dx, dy, db, dx^2, dy^2, db^2, dx dy, dx db, dy db)."""
+    g, h = grad[det], hess[det]
+    return (value[det], g[:, 0], g[:, 1], g[:, 2], 0.5 * h[:, 0, 0], 0.5 * h[:, 1, 1],
+            0.5 * h[:, 2, 2], h[:, 0, 1], h[:, 0, 2], h[:, 1, 2])
+
+
+def _series(coef, prods):
+    out = coef[0] + coef[1] * prods[0]
+    for c, p in zip(coef[2:], prods[1:]):
+        out = out + c * p
+    return out
+
+
+def _monomials(theta):
+    """The globals' monomials, (W, 17): 1, p0, p1, a0, a1, r0, r1, r0^2,
+    r0 r1, r1^2, r0 a0, r0 a1, r1 a0, r1 a1, a0^2, a0 a1, a1^2."""
+    p0, p1, a0, a1, r0, r1 = theta.T
+    return np.stack([np.ones_like(p0), p0, p1, a0, a1, r0, r1, r0 * r0, r0 * r1, r1 * r1,
+                     r0 * a0, r0 * a1, r1 * a0, r1 * a1, a0 * a0, a0 * a1, a1 * a1], axis=1)
+
+
+class ForwardExpansion:
+    """Phase residuals, ordinates and profiles of every detection, by local
+    expansions of the forward model.
+
+    Parameters
+    ----------
+    obs : Observations
+    sampled : ndarray of int, shape (D,)
+        Focal-plane indices of the detectors whose offsets vary.
+    reference : CalibrationParameters
+        Where the profile is expanded (its ordinates).
+    reference_offsets : ndarray, shape (D, 2) [rad]
+        The sampled detectors' offsets at the reference.
+    model_diameter : bool
+        Each ring's disc of the planet (True), or the transit's mean disc
+        for every ring of a (detector, transit) group (the assumption
+        behind the least squares' cross-scan bias).
+    groups : ndarray of int, shape (N,)
+        (detector, transit) group of each detection, for ``model_diameter``.
+
+    Attributes
+    ----------
+    eta_ref : ndarray, shape (N,) [rad]
+        Ordinates at the reference.
+    s0, s1, s2, s3 : ndarray, shape (N,)
+        The profile per unit brightness and its first three derivatives in
+        the ordinate at ``eta_ref`` [1, rad^-1, rad^-2, rad^-3].
+    """
+
+    def __init__(self, obs, *, sampled, reference, reference_offsets, model_diameter=True,
+                 groups=None):
+        self.obs = obs
+        fp = obs.focal_plane
+        self.sampled = np.asarray(sampled, dtype=np.int64)
+        self.reference = reference
+        self.reference_offsets = np.asarray(reference_offsets, dtype=float).reshape(-1, 2)
+        self._t, self._det = obs.t, obs.det
+        self._x, self._y = fp.x[obs.det], fp.y[obs.det]
+        # data-only geometry: the planet about the reported spin axis
+        s, q = obs.spin, obs.planet_vec
+        e_n, e_t = spin_frame(s)
+        q_s, q_n, q_t = (np.sum(q * s, 1), np.sum(q * e_n, 1), np.sum(q * e_t, 1))
+        self._alpha_p = np.arctan2(np.hypot(q_n, q_t), q_s)
+        self._dpsi = _wrap(obs.phase - np.arctan2(q_t, q_n))
+        value, grad, hess = detector_expansion(fp.x, fp.y, obs.boresight, step=_H_GEOM, order=2)
+        self._alpha_coef = _series_coefficients(value[:, 0], grad[..., 0], hess[..., 0], obs.det)
+        self._lead_coef = _series_coefficients(value[:, 1], grad[..., 1], hess[..., 1], obs.det)
+        self._fast_matrix = self._monomial_matrix()
+        self.offset_rows = np.flatnonzero(np.isin(obs.det, self.sampled))
+
+        radius = obs.radius
+        if not model_diameter:
+            g = np.unique(obs.det * max(obs.n_transits, 1) + obs.transit, return_inverse=True)[1] \
+                if groups is None else groups
+            radius = (np.bincount(g, weights=radius) / np.bincount(g))[g]
+        self.radius, self.sigma_beam = radius, obs.sigma_beam
+        x_ref, y_ref = self.positions(self.reference_offsets[None])
+        self._x_ref, self._y_ref = x_ref[0], y_ref[0]
+        psi_ref, d_alpha, rho = reference.at(obs.t)
+        _, self.eta_ref = transit(s, q, self._x_ref, self._y_ref, boresight=obs.boresight + d_alpha,
+                                  psi_ref=psi_ref, roll=rho)
+        hs = self.sigma_beam / 200.0
+        vals = [disc_beam_response(self.eta_ref + k * hs, radius, self.sigma_beam, 1.0)
+                for k in (-2, -1, 0, 1, 2)]
+        self.s0 = vals[2]
+        self.s1 = (vals[3] - vals[1]) / (2 * hs)
+        self.s2 = (vals[3] - 2 * vals[2] + vals[1]) / hs**2
+        self.s3 = (vals[4] - 2 * vals[3] + 2 * vals[1] - vals[0]) / (2 * hs**3)
+
+    def __len__(self):
+        return len(self._t)
+
+    # -- the stand-in ------------------------------------------------------
+    def __call__(self, theta, offsets, *, path="auto"):
+        """Phase residuals, profiles and ordinates for W parameter sets.
+
+        Parameters
+        ----------
+        theta : ndarray, shape (W, 6) [rad]
+            The globals.
+        offsets : ndarray, shape (W, D, 2) [rad]
+            The sampled detectors' offsets.
+        path : {"auto", "series"}
+            "auto" takes the monomial product for the detectors at nominal
+            where the roll allows; "series" the general series everywhere.
+
+        Returns
+        -------
+        r_psi : ndarray, shape (W, N) [rad]
+            Observed minus model phase.
+        profile : ndarray, shape (W, N)
+            Disc-in-beam response per unit brightness at the model ordinate.
+        eta : ndarray, shape (W, N) [rad]
+        """
+        r_psi, eta = self.phase_and_ordinate(theta, offsets, path=path)
+        return r_psi, self.profile(eta), eta
+
+    def phase_and_ordinate(self, theta, offsets, *, path="auto"):
+        """``(r_psi, eta)``, each (W, N) [rad]: see :meth:`__call__`."""
+        if path not in ("auto", "series"):
+            raise ValueError(f"path must be 'auto' or 'series', got {path!r}")
+        t = self._t
+        moved = offsets.shape[1] and np.any(offsets)
+        every = moved and len(self.offset_rows) == len(t)  # nothing left at nominal
+        rho_max = np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t)))
+        psi_ref = theta[:, 0:1] + theta[:, 1:2] * t
+        if path == "auto" and not every and rho_max < _FAST_LIMIT:
+            out = _monomials(theta) @ self._fast_matrix
+            r_psi, eta = out[:, :len(t)], out[:, len(t):]
+            if moved:
+                rows = self.offset_rows
+                alpha_d, lead = self._general(theta, offsets, rows)
+                r_psi[:, rows] = self._dpsi[rows] + lead - psi_ref[:, rows]
+                eta[:, rows] = self._alpha_p[rows] - alpha_d
+            return r_psi, eta
+        alpha_d, lead = self._general(theta, offsets if moved else offsets[:, :0], slice(None))
+        return self._dpsi + lead - psi_ref, self._alpha_p - alpha_d
+
+    def profile(self, eta):
+        """The profile per unit brightness at ordinates ``eta`` (W, N):
+        the third-order series within :data:`PROFILE_RANGE` of the
+        reference ordinate, the exact response beyond."""
+        de = eta - self.eta_ref
+        profile = self.s0 + de * (self.s1 + de * (self.s2 / 2 + de * self.s3 / 6))
+        far = np.abs(de) > PROFILE_RANGE
+        if far.any():
+            cols = np.nonzero(far)[1]
+            profile[far] = disc_beam_response(eta[far], self.radius[cols], self.sigma_beam[cols], 1.0)
+        return profile
+
+    # -- the exact counterpart --------------------------------------------
+    def positions(self, offsets):
+        """Every detection's detector position, nominal plus offset,
+        (W, N) each [rad], for offsets (W, D, 2)."""
+        n_det = len(self.obs.focal_plane)
+        full = np.zeros((offsets.shape[0], n_det, 2))
+        full[:, self.sampled] = offsets
+        return self._x + full[:, self._det, 0], self._y + full[:, self._det, 1]
+
+    def exact(self, theta, offsets):
+        """What the stand-in stands for: :func:`~planck_bayes.model.geometry.transit`
+        and :func:`~planck_bayes.model.photometry.disc_beam_response`,
+        walker by walker. Same arguments and returns as :meth:`__call__`."""
+        o = self.obs
+        x, y = self.positions(offsets)
+        out = []
+        for w in range(theta.shape[0]):
+            psi_ref = theta[w, 0] + theta[w, 1] * o.t
+            d_alpha = theta[w, 2] + theta[w, 3] * o.t
+            rho = theta[w, 4] + theta[w, 5] * o.t
+            phase, eta = transit(o.spin, o.planet_vec, x[w], y[w], boresight=o.boresight + d_alpha,
+                                 psi_ref=psi_ref, roll=rho)
+            out.append((_wrap(o.phase - phase), disc_beam_response(eta, self.radius,
+                                                                   self.sigma_beam, 1.0), eta))
+        return tuple(np.stack(v) for v in zip(*out))
+
+    def ring_error_responses(self):
+        """d(observed phase, ordinate) / d(ring errors) at the reference,
+        each (N, 4) (:func:`~planck_bayes.model.perturbations.ring_error_responses`)."""
+        psi_ref, d_alpha, rho = self.reference.at(self._t)
+        return ring_error_responses(self.obs.spin, self.obs.planet_vec, self._x_ref, self._y_ref,
+                                    boresight=self.obs.boresight + d_alpha, psi_ref=psi_ref,
+                                    roll=rho, step=_H_RING)
+
+    # -- the series ---------------------------------------------------------
+    def _general(self, theta, offsets, rows):
+        """Opening angle and lead of the detections ``rows`` by the
+        second-order series in the rolled offsets and the boresight."""
+        t = self._t[rows]
+        d_alpha = theta[:, 2:3] + theta[:, 3:4] * t
+        rho = theta[:, 4:5] + theta[:, 5:6] * t
+        x0, y0 = self._x[rows], self._y[rows]
+        x, y = x0, y0
+        if offsets.shape[1]:
+            xs, ys = self.positions(offsets)
+            x, y = xs[:, rows], ys[:, rows]
+        if np.max(np.abs(rho)) < 1e-2:
+            r2 = rho * rho
+            cr = 1.0 - r2 / 2 + r2 * r2 / 24
+            sr = rho * (1.0 - r2 / 6 + r2 * r2 / 120)
+        else:
+            cr, sr = np.cos(rho), np.sin(rho)
+        dx = x * cr + y * sr - x0
+        dy = -x * sr + y * cr - y0
+        db = np.broadcast_to(d_alpha, dx.shape)
+        prods = (dx, dy, db, dx * dx, dy * dy, db * db, dx * dy, dx * db, dy * db)
+        alpha_d = _series(tuple(c[rows] for c in self._alpha_coef), prods)
+        lead = _series(tuple(c[rows] for c in self._lead_coef), prods)
+        return alpha_d, lead
+
+    def _roll_boresight(self, coef):
+        """The series with the detectors at nominal as a polynomial in the
+        roll and the boresight change: dx = y rho - x rho^2/2,
+        dy = -x rho - y rho^2/2, db = d_alpha."""
+        v0, gx, gy, gb, hxx, hyy, hbb, hxy, hxb, hyb = coef  # h_ii are H_ii / 2
+        x, y = self._x, self._y
+        return (v0, gx * y - gy * x, gb,
+                -(gx * x + gy * y) / 2 + hxx * y * y + hyy * x * x - hxy * x * y,
+                hxb * y - hyb * x, hbb)
+
+    def _monomial_matrix(self):
+        """B such that ``_monomials(theta) @ B`` is ``[r_psi, eta]`` with the
+        detectors at nominal, ``rho = rho0 + rho1 t``, ``d_alpha = a0 + a1 t``."""
+        t = self._t
+        one, zero = np.ones_like(t), np.zeros_like(t)
+
+        def rows(coef, sign):
+            v0, c_r, c_a, c_rr, c_ra, c_aa = self._roll_boresight(coef)
+            return sign * np.stack([v0, zero, zero, c_a, c_a * t, c_r, c_r * t,
+                                    c_rr, 2 * c_rr * t, c_rr * t * t, c_ra, c_ra * t, c_ra * t,
+                                    c_ra * t * t, c_aa, 2 * c_aa * t, c_aa * t * t])
+
+        psi = rows(self._lead_coef, 1.0)
+        psi[0] += self._dpsi
+        psi[1] -= one
+        psi[2] -= t
+        eta = rows(self._alpha_coef, -1.0)
+        eta[0] += self._alpha_p
+        return np.concatenate([psi, eta], axis=1)
