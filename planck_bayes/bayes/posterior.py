@@ -54,7 +54,6 @@ from planck_bayes.units import ARCSEC
 __all__ = ["Posterior", "GLOBAL_NAMES", "RingResponses"]
 
 GLOBAL_NAMES = CalibrationParameters.NAMES
-_AMPLITUDE_ITERATIONS = 2  # refits of the groups' amplitudes with the ring errors
 
 
 class RingResponses(NamedTuple):
@@ -95,6 +94,9 @@ class Posterior:
     gauge : {"auto", "on", "off"}
         The gauge prior (see :mod:`planck_bayes.bayes.priors`); "auto" applies it
         when every detector of the focal plane is sampled.
+    amplitude_iterations : int
+        Refits of the groups' peak amplitudes with the ring errors
+        marginalised (0: the white-noise fit; see the notes).
     sigma_star_tracker, sigma_nutation : float, optional
         Ring errors [rad]; default from the mission's noise configuration
         (``obs.sigma_pointing`` splits into these as the simulator draws).
@@ -118,11 +120,12 @@ class Posterior:
 
     def __init__(self, obs: Observations, *, detectors=(), reference=None, priors=None,
                  ring_errors=True, model_diameter=True, use_amplitudes=True, gauge="auto",
-                 sigma_star_tracker=None, sigma_nutation=None, reference_offsets=None):
+                 sigma_star_tracker=None, sigma_nutation=None, reference_offsets=None,
+                 amplitude_iterations=2):
         self._options = dict(detectors=detectors, priors=priors, ring_errors=ring_errors,
                              model_diameter=model_diameter, use_amplitudes=use_amplitudes,
                              gauge=gauge, sigma_star_tracker=sigma_star_tracker,
-                             sigma_nutation=sigma_nutation)
+                             sigma_nutation=sigma_nutation, amplitude_iterations=amplitude_iterations)
         if len(obs) == 0:
             raise InputError("detections", 0, "there are no detections to fit")
         if gauge not in ("auto", "on", "off"):
@@ -180,7 +183,7 @@ class Posterior:
             # ring errors themselves (0.2 % rms, up to 0.8 %, against
             # responses of up to 3000 sigma); replace it by the fit with the
             # ring errors marginalised, and rebuild
-            for _ in range(_AMPLITUDE_ITERATIONS):
+            for _ in range(int(amplitude_iterations)):
                 r_psi, r_amp = self.residuals(self.reference_params[None])
                 self.peak_amplitudes = (self.peak_amplitudes
                                         + self.noise.amplitude_fit(r_psi, r_amp)[0])

@@ -1,0 +1,133 @@
+"""The ring-noise operator against dense algebra, and the second-order ring
+nuisances against draws."""
+
+import numpy as np
+import pytest
+
+from planck_bayes.bayes.noise import RingNoise, second_order_columns
+
+
+def _problem(seed=0, n_rings=5, per_ring=7, m=4, amplitudes=True):
+    """A random problem with its dense covariance and profile matrix."""
+    rng = np.random.default_rng(seed)
+    n = n_rings * per_ring
+    ring = np.repeat(np.arange(n_rings) * 3 + 10, per_ring)  # labels need not be 0..R-1
+    rng.shuffle(ring)
+    phase_var = rng.uniform(0.5, 2.0, n)
+    amp_var = rng.uniform(0.5, 2.0, n)
+    j_psi = rng.normal(size=(n, m))
+    j_amp = rng.normal(size=(n, m)) * 3
+    prior_var = rng.uniform(0.5, 3.0, m)
+    det = rng.integers(0, 3, n)
+    block = (ring >= 16).astype(int)  # two blocks of rings
+    key = det * 2 + block
+    keys, groups = np.unique(key, return_inverse=True)
+    group_block = keys % 2
+    profile = rng.uniform(0.2, 1.0, n)
+    kw = dict(j_psi=j_psi, j_amp=j_amp, prior_var=prior_var)
+    if amplitudes:
+        kw.update(groups=groups, profile=profile, group_block=group_block)
+    op = RingNoise(ring, phase_var, amp_var if amplitudes else None, **kw)
+    # dense: residual vector [phases, amplitudes]
+    rings = np.unique(ring)
+    big_j = np.zeros((2 * n, m * len(rings)))
+    for i in range(n):
+        k = np.searchsorted(rings, ring[i])
+        big_j[i, m * k:m * (k + 1)] = j_psi[i]
+        big_j[n + i, m * k:m * (k + 1)] = j_amp[i]
+    c = np.diag(np.concatenate([phase_var, amp_var])) + big_j @ np.diag(np.tile(prior_var, len(rings))) @ big_j.T
+    s = np.zeros((2 * n, len(keys)))
+    s[n + np.arange(n), groups] = profile
+    if not amplitudes:
+        c, s = c[:n, :n], None
+    return op, c, s, rng, n
+
+
+@pytest.mark.parametrize("amplitudes", [True, False])
+def test_operator_matches_dense_algebra(amplitudes):
+    op, c, s, rng, n = _problem(amplitudes=amplitudes)
+    r = rng.normal(size=(3, c.shape[0]))
+    ci = np.linalg.inv(c)
+    pi = ci if s is None else ci - ci @ s @ np.linalg.solve(s.T @ ci @ s, s.T @ ci)
+    r_psi, r_amp = r[:, :n], (r[:, n:] if amplitudes else None)
+    u_psi, u_amp = op.apply_inverse(r_psi, r_amp)
+    u = u_psi if u_amp is None else np.concatenate([u_psi, u_amp], axis=1)
+    assert np.allclose(u, r @ pi, rtol=1e-10, atol=1e-12)
+    assert np.allclose(op.quad(r_psi, r_amp), np.einsum("wi,ij,wj->w", r, pi, r), rtol=1e-10)
+    logdet = np.linalg.slogdet(c)[1]
+    if s is not None:
+        logdet += np.linalg.slogdet(s.T @ ci @ s)[1]
+        assert np.allclose(op.amplitude_fit(r_psi, r_amp),
+                           np.linalg.solve(s.T @ ci @ s, s.T @ ci @ r.T).T, rtol=1e-10)
+    assert np.isclose(op.logdet(), logdet, rtol=1e-12, atol=1e-10)
+    # C^-1 without the projection
+    u_psi, u_amp = op.apply_inverse(r_psi, r_amp, project=False)
+    u = u_psi if u_amp is None else np.concatenate([u_psi, u_amp], axis=1)
+    assert np.allclose(u, r @ ci, rtol=1e-10, atol=1e-12)
+
+
+def test_white_noise_only():
+    rng = np.random.default_rng(3)
+    var = rng.uniform(1, 2, 20)
+    op = RingNoise(np.arange(20), var)
+    r = rng.normal(size=(2, 20))
+    assert np.allclose(op.quad(r), np.sum(r**2 / var, axis=1))
+    assert np.isclose(op.logdet(), np.sum(np.log(var)))
+
+
+def test_second_order_nuisance_covariance_matches_draws():
+    """The covariance of the features v^2 and v w for the mixed ring errors
+    (two Gaussian, two fixed-amplitude nutation components) against draws."""
+    rng = np.random.default_rng(11)
+    prior_var = np.array([1.0, 1.0, 0.5, 0.5])
+    nutation = np.array([False, False, True, True])
+    # one ring, two detections whose responses differ by 5 %, as in a ring
+    j = rng.normal(size=4) + 0.05 * rng.normal(size=(2, 4))
+    cols = second_order_columns(j, prior_var, nutation, np.ones(2), np.zeros(2, int), 1)
+    model = cols @ cols.T
+    n = 400_000
+    u = rng.standard_normal((n, 4))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    u[:, 2], u[:, 3] = np.cos(phi), np.sin(phi)  # amplitude 1: variance 1/2 each
+    d2 = (u @ j.T) ** 2
+    drawn = np.cov(d2.T)
+    assert np.allclose(model, drawn, rtol=0.02, atol=0.02 * drawn.max())
+    # the Gaussian fourth moments for the nutation are 10 % off: outside
+    # the tolerance, so the test can tell the two apart
+    gauss = second_order_columns(j, prior_var, np.zeros(4, bool), np.ones(2), np.zeros(2, int), 1)
+    assert not np.allclose(gauss @ gauss.T, drawn, rtol=0.02, atol=0.02 * drawn.max())
+
+
+def test_second_order_nuisances_absorb_the_beam_curvature(short_mission):
+    """The ring errors' second-order effect on the amplitudes,
+    ``S'' (j_d . u)^2 / 2`` per detection, lies in the span of each ring's
+    second-order nuisances to a small fraction of the amplitude noise, for
+    ring errors drawn as the simulator draws them (Gaussian star tracker,
+    fixed-amplitude nutation); without them it is many sigma."""
+    from planck_bayes.bayes.posterior import Posterior
+
+    _, obs, lsq = short_mission
+    post = Posterior(obs, reference=lsq.calibration)
+    _, j_eta, prior_var, nutation = post.responses
+    ring = np.unique(post.obs.ring, return_inverse=True)[1]
+    n_rings = ring.max() + 1
+    err = post.obs.amp_err
+    coef2 = 0.5 * post.peak_amplitudes[post.groups] * post.expansion.s2
+    cols = coef2[:, None] * second_order_columns(j_eta, prior_var, nutation, coef2**2 / err**2,
+                                                 ring, n_rings)
+    var_eta = np.sum(j_eta**2 * prior_var, axis=1)
+    rng = np.random.default_rng(3)
+    worst, worst_without = 0.0, 0.0
+    for _ in range(10):
+        u = rng.standard_normal((n_rings, len(prior_var))) * np.sqrt(prior_var)
+        phi = rng.uniform(0, 2 * np.pi, n_rings)
+        amp = np.sqrt(2 * prior_var[nutation][0])
+        u[:, nutation] = amp * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        exact = coef2 * (np.sum(j_eta * u[ring], axis=1) ** 2 - var_eta)
+        for k in range(n_rings):
+            idx = np.flatnonzero(ring == k)
+            fit = np.linalg.lstsq(cols[idx] / err[idx, None], exact[idx] / err[idx], rcond=None)[0]
+            worst = max(worst, np.abs(exact[idx] - cols[idx] @ fit).max() / err[idx].min())
+        worst_without = max(worst_without, np.abs(exact / err).max())
+    assert worst_without > 10
+    assert worst < 0.1
