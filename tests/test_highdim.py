@@ -19,10 +19,10 @@ DETECTORS = ("217-1", "LFI-27M")
 
 
 @pytest.mark.slow
-def test_marginal_sampler_matches_plain_emcee():
-    config = Config()
-    prep = prepare(config)
-    obs = Observations.from_simulation(simulate(config, prepared=prep), prep.geometry)
+def test_marginal_sampler_matches_plain_emcee(short_mission):
+    """On the short mission (the autumn 2008 transits, 958 detections:
+    eight times fewer than the full mission, which took 115 s here)."""
+    _, obs, _ = short_mission
     lsq = solve(obs)
     post = Posterior(obs, detectors=DETECTORS, reference=lsq.calibration)
     marg = MarginalOffsets(post)
