@@ -45,7 +45,7 @@ from planck_bayes.errors import PlanckBayesError
 from planck_bayes.mission.focalplane import TOP_FOUR_CHANNELS
 from planck_bayes.model.geometry import (
     CalibrationParameters,
-    detector_in_spin_frame,
+    detector_expansion,
     paper_nominal_offsets,
     roll_offsets,
     transit,
@@ -463,15 +463,9 @@ def _solve_focal_plane(obs: Observations, theta, fits: CrossScanFits, bias) -> F
     psi_ref, d_alpha, rho = theta.at(fits.t)
     xr, yr = roll_offsets(fp.x[fits.det], fp.y[fits.det], rho)
     b = obs.boresight + d_alpha
-    a_px, l_px = detector_in_spin_frame(xr + _H, yr, b)
-    a_mx, l_mx = detector_in_spin_frame(xr - _H, yr, b)
-    a_py, l_py = detector_in_spin_frame(xr, yr + _H, b)
-    a_my, l_my = detector_in_spin_frame(xr, yr - _H, b)
-    j = np.empty((n_g, 2, 2))
-    j[:, 0, 0] = (l_px - l_mx) / (2 * _H)
-    j[:, 0, 1] = (l_py - l_my) / (2 * _H)
-    j[:, 1, 0] = (a_px - a_mx) / (2 * _H)
-    j[:, 1, 1] = (a_py - a_my) / (2 * _H)
+    _, grad, _ = detector_expansion(xr, yr, b, step=_H, order=1)  # (G, (x, y, b), (alpha, lead))
+    # rows d(lead), d(alpha_d); columns d/dx, d/dy
+    j = np.stack([grad[:, :2, 1], grad[:, :2, 0]], axis=1)
     jinv = np.linalg.inv(j)
     meas = np.stack([lead_shift, fits.delta], axis=1)
     dxy_r = np.einsum("gij,gj->gi", jinv, meas)

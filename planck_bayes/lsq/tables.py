@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planck_bayes.model.geometry import detector_in_spin_frame, roll_offsets
+from planck_bayes.model.geometry import detector_expansion, roll_offsets
 from planck_bayes.lsq.montecarlo import NAMES, SINGLE_NAMES, MonteCarloResult
 from planck_bayes.units import ARCSEC
 
@@ -129,20 +129,17 @@ def los_errors(cov, x, y, *, boresight, t, rho=0.0):
     -------
     scan, cross : ndarray, shape (D, T) [rad]
     """
-    x = np.asarray(x, dtype=float)[:, None]
-    y = np.asarray(y, dtype=float)[:, None]
+    xr, yr = roll_offsets(np.asarray(x, dtype=float), np.asarray(y, dtype=float), rho)
+    value, grad, _ = detector_expansion(xr, yr, boresight, step=_H, order=1)
+    # d/d(rho) by the chain rule: d(xr, yr)/d(rho) = (yr, -xr)
+    d_db = grad[:, 2]  # (D, (alpha_d, lead))
+    d_dr = grad[:, 0] * yr[:, None] - grad[:, 1] * xr[:, None]
+    a0 = value[:, :1]  # (D, 1), as the derivatives below
+    da_db, dl_db = d_db[:, :1], d_db[:, 1:]
+    da_dr, dl_dr = d_dr[:, :1], d_dr[:, 1:]
     t = np.asarray(t, dtype=float)[None, :]
-
-    def lead_alpha(b, r):
-        return detector_in_spin_frame(*roll_offsets(x, y, r), b)
-
-    a0, l0 = lead_alpha(boresight, rho)
-    a_b, l_b = lead_alpha(boresight + _H, rho)
-    a_r, l_r = lead_alpha(boresight, rho + _H)
-    dl_db, da_db = (l_b - l0) / _H, (a_b - a0) / _H
-    dl_dr, da_dr = (l_r - l0) / _H, (a_r - a0) / _H
-    one = np.ones_like(t) * np.ones_like(x)
-    tt = t * np.ones_like(x)
+    one = np.ones((len(xr), t.shape[1]))
+    tt = t * one
     s = np.sin(a0)
     # rows: d(los)/d(psi_ref0, psi_ref1, alpha0, alpha1, rho0, rho1)
     j_scan = np.stack([-s * one, -s * tt, s * dl_db * one, s * dl_db * tt,
