@@ -12,8 +12,16 @@ of each parameter.
 import sys
 from pathlib import Path
 
+from planck_bayes._io import atomic_path
 from planck_bayes.bayes.inference import load_netcdf, summary
 from planck_bayes.bayes.plots import corner_plot, trace_plot
+
+
+def save_png(fig, path):
+    """Write the figure to ``path`` atomically (no half-written PNG)."""
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    return path
 
 
 def main(argv=None):
@@ -24,11 +32,13 @@ def main(argv=None):
         import sample_posterior
 
         sample_posterior.main(["--max-steps", "1000", "--out", str(nc.parent)])
-    for row in summary(load_netcdf(nc)):
+    idata = load_netcdf(nc)
+    for row in summary(idata):
         print(f"{row['parameter']:14s} r_hat {row['r_hat']:.3f}  ess_bulk {row['ess_bulk']:7.0f}  "
               f"ess_tail {row['ess_tail']:7.0f}")
-    print(f"wrote {corner_plot(nc)}")
-    print(f"wrote {trace_plot(nc)}")
+    # truth and least-squares overlays come from the run's attributes
+    print(f"wrote {save_png(corner_plot(idata), nc.with_name(nc.stem + '_corner.png'))}")
+    print(f"wrote {save_png(trace_plot(idata), nc.with_name(nc.stem + '_trace.png'))}")
 
 
 if __name__ == "__main__":

@@ -49,6 +49,24 @@ def _write_text_atomic(path: str, text: str) -> None:
         tmp.write_text(text)
 
 
+def _write_png(fig, path, *, dpi) -> Path:
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+    return Path(path)
+
+
+def _write_corner_and_trace(nc_path, corner_png=None):
+    """RUN_corner.png (or ``corner_png``) and RUN_trace.png beside RUN.nc."""
+    from planck_bayes.bayes.inference import load_netcdf
+    from planck_bayes.bayes.plots import corner_plot, trace_plot
+
+    nc = Path(nc_path)
+    idata = load_netcdf(nc)
+    c = _write_png(corner_plot(idata), corner_png or nc.with_name(nc.stem + "_corner.png"), dpi=110)
+    t = _write_png(trace_plot(idata), nc.with_name(nc.stem + "_trace.png"), dpi=110)
+    return c, t
+
+
 def _markdown_transits(transits) -> str:
     lines = [
         "| planet | start | end | first ring | last ring | rings | detections |",
@@ -147,8 +165,6 @@ def _reproduce_lsq(config, sim, args) -> None:
 
 
 def _reproduce_bayes(sim, args) -> None:
-    from planck_bayes.bayes.plots import corner_plot, trace_plot
-
     print("## Posterior of this mission (emcee)\n")
     args.detectors = getattr(args, "detectors", "")
     args.independent = False
@@ -164,7 +180,8 @@ def _reproduce_bayes(sim, args) -> None:
     print("## Posterior against least squares and the paper\n")
     print(_compare_markdown(_compare_rows(out.nc_path, args.realisations, args.workers,
                                           not args.no_progress)))
-    print(f"Corner plot: {corner_plot(out.nc_path)}; traces: {trace_plot(out.nc_path)}.")
+    corner_png, trace_png = _write_corner_and_trace(out.nc_path)
+    print(f"Corner plot: {corner_png}; traces: {trace_png}.")
 
 
 def _mc_options(p: argparse.ArgumentParser, default_r: int) -> None:
@@ -225,7 +242,7 @@ def _cmd_bias(args) -> int:
     rows = bias_by_channel(config, realisations=args.realisations, max_workers=args.workers,
                            progress=not args.no_progress)
     sys.stdout.write(_bias_markdown(rows))
-    png = plot_bias(rows, Path(args.output_dir) / "cross_scan_bias.png")
+    png = _write_png(plot_bias(rows), Path(args.output_dir) / "cross_scan_bias.png", dpi=120)
     print(f"wrote {png}", file=sys.stderr)
     if args.json:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
@@ -240,9 +257,9 @@ def _cmd_figures(args) -> int:
     kw = dict(realisations=args.realisations, max_workers=args.workers,
               progress=not args.no_progress)
     out = Path(args.output_dir)
-    p2 = plot_figure2(figure2_data(config, **kw), out / "figure2.png")
+    p2 = _write_png(plot_figure2(figure2_data(config, **kw)), out / "figure2.png", dpi=120)
     print(f"wrote {p2}", file=sys.stderr)
-    p3 = plot_figure3(figure3_data(config, **kw), out / "figure3.png")
+    p3 = _write_png(plot_figure3(figure3_data(config, **kw)), out / "figure3.png", dpi=120)
     print(f"wrote {p3}", file=sys.stderr)
     return 0
 
@@ -310,12 +327,9 @@ def _cmd_sample(args) -> int:
 
 
 def _cmd_corner(args) -> int:
-    from planck_bayes.bayes.plots import corner_plot, trace_plot
-
     if not Path(args.run_nc).exists():
         raise InputError("RUN.nc", args.run_nc, "file not found")
-    c = corner_plot(args.run_nc, args.output)
-    t = trace_plot(args.run_nc)
+    c, t = _write_corner_and_trace(args.run_nc, args.output)
     print(f"wrote {c}", file=sys.stderr)
     print(f"wrote {t}", file=sys.stderr)
     return 0

@@ -1,15 +1,16 @@
 """The paper's Figures 2 and 3, and the cross-scan bias against beam size,
-from Monte Carlo runs of the least-squares method. Plotting only: the
-numbers come from :mod:`planck_bayes.lsq.montecarlo`.
+from Monte Carlo runs of the least-squares method: ``*_data`` functions
+run the Monte Carlo (:mod:`planck_bayes.lsq.montecarlo`), ``plot_*``
+functions draw their result and return the
+:class:`matplotlib.figure.Figure`; saving it is the caller's business.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+from matplotlib.figure import Figure
 
-from planck_bayes._io import atomic_path
+from planck_bayes._figure import axes_grid
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import default_focal_plane
 from planck_bayes.lsq.montecarlo import run_monte_carlo
@@ -23,20 +24,6 @@ FIGURE2_DETECTORS = ("217-1", "LFI-27M")
 PAPER_BIAS_ARCSEC = {217: 0.02, 30: 1.45}
 """The paper's cross-scan biases (Section 5, Figure 2): 217 GHz (FWHM
 5 arcmin) and 30 GHz (FWHM 34.44 arcmin)."""
-
-
-def _agg():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _atomic_savefig(fig, path: Path):
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
 
 
 def figure2_data(config: Config, *, inputs_arcsec=(-10, -5, -2, 0, 2, 5, 10), realisations=50,
@@ -70,13 +57,26 @@ def figure2_data(config: Config, *, inputs_arcsec=(-10, -5, -2, 0, 2, 5, 10), re
     return out
 
 
-def plot_figure2(data: dict, path) -> Path:
+def plot_figure2(data: dict, *, fig=None) -> Figure:
     """Figure 2: recovered minus input (top) and dispersion against mean
     formal error (bottom), scan (left) and cross-scan (right), one row
-    pair per detector."""
-    plt = _agg()
+    pair per detector.
+
+    Parameters
+    ----------
+    data : dict
+        What :func:`figure2_data` returns, for D detectors.
+    fig : matplotlib.figure.Figure, optional
+        Draw on this figure (empty, or with the 2D x 2 axes of an earlier
+        call). Default: a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With 2D x 2 axes.
+    """
     dets = list(data)
-    fig, axes = plt.subplots(2 * len(dets), 2, figsize=(10, 3.2 * 2 * len(dets)), sharex=True)
+    fig, axes = axes_grid(fig, 2 * len(dets), 2, figsize=(10, 3.2 * 2 * len(dets)), sharex=True)
     for i, d in enumerate(dets):
         o = data[d]
         for j, comp in enumerate(("dx", "dy")):
@@ -104,9 +104,7 @@ def plot_figure2(data: dict, path) -> Path:
         ax.set_xlabel("input offset [arcsec]")
     fig.suptitle("Figure 2: recovery of detector line-of-sight offsets (least squares, Monte Carlo)")
     fig.tight_layout()
-    _atomic_savefig(fig, path)
-    plt.close(fig)
-    return Path(path)
+    return fig
 
 
 def figure3_data(config: Config, *, fraction=1e-4, realisations=50, **mc_kwargs) -> dict:
@@ -140,11 +138,25 @@ def figure3_data(config: Config, *, fraction=1e-4, realisations=50, **mc_kwargs)
     }
 
 
-def plot_figure3(data: dict, path) -> Path:
+def plot_figure3(data: dict, *, fig=None) -> Figure:
     """Figure 3: input (grey circles) and mean recovered (black, 1 sigma)
-    offsets, scan and cross-scan, against each detector's position."""
-    plt = _agg()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    offsets, scan and cross-scan, against each detector's position.
+
+    Parameters
+    ----------
+    data : dict
+        What :func:`figure3_data` returns.
+    fig : matplotlib.figure.Figure, optional
+        Draw on this figure (empty, or with the 2 axes of an earlier call).
+        Default: a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With 2 axes, scan (left) and cross-scan (right).
+    """
+    fig, axes = axes_grid(fig, 1, 2, figsize=(11, 4.5))
+    axes = axes[0]
     for ax, comp, pos, label in ((axes[0], "dx", "x_deg", "scan"), (axes[1], "dy", "y_deg", "cross-scan")):
         ax.plot(data[pos], data[f"true_{comp}"], "o", color="0.6", ms=7, label="input offset")
         ax.errorbar(data[pos], data[comp], yerr=data[f"{comp}_err"], fmt="k+", capsize=2,
@@ -154,9 +166,7 @@ def plot_figure3(data: dict, path) -> Path:
         ax.legend(fontsize=8)
     fig.suptitle("Figure 3: detector offsets of 0.01 % of their distance from the FRP")
     fig.tight_layout()
-    _atomic_savefig(fig, path)
-    plt.close(fig)
-    return Path(path)
+    return fig
 
 
 def bias_by_channel(config: Config, *, realisations=100, **mc_kwargs) -> list[dict]:
@@ -182,10 +192,24 @@ def bias_by_channel(config: Config, *, realisations=100, **mc_kwargs) -> list[di
     return [rows[int(c)] for c in fp.channels]
 
 
-def plot_bias(rows: list[dict], path) -> Path:
-    """Cross-scan bias against beam FWHM, both methods, the paper's points."""
-    plt = _agg()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+def plot_bias(rows: list[dict], *, fig=None) -> Figure:
+    """Cross-scan bias against beam FWHM, both methods, the paper's points.
+
+    Parameters
+    ----------
+    rows : list of dict
+        What :func:`bias_by_channel` returns, one row per channel.
+    fig : matplotlib.figure.Figure, optional
+        Draw on this figure (empty, or with the one axes of an earlier
+        call). Default: a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With one axes.
+    """
+    fig, axes = axes_grid(fig, 1, 1, figsize=(7, 4.5))
+    ax = axes[0, 0]
     fwhm = np.array([r["fwhm_arcmin"] for r in rows])
     for tag, fmt, label in (("paper_method", "o", "paper's method"),
                             ("diameter_corrected", "s", "diameter-corrected fits")):
@@ -203,6 +227,4 @@ def plot_bias(rows: list[dict], path) -> Path:
     ax.set_title("Cross-scan bias of the least-squares focal plane")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    _atomic_savefig(fig, path)
-    plt.close(fig)
-    return Path(path)
+    return fig
