@@ -219,8 +219,10 @@ def plot_bias(rows: list[dict], *, fig=None) -> Figure:
     for c, v in PAPER_BIAS_ARCSEC.items():
         f = {217: 5.0, 30: 34.44}[c]
         ax.plot([f], [-v], "r*", ms=12)
+        # labels inside the axes: left of the wide beam, below the narrow one
         ax.annotate(f"paper {c} GHz: {v} arcsec (magnitude)", (f, -v), fontsize=8,
-                    xytext=(5, 5), textcoords="offset points")
+                    xytext=(-8, 0) if c == 30 else (5, -12), textcoords="offset points",
+                    ha="right" if c == 30 else "left", va="center")
     ax.axhline(0, color="0.8", lw=0.8)
     ax.set_xlabel("beam FWHM [arcmin]")
     ax.set_ylabel("mean recovered - input cross-scan offset [arcsec]")
