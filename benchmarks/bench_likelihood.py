@@ -38,7 +38,8 @@ def best(f, n):
 def main():
     config = Config()
     prep = prepare(config)
-    obs = Observations.from_simulation(simulate(config, prepared=prep), prep.geometry)
+    obs = Observations.from_simulation(simulate(config, prepared=prep),
+                                          focal_plane=prep.geometry.focal_plane)
     lsq = solve(obs, focal_plane=False)
     rng = np.random.default_rng(0)
     for detectors, label in (((), "6 globals"), (("217-1", "LFI-27M"), "6 globals + 2 detectors")):

@@ -18,7 +18,7 @@ __version__ = "0.1.0"
 
 _API = {
     "Config": "mission.config", "load_config": "mission.config",
-    "simulate": "simulation.simulator", "read_simulation": "simulation.simulator",
+    "simulate": "simulation.simulator", "read_simulation": "simulation.storage",
     "Observations": "detections.observations",
     "solve": "lsq.method", "solve_single_transit": "lsq.method",
     "run_monte_carlo": "lsq.montecarlo",

@@ -80,7 +80,8 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_transits(args) -> int:
-    from planck_bayes.simulation.simulator import find_transits, simulate
+    from planck_bayes.detections.transits import find_transits
+    from planck_bayes.simulation.simulator import simulate
 
     config = _config_from(args)
     transits = find_transits(simulate(config).detections)
@@ -94,7 +95,8 @@ def _cmd_transits(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from planck_bayes.simulation.simulator import find_transits, simulate
+    from planck_bayes.detections.transits import find_transits
+    from planck_bayes.simulation.simulator import simulate
 
     config = _config_from(args)
     m = config.mission
@@ -127,12 +129,10 @@ def _cmd_reproduce(args) -> int:
 def _reproduce_lsq(config, sim, args) -> None:
     from planck_bayes.lsq.method import solve
     from planck_bayes.detections.observations import Observations
-    from planck_bayes.simulation.simulator import prepare
     from planck_bayes.units import ARCSEC
 
     print("## Least-squares solution of this mission (the paper's method)\n")
-    prep = prepare(config)
-    res = solve(Observations.from_simulation(sim, prep.geometry))
+    res = solve(Observations.from_simulation(sim))
     truth = sim.truth.calibration
     print(f"Converged: {res.converged} after {res.n_iterations} iterations.\n")
     print("| parameter | truth (arcsec) | estimate (arcsec) | formal error (arcsec) |")
@@ -292,7 +292,7 @@ def _sample(sim, args, run, config=None):
 
 
 def _cmd_sample(args) -> int:
-    from planck_bayes.simulation.simulator import read_simulation
+    from planck_bayes.simulation.storage import read_simulation
 
     sim = read_simulation(args.detections)
     config = load_config(args.config) if args.config else None

@@ -22,7 +22,8 @@ DETECTORS = ("217-1", "LFI-27M")
 def test_marginal_sampler_matches_plain_emcee():
     config = Config()
     prep = prepare(config)
-    obs = Observations.from_simulation(simulate(config, prepared=prep), prep.geometry)
+    obs = Observations.from_simulation(simulate(config, prepared=prep),
+                                          focal_plane=prep.geometry.focal_plane)
     lsq = solve(obs)
     post = Posterior(obs, detectors=DETECTORS, reference=lsq.calibration)
     marg = MarginalOffsets(post)

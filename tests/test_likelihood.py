@@ -23,7 +23,7 @@ SHORT = Config().override(mission__start="2008-09-15", mission__n_rings=1500)
 def setup():
     prep = prepare(SHORT)
     sim = simulate(SHORT, prepared=prep)
-    obs = Observations.from_simulation(sim, prep.geometry)
+    obs = Observations.from_simulation(sim, focal_plane=prep.geometry.focal_plane)
     lsq = solve(obs, focal_plane=False)
     post = Posterior(obs, detectors=("217-1", "LFI-27M"), reference=lsq.calibration)
     return prep, obs, lsq, post
@@ -231,9 +231,11 @@ def test_ring_error_responses_use_accurate_peak_amplitudes():
     config = SHORT.override(noise__nutation_arcsec=0.0)
     quiet = config.override(noise__star_tracker_arcsec=0.0)
     prep = prepare(config)
-    obs = Observations.from_simulation(simulate(config, prepared=prep), prep.geometry)
+    obs = Observations.from_simulation(simulate(config, prepared=prep),
+                                          focal_plane=prep.geometry.focal_plane)
     prep_q = prepare(quiet)
-    obs_q = Observations.from_simulation(simulate(quiet, prepared=prep_q), prep_q.geometry)
+    obs_q = Observations.from_simulation(simulate(quiet, prepared=prep_q),
+                                            focal_plane=prep_q.geometry.focal_plane)
     assert np.array_equal(obs.amp, obs_q.amp)  # the star tracker errs in the report only
     truth = prep.truth.calibration
     exact = Posterior(obs_q, reference=truth, ring_errors=False)

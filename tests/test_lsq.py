@@ -29,7 +29,7 @@ def mission():
     config = Config()
     prep = prepare(config)
     sim = simulate(config, prepared=prep)
-    return config, prep, Observations.from_simulation(sim, prep.geometry)
+    return config, prep, Observations.from_simulation(sim, focal_plane=prep.geometry.focal_plane)
 
 
 def test_observations_join(mission):

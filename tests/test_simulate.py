@@ -9,13 +9,9 @@ from planck_bayes.mission.config import Config
 from planck_bayes.errors import InputError
 from planck_bayes.model.geometry import lonlat_to_vector, mission_time, transit
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response
-from planck_bayes.simulation.simulator import (
-    DETECTION_COLUMNS,
-    find_transits,
-    mission_geometry,
-    read_simulation,
-    simulate,
-)
+from planck_bayes.detections.transits import find_transits
+from planck_bayes.simulation.simulator import mission_geometry, simulate
+from planck_bayes.simulation.storage import DETECTION_COLUMNS, read_simulation
 from planck_bayes.units import ARCSEC, DEG
 
 # a short mission over the autumn 2008 transit of Jupiter keeps tests fast

@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from planck_bayes.mission.config import Config
+from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
 from planck_bayes.lsq.method import LSQResult, solve
 from planck_bayes.detections.observations import Observations
 from planck_bayes.bayes.priors import Priors
 from planck_bayes.bayes.sampling import SamplerResult, SamplerSettings, run_sampler
-from planck_bayes.simulation.simulator import Simulation, mission_geometry
 from planck_bayes.units import ARCSEC
 
 __all__ = ["PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec"]
@@ -43,7 +43,7 @@ class PosteriorRun:
         return summary(self.idata, truth=self.truth)
 
 
-def truth_arcsec(sim: Simulation, names) -> dict | None:
+def truth_arcsec(sim, names) -> dict | None:
     """The simulation's truth for the parameters ``names`` [arcsec]."""
     if sim.truth is None:
         return None
@@ -57,10 +57,13 @@ def truth_arcsec(sim: Simulation, names) -> dict | None:
     return {k: v for k, v in out.items() if k in names}
 
 
-def build_posterior(sim: Simulation, *, detectors=(), ring_errors=True, model_diameter=True,
-                    config: Config | None = None, geometry=None):
+def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
+                    config: Config | None = None, focal_plane=None):
     """Observations, least-squares start and the posterior of a simulation
-    (or of any detection list read with :func:`~planck_bayes.simulation.simulator.read_simulation`).
+    (or of any detection list read with :func:`~planck_bayes.simulation.storage.read_simulation`):
+    anything with ``detections``, ``rings`` (the ring table, whose epochs
+    place the planets) and ``config`` (the mission). ``focal_plane``
+    overrides the one ``sim.config`` selects.
 
     The posterior is built twice: at the least-squares solution, then at
     its own mode (:meth:`Posterior.mode`), where its ring-error responses
@@ -75,8 +78,7 @@ def build_posterior(sim: Simulation, *, detectors=(), ring_errors=True, model_di
         [arcsec, arcsec^2] (the sampler's start).
     """
     config = sim.config if config is None else config
-    geometry = mission_geometry(sim.config) if geometry is None else geometry
-    obs = Observations.from_tables(sim.detections, sim.rings, geometry)
+    obs = Observations.from_tables(sim.detections, sim.rings, sim.config, focal_plane=focal_plane)
     lsq = solve(obs, focal_plane=bool(detectors))
     p = config.priors
     post = Posterior(obs, detectors=detectors, reference=lsq.calibration,
@@ -110,7 +112,7 @@ def _digest(table) -> str:
     return h.hexdigest()[:16]
 
 
-def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", detectors=(),
+def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=(),
                      ring_errors=True, model_diameter=True, config: Config | None = None,
                      seed: int | None = None, progress=True, max_steps=None,
                      marginalise_offsets: bool = False) -> PosteriorRun:
@@ -139,7 +141,7 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
     """
     config = sim.config if config is None else config
     if detectors == "all" or detectors == ("all",):
-        detectors = tuple(np.asarray(mission_geometry(sim.config).focal_plane.names).astype(str))
+        detectors = tuple(np.asarray(focal_plane_of(sim.config).names).astype(str))
     obs, lsq, post, center, cov = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
                                                   model_diameter=model_diameter, config=config)
     target, t_names, t_center, t_cov = post, post.names, center, cov

@@ -44,7 +44,7 @@ def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, m
     sim = simulate(config, prepared=prep, noise_seed=seed)
     _, _, post, center, cov = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
                                               model_diameter=model_diameter,
-                                              geometry=prep.geometry)
+                                              focal_plane=prep.geometry.focal_plane)
     t = truth_arcsec(sim, post.names)
     truth = np.array([t[n] for n in post.names])
     inside = {}

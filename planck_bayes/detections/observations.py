@@ -2,8 +2,11 @@
 
 The estimators (least squares, the likelihood) do not read files: they
 take an :class:`Observations`, which joins the detection list, the ring
-table (the spin axis as the star tracker reports it) and the mission's
-ephemeris into one set of arrays, one entry per detection.
+table (each ring's epoch and the spin axis as the star tracker reports
+it) and the planets at each ring's own epoch
+(:mod:`planck_bayes.mission.rings`) into one set of arrays, one entry per
+detection. Nothing here comes from the simulator: a real detection list
+and ring table are read the same way.
 """
 
 from __future__ import annotations
@@ -13,10 +16,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 from astropy.table import Table
 
+from planck_bayes.detections.transits import transit_labels
 from planck_bayes.errors import InputError
-from planck_bayes.mission.focalplane import FocalPlane
-from planck_bayes.model.geometry import lonlat_to_vector, mission_time
-from planck_bayes.simulation.simulator import MissionGeometry, Simulation, transit_labels
+from planck_bayes.mission.config import Config
+from planck_bayes.mission.ephemeris import L2Observer
+from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
+from planck_bayes.mission.rings import RingTable
+from planck_bayes.model.geometry import mission_time
 from planck_bayes.units import ARCSEC, DEG
 
 __all__ = ["Observations"]
@@ -30,13 +36,13 @@ class Observations:
     ----------
     ring, det, planet, transit : ndarray of int, shape (N,)
         Ring number; index into ``focal_plane``; index into ``planets``;
-        transit number (see :func:`~planck_bayes.simulation.simulator.transit_labels`).
+        transit number (see :func:`~planck_bayes.detections.transits.transit_labels`).
     t : ndarray, shape (N,)
         Mission time of eq. (1).
     spin : ndarray, shape (N, 3)
         Spin axis of the ring as reported (ecliptic unit vectors).
     planet_vec : ndarray, shape (N, 3)
-        Apparent direction of the planet at mid-ring.
+        Apparent direction of the planet at the ring's epoch.
     radius : ndarray, shape (N,)
         Angular radius of the planet's disc.
     phase, phase_err, amp, amp_err : ndarray, shape (N,)
@@ -47,6 +53,7 @@ class Observations:
     transit_planet : tuple of str
         Planet of each transit.
     ring_max : int
+        The ring table's last ring number (eq. 1).
     boresight : float
         Nominal boresight angle [rad].
     sigma_pointing : float
@@ -101,22 +108,57 @@ class Observations:
         return self.focal_plane.sigma_beam[self.det]
 
     @classmethod
-    def from_simulation(cls, sim: Simulation, geometry: MissionGeometry) -> "Observations":
-        """From a :class:`~planck_bayes.simulation.simulator.Simulation` and the
-        geometry of its mission (the estimator's own ephemeris)."""
-        return cls.from_tables(sim.detections, sim.rings, geometry)
+    def from_simulation(cls, sim, config: Config | None = None, *,
+                        focal_plane: FocalPlane | None = None) -> "Observations":
+        """From a simulation (anything with ``detections``, ``rings`` and
+        ``config``, e.g. :func:`~planck_bayes.simulation.storage.read_simulation`'s):
+        :meth:`from_tables` with the simulation's configuration unless
+        ``config`` is given."""
+        return cls.from_tables(sim.detections, sim.rings, sim.config if config is None else config,
+                               focal_plane=focal_plane)
 
     @classmethod
-    def from_tables(cls, detections: Table, rings: Table, geometry: MissionGeometry) -> "Observations":
-        """Join a detection list, its ring table and the mission geometry.
+    def from_tables(cls, detections: Table, rings: Table, config: Config, *,
+                    focal_plane: FocalPlane | None = None) -> "Observations":
+        """Join a detection list and its ring table.
+
+        Each detection's planet direction and disc radius are computed at
+        its ring's epoch (the ring table's ``mjd_tdb``) by the mission
+        layer (:class:`~planck_bayes.mission.rings.RingTable`); the spin
+        axis is the ring table's; ``ring_max`` of eq. (1) is the ring
+        table's last ring number.
+
+        Parameters
+        ----------
+        detections : astropy.table.Table
+            Columns ring, detector, planet, phase_deg, phase_err_arcsec,
+            amplitude_k, amplitude_err_k (as
+            :func:`~planck_bayes.detections.files.read_detections` checks).
+        rings : astropy.table.Table
+            The ring table: ring, mjd_tdb, spin_lon_deg, spin_lat_deg.
+        config : Config
+            The mission: focal-plane selection, boresight, planets,
+            aberration, observer distance, noise widths. (An object with
+            ``config`` and ``focal_plane`` attributes, such as a
+            simulator's geometry, is accepted for both; its planet
+            positions are not used.)
+        focal_plane : FocalPlane, optional
+            Default: the one ``config`` selects.
 
         Raises
         ------
         InputError
-            A detector not in the focal plane, a planet not in the mission,
-            or a ring missing from the ring table.
+            A bad ring table (see :meth:`RingTable.from_table`), a detector
+            not in the focal plane, a planet not in the mission, a ring
+            missing from the ring table; an epoch outside the ephemeris.
         """
-        fp = geometry.focal_plane
+        if not isinstance(config, Config) and hasattr(config, "config"):
+            focal_plane = config.focal_plane if focal_plane is None else focal_plane
+            config = config.config
+        fp = focal_plane_of(config) if focal_plane is None else focal_plane
+        m = config.mission
+        table = RingTable.from_table(rings)
+        planets = tuple(str(p).lower() for p in m.planets)
         names = np.asarray(detections["detector"]).astype(str)
         lookup = {str(n): i for i, n in enumerate(fp.names)}
         unknown = sorted(set(names) - set(lookup))
@@ -124,35 +166,31 @@ class Observations:
             raise InputError("detections: detector", unknown[0], "not in the mission's focal plane")
         det = np.array([lookup[n] for n in names], dtype=np.int64)
         planet_names = np.char.lower(np.asarray(detections["planet"]).astype(str))
-        plookup = {p: i for i, p in enumerate(geometry.planets)}
+        plookup = {p: i for i, p in enumerate(planets)}
         missing = sorted(set(planet_names) - set(plookup))
         if missing:
             raise InputError("detections: planet", missing[0], "not among the mission's planets")
         planet = np.array([plookup[p] for p in planet_names], dtype=np.int64)
         ring = np.asarray(detections["ring"], dtype=np.int64)
-        ring_col = np.asarray(rings["ring"], dtype=np.int64)
-        pos = np.searchsorted(ring_col, ring)
-        bad = (pos >= len(ring_col)) | (ring_col[np.minimum(pos, len(ring_col) - 1)] != ring)
-        if bad.any():
-            raise InputError("detections: ring", int(ring[bad][0]), "not in the ring table")
-        spin = lonlat_to_vector(np.asarray(rings["spin_lon_deg"])[pos] * DEG,
-                                np.asarray(rings["spin_lat_deg"])[pos] * DEG)
+        pos = table.index(ring)
+        observer = L2Observer(distance_km=m.observer_distance_km)
+        planet_vec, _, radius = table.planets_at(planets, planet, ring,
+                                                 aberration=m.aberration, observer=observer)
         labels = transit_labels(ring, planet_names)
         n_transits = labels.max() + 1 if len(labels) else 0
         transit_planet = tuple(str(planet_names[labels == k][0]) for k in range(n_transits))
-        noise = geometry.config.noise
+        noise = config.noise
         sigma_pointing = np.hypot(noise.star_tracker_arcsec, noise.nutation_arcsec / np.sqrt(2)) * ARCSEC
         return cls(
             ring=ring, det=det, planet=planet, transit=labels,
-            t=mission_time(ring, geometry.ring_max),
-            spin=spin, planet_vec=geometry.planet_vectors[planet, ring],
-            radius=geometry.planet_radius[planet, ring],
+            t=mission_time(ring, table.ring_max),
+            spin=table.spin_axis[pos], planet_vec=planet_vec, radius=radius,
             phase=np.asarray(detections["phase_deg"], dtype=float) * DEG,
             phase_err=np.asarray(detections["phase_err_arcsec"], dtype=float) * ARCSEC,
             amp=np.asarray(detections["amplitude_k"], dtype=float),
             amp_err=np.asarray(detections["amplitude_err_k"], dtype=float),
-            focal_plane=fp, planets=geometry.planets, transit_planet=transit_planet,
-            ring_max=geometry.ring_max, boresight=geometry.boresight,
+            focal_plane=fp, planets=planets, transit_planet=transit_planet,
+            ring_max=table.ring_max, boresight=m.boresight_deg * DEG,
             sigma_pointing=float(sigma_pointing),
             sigma_star_tracker=noise.star_tracker_arcsec * ARCSEC,
             sigma_nutation=noise.nutation_arcsec * ARCSEC,

@@ -58,7 +58,7 @@ def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit:
     """
     prep = _prepared(config)
     sim = simulate(config, prepared=prep, noise_seed=seed)
-    obs = Observations.from_simulation(sim, prep.geometry)
+    obs = Observations.from_simulation(sim, focal_plane=prep.geometry.focal_plane)
     res = solve(obs, bias=bias, correct_diameter=correct_diameter)
     out = {
         "theta": res.calibration.as_vector(),

@@ -49,6 +49,7 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "load_focal_plane",
     "default_focal_plane",
+    "focal_plane_of",
     "level_s_direction",
     "level_s_to_xy",
     "instrument_of_channel",
@@ -683,3 +684,26 @@ def default_focal_plane() -> FocalPlane:
         Read-only; use :meth:`FocalPlane.select` for subsets.
     """
     return load_focal_plane(None)
+
+
+def focal_plane_of(config) -> FocalPlane:
+    """The focal plane a mission configuration selects.
+
+    Parameters
+    ----------
+    config : planck_bayes.mission.config.Config
+        Uses ``mission.focal_plane`` (a file, or "" for the shipped table),
+        ``mission.detectors`` and ``mission.channels``.
+
+    Raises
+    ------
+    InputError
+        An unreadable focal-plane file, an unknown detector or channel.
+    """
+    m = config.mission
+    fp = load_focal_plane(m.focal_plane or None)
+    detectors = None if m.detectors == "all" else list(m.detectors)
+    channels = None if m.channels == "all" else list(m.channels)
+    if detectors is not None or channels is not None:
+        fp = fp.select(detectors=detectors, channels=channels)
+    return fp

@@ -3,76 +3,78 @@ out, as a Level-2 pipeline would deliver it.
 
 The simulator calls the package's one forward model
 (:func:`planck_bayes.model.geometry.transit` for phase and ordinate,
-:func:`planck_bayes.model.photometry.disc_beam_response` for the amplitude) and
-adds the noise of the paper's Section 5:
+:func:`planck_bayes.model.photometry.disc_beam_response` for the amplitude),
+takes the planets from the mission layer
+(:func:`planck_bayes.mission.rings.planet_geometry`, at each ring's own
+epoch, as the estimators do) and the ring perturbations from
+:mod:`planck_bayes.model.perturbations`, and adds the noise of the paper's
+Section 5:
 
 * star-tracker errors: the ring table reports the spin axis with a
   Gaussian error of ``noise.star_tracker_arcsec`` in each coordinate
   (longitude times cos latitude, and latitude), common to every detection
-  of the ring; the detections themselves are made with the true axis;
+  of the ring (:func:`~planck_bayes.model.perturbations.report_spin_axis`);
+  the detections themselves are made with the true axis;
 * nutation: on each ring the spin axis is tilted by
   ``noise.nutation_arcsec`` towards the direction at phase
   ``psi_FRP + phi_ring`` about the spin axis, with ``phi_ring`` uniform in
   [0, 2 pi) and common to the ring (our model: the paper gives only the
-  amplitude). It is linear in ``(A cos phi, A sin phi)`` per ring;
+  amplitude): :func:`~planck_bayes.model.perturbations.nutation_tilt` with
+  ``(a, b) = A (cos phi, sin phi)``;
 * amplitude noise: white, ``sigma_A`` from the detector's NET and the time
   a ring spends on a beam-sized patch (:func:`~planck_bayes.model.photometry.ring_noise`);
 * phase noise: eq. (9), independent per detection;
 * selection: detections with observed SNR below ``noise.snr_min`` are
   dropped, as a pipeline would.
 
+Rings are one per ``mission.ring_hours`` from ``mission.start`` unless
+explicit mid-ring epochs are given (``ring_epochs=``, irregular pointing
+periods); the ring table then carries those epochs.
+
 Random draws come from child generators of ``SeedSequence(seed)``, one per
-kind of draw, so the same seed gives the same bytes.
+kind of draw (:func:`~planck_bayes.simulation.truth.seeds`), so the same
+seed gives the same bytes.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import astropy.units as u
 import numpy as np
 from astropy.table import Table
 from astropy.time import Time
 
-from planck_bayes import __version__
+from planck_bayes.detections.transits import find_transits, transit_labels
+from planck_bayes.errors import InputError
 from planck_bayes.mission import ephemeris as _eph
-from planck_bayes._io import atomic_path
 from planck_bayes.mission.config import Config
-from planck_bayes.mission.focalplane import FocalPlane, load_focal_plane
-from planck_bayes.model.geometry import (
-    CalibrationParameters,
-    lonlat_to_vector,
-    mission_time,
-    rotate_small,
-    spin_frame,
-    transit,
-    vector_to_lonlat,
-)
-from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
+from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
+from planck_bayes.mission.rings import MJD_TO_JD, RingTable, planet_geometry
 from planck_bayes.mission.scanning import get_law
+from planck_bayes.model.geometry import lonlat_to_vector, mission_time, transit, vector_to_lonlat
+from planck_bayes.model.perturbations import nutation_tilt, report_spin_axis
+from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
+from planck_bayes.simulation.storage import DETECTION_COLUMNS, Simulation, read_simulation
+from planck_bayes.simulation.truth import Truth, make_truth, seeds
 from planck_bayes.units import ARCSEC, DEG
 
 __all__ = [
     "MissionGeometry",
-    "Truth",
-    "Simulation",
     "mission_geometry",
-    "make_truth",
+    "uniform_ring_epochs",
     "PreparedMission",
     "prepare",
     "simulate",
+    # importable from here too (their homes: truth.py, storage.py, detections/transits.py)
+    "Truth",
+    "make_truth",
+    "Simulation",
     "read_simulation",
+    "DETECTION_COLUMNS",
     "find_transits",
     "transit_labels",
-    "DETECTION_COLUMNS",
 ]
-
-DETECTION_COLUMNS = (
-    "ring", "mjd_tdb", "detector", "channel_ghz", "planet",
-    "phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k", "snr",
-)
 
 # Candidates below this true SNR cannot reach snr_min: it would take a
 # fluctuation of more than 10 sigma of the amplitude noise.
@@ -113,190 +115,79 @@ class MissionGeometry:
 
     @property
     def ring_max(self) -> int:
-        return int(self.config.mission.n_rings - 1)
+        """The last ring number (eq. 1)."""
+        return int(self.rings[-1])
 
     @property
     def boresight(self) -> float:
         return self.config.mission.boresight_deg * DEG
 
 
-def _focal_plane_for(config: Config) -> FocalPlane:
+def uniform_ring_epochs(config: Config) -> np.ndarray:
+    """Mid-ring epochs of regular rings: ``start + (k + 1/2) ring_hours``.
+
+    Returns
+    -------
+    jd_tdb : ndarray, shape (n_rings,)
+        TDB Julian dates.
+    """
     m = config.mission
-    fp = load_focal_plane(m.focal_plane or None)
-    detectors = None if m.detectors == "all" else list(m.detectors)
-    channels = None if m.channels == "all" else list(m.channels)
-    if detectors is not None or channels is not None:
-        fp = fp.select(detectors=detectors, channels=channels)
-    return fp
+    rings = np.arange(m.n_rings)
+    return _eph.to_jd_tdb(config.start_time + (rings + 0.5) * m.ring_hours * u.hour)
 
 
-def mission_geometry(config: Config, *, focal_plane: FocalPlane | None = None) -> MissionGeometry:
+def _ring_epochs(config: Config, ring_epochs) -> np.ndarray:
+    """``ring_epochs`` (astropy Time or TDB Julian dates) checked, as JD TDB."""
+    if ring_epochs is None:
+        return uniform_ring_epochs(config)
+    jd = _eph.to_jd_tdb(ring_epochs) if isinstance(ring_epochs, Time) else ring_epochs
+    jd = np.asarray(jd, dtype=float)
+    n = config.mission.n_rings
+    if jd.shape != (n,):
+        raise InputError("ring_epochs", f"shape {jd.shape}", f"must have mission.n_rings = {n} entries")
+    table = RingTable(ring=np.arange(n), jd_tdb=jd, spin_lon=np.zeros(n), spin_lat=np.zeros(n))
+    table.validate(source="ring_epochs")
+    return jd
+
+
+def mission_geometry(config: Config, *, focal_plane: FocalPlane | None = None,
+                     ring_epochs=None) -> MissionGeometry:
     """Ephemeris, scanning law and focal plane of a mission.
+
+    Parameters
+    ----------
+    config : Config
+    focal_plane : FocalPlane, optional
+        Default: the configuration's (:func:`~planck_bayes.mission.focalplane.focal_plane_of`).
+    ring_epochs : astropy.time.Time or array_like, shape (n_rings,), optional
+        Mid-ring epochs (a Time, or TDB Julian dates), strictly
+        increasing: irregular pointing periods. Default: one ring per
+        ``mission.ring_hours`` from ``mission.start``. The scanning law
+        still steps the spin axis once per ring, and ``lambda0`` is the
+        anti-Sun longitude at ``mission.start``.
 
     Raises
     ------
     InputError
-        Unknown planet, detector or strategy; dates outside DE421.
+        Unknown planet, detector or strategy; dates outside DE421; ring
+        epochs of the wrong length, not finite or not increasing.
     """
     m = config.mission
-    fp = _focal_plane_for(config) if focal_plane is None else focal_plane
+    fp = focal_plane_of(config) if focal_plane is None else focal_plane
     rings = np.arange(m.n_rings)
-    start = config.start_time
-    epochs = start + (rings + 0.5) * m.ring_hours * u.hour
-    jd_tdb = _eph.to_jd_tdb(epochs)
+    jd_tdb = _ring_epochs(config, ring_epochs)
     observer = _eph.L2Observer(distance_km=m.observer_distance_km)
-    lambda0 = (float(_eph.sun_longitude(start, observer=observer)) + 180.0) * DEG
+    lambda0 = (float(_eph.sun_longitude(config.start_time, observer=observer)) + 180.0) * DEG
     s = config.scanning
     law = get_law(m.strategy, theta_arcmin=s.theta_arcmin, amplitude_deg=s.amplitude_deg,
                   n_s=s.n_s, n_p=s.n_p)
     lon, lat = law.spin_axis(rings, lambda0)
-    planets = tuple(p.lower() for p in m.planets)
-    vectors, dist_au = _eph.apparent_vectors(
-        planets, jd_tdb, aberration=m.aberration, observer=observer
-    )
-    radius = np.stack([0.5 * _eph.angular_diameter(p, d) for p, d in zip(planets, dist_au)])
+    planets = planet_geometry(m.planets, jd_tdb, aberration=m.aberration, observer=observer)
     return MissionGeometry(
         config=config, focal_plane=fp, rings=rings, jd_tdb=jd_tdb,
-        spin_axis=lonlat_to_vector(lon, lat), planets=planets,
-        planet_vectors=vectors, planet_radius=radius,
+        spin_axis=lonlat_to_vector(lon, lat), planets=planets.planets,
+        planet_vectors=planets.vectors, planet_radius=planets.radius,
     )
-
-
-@dataclass(frozen=True)
-class Truth:
-    """The true parameters of a simulation, kept apart from the observations.
-
-    Attributes
-    ----------
-    calibration : CalibrationParameters
-    detectors : ndarray of str, shape (n_det,)
-    dx, dy : ndarray, shape (n_det,) [rad]
-        Detector offsets from nominal, nominal scan / cross-scan frame.
-    star_tracker : ndarray, shape (n_rings, 2) [rad]
-        Reported minus true spin axis: (dlon cos lat, dlat).
-    nutation_phase : ndarray, shape (n_rings,) [rad]
-    """
-
-    calibration: CalibrationParameters
-    detectors: np.ndarray
-    dx: np.ndarray
-    dy: np.ndarray
-    star_tracker: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    nutation_phase: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    def offsets_arcsec(self) -> dict:
-        """``{detector: (dx_arcsec, dy_arcsec)}``."""
-        return {
-            str(n): (float(a / ARCSEC), float(b / ARCSEC))
-            for n, a, b in zip(self.detectors, self.dx, self.dy)
-        }
-
-
-def _seeds(seed):
-    """Independent streams: detector offsets, star tracker, nutation, detections."""
-    if isinstance(seed, np.random.SeedSequence):
-        # a fresh copy: spawning must not depend on what was spawned before
-        ss = np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key)
-    else:
-        ss = np.random.SeedSequence(seed)
-    return [np.random.default_rng(s) for s in ss.spawn(4)]
-
-
-def make_truth(config: Config, focal_plane: FocalPlane) -> Truth:
-    """The truth of ``config`` (calibration and detector offsets)."""
-    t = config.truth
-    calibration = CalibrationParameters.from_arcsec(
-        psi_ref0=t.psi_ref0_arcsec, psi_ref1=t.psi_ref1_arcsec,
-        alpha_frp0=t.alpha_frp0_arcsec, alpha_frp1=t.alpha_frp1_arcsec,
-        rho0=t.rho0_arcsec, rho1=t.rho1_arcsec,
-    )
-    n = len(focal_plane)
-    dx = np.zeros(n)
-    dy = np.zeros(n)
-    if "focal-length" in t.detector_offsets:
-        dx += t.focal_length_fraction * focal_plane.x
-        dy += t.focal_length_fraction * focal_plane.y
-    for name, ox, oy in t.offsets:
-        k = focal_plane.index(name)
-        dx[k] += ox * ARCSEC
-        dy[k] += oy * ARCSEC
-    rng = _seeds(config.seed)[0]
-    if "random" in t.detector_offsets:
-        d = rng.standard_normal((n, 2)) * t.offset_sigma_arcsec * ARCSEC
-        dx += d[:, 0]
-        dy += d[:, 1]
-    return Truth(calibration=calibration, detectors=np.asarray(focal_plane.names), dx=dx, dy=dy)
-
-
-@dataclass
-class Simulation:
-    """A simulated mission: observations (detections, rings) and truth.
-
-    Attributes
-    ----------
-    detections : astropy.table.Table
-        One row per detection, columns :data:`DETECTION_COLUMNS`.
-    rings : astropy.table.Table
-        One row per ring: ring, mjd_tdb, spin_lon_deg, spin_lat_deg (the
-        spin axis as the star tracker reports it).
-    truth : Truth
-    config : Config
-    """
-
-    detections: Table
-    rings: Table
-    truth: Truth
-    config: Config
-
-    def write(self, path) -> list[Path]:
-        """Write ``PATH`` (detections), ``PATH.rings.ecsv`` and
-        ``PATH.truth.ecsv`` atomically; return the paths written."""
-        path = Path(path)
-        stem = path.with_suffix("") if path.suffix == ".ecsv" else path
-        det_path = stem.with_suffix(".ecsv")
-        ring_path = Path(f"{stem}.rings.ecsv")
-        truth_path = Path(f"{stem}.truth.ecsv")
-        meta = _common_meta(self.config)
-        det = self.detections.copy(copy_data=False)
-        det.meta = dict(meta, kind="detections", rings_file=ring_path.name, truth_file=truth_path.name)
-        rings = self.rings.copy(copy_data=False)
-        rings.meta = dict(meta, kind="rings")
-        truth = _truth_table(self.truth, self.rings["ring"])
-        truth.meta = dict(meta, kind="truth", **_truth_meta(self.truth))
-        for table, p in ((det, det_path), (rings, ring_path), (truth, truth_path)):
-            _atomic_write_table(table, p)
-        return [det_path, ring_path, truth_path]
-
-
-def _common_meta(config: Config) -> dict:
-    return {
-        "package": "planck_bayes",
-        "version": __version__,
-        "seed": int(config.seed),
-        "config": json.loads(json.dumps(config.to_dict())),
-    }
-
-
-def _truth_meta(truth: Truth) -> dict:
-    return {
-        "calibration_arcsec": truth.calibration.as_arcsec(),
-        "detector_offsets_arcsec": {k: list(v) for k, v in truth.offsets_arcsec().items()},
-    }
-
-
-def _truth_table(truth: Truth, rings) -> Table:
-    t = Table()
-    t["ring"] = np.asarray(rings, dtype=np.int32)
-    t["star_tracker_dlon_cosb_arcsec"] = truth.star_tracker[:, 0] / ARCSEC
-    t["star_tracker_dlat_arcsec"] = truth.star_tracker[:, 1] / ARCSEC
-    t["nutation_phase_deg"] = truth.nutation_phase / DEG
-    return t
-
-
-def _atomic_write_table(table: Table, path: Path) -> None:
-    """Write an ECSV next to ``path``, then rename: never a half file."""
-    with atomic_path(path, ".tmp") as tmp:
-        table.write(tmp, format="ascii.ecsv", overwrite=True)
 
 
 @dataclass(frozen=True)
@@ -312,7 +203,7 @@ class PreparedMission:
     candidates: dict
 
 
-def prepare(config: Config, *, truth: Truth | None = None) -> PreparedMission:
+def prepare(config: Config, *, truth: Truth | None = None, ring_epochs=None) -> PreparedMission:
     """Geometry, truth and candidate crossings of ``config``, noise apart.
 
     Parameters
@@ -320,15 +211,17 @@ def prepare(config: Config, *, truth: Truth | None = None) -> PreparedMission:
     config : Config
     truth : Truth, optional
         Overrides the truth built from ``config.truth`` (and its seed).
+    ring_epochs : astropy.time.Time or array_like, shape (n_rings,), optional
+        Explicit mid-ring epochs (see :func:`mission_geometry`).
     """
-    geo = mission_geometry(config)
+    geo = mission_geometry(config, ring_epochs=ring_epochs)
     truth = make_truth(config, geo.focal_plane) if truth is None else truth
     cand = _candidates(geo, truth, config.noise.snr_min - _SNR_MARGIN)
     return PreparedMission(config=config, geometry=geo, truth=truth, candidates=cand)
 
 
 def simulate(config: Config, *, prepared: PreparedMission | None = None,
-             noise_seed=None) -> Simulation:
+             noise_seed=None, ring_epochs=None) -> Simulation:
     """Simulate the detection list of a mission.
 
     Parameters
@@ -342,17 +235,20 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
         instead of ``config.seed``; the truth stays that of
         ``config.seed``. Monte Carlo realisations pass children of
         ``SeedSequence.spawn``.
+    ring_epochs : astropy.time.Time or array_like, shape (n_rings,), optional
+        Explicit mid-ring epochs (irregular pointing periods; see
+        :func:`mission_geometry`), when ``prepared`` is not given.
 
     Returns
     -------
     Simulation
     """
-    prep = prepare(config) if prepared is None else prepared
+    prep = prepare(config, ring_epochs=ring_epochs) if prepared is None else prepared
     geo = prep.geometry
     fp = geo.focal_plane
     truth = prep.truth
     noise = config.noise
-    _, rng_st, rng_nut, rng_det = _seeds(config.seed if noise_seed is None else noise_seed)
+    _, rng_st, rng_nut, rng_det = seeds(config.seed if noise_seed is None else noise_seed)
     n_rings = len(geo.rings)
 
     # ring-level errors, drawn for every ring whatever is detected
@@ -370,12 +266,10 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     kwargs = dict(boresight=geo.boresight + d_alpha, roll=rho)
     # nutation: tilt the body by A towards phase psi_FRP + phi_ring
     if noise.nutation_arcsec > 0:
-        phase0, _ = transit(s, q, x, y, **kwargs)
-        e_n, e_t = spin_frame(s)
-        ang = phase0 + nutation_phase[ring]
-        towards = np.cos(ang)[:, None] * e_n + np.sin(ang)[:, None] * e_t
-        tilt = noise.nutation_arcsec * ARCSEC * np.cross(s, towards)
-        q = rotate_small(q, -tilt)
+        frp_phase, _ = transit(s, q, x, y, **kwargs)
+        amp = noise.nutation_arcsec * ARCSEC
+        phi = nutation_phase[ring]
+        q = nutation_tilt(s, q, frp_phase, amp * np.cos(phi), amp * np.sin(phi))
     phase, eta = transit(s, q, x, y, psi_ref=psi_ref, **kwargs)
 
     sigma_b = fp.sigma_beam[det]
@@ -398,7 +292,7 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
 
     det_table = Table()
     det_table["ring"] = ring[keep].astype(np.int32)
-    det_table["mjd_tdb"] = geo.jd_tdb[ring[keep]] - 2400000.5
+    det_table["mjd_tdb"] = geo.jd_tdb[ring[keep]] - MJD_TO_JD
     det_table["detector"] = np.asarray(fp.names)[det[keep]]
     det_table["channel_ghz"] = fp.channel_ghz[det[keep]].astype(np.int32)
     det_table["planet"] = np.asarray(geo.planets)[ip[keep]]
@@ -411,21 +305,10 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
                        ("amplitude_k", "K"), ("amplitude_err_k", "K"), ("mjd_tdb", "d")):
         det_table[name].unit = unit
 
-    ring_table = _ring_table(geo, star_tracker)
-    return Simulation(detections=det_table, rings=ring_table, truth=truth, config=config)
-
-
-def _ring_table(geo: MissionGeometry, star_tracker) -> Table:
     lon, lat = vector_to_lonlat(geo.spin_axis)
-    t = Table()
-    t["ring"] = geo.rings.astype(np.int32)
-    t["mjd_tdb"] = geo.jd_tdb - 2400000.5
-    t["spin_lon_deg"] = np.mod(lon + star_tracker[:, 0] / np.cos(lat), 2 * np.pi) / DEG
-    t["spin_lat_deg"] = (lat + star_tracker[:, 1]) / DEG
-    t["mjd_tdb"].unit = "d"
-    t["spin_lon_deg"].unit = "deg"
-    t["spin_lat_deg"].unit = "deg"
-    return t
+    reported = report_spin_axis(lon, lat, star_tracker)
+    ring_table = RingTable(geo.rings, geo.jd_tdb, *reported).to_table()
+    return Simulation(detections=det_table, rings=ring_table, truth=truth, config=config)
 
 
 def _candidates(geo: MissionGeometry, truth: Truth, snr_floor: float) -> dict:
@@ -463,102 +346,3 @@ def _candidates(geo: MissionGeometry, truth: Truth, snr_floor: float) -> dict:
                          n_circles=geo.config.noise.n_circles, spin_rpm=geo.config.noise.spin_rpm)
     keep = signal / sigma_a > snr_floor
     return {"ring": ring[keep], "det": det[keep], "planet": ip[keep]}
-
-
-def read_simulation(path) -> Simulation:
-    """Read back what :meth:`Simulation.write` wrote.
-
-    Raises
-    ------
-    InputError
-        A missing or malformed file (naming the file, column or row).
-    """
-    from planck_bayes.detections.files import read_detections, read_ecsv
-
-    det = read_detections(path)
-    base = Path(path).parent
-    ring_path = base / det.meta.get("rings_file", Path(path).stem + ".rings.ecsv")
-    truth_path = base / det.meta.get("truth_file", Path(path).stem + ".truth.ecsv")
-    rings = read_ecsv(ring_path, what="rings", required=("ring", "mjd_tdb", "spin_lon_deg",
-                                                         "spin_lat_deg"))
-    config = Config.from_dict(det.meta.get("config", {}), source=f"{path}: config")
-    truth = None
-    if truth_path.exists():
-        tt = read_ecsv(truth_path, what="truth", required=("ring",))
-        cal = CalibrationParameters.from_arcsec(**tt.meta["calibration_arcsec"])
-        offs = tt.meta["detector_offsets_arcsec"]
-        names = np.array(list(offs), dtype=str)
-        dxy = np.array([offs[n] for n in names], dtype=float).reshape(-1, 2) * ARCSEC
-        st = np.stack([tt["star_tracker_dlon_cosb_arcsec"], tt["star_tracker_dlat_arcsec"]], axis=1)
-        truth = Truth(cal, names, dxy[:, 0], dxy[:, 1], np.asarray(st) * ARCSEC,
-                      np.asarray(tt["nutation_phase_deg"]) * DEG)
-    return Simulation(detections=det, rings=rings, truth=truth, config=config)
-
-
-def transit_labels(rings, planets, *, max_gap_rings: int = 720):
-    """Label each detection with the planetary transit it belongs to.
-
-    A transit is a run of rings with detections of one planet, with no gap
-    longer than ``max_gap_rings`` (default 30 days of hourly rings; the
-    focal plane is crossed in about a week, successive transits of a
-    planet are months apart).
-
-    Parameters
-    ----------
-    rings : array_like of int, shape (N,)
-    planets : array_like of str, shape (N,)
-
-    Returns
-    -------
-    labels : ndarray of int, shape (N,)
-        Transit number of each detection, numbered by first ring.
-    """
-    rings = np.asarray(rings)
-    planets = np.asarray(planets).astype(str)
-    labels = np.empty(len(rings), dtype=np.int64)
-    firsts = []
-    for planet in np.unique(planets):
-        idx = np.nonzero(planets == planet)[0]
-        order = idx[np.argsort(rings[idx], kind="stable")]
-        r = rings[order]
-        chunk = np.concatenate([[0], np.cumsum(np.diff(r) > max_gap_rings)])
-        for c in np.unique(chunk):
-            members = order[chunk == c]
-            firsts.append((int(r[chunk == c][0]), str(planet), members))
-    firsts.sort(key=lambda f: (f[0], f[1]))
-    for k, (_, _, members) in enumerate(firsts):
-        labels[members] = k
-    return labels
-
-
-def find_transits(detections: Table, *, max_gap_rings: int = 720) -> list[dict]:
-    """The planetary transits of the focal plane in a detection list.
-
-    See :func:`transit_labels` for what makes a transit.
-
-    Returns
-    -------
-    list of dict
-        Sorted by first ring, with keys planet, start and end (ISO dates of
-        the first and last ring), first_ring, last_ring, n_rings (rings
-        with at least one detection) and n_detections.
-    """
-    rings = np.asarray(detections["ring"])
-    planets = np.asarray(detections["planet"]).astype(str)
-    mjd = np.asarray(detections["mjd_tdb"])
-    labels = transit_labels(rings, planets, max_gap_rings=max_gap_rings)
-    out = []
-    for k in range(labels.max() + 1 if len(labels) else 0):
-        sel = labels == k
-        r, m = rings[sel], mjd[sel]
-        first, last = np.argmin(r), np.argmax(r)
-        out.append({
-            "planet": str(planets[sel][0]),
-            "start": Time(m[first], format="mjd", scale="tdb").utc.iso[:10],
-            "end": Time(m[last], format="mjd", scale="tdb").utc.iso[:10],
-            "first_ring": int(r[first]),
-            "last_ring": int(r[last]),
-            "n_rings": int(len(np.unique(r))),
-            "n_detections": int(sel.sum()),
-        })
-    return out
