@@ -8,6 +8,7 @@ import numpy as np
 from astropy.table import Table
 
 from planck_bayes.errors import InputError
+from planck_bayes.mission.ephemeris import PLANETS
 
 __all__ = ["read_detections", "read_ecsv", "check_detections", "REQUIRED_COLUMNS"]
 
@@ -24,7 +25,6 @@ REQUIRED_COLUMNS = {
     "snr": "float",
 }
 _POSITIVE = ("phase_err_arcsec", "amplitude_err_k")
-_KNOWN_PLANETS = ("mars", "jupiter", "saturn", "uranus", "neptune")
 
 
 def read_detections(path) -> Table:
@@ -96,7 +96,7 @@ def check_detections(table: Table, *, source: str = "detections") -> None:
         bad = ring < 0
         raise InputError(f"{source}: column ring, rows {_rows(bad)}", ring[bad][0], "must be >= 0")
     planet = np.char.lower(np.asarray(table["planet"]).astype(str))
-    bad = ~np.isin(planet, _KNOWN_PLANETS)
+    bad = ~np.isin(planet, PLANETS)
     if bad.any():
         raise InputError(f"{source}: column planet, rows {_rows(bad)}", planet[bad][0],
-                         f"unknown planet; known: {', '.join(_KNOWN_PLANETS)}")
+                         f"unknown planet; known: {', '.join(PLANETS)}")

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from planck_bayes.mission.ephemeris import PLANETS
 from planck_bayes.model.geometry import detector_in_spin_frame, roll_offsets
 from planck_bayes.lsq.montecarlo import NAMES, SINGLE_NAMES, MonteCarloResult
 from planck_bayes.units import ARCSEC
@@ -46,7 +47,7 @@ __all__ = [
     "to_markdown",
 ]
 
-PLANET_ORDER = ("mars", "jupiter", "saturn", "uranus", "neptune")
+PLANET_ORDER = PLANETS  # the columns of the paper's Table 2 (its order is PLANETS')
 PAPER_TABLE2 = {  # row -> planet -> arcsec (the paper's Table 2)
     "sigma_psi_ref": dict(zip(PLANET_ORDER, (0.06, 0.06, 0.07, 0.16, 0.28))),
     "sigma_alpha_frp": dict(zip(PLANET_ORDER, (0.17, 0.23, 0.23, 0.38, 0.62))),

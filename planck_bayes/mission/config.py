@@ -71,6 +71,7 @@ import erfa
 from astropy.time import Time
 
 from planck_bayes.errors import InputError
+from planck_bayes.mission.ephemeris import PLANETS
 
 __all__ = [
     "MissionConfig",
@@ -88,7 +89,6 @@ __all__ = [
 
 DE421_START = "1899-07-30"  # the first day is kept free for the light time
 DE421_END = "2053-10-09"
-KNOWN_PLANETS = ("mars", "jupiter", "saturn", "uranus", "neptune")
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ class MissionConfig:
     n_rings: int = 10950
     strategy: str = "sinusoidal"
     ring_hours: float = 1.0
-    planets: tuple = KNOWN_PLANETS
+    planets: tuple = PLANETS
     detectors: object = "all"
     channels: object = "all"
     focal_plane: str = ""
@@ -176,18 +176,15 @@ class TruthConfig:
     offsets: tuple = ()
 
 
-@dataclass(frozen=True)
-class BrightnessConfig:
-    """Brightness temperatures [K] that replace entries of the paper's
-    Table 1 (planck_bayes/photometry.py), per planet:
+BrightnessConfig = dataclasses.make_dataclass(
+    "BrightnessConfig", [(p, tuple, field(default=())) for p in PLANETS], frozen=True,
+)
+BrightnessConfig.__module__ = __name__  # for pickling (process pools)
+BrightnessConfig.__doc__ = """Brightness temperatures [K] that replace entries of the paper's
+    Table 1 (planck_bayes/photometry.py), per planet: one field for each
+    of :data:`~planck_bayes.mission.ephemeris.PLANETS`,
     ``jupiter = {"217" = 170.0}`` in TOML (held as ``((channel, K), ...)``).
     Empty: Table 1 as published."""
-
-    mars: tuple = ()
-    jupiter: tuple = ()
-    saturn: tuple = ()
-    uranus: tuple = ()
-    neptune: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -276,7 +273,7 @@ class Config:
             out[name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in section.items()}
         out["truth"]["offsets"] = {n: [dx, dy] for n, dx, dy in self.truth.offsets}
         out["brightness"] = {p: {str(c): t for c, t in getattr(self.brightness, p)}
-                             for p in KNOWN_PLANETS}
+                             for p in PLANETS}
         return out
 
     def override(self, **changes) -> "Config":
@@ -321,9 +318,9 @@ class Config:
                 f"{source}: mission.strategy", m.strategy, "must be 'sinusoidal' or 'precessional'"
             )
         for p in m.planets:
-            if str(p).lower() not in KNOWN_PLANETS:
+            if str(p).lower() not in PLANETS:
                 raise InputError(
-                    f"{source}: mission.planets", p, f"unknown planet; known: {', '.join(KNOWN_PLANETS)}"
+                    f"{source}: mission.planets", p, f"unknown planet; known: {', '.join(PLANETS)}"
                 )
         if not m.planets:
             raise InputError(f"{source}: mission.planets", [], "at least one planet is needed")
@@ -360,7 +357,7 @@ class Config:
         from planck_bayes.model.photometry import BRIGHTNESS_TEMPERATURE_K
 
         table = {p: dict(row) for p, row in BRIGHTNESS_TEMPERATURE_K.items()}
-        for p in KNOWN_PLANETS:
+        for p in PLANETS:
             table[p].update(dict(getattr(self.brightness, p)))
         return table
 
