@@ -111,7 +111,9 @@ class RingTable:
     ring : ndarray of int, shape (n_rings,)
         Ring numbers, strictly increasing (gaps allowed).
     jd_tdb : ndarray, shape (n_rings,)
-        Mid-ring epochs, TDB Julian dates, strictly increasing.
+        Mid-ring epochs, TDB Julian dates, strictly increasing (one
+        float each: a resolution of 40 microseconds, as the ephemeris's
+        fast core takes them).
     spin_lon, spin_lat : ndarray, shape (n_rings,) [rad]
         Spin axis as reported (ecliptic J2000 longitude and latitude).
     """
