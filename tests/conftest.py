@@ -17,5 +17,5 @@ def short_mission():
 
     prep = prepare(SHORT)
     sim = simulate(SHORT, prepared=prep)
-    obs = Observations.from_simulation(sim, prep.geometry)
+    obs = Observations.from_simulation(sim)
     return prep, obs, solve(obs, focal_plane=False)

@@ -109,9 +109,9 @@ def test_ring_error_responses_use_accurate_peak_amplitudes():
     config = SHORT.override(noise__nutation_arcsec=0.0)
     quiet = config.override(noise__star_tracker_arcsec=0.0)
     prep = prepare(config)
-    obs = Observations.from_simulation(simulate(config, prepared=prep), prep.geometry)
+    obs = Observations.from_simulation(simulate(config, prepared=prep))
     prep_q = prepare(quiet)
-    obs_q = Observations.from_simulation(simulate(quiet, prepared=prep_q), prep_q.geometry)
+    obs_q = Observations.from_simulation(simulate(quiet, prepared=prep_q))
     assert np.array_equal(obs.amp, obs_q.amp)  # the star tracker errs in the report only
     truth = prep.truth.calibration
     exact = Posterior(obs_q, reference=truth, ring_errors=False)
