@@ -29,12 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-<<<<<<< HEAD
-from planck_bayes.model.geometry import detector_expansion, roll_offsets
-=======
 from planck_bayes.mission.ephemeris import PLANETS
-from planck_bayes.model.geometry import detector_in_spin_frame, roll_offsets
->>>>>>> mission
+from planck_bayes.model.geometry import detector_expansion, roll_offsets
 from planck_bayes.lsq.montecarlo import NAMES, SINGLE_NAMES, MonteCarloResult
 from planck_bayes.units import ARCSEC
 
