@@ -10,7 +10,8 @@ The public API, imported on first use::
     solve, solve_single_transit               the paper's least squares
     run_monte_carlo                           its Monte Carlo
     Posterior, MarginalOffsets                the posterior
-    sample_posterior                          emcee, chains, arviz
+    sample, ChainFile                         emcee in memory; a resumable chain file
+    sample_posterior                          the Bayesian job: chains, arviz
     coverage                                  honesty of the intervals
 """
 
@@ -23,6 +24,7 @@ _API = {
     "solve": "lsq.method", "solve_single_transit": "lsq.method",
     "run_monte_carlo": "lsq.montecarlo",
     "Posterior": "bayes.posterior", "MarginalOffsets": "bayes.marginal",
+    "sample": "bayes.sampling", "ChainFile": "bayes.backend",
     "sample_posterior": "bayes.job",
     "coverage": "bayes.validate",
 }

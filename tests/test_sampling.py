@@ -1,91 +1,208 @@
-"""Sampling: resume gives the same chain, other settings are refused, a
-killed chunk leaves the file readable, too few walkers are raised, and
+"""Sampling: in memory nothing touches the disk; with a chain file a run
+stopped by max_steps or killed mid-chunk resumes to the same chain and the
+same stopping step, a finished run is not touched again, other settings
+and unrelated files are refused, the file is not much larger than its data;
 the sampler recovers a known Gaussian (with a negative control)."""
 
+import dataclasses
+import os
+
 import emcee
+import h5py
 import numpy as np
 import pytest
 
+import planck_bayes
+from planck_bayes.bayes.backend import ChainFile
+from planck_bayes.bayes.inference import load_netcdf, save_netcdf, summary
+from planck_bayes.bayes.sampling import ConvergenceWarning, sample
 from planck_bayes.errors import InputError
-from planck_bayes.bayes.inference import load_netcdf, save_netcdf, summary, to_inference_data
-from planck_bayes.bayes.sampling import ConvergenceWarning, SamplerSettings, run_sampler
+from planck_bayes.mission.config import Config, SamplingConfig
 
 MEAN = np.array([1.0, -2.0, 0.5])
 SD = np.array([0.1, 2.0, 0.01])
+NAMES = ["a", "b", "c"]
+# the brief's small settings; min_ess low so that the tau rules decide the stop
+SMALL = SamplingConfig(n_walkers=16, check_every=50, tau_factor=10, tau_rtol=0.05, min_ess=100,
+                       max_steps=5000)
 
 
 def gaussian(p):
     return -0.5 * np.sum(((np.atleast_2d(p) - MEAN) / SD) ** 2, axis=1)
 
 
-def run(path, max_steps, *, identity=None, n_walkers=12, **kw):
-    settings = SamplerSettings(n_walkers=n_walkers, max_steps=max_steps, check_every=100, seed=3,
-                               **kw)
-    return run_sampler(gaussian, MEAN + 0.1 * SD, np.diag(SD**2), names=["a", "b", "c"], path=path,
-                       settings=settings, identity=identity or {"data": "toy"}, progress=False)
+def run(backend=None, *, settings=SMALL, **kw):
+    return sample(gaussian, MEAN + 0.1 * SD, np.diag(SD**2), names=NAMES, settings=settings,
+                  seed=3, backend=backend, **kw)
 
 
-def test_resume_gives_the_same_chain(tmp_path):
+def chain_file(path, data="toy"):
+    return ChainFile(path, {"data": data})
+
+
+@pytest.fixture(scope="module")
+def whole():
+    """The uninterrupted run, in memory."""
+    r = run()
+    assert r.converged
+    return r
+
+
+def test_in_memory_touches_no_file(tmp_path, monkeypatch, whole):
+    monkeypatch.chdir(tmp_path)
+    r = run()
+    assert list(tmp_path.iterdir()) == []
+    assert r.path is None and r.converged
+    assert np.array_equal(r.chain, whole.chain)
+    assert r.chain.shape == (r.steps, 16, 3) and r.log_prob.shape == (r.steps, 16)
+    assert r.steps % SMALL.check_every == 0 and r.steps < SMALL.max_steps
+    assert [s for s, _ in r.history] == list(range(50, r.steps + 1, 50))
+    # the criterion holds at the stop, not one check before
+    assert r.steps > SMALL.tau_factor * r.tau.max() and r.ess.min() >= SMALL.min_ess
+    prev = r.history[-2][1]
+    assert np.all(np.abs(r.tau - prev) < SMALL.tau_rtol * r.tau)
+    assert np.all((r.acceptance > 0.2) & (r.acceptance < 0.9))
+
+
+def test_backend_run_equals_in_memory_and_emcee_reads_it(tmp_path, whole):
+    path = tmp_path / "a.h5"
+    r = run(chain_file(path))
+    assert r.path == path and r.steps == whole.steps
+    assert np.array_equal(r.chain, whole.chain) and np.array_equal(r.log_prob, whole.log_prob)
+    assert np.array_equal(r.acceptance, whole.acceptance)
+    b = emcee.backends.HDFBackend(str(path), read_only=True)
+    assert b.iteration == whole.steps
+    assert np.array_equal(b.get_chain(), whole.chain)
+    assert np.array_equal(b.get_log_prob(), whole.log_prob)
+    assert np.allclose(b.accepted / b.iteration, whole.acceptance)
+    data = whole.chain.nbytes + whole.log_prob.nbytes
+    assert os.path.getsize(path) <= 1.5 * data
+
+
+def test_resume_after_max_steps(tmp_path, whole):
+    path = tmp_path / "a.h5"
+    stop = whole.steps - 70  # not a multiple of check_every: a short chunk, no check there
     with pytest.warns(ConvergenceWarning):
-        whole = run(tmp_path / "a.h5", 600)
-    with pytest.warns(ConvergenceWarning):
-        run(tmp_path / "b.h5", 300)
-    with pytest.warns(ConvergenceWarning):
-        resumed = run(tmp_path / "b.h5", 600)
-    assert whole.chain.shape == (600, 12, 3)
-    assert np.array_equal(whole.chain, resumed.chain)
-    assert np.array_equal(whole.log_prob, resumed.log_prob)
-    # emcee's own reader reads the file
-    assert emcee.backends.HDFBackend(str(tmp_path / "a.h5"), read_only=True).iteration == 600
+        part = run(chain_file(path), max_steps=stop)
+    assert part.steps == stop and not part.converged
+    with pytest.warns(ConvergenceWarning):  # the same cap again: nothing to do
+        again = run(chain_file(path), max_steps=stop)
+    assert np.array_equal(again.chain, part.chain)
+    resumed = run(chain_file(path))  # a higher cap continues
+    assert resumed.converged and resumed.steps == whole.steps
+    assert np.array_equal(resumed.chain, whole.chain)
+    assert np.array_equal(resumed.log_prob, whole.log_prob)
+    assert np.array_equal(resumed.acceptance, whole.acceptance)
+    assert [s for s, _ in resumed.history] == [s for s, _ in whole.history]
+    assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(resumed.history, whole.history))
 
 
-def test_other_configuration_refused(tmp_path):
-    with pytest.warns(ConvergenceWarning):
-        run(tmp_path / "a.h5", 200)
-    with pytest.raises(InputError, match="data was 'toy', now 'other'"):
-        run(tmp_path / "a.h5", 400, identity={"data": "other"})
-
-
-def test_killed_chunk_leaves_file_readable(tmp_path, monkeypatch):
-    with pytest.warns(ConvergenceWarning):
-        run(tmp_path / "a.h5", 200)
+def test_resume_after_a_kill_mid_chunk(tmp_path, monkeypatch, whole):
+    path = tmp_path / "a.h5"
     real = emcee.EnsembleSampler.run_mcmc
+    calls = []
 
-    def dies(self, *a, **k):
-        real(self, a[0], 10, **{x: v for x, v in k.items() if x != "progress"})
-        raise KeyboardInterrupt
+    def dies(self, state, n, **kw):
+        calls.append(n)
+        if len(calls) == 5:  # mid-chunk: some steps done, then killed
+            real(self, state, n // 2, **kw)
+            raise KeyboardInterrupt
+        return real(self, state, n, **kw)
 
     monkeypatch.setattr(emcee.EnsembleSampler, "run_mcmc", dies)
     with pytest.raises(KeyboardInterrupt):
-        run(tmp_path / "a.h5", 400)
+        run(chain_file(path))
     monkeypatch.undo()
-    b = emcee.backends.HDFBackend(str(tmp_path / "a.h5"), read_only=True)
-    assert b.iteration == 200 and b.get_chain().shape == (200, 12, 3)
+    b = emcee.backends.HDFBackend(str(path), read_only=True)
+    assert b.iteration == 4 * SMALL.check_every  # the four committed chunks
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.h5"]
+    resumed = run(chain_file(path))
+    assert resumed.converged and resumed.steps == whole.steps
+    assert np.array_equal(resumed.chain, whole.chain)
+    assert np.array_equal(resumed.log_prob, whole.log_prob)
 
 
-def test_too_few_walkers_raised_with_a_notice(tmp_path):
+def test_rerun_of_a_finished_run_changes_nothing(tmp_path, whole):
+    path = tmp_path / "a.h5"
+    first = run(chain_file(path))
+    before = path.read_bytes(), os.stat(path).st_mtime_ns
+    second = run(chain_file(path), max_steps=2 * SMALL.max_steps)
+    assert (path.read_bytes(), os.stat(path).st_mtime_ns) == before
+    assert second.converged and second.steps == first.steps == whole.steps
+    assert np.array_equal(second.chain, first.chain)
+    assert np.array_equal(second.tau, first.tau)
+
+
+def test_other_configuration_refused(tmp_path):
+    path = tmp_path / "a.h5"
+    with pytest.warns(ConvergenceWarning):
+        run(chain_file(path), max_steps=100)
+    with pytest.raises(InputError, match="data was 'toy', now 'other'"):
+        run(chain_file(path, "other"), max_steps=200)
+    with pytest.raises(InputError, match="tau_rtol was 0.05, now 0.1"):
+        run(chain_file(path), settings=dataclasses.replace(SMALL, tau_rtol=0.1), max_steps=200)
+    with pytest.raises(InputError, match="check_every was 50, now 25"):
+        run(chain_file(path), settings=dataclasses.replace(SMALL, check_every=25), max_steps=200)
+
+
+def test_unrelated_files_refused(tmp_path):
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = np.arange(3)
+    before = other.read_bytes()
+    with pytest.raises(InputError, match="not a planck_bayes chain"):
+        run(chain_file(other), max_steps=100)
+    assert other.read_bytes() == before
+    text = tmp_path / "text.h5"
+    text.write_text("not hdf5\n")
+    with pytest.raises(InputError, match="not a readable HDF5 file"):
+        run(chain_file(text), max_steps=100)
+
+
+def test_file_size_near_its_data(tmp_path):
+    """A long run in short checks: appends do not bloat the file."""
+    path = tmp_path / "a.h5"
+    settings = dataclasses.replace(SMALL, n_walkers=32, check_every=100, tau_factor=1e6)
+    with pytest.warns(ConvergenceWarning):
+        r = run(chain_file(path), settings=settings, max_steps=3000)
+    data = r.chain.nbytes + r.log_prob.nbytes
+    assert r.steps == 3000
+    assert data < os.path.getsize(path) <= 1.5 * data
+
+
+def test_too_few_walkers_raised_with_a_notice():
     with pytest.warns(UserWarning, match="too few"):
-        r = run(tmp_path / "a.h5", 100, n_walkers=4)
+        r = run(settings=dataclasses.replace(SMALL, n_walkers=4), max_steps=100)
     assert r.chain.shape[1] >= 8
+
+
+def test_min_ess_is_a_validated_setting():
+    assert Config().sampling.min_ess == 1000 and Config().sampling.tau_rtol == 0.05
+    with pytest.raises(InputError, match="sampling.min_ess"):
+        Config.from_dict({"sampling": {"min_ess": 0}})
+    assert Config.from_dict({"sampling": {"min_ess": 50}}).sampling.min_ess == 50
+
+
+def test_public_name():
+    assert planck_bayes.sample is sample and planck_bayes.ChainFile is ChainFile
 
 
 def test_recovers_a_gaussian_and_negative_control(tmp_path):
     """Mean and sd of a known Gaussian within 4 Monte Carlo errors; the same
-    test against a wrong sd must fail."""
-    r = run(tmp_path / "a.h5", 4000, n_walkers=16, tau_factor=30, tau_rtol=0.05)
+    test against a wrong sd must fail. Default criterion (ESS >= 1000)."""
+    r = run(settings=SamplingConfig(n_walkers=16, check_every=100, tau_factor=50, tau_rtol=0.05))
     assert r.converged
     x = r.samples().reshape(-1, 3)
     ess = x.shape[0] * r.thin / np.max(r.tau)
+    assert ess >= 1000 * 0.9
     err_mean = SD / np.sqrt(ess)
     err_sd = SD / np.sqrt(2 * ess)
     assert np.all(np.abs(x.mean(0) - MEAN) < 4 * err_mean)
     assert np.all(np.abs(x.std(0) - SD) < 4 * err_sd)
     assert not np.all(np.abs(x.std(0) - 1.2 * SD) < 4 * err_sd)
-    idata = to_inference_data(r.samples(), r.log_prob[r.burn::r.thin], r.acceptance, r.names,
-                              tau=r.tau, attrs={"truth": "none"})
+    idata = r.to_inference_data(attrs={"truth": "none"})
     path = save_netcdf(idata, tmp_path / "a.nc")
     rows = summary(load_netcdf(path), truth={"a": 1.0})
-    assert [row["parameter"] for row in rows] == ["a", "b", "c"]
+    assert [row["parameter"] for row in rows] == NAMES
     assert rows[0]["truth"] == 1.0 and rows[0]["hdi_low"] < 1.0 < rows[0]["hdi_high"]
-    assert all(row["r_hat"] < 1.05 and row["ess_bulk"] > 200 for row in rows)
+    assert all(row["r_hat"] < 1.05 and row["ess_bulk"] > 500 for row in rows)

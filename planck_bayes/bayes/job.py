@@ -20,7 +20,8 @@ from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
 from planck_bayes.lsq.method import LSQResult, solve
 from planck_bayes.detections.observations import Observations
 from planck_bayes.bayes.priors import Priors
-from planck_bayes.bayes.sampling import SamplerResult, SamplerSettings, run_sampler
+from planck_bayes.bayes.backend import ChainFile
+from planck_bayes.bayes.sampling import SamplerResult, sample
 from planck_bayes.simulation.simulator import Simulation, mission_geometry
 from planck_bayes.units import ARCSEC
 
@@ -148,29 +149,23 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
 
         target = MarginalOffsets(post)
         t_names, t_center, t_cov = target.names, center[:6], cov[:6, :6]
-    sp = config.sampling
-    settings = SamplerSettings(n_walkers=sp.n_walkers, tau_factor=sp.tau_factor,
-                               tau_rtol=sp.tau_rtol,
-                               max_steps=sp.max_steps if max_steps is None else int(max_steps),
-                               check_every=sp.check_every,
-                               seed=config.seed if seed is None else int(seed))
+    seed = config.seed if seed is None else int(seed)
     identity = {
         "detections": _digest(sim.detections),
         "detectors": list(detectors),
         "ring_errors": bool(ring_errors),
         "model_diameter": bool(model_diameter),
         "priors": json.loads(json.dumps(config.to_dict()["priors"])),
-        "tau_factor": settings.tau_factor, "tau_rtol": settings.tau_rtol,
         "marginalise_offsets": bool(marginalise_offsets and detectors),
     }
     chains_dir = Path(chains_dir)
     h5 = chains_dir / f"{run}.h5"
-    result = run_sampler(target, t_center, t_cov, names=t_names, path=h5, settings=settings,
-                         identity=identity, progress=progress)
+    result = sample(target, t_center, t_cov, names=t_names, settings=config.sampling, seed=seed,
+                    backend=ChainFile(h5, identity), progress=progress, max_steps=max_steps)
     samples = result.samples()
     tau = result.tau
     if target is not post:
-        rng = np.random.default_rng(np.random.SeedSequence([settings.seed, 1]))
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
         flat = samples.reshape(-1, 6)
         offsets = target.draw_offsets(flat, rng).reshape(samples.shape[0], samples.shape[1], -1)
         samples = np.concatenate([samples, offsets], axis=2)
@@ -181,7 +176,7 @@ def sample_posterior(sim: Simulation, *, run: str = "run", chains_dir="chains", 
                 ("phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k")}
     attrs = {
         "config": json.dumps(sim.config.to_dict()),
-        "seed": int(settings.seed),
+        "seed": int(seed),
         "identity": json.dumps(identity),
         "lsq_estimate_arcsec": json.dumps(center.tolist()),
         "lsq_covariance_arcsec2": json.dumps(cov.tolist()),

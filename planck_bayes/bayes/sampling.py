@@ -1,60 +1,57 @@
-"""Sampling the posterior with emcee: HDF5 chains that survive
-interruption, convergence by the integrated autocorrelation time, and the
-result as arviz data.
+"""Sampling the posterior with emcee, in memory, until converged.
 
-The chain is written in chunks of ``check_every`` steps. Each chunk is run
-on a copy of the chain file, which then replaces the file (a rename), so a
-killed process leaves the last complete chunk readable and a rerun resumes
-from it (emcee's random state is stored with every step, so a resumed run
-gives the same chain as an uninterrupted one). A file written with other
-settings is refused, naming the first difference.
+:func:`sample` runs emcee in chunks of ``check_every`` steps, in memory,
+and checks convergence after each chunk. With a
+:class:`~planck_bayes.bayes.backend.ChainFile` every chunk is then appended
+to an HDF5 file with the state a resume needs (emcee's random state, the
+convergence checks), so a run stopped by ``max_steps`` or killed resumes
+where it was and ends at the same step with the same chain as an
+uninterrupted run; a finished run is read back without touching the file.
+Without a backend nothing touches the disk.
 
-Convergence: the chain must be longer than ``tau_factor`` times the largest
-integrated autocorrelation time, and every tau must have changed by less
-than ``tau_rtol`` (relative) since the previous check; at ``max_steps`` the
-run stops with a warning if that is not met. Burn-in is ``2 tau_max``,
-thinning ``tau_min / 2``.
+Convergence, checked when the step count ``N`` is a multiple of
+``check_every`` (so at the same steps whether resumed or not), with tau
+the integrated autocorrelation time of each parameter (emcee's estimator,
+over the whole chain, averaged over walkers):
+
+1. ``N > tau_factor * max(tau)`` (``tau_factor = 50``, emcee's advice for
+   a tau estimate to be trusted);
+2. the effective sample size of every parameter after burn-in,
+   ``walkers * (N - burn) / tau``, is at least ``min_ess`` (1000);
+3. every tau has changed by less than ``tau_rtol`` (5 %) of itself since
+   the previous check. The estimate of tau itself has a statistical error of
+   about 10 % at 50 tau with 32 walkers (Sokal's ``sqrt(2 (2M + 1) / n)``
+   with a window ``M = 5 tau``), and the check-to-check change about a third
+   of that; 5 % catches a tau still growing with the chain (a transient) but
+   is met by a stationary one, where 1 % was met only by chance.
+
+At ``max_steps`` the run stops with a :class:`ConvergenceWarning` (and
+a stop at a step that is not a check does not check). Burn-in is
+``2 max(tau)`` (at most half the chain), thinning ``min(tau) / 2``: samples
+spaced by half the shortest tau, which keeps nearly all the information.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import shutil
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import emcee
-import h5py
 import numpy as np
 
+from planck_bayes.bayes.backend import ChainFile, Checkpoint, identity_difference
 from planck_bayes.errors import InputError
+from planck_bayes.mission.config import SamplingConfig
 
-__all__ = ["SamplerSettings", "SamplerResult", "run_sampler", "initial_walkers",
-           "ConvergenceWarning", "settings_difference"]
+__all__ = ["SamplerResult", "sample", "initial_walkers", "ConvergenceWarning",
+           "settings_difference", "burn_thin"]
+
+settings_difference = identity_difference
 
 
 class ConvergenceWarning(UserWarning):
     """The chain reached ``max_steps`` before the convergence criterion."""
-
-
-@dataclass(frozen=True)
-class SamplerSettings:
-    """How to sample (defaults in brackets).
-
-    n_walkers [32] (raised to ``2 ndim + 2`` with a notice if too few for
-    emcee), tau_factor [50], tau_rtol [0.01], max_steps [20000],
-    check_every [250], seed [0].
-    """
-
-    n_walkers: int = 32
-    tau_factor: float = 50.0
-    tau_rtol: float = 0.01
-    max_steps: int = 20000
-    check_every: int = 250
-    seed: int = 0
 
 
 @dataclass
@@ -66,11 +63,20 @@ class SamplerResult:
     chain : ndarray, shape (steps, walkers, ndim)
     log_prob : ndarray, shape (steps, walkers)
     acceptance : ndarray, shape (walkers,)
+        Fraction of accepted proposals per walker.
     tau : ndarray, shape (ndim,)
+        Integrated autocorrelation time [steps] at the last check (if
+        converged) or of the whole chain.
     converged : bool
     burn, thin : int
+        Burn-in [steps] and thinning of :meth:`samples`.
     names : list of str
-    path : Path
+    path : Path or None
+        The chain file (None in memory).
+    history : list of (int, ndarray)
+        Step count and tau of each convergence check.
+    ess : ndarray, shape (ndim,)
+        ``walkers * (steps - burn) / tau``.
     """
 
     chain: np.ndarray
@@ -81,12 +87,26 @@ class SamplerResult:
     burn: int
     thin: int
     names: list
-    path: Path
+    path: Path | None = None
     history: list = field(default_factory=list)
+    ess: np.ndarray | None = None
+
+    @property
+    def steps(self) -> int:
+        return len(self.chain)
 
     def samples(self) -> np.ndarray:
         """Post-burn-in, thinned samples, shape (draws, walkers, ndim)."""
         return self.chain[self.burn::self.thin]
+
+    def to_inference_data(self, **extra):
+        """arviz data of :meth:`samples` (``extra``: ``observed``, ``attrs``,
+        see :func:`planck_bayes.bayes.inference.to_inference_data`)."""
+        from planck_bayes.bayes.inference import to_inference_data
+
+        extra.setdefault("tau", self.tau)
+        return to_inference_data(self.samples(), self.log_prob[self.burn::self.thin],
+                                 self.acceptance, self.names, **extra)
 
 
 def initial_walkers(center, cov, n_walkers, rng, log_prob, *, scale=0.5, tries=20):
@@ -109,154 +129,158 @@ def initial_walkers(center, cov, n_walkers, rng, log_prob, *, scale=0.5, tries=2
     raise InputError("start", center.tolist(), "no finite log-probability around the start point")
 
 
-def settings_difference(stored: dict, current: dict):
-    """The first key whose value differs, as (key, stored, current), or None."""
-    for key in sorted(set(stored) | set(current)):
-        if stored.get(key) != current.get(key):
-            return key, stored.get(key), current.get(key)
-    return None
+def burn_thin(tau, steps: int) -> tuple[int, int]:
+    """Burn-in ``ceil(2 max tau)`` (at most half the chain), thinning
+    ``max(1, floor(min tau / 2))``."""
+    tau = np.asarray(tau, dtype=float)
+    if not np.any(np.isfinite(tau)):
+        return steps // 2, 1
+    burn = int(min(np.ceil(2 * np.nanmax(tau)), steps // 2))
+    return burn, max(1, int(0.5 * np.nanmin(tau)))
 
 
-def _read_settings(path: Path, group: str):
-    with h5py.File(path, "r") as f:
-        if group not in f:
-            return None
-        text = f[group].attrs.get("planck_bayes_settings")
-        return None if text is None else json.loads(text)
+def _ess(tau, steps, walkers):
+    burn, _ = burn_thin(tau, steps)
+    return walkers * (steps - burn) / np.asarray(tau, dtype=float)
 
 
-def run_sampler(log_prob, center, cov, *, names, path, settings: SamplerSettings,
-                identity: dict, progress=True, group="mcmc") -> SamplerResult:
-    """Run (or resume) emcee until converged or ``max_steps``.
+def _converged(settings: SamplingConfig, tau, tau_prev, steps, walkers) -> bool:
+    if tau_prev is None or not np.all(np.isfinite(tau)):
+        return False
+    return bool(steps > settings.tau_factor * np.max(tau)
+                and np.min(_ess(tau, steps, walkers)) >= settings.min_ess
+                and np.all(np.abs(tau - tau_prev) < settings.tau_rtol * tau))
+
+
+def _walkers(requested, ndim):
+    if requested >= 2 * ndim + 2:
+        return requested
+    n = 2 * ndim + 2
+    warnings.warn(f"{requested} walkers are too few for {ndim} parameters "
+                  f"(emcee needs at least 2 ndim); using {n}", UserWarning, stacklevel=3)
+    return n
+
+
+def sample(log_prob, start, cov, *, names=None, settings: SamplingConfig | None = None,
+           seed: int = 0, backend: ChainFile | None = None, progress: bool = False,
+           max_steps: int | None = None) -> SamplerResult:
+    """Run emcee until converged or ``max_steps`` (module docstring).
 
     Parameters
     ----------
     log_prob : callable
-        Vectorised log-probability, (W, ndim) -> (W,).
-    center, cov : ndarray
-        Start point and covariance of the walkers (the least-squares
-        solution and its covariance).
-    names : list of str
-    path : path
-        The HDF5 chain file (emcee's layout, readable with
-        ``emcee.backends.HDFBackend(path, read_only=True)``).
-    settings : SamplerSettings
-    identity : dict
-        What defines the run (data, model switches, priors, parameters,
-        walkers, seed): stored in the file; resuming with another identity
-        is refused.
+        Vectorised log-probability, (W, ndim) -> (W,), e.g. a
+        :class:`~planck_bayes.bayes.posterior.Posterior`; its ``names`` are
+        used when ``names`` is not given.
+    start : ndarray, shape (ndim,)
+        Centre of the walkers' start (e.g. the least-squares solution).
+    cov : ndarray, shape (ndim, ndim)
+        Covariance about it; walkers start from N(start, cov / 4).
+    names : list of str, optional
+    settings : SamplingConfig, optional
+        The ``[sampling]`` section (default: its defaults).
+    seed : int
+        Seeds the start and emcee's random state.
+    backend : ChainFile, optional
+        Where the chain is kept and resumed from.
+    progress : bool
+        A progress bar (tqdm).
+    max_steps : int, optional
+        Overrides ``settings.max_steps`` (not part of the run's identity:
+        raising it continues a stopped run).
+
+    Returns
+    -------
+    SamplerResult
 
     Raises
     ------
     InputError
-        Resuming a file written for another configuration.
+        A chain file written for another configuration, or not a chain.
+
+    Warns
+    -----
+    ConvergenceWarning
+        Stopped at ``max_steps`` before converging.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    settings = SamplingConfig() if settings is None else settings
+    names = list(getattr(log_prob, "names", None) if names is None else names)
     ndim = len(names)
-    n_walkers = settings.n_walkers
-    if n_walkers < 2 * ndim + 2:
-        n_walkers = 2 * ndim + 2
-        if n_walkers % 2:
-            n_walkers += 1
-        warnings.warn(f"{settings.n_walkers} walkers are too few for {ndim} parameters "
-                      f"(emcee needs at least 2 ndim); using {n_walkers}", UserWarning, stacklevel=2)
-    ident = dict(identity, n_walkers=n_walkers, names=list(names), seed=settings.seed)
-    ident = json.loads(json.dumps(ident))
-    if path.exists():
-        try:
-            stored = _read_settings(path, group)
-        except OSError as exc:
-            raise InputError("chain file", str(path), f"not a readable HDF5 file ({exc})") from None
-        if stored is not None:
-            diff = settings_difference(stored, ident)
-            if diff is not None:
-                key, old, new = diff
-                raise InputError(
-                    "chain file", str(path),
-                    f"written for another configuration: {key} was {old!r}, now {new!r} "
-                    "(use another --run name, or delete the file)")
-    rng = np.random.default_rng(np.random.SeedSequence(settings.seed))
-    tau_prev = None
-    history = []
-    converged = False
-    bar = _bar(settings.max_steps, progress)
-    while True:
-        done = _iteration(path, group)
+    max_steps = settings.max_steps if max_steps is None else int(max_steps)
+    walkers = _walkers(settings.n_walkers, ndim)
+    run_identity = {
+        "names": names, "n_walkers": walkers, "seed": int(seed),
+        "tau_factor": settings.tau_factor, "tau_rtol": settings.tau_rtol,
+        "min_ess": settings.min_ess, "check_every": settings.check_every,
+    }
+    stored = backend.read(run_identity) if backend is not None else None
+    sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True)
+    if stored is None:
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
+        emcee_seed = int(rng.integers(2**32 - 1))
+        coords = initial_walkers(start, cov, walkers, rng, log_prob)
+        state = emcee.State(coords, random_state=np.random.RandomState(emcee_seed).get_state())
+        chunks, lps = [], []
+        point = Checkpoint(steps=0, accepted=np.zeros(walkers), random_state=state.random_state)
+    else:
+        chain, lp, point = stored
+        state = emcee.State(chain[-1], log_prob=lp[-1], random_state=point.random_state)
+        chunks, lps = [chain], [lp]
+    bar = _bar(max_steps, point.steps, progress)
+    try:
+        while not point.converged and point.steps < max_steps:
+            n = min(settings.check_every - point.steps % settings.check_every,
+                    max_steps - point.steps)
+            sampler.reset()
+            state = sampler.run_mcmc(state, n, progress=False)
+            chunks.append(sampler.get_chain())
+            lps.append(sampler.get_log_prob())
+            point = Checkpoint(steps=point.steps + n,
+                               accepted=point.accepted + sampler.backend.accepted,
+                               random_state=state.random_state, history=list(point.history))
+            if point.steps % settings.check_every == 0:
+                chunks = [np.concatenate(chunks)]
+                tau = emcee.autocorr.integrated_time(chunks[0], tol=0, quiet=True)
+                prev = point.history[-1][1] if point.history else None
+                point.history.append((point.steps, tau))
+                point.converged = _converged(settings, tau, prev, point.steps, walkers)
+            if backend is not None:
+                backend.append(chunks[-1][-n:], lps[-1][-n:], point)
+            if bar is not None:
+                bar.update(n)
+    finally:
         if bar is not None:
-            bar.n = done
-            bar.refresh()
-        if done >= settings.max_steps:
-            break
-        n = min(settings.check_every, settings.max_steps - done)
-        _run_chunk(path, group, log_prob, n, n_walkers, ndim, ident, rng, center, cov)
-        backend = emcee.backends.HDFBackend(str(path), name=group, read_only=True)
-        tau = backend.get_autocorr_time(tol=0)
-        steps = backend.iteration
-        history.append((steps, tau.copy()))
-        if tau_prev is not None and np.all(np.isfinite(tau)):
-            stable = np.all(np.abs(tau - tau_prev) < settings.tau_rtol * tau)
-            if stable and steps > settings.tau_factor * np.max(tau):
-                converged = True
-                break
-        tau_prev = tau
-    if bar is not None:
-        bar.n = _iteration(path, group)
-        bar.close()
-    backend = emcee.backends.HDFBackend(str(path), name=group, read_only=True)
-    chain = backend.get_chain()
-    tau = backend.get_autocorr_time(tol=0)
-    if not converged:
-        warnings.warn(
-            f"not converged after {backend.iteration} steps: need more than "
-            f"{settings.tau_factor:g} tau (tau_max = {np.max(tau):.0f}) and tau stable to "
-            f"{settings.tau_rtol:g}; raise --max-steps", ConvergenceWarning, stacklevel=2)
-    burn = int(min(2 * np.max(tau), 0.5 * len(chain)))
-    thin = max(1, int(0.5 * np.min(tau)))
-    return SamplerResult(chain=chain, log_prob=backend.get_log_prob(),
-                         acceptance=backend.accepted / max(backend.iteration, 1), tau=tau,
-                         converged=converged, burn=burn, thin=thin, names=list(names), path=path,
-                         history=history)
+            bar.close()
+    chain = np.concatenate(chunks) if chunks else np.empty((0, walkers, ndim))
+    lp = np.concatenate(lps) if lps else np.empty((0, walkers))
+    if point.converged:
+        tau = point.history[-1][1]
+    else:
+        tau = emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+        _warn_unconverged(settings, tau, point, walkers)
+    burn, thin = burn_thin(tau, len(chain))
+    return SamplerResult(chain=chain, log_prob=lp, acceptance=point.accepted / max(point.steps, 1),
+                         tau=tau, converged=point.converged, burn=burn, thin=thin, names=names,
+                         path=None if backend is None else backend.path, history=point.history,
+                         ess=_ess(tau, len(chain), walkers))
 
 
-def _bar(total, progress):
+def _warn_unconverged(settings, tau, point, walkers):
+    n = point.steps
+    change = "n/a"
+    if len(point.history) >= 2:
+        a, b = point.history[-2][1], point.history[-1][1]
+        change = f"{np.max(np.abs(b - a) / b):.3f}"
+    warnings.warn(
+        f"not converged after {n} steps: need more than {settings.tau_factor:g} tau "
+        f"(now {n / np.max(tau):.0f}), ESS >= {settings.min_ess:g} "
+        f"(now {np.min(_ess(tau, n, walkers)):.0f}) and tau stable to {settings.tau_rtol:g} "
+        f"(last change {change}); raise --max-steps", ConvergenceWarning, stacklevel=3)
+
+
+def _bar(total, done, progress):
     if not progress:
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc="emcee", unit="step")
-
-
-def _iteration(path: Path, group: str) -> int:
-    if not path.exists():
-        return 0
-    with h5py.File(path, "r") as f:
-        return int(f[group].attrs["iteration"]) if group in f else 0
-
-
-def _run_chunk(path, group, log_prob, n, n_walkers, ndim, ident, rng, center, cov):
-    """n more steps on a copy of the file, then rename it over the file."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        if path.exists():
-            shutil.copyfile(path, tmp)
-        else:
-            os.unlink(tmp)
-        backend = emcee.backends.HDFBackend(tmp, name=group)
-        fresh = not backend.initialized or backend.iteration == 0
-        sampler = emcee.EnsembleSampler(n_walkers, ndim, log_prob, vectorize=True, backend=backend)
-        if fresh:
-            backend.reset(n_walkers, ndim)
-            seed = int(rng.integers(2**32 - 1))
-            sampler.random_state = np.random.RandomState(seed).get_state()
-            start = initial_walkers(center, cov, n_walkers, rng, log_prob)
-        else:
-            start = None
-        with h5py.File(tmp, "a") as f:
-            f[group].attrs["planck_bayes_settings"] = json.dumps(ident, sort_keys=True)
-        sampler.run_mcmc(start if fresh else backend.get_last_sample(), n, progress=False)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    return tqdm(total=total, initial=done, desc="emcee", unit="step")

@@ -50,10 +50,11 @@ The TOML layout (every key optional)::
     offset_sd_arcsec = 60.0
     gauge_sd_arcsec = 0.01
 
-    [sampling]                    # emcee (planck_bayes/sampling.py)
+    [sampling]                    # emcee (planck_bayes/bayes/sampling.py)
     n_walkers = 32
     tau_factor = 50.0
-    tau_rtol = 0.01
+    tau_rtol = 0.05
+    min_ess = 1000.0
     max_steps = 20000
     check_every = 250
 """
@@ -204,14 +205,17 @@ class PriorsConfig:
 
 @dataclass(frozen=True)
 class SamplingConfig:
-    """emcee settings (planck_bayes/sampling.py): walkers; convergence when
-    the chain is longer than ``tau_factor`` tau and tau changes by less than
-    ``tau_rtol``; a hard cap ``max_steps``; a check (and a safe write of
-    the chain) every ``check_every`` steps."""
+    """emcee settings (planck_bayes/bayes/sampling.py, which takes this
+    object as it is): walkers; convergence when the chain is longer than
+    ``tau_factor`` tau, every parameter's effective sample size after
+    burn-in is at least ``min_ess`` and tau changes by less than
+    ``tau_rtol`` between checks; a hard cap ``max_steps``; a check (and an
+    append to the chain file) every ``check_every`` steps."""
 
     n_walkers: int = 32
     tau_factor: float = 50.0
-    tau_rtol: float = 0.01
+    tau_rtol: float = 0.05
+    min_ess: float = 1000.0
     max_steps: int = 20000
     check_every: int = 250
 
@@ -349,7 +353,7 @@ class Config:
             if getattr(self.priors, name) <= 0:
                 raise InputError(f"{source}: priors.{name}", getattr(self.priors, name), "must be positive")
         sp = self.sampling
-        for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol"):
+        for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol", "min_ess"):
             if getattr(sp, name) <= 0:
                 raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
         if t.offset_sigma_arcsec < 0:

@@ -1,0 +1,274 @@
+"""A resumable emcee chain in one HDF5 file.
+
+emcee runs each chunk of steps in memory (planck_bayes/bayes/sampling.py);
+:class:`ChainFile` then appends the chunk once to resizable datasets and
+stores, in the same file, everything a resume needs. The file keeps emcee's
+layout, so ``emcee.backends.HDFBackend(path, read_only=True)`` reads it
+(``get_chain``, ``get_log_prob``, ``iteration``, ``accepted``,
+``random_state``).
+
+Layout: one group, ``mcmc``:
+
+=========================  ===============================================
+``chain``                  float64 (steps, walkers, ndim), resizable
+``log_prob``               float64 (steps, walkers), resizable
+``accepted``               float64 (walkers,): accepted proposals so far
+``tau_history``            float64 (checks, ndim): tau at each check
+``tau_history_steps``      int64 (checks,): the step count of each check
+attrs ``nwalkers``,        emcee's attributes (``iteration`` is the step
+``ndim``, ``iteration``,   count, ``random_state_0..4`` the state of
+``has_blobs``,             emcee's ``numpy.random.RandomState``); a mirror
+``version``,               of the commit record, for emcee's reader
+``random_state_*``
+attr                       JSON, sorted keys: what defines the run (data
+``planck_bayes_identity``  digest, model switches, priors, parameter
+                           names, walkers, seed, sampling settings but
+                           ``max_steps``)
+attr                       JSON, the commit record: ``steps``,
+``planck_bayes_state``     ``checks`` (rows of ``tau_history`` in use),
+                           ``converged``, ``accepted``, ``random_state``
+                           (emcee's, as a list). The walkers' last
+                           positions and log-probabilities are row
+                           ``steps - 1`` of ``chain`` and ``log_prob``.
+attr                       1, this layout's version
+``planck_bayes_layout``
+=========================  ===============================================
+
+Interruption: a chunk is appended in one opening of the file: the new rows
+(and the check's tau) first, flushed to disk, then the commit record,
+then emcee's mirror. Rows beyond the committed ``steps`` (or checks beyond
+``checks``) are ignored when read and cut off before the next append, so
+a process killed while sampling (nearly all of its time) or while writing
+the rows loses at most the running chunk. The commit itself is a few
+hundred bytes written in place; HDF5 has no transactions, so a kill inside
+that millisecond can still leave a file h5py cannot open.
+
+A file written for another identity is refused, naming the first
+difference; so is an HDF5 file that is not such a chain (:class:`InputError`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from planck_bayes.errors import InputError
+
+__all__ = ["ChainFile", "Checkpoint", "identity_difference"]
+
+LAYOUT = 1
+_MAX_CHUNK_BYTES = 1 << 20  # HDF5 chunks of at most 1 MiB (h5py's advice: 10 KiB - 1 MiB)
+
+
+@dataclass
+class Checkpoint:
+    """The state of a run after ``steps`` steps: what a resume needs.
+
+    Attributes
+    ----------
+    steps : int
+    accepted : ndarray, shape (walkers,)
+        Accepted proposals per walker over the ``steps`` steps.
+    random_state : tuple
+        emcee's ``numpy.random.RandomState.get_state()`` after the last step.
+    history : list of (int, ndarray of shape (ndim,))
+        The step count and tau of every convergence check.
+    converged : bool
+    """
+
+    steps: int
+    accepted: np.ndarray
+    random_state: tuple
+    history: list = field(default_factory=list)
+    converged: bool = False
+
+
+def identity_difference(stored: dict, current: dict):
+    """The first key (sorted) whose value differs, as (key, stored, current), or None."""
+    for key in sorted(set(stored) | set(current)):
+        if stored.get(key) != current.get(key):
+            return key, stored.get(key), current.get(key)
+    return None
+
+
+def _plain(obj):
+    """JSON-safe and comparable: tuples as lists, numpy scalars as Python."""
+    return json.loads(json.dumps(obj, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+class ChainFile:
+    """Storage of a resumable chain (layout in the module docstring).
+
+    Parameters
+    ----------
+    path : path
+        The HDF5 file (created on the first :meth:`append`).
+    identity : dict, optional
+        What defines the data and the model (e.g. a digest of the
+        detections, the model switches, the priors); the sampler adds its
+        own settings (:func:`planck_bayes.bayes.sampling.sample`).
+    group : str
+        HDF5 group of the chain (emcee's default ``mcmc``).
+    """
+
+    def __init__(self, path, identity: dict | None = None, *, group: str = "mcmc"):
+        self.path = Path(path)
+        self.identity = _plain(dict(identity or {}))
+        self.group = group
+        self._bound = None
+
+    def __repr__(self):
+        return f"ChainFile({str(self.path)!r})"
+
+    def read(self, run_identity: dict):
+        """Bind the file to a run; return what it holds for that run.
+
+        Parameters
+        ----------
+        run_identity : dict
+            The sampler's part of the identity (merged with ``identity``).
+
+        Returns
+        -------
+        None, or (chain, log_prob, checkpoint)
+            None when the file does not exist yet (or holds no step); else
+            the committed chain (steps, walkers, ndim), log_prob (steps,
+            walkers) and :class:`Checkpoint`. The file is only read.
+
+        Raises
+        ------
+        InputError
+            The file is not an HDF5 file, not a chain of this layout, or a
+            chain written for another identity.
+        """
+        import h5py
+
+        ident = _plain({**self.identity, **run_identity})
+        self._bound = ident
+        if not self.path.exists():
+            return None
+        try:
+            f = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise InputError("chain file", str(self.path), f"not a readable HDF5 file ({exc})") from None
+        with f:
+            g = f.get(self.group)
+            if not isinstance(g, h5py.Group) or g.attrs.get("planck_bayes_layout") != LAYOUT \
+                    or "planck_bayes_identity" not in g.attrs:
+                raise InputError("chain file", str(self.path),
+                                 f"an HDF5 file that is not a planck_bayes chain (layout {LAYOUT}); "
+                                 "use another --run name, or delete the file")
+            stored = json.loads(g.attrs["planck_bayes_identity"])
+            diff = identity_difference(stored, ident)
+            if diff is not None:
+                key, old, new = diff
+                raise InputError(
+                    "chain file", str(self.path),
+                    f"written for another configuration: {key} was {old!r}, now {new!r} "
+                    "(use another --run name, or delete the file)")
+            slot = int(g.attrs["planck_bayes_commit"])
+            if slot < 0:  # created, never committed
+                return None
+            steps, checks, converged, pos, has_gauss, cached = g["resume_scalars"][slot]
+            n, k = int(steps), int(checks)
+            keys = g["resume_random_keys"][slot]
+            accepted = g["resume_accepted"][slot]
+            chain = g["chain"][:n]
+            log_prob = g["log_prob"][:n]
+            taus = g["tau_history"][:k]
+            at = g["tau_history_steps"][:k]
+        history = [(int(s), t) for s, t in zip(at, taus)]
+        random_state = ("MT19937", keys, int(pos), int(has_gauss), float(cached))
+        return chain, log_prob, Checkpoint(steps=n, accepted=accepted, random_state=random_state,
+                                           history=history, converged=bool(converged))
+
+    def append(self, chain: np.ndarray, log_prob: np.ndarray, checkpoint: Checkpoint) -> None:
+        """Append rows and commit ``checkpoint`` (which counts them).
+
+        Parameters
+        ----------
+        chain : ndarray, shape (n, walkers, ndim)
+        log_prob : ndarray, shape (n, walkers)
+        checkpoint : Checkpoint
+            The state after the new rows: ``checkpoint.steps`` is the
+            number of committed rows afterwards; its history may have
+            grown by the checks of these rows.
+        """
+        import emcee
+        import h5py
+
+        if self._bound is None:
+            raise RuntimeError("ChainFile.read(run_identity) must come before append")
+        n_new, nwalkers, ndim = chain.shape
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with h5py.File(self.path, "a") as f:
+            g = f[self.group] if self.group in f else self._create(f, nwalkers, ndim)
+            slot = int(g.attrs["planck_bayes_commit"])
+            done, checks = (0, 0) if slot < 0 else (int(v) for v in g["resume_scalars"][slot, :2])
+            if done + n_new != checkpoint.steps:
+                raise RuntimeError(f"append of {n_new} rows to {done} committed, "
+                                   f"but the checkpoint counts {checkpoint.steps}")
+            # 1. the rows beyond the commit (cutting off any leftover of a kill)
+            for name, rows in (("chain", chain), ("log_prob", log_prob)):
+                g[name].resize(done + n_new, axis=0)
+                g[name][done:] = rows
+            new = checkpoint.history[checks:]
+            k = checks + len(new)
+            for name in ("tau_history", "tau_history_steps"):
+                g[name].resize(k, axis=0)
+            if new:
+                g["tau_history"][checks:] = np.array([t for _, t in new], dtype=float)
+                g["tau_history_steps"][checks:] = np.array([s for s, _ in new], dtype=np.int64)
+            # 2. the state, in the slot not in use
+            slot = 1 if slot == 0 else 0
+            name, keys, pos, has_gauss, cached = checkpoint.random_state
+            g["resume_random_keys"][slot] = np.asarray(keys, dtype=np.uint32)
+            g["resume_accepted"][slot] = checkpoint.accepted
+            g["resume_scalars"][slot] = [checkpoint.steps, k, checkpoint.converged, pos,
+                                         has_gauss, cached]
+            f.flush()
+            # 3. the commit: one integer, in place
+            g.attrs.modify("planck_bayes_commit", np.int64(slot))
+            f.flush()
+            # 4. emcee's mirror (in place too: no space lost per append)
+            g["accepted"][:] = checkpoint.accepted
+            g.attrs.modify("random_state_1", np.asarray(keys, dtype=np.uint32))
+            g.attrs.modify("random_state_2", np.int64(pos))
+            g.attrs.modify("random_state_3", np.int64(has_gauss))
+            g.attrs.modify("random_state_4", np.float64(cached))
+            g.attrs.modify("iteration", np.int64(checkpoint.steps))
+
+    def _create(self, f, nwalkers, ndim):
+        import emcee
+
+        row = nwalkers * ndim * 8
+        rows = int(max(1, min(self._bound.get("check_every", 250), _MAX_CHUNK_BYTES // row)))
+        g = f.create_group(self.group)
+        g.attrs["planck_bayes_layout"] = LAYOUT
+        g.attrs["planck_bayes_identity"] = json.dumps(self._bound, sort_keys=True)
+        g.attrs["planck_bayes_commit"] = np.int64(-1)
+        g.attrs["version"] = emcee.__version__
+        g.attrs["nwalkers"] = nwalkers
+        g.attrs["ndim"] = ndim
+        g.attrs["has_blobs"] = False
+        g.attrs["iteration"] = np.int64(0)
+        g.attrs["random_state_0"] = "MT19937"
+        g.attrs["random_state_1"] = np.zeros(624, dtype=np.uint32)
+        g.attrs["random_state_2"] = np.int64(0)
+        g.attrs["random_state_3"] = np.int64(0)
+        g.attrs["random_state_4"] = np.float64(0)
+        g.create_dataset("accepted", data=np.zeros(nwalkers))
+        g.create_dataset("chain", (0, nwalkers, ndim), maxshape=(None, nwalkers, ndim),
+                         dtype="f8", chunks=(rows, nwalkers, ndim))
+        g.create_dataset("log_prob", (0, nwalkers), maxshape=(None, nwalkers), dtype="f8",
+                         chunks=(rows, nwalkers))
+        g.create_dataset("tau_history", (0, ndim), maxshape=(None, ndim), dtype="f8",
+                         chunks=(64, ndim))
+        g.create_dataset("tau_history_steps", (0,), maxshape=(None,), dtype="i8", chunks=(64,))
+        g.create_dataset("resume_random_keys", data=np.zeros((2, 624), dtype=np.uint32))
+        g.create_dataset("resume_accepted", data=np.zeros((2, nwalkers)))
+        g.create_dataset("resume_scalars", data=np.zeros((2, 6)))
+        return g
