@@ -25,6 +25,11 @@ over the whole chain, averaged over walkers):
    of that; 5 % catches a tau still growing with the chain (a transient) but
    is met by a stationary one, where 1 % was met only by chance.
 
+The proposal (``move``) is by default emcee's differential-evolution
+mixture (``DEMove`` 80 %, ``DESnookerMove`` 20 %): on the six globals of
+the default mission, a near-Gaussian posterior, its tau is about 20 steps
+against 60 for the stretch move.
+
 At ``max_steps`` the run stops with a :class:`ConvergenceWarning` (and
 a stop at a step that is not a check does not check). Burn-in is
 ``2 max(tau)`` (at most half the chain), thinning ``min(tau) / 2``: samples
@@ -152,6 +157,17 @@ def _converged(settings: SamplingConfig, tau, tau_prev, steps, walkers) -> bool:
                 and np.all(np.abs(tau - tau_prev) < settings.tau_rtol * tau))
 
 
+def _moves(move: str):
+    """emcee's proposal: ``"de"``, differential evolution (80 %) and its
+    snooker variant (20 %), the mixture of emcee's documentation; or
+    ``"stretch"``, emcee's default."""
+    if move == "stretch":
+        return None
+    if move == "de":
+        return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    raise InputError("sampling.move", move, 'must be "de" or "stretch"')
+
+
 def _walkers(requested, ndim):
     if requested >= 2 * ndim + 2:
         return requested
@@ -212,9 +228,11 @@ def sample(log_prob, start, cov, *, names=None, settings: SamplingConfig | None 
         "names": names, "n_walkers": walkers, "seed": int(seed),
         "tau_factor": settings.tau_factor, "tau_rtol": settings.tau_rtol,
         "min_ess": settings.min_ess, "check_every": settings.check_every,
+        "move": settings.move,
     }
     stored = backend.read(run_identity) if backend is not None else None
-    sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True)
+    sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True,
+                                    moves=_moves(settings.move))
     if stored is None:
         rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
         emcee_seed = int(rng.integers(2**32 - 1))

@@ -55,6 +55,7 @@ The TOML layout (every key optional)::
     tau_factor = 50.0
     tau_rtol = 0.05
     min_ess = 1000.0
+    move = "de"                   # or "stretch" (emcee's default)
     max_steps = 20000
     check_every = 250
 """
@@ -210,12 +211,16 @@ class SamplingConfig:
     ``tau_factor`` tau, every parameter's effective sample size after
     burn-in is at least ``min_ess`` and tau changes by less than
     ``tau_rtol`` between checks; a hard cap ``max_steps``; a check (and an
-    append to the chain file) every ``check_every`` steps."""
+    append to the chain file) every ``check_every`` steps. ``move``: emcee's
+    proposal, ``"de"`` (differential evolution, 80 %, and its snooker
+    variant, 20 %: a tau three times shorter than the stretch move's on
+    the six globals) or ``"stretch"`` (emcee's default)."""
 
     n_walkers: int = 32
     tau_factor: float = 50.0
     tau_rtol: float = 0.05
     min_ess: float = 1000.0
+    move: str = "de"
     max_steps: int = 20000
     check_every: int = 250
 
@@ -356,6 +361,8 @@ class Config:
         for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol", "min_ess"):
             if getattr(sp, name) <= 0:
                 raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
+        if sp.move not in ("de", "stretch"):
+            raise InputError(f"{source}: sampling.move", sp.move, 'must be "de" or "stretch"')
         if t.offset_sigma_arcsec < 0:
             raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
 

@@ -1,0 +1,63 @@
+"""What the chain file costs: N steps in memory against N steps through it.
+
+    python benchmarks/bench_chain_io.py [N]
+
+Simulates the default mission, builds the posterior of the six globals
+(as planck_bayes/bayes/job.py does) and, in one process, runs N steps
+(default 1000, checks every 250 as by default, the convergence rule
+disabled so both runs do all N) with :func:`planck_bayes.bayes.sampling.sample`
+in memory, then the same N steps with a
+:class:`~planck_bayes.bayes.backend.ChainFile`. Prints both times, their
+ratio (target: the file within 10 % of memory), whether the chains are
+identical, and the file's size against the data it holds (chain and
+log_prob, float64; target: at most 1.5).
+"""
+
+import dataclasses
+import os
+import sys
+import tempfile
+import time
+import warnings
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import numpy as np  # noqa: E402
+
+from planck_bayes.bayes.backend import ChainFile  # noqa: E402
+from planck_bayes.bayes.job import build_posterior  # noqa: E402
+from planck_bayes.bayes.sampling import ConvergenceWarning, sample  # noqa: E402
+from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.simulation.simulator import simulate  # noqa: E402
+
+
+def main():
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    config = Config()
+    sim = simulate(config)
+    _, _, post, center, cov = build_posterior(sim)
+    settings = dataclasses.replace(config.sampling, tau_factor=1e9, max_steps=n)
+    post(np.tile(center, (settings.n_walkers, 1)))  # warm up
+    times, results = {}, {}
+    path = os.path.join(tempfile.mkdtemp(), "bench.h5")
+    for label, backend in (("memory", None), ("chain file", ChainFile(path, {"bench": 1}))):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            t0 = time.perf_counter()
+            results[label] = sample(post, center, cov, settings=settings, seed=config.seed,
+                                    backend=backend)
+            times[label] = time.perf_counter() - t0
+    r = results["chain file"]
+    same = np.array_equal(r.chain, results["memory"].chain)
+    data = r.chain.nbytes + r.log_prob.nbytes
+    size = os.path.getsize(path)
+    print(f"{len(sim.detections)} detections, six globals, {n} steps x {r.chain.shape[1]} walkers")
+    print(f"in memory {times['memory']:.2f} s, through the chain file {times['chain file']:.2f} s: "
+          f"ratio {times['chain file'] / times['memory']:.3f} (target <= 1.10); "
+          f"identical chains: {same}")
+    print(f"chain file {size / 1e6:.3f} MB for {data / 1e6:.3f} MB of chain and log_prob: "
+          f"ratio {size / data:.3f} (target <= 1.5)")
+
+
+if __name__ == "__main__":
+    main()
