@@ -158,7 +158,8 @@ def _reproduce_bayes(sim, args) -> None:
     t0 = time.perf_counter()
     out = _sample(sim, args, "reproduce")
     print(f"{len(out.result.chain)} steps x {out.result.chain.shape[1]} walkers in "
-          f"{time.perf_counter() - t0:.0f} s, converged: {out.result.converged}; wrote "
+          f"{time.perf_counter() - t0:.0f} s, converged: {out.result.converged}, "
+          f"min ESS {out.result.ess.min():.0f}; wrote "
           f"{out.h5_path} and {out.nc_path}.\n")
     print(_summary_markdown(out.summary()))
     print("## Posterior against least squares and the paper\n")
@@ -301,7 +302,8 @@ def _cmd_sample(args) -> int:
     rows = out.summary()
     print(f"# Posterior of {args.detections}\n")
     print(f"{len(out.result.chain)} steps x {out.result.chain.shape[1]} walkers, "
-          f"converged: {out.result.converged}, burn-in {out.result.burn}, thin {out.result.thin}; "
+          f"converged: {out.result.converged}, min ESS {out.result.ess.min():.0f}, "
+          f"burn-in {out.result.burn}, thin {out.result.thin}; "
           f"wrote {out.h5_path} and {out.nc_path}.\n")
     print(_summary_markdown(rows))
     if args.json:

@@ -122,6 +122,34 @@ def test_resume_after_a_kill_mid_chunk(tmp_path, monkeypatch, whole):
     assert np.array_equal(resumed.log_prob, whole.log_prob)
 
 
+def test_resume_after_a_kill_inside_a_write(tmp_path, monkeypatch, whole):
+    """Killed after the rows of chunk 3 are written but before their commit:
+    they are ignored, cut off, and sampled again."""
+    path = tmp_path / "a.h5"
+    real = h5py.AttributeManager.modify
+    commits = []
+
+    def dies(self, name, value):
+        if name == "planck_bayes_commit":
+            commits.append(value)
+            if len(commits) == 3:
+                raise KeyboardInterrupt
+        return real(self, name, value)
+
+    monkeypatch.setattr(h5py.AttributeManager, "modify", dies)
+    with pytest.raises(KeyboardInterrupt):
+        run(chain_file(path))
+    monkeypatch.undo()
+    with h5py.File(path, "r") as f:
+        assert len(f["mcmc/chain"]) == 3 * SMALL.check_every  # the uncommitted rows are there
+    assert emcee.backends.HDFBackend(str(path), read_only=True).iteration == 2 * SMALL.check_every
+    resumed = run(chain_file(path))
+    assert resumed.converged and resumed.steps == whole.steps
+    assert np.array_equal(resumed.chain, whole.chain)
+    assert np.array_equal(resumed.log_prob, whole.log_prob)
+    assert os.path.getsize(path) <= 1.5 * (whole.chain.nbytes + whole.log_prob.nbytes)
+
+
 def test_rerun_of_a_finished_run_changes_nothing(tmp_path, whole):
     path = tmp_path / "a.h5"
     first = run(chain_file(path))

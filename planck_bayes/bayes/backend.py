@@ -7,41 +7,39 @@ layout, so ``emcee.backends.HDFBackend(path, read_only=True)`` reads it
 (``get_chain``, ``get_log_prob``, ``iteration``, ``accepted``,
 ``random_state``).
 
-Layout: one group, ``mcmc``:
+Layout: one group, ``mcmc`` (W walkers, ndim parameters)::
 
-=========================  ===============================================
-``chain``                  float64 (steps, walkers, ndim), resizable
-``log_prob``               float64 (steps, walkers), resizable
-``accepted``               float64 (walkers,): accepted proposals so far
-``tau_history``            float64 (checks, ndim): tau at each check
-``tau_history_steps``      int64 (checks,): the step count of each check
-attrs ``nwalkers``,        emcee's attributes (``iteration`` is the step
-``ndim``, ``iteration``,   count, ``random_state_0..4`` the state of
-``has_blobs``,             emcee's ``numpy.random.RandomState``); a mirror
-``version``,               of the commit record, for emcee's reader
-``random_state_*``
-attr                       JSON, sorted keys: what defines the run (data
-``planck_bayes_identity``  digest, model switches, priors, parameter
-                           names, walkers, seed, sampling settings but
-                           ``max_steps``)
-attr                       JSON, the commit record: ``steps``,
-``planck_bayes_state``     ``checks`` (rows of ``tau_history`` in use),
-                           ``converged``, ``accepted``, ``random_state``
-                           (emcee's, as a list). The walkers' last
-                           positions and log-probabilities are row
-                           ``steps - 1`` of ``chain`` and ``log_prob``.
-attr                       1, this layout's version
-``planck_bayes_layout``
-=========================  ===============================================
+    chain                   float64 (steps, W, ndim), resizable
+    log_prob                float64 (steps, W), resizable
+    tau_history             float64 (checks, ndim), resizable: tau at each check
+    tau_history_steps       int64 (checks,): the step count of each check
+    resume_scalars          float64 (2, 6): per slot, steps, checks, converged,
+                            and emcee's random state's pos, has_gauss, cached_gaussian
+    resume_random_keys      uint32 (2, 624): per slot, the Mersenne Twister keys
+    resume_accepted         float64 (2, W): per slot, accepted proposals per walker
+    attrs:
+    planck_bayes_commit     int: the slot in use (-1: none yet); the commit, written last
+    planck_bayes_identity   JSON, sorted keys: what defines the run (data digest, model
+                            switches, priors, names, walkers, seed, the sampling
+                            settings but max_steps)
+    planck_bayes_layout     1, the version of this layout
+    emcee's own (HDFBackend): dataset accepted, attrs iteration, random_state_0..4,
+    nwalkers, ndim, has_blobs, version: a mirror of the slot in use
+
+The walkers' last positions and log-probabilities are row ``steps - 1``
+of ``chain`` and ``log_prob``. Everything after the creation is
+written in place (fixed-size datasets, numeric attributes), so the file
+stays about the size of its data.
 
 Interruption: a chunk is appended in one opening of the file: the new rows
-(and the check's tau) first, flushed to disk, then the commit record,
-then emcee's mirror. Rows beyond the committed ``steps`` (or checks beyond
-``checks``) are ignored when read and cut off before the next append, so
-a process killed while sampling (nearly all of its time) or while writing
-the rows loses at most the running chunk. The commit itself is a few
-hundred bytes written in place; HDF5 has no transactions, so a kill inside
-that millisecond can still leave a file h5py cannot open.
+and checks beyond the committed ones, then the state in the slot not in
+use, flushed to disk; then the commit, one integer; then emcee's mirror.
+What lies beyond the committed ``steps`` and ``checks`` is ignored when read
+and cut off at the next append, so a process killed while sampling
+(nearly all of its time) or while writing loses at most the running chunk;
+a kill between the commit and the mirror leaves emcee's reader one chunk
+behind until the next append. HDF5 has no transactions: a kill inside the
+millisecond of a write can still, rarely, leave a file h5py cannot open.
 
 A file written for another identity is refused, naming the first
 difference; so is an HDF5 file that is not such a chain (:class:`InputError`).
@@ -159,7 +157,8 @@ class ChainFile:
             if not isinstance(g, h5py.Group) or g.attrs.get("planck_bayes_layout") != LAYOUT \
                     or "planck_bayes_identity" not in g.attrs:
                 raise InputError("chain file", str(self.path),
-                                 f"an HDF5 file that is not a planck_bayes chain (layout {LAYOUT}); "
+                                 f"an HDF5 file that is not a planck_bayes chain of layout {LAYOUT} "
+                                 "(another file, or a chain of an older version); "
                                  "use another --run name, or delete the file")
             stored = json.loads(g.attrs["planck_bayes_identity"])
             diff = identity_difference(stored, ident)
