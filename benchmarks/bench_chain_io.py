@@ -9,8 +9,10 @@ disabled so both runs do all N) with :func:`planck_bayes.bayes.sampling.sample`
 in memory, then the same N steps with a
 :class:`~planck_bayes.bayes.backend.ChainFile`. Prints both times, their
 ratio (target: the file within 10 % of memory), whether the chains are
-identical, and the file's size against the data it holds (chain and
-log_prob, float64; target: at most 1.5).
+identical, the time spent inside the file's reads and appends (what the
+file costs, whatever the load of the machine), and the file's size
+against the data it holds (chain and log_prob, float64; target: at most
+1.5).
 """
 
 import dataclasses
@@ -31,6 +33,24 @@ from planck_bayes.mission.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 
+class TimedChainFile(ChainFile):
+    """A ChainFile that counts the time spent reading and writing it."""
+
+    seconds = 0.0
+
+    def read(self, run_identity):
+        t0 = time.perf_counter()
+        try:
+            return super().read(run_identity)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def append(self, chain, log_prob, checkpoint):
+        t0 = time.perf_counter()
+        super().append(chain, log_prob, checkpoint)
+        self.seconds += time.perf_counter() - t0
+
+
 def main():
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
     config = Config()
@@ -40,13 +60,14 @@ def main():
     post(np.tile(center, (settings.n_walkers, 1)))  # warm up
     times, results = {}, {}
     path = os.path.join(tempfile.mkdtemp(), "bench.h5")
-    for label, backend in (("memory", None), ("chain file", ChainFile(path, {"bench": 1}))):
+    for label, backend in (("memory", None), ("chain file", TimedChainFile(path, {"bench": 1}))):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             t0 = time.perf_counter()
             results[label] = sample(post, center, cov, settings=settings, seed=config.seed,
                                     backend=backend)
             times[label] = time.perf_counter() - t0
+    io = backend.seconds
     r = results["chain file"]
     same = np.array_equal(r.chain, results["memory"].chain)
     data = r.chain.nbytes + r.log_prob.nbytes
@@ -55,6 +76,9 @@ def main():
     print(f"in memory {times['memory']:.2f} s, through the chain file {times['chain file']:.2f} s: "
           f"ratio {times['chain file'] / times['memory']:.3f} (target <= 1.10); "
           f"identical chains: {same}")
+    print(f"time inside the chain file (read and appends): {io:.3f} s, "
+          f"{100 * io / times['memory']:.2f} % of the in-memory run (the machine is shared: "
+          "the ratio above varies with its load, this does not)")
     print(f"chain file {size / 1e6:.3f} MB for {data / 1e6:.3f} MB of chain and log_prob: "
           f"ratio {size / data:.3f} (target <= 1.5)")
 

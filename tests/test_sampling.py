@@ -234,3 +234,30 @@ def test_recovers_a_gaussian_and_negative_control(tmp_path):
     assert [row["parameter"] for row in rows] == NAMES
     assert rows[0]["truth"] == 1.0 and rows[0]["hdi_low"] < 1.0 < rows[0]["hdi_high"]
     assert all(row["r_hat"] < 1.05 and row["ess_bulk"] > 500 for row in rows)
+
+
+@pytest.mark.slow
+def test_default_move_unbiased_on_a_correlated_gaussian():
+    """A 6-D Gaussian with correlations up to 0.9: each sd within 4 Monte
+    Carlo errors of 1 at an ESS of 20000 (2 %: emcee's DE-snooker mixture,
+    5 % low here, fails this), and the stretch move's tau is longer."""
+    rng = np.random.default_rng(7)
+    a = rng.standard_normal((6, 6))
+    corr = 0.1 * np.eye(6) + 0.9 * (a @ a.T) / np.outer(np.linalg.norm(a, axis=1),
+                                                        np.linalg.norm(a, axis=1))
+    prec = np.linalg.inv(corr)
+
+    def target(p):
+        return -0.5 * np.einsum("ij,jk,ik->i", p, prec, p)
+
+    settings = SamplingConfig(n_walkers=32, check_every=500, min_ess=20000, max_steps=40000)
+    r = sample(target, np.zeros(6), corr, names=list("abcdef"), settings=settings, seed=1)
+    assert r.converged
+    x = r.samples().reshape(-1, 6)
+    sd = x.std(0) / np.sqrt(np.diag(corr))
+    assert np.all(np.abs(sd - 1) < 4 / np.sqrt(2 * r.ess))
+    assert np.all(np.abs(x.mean(0)) < 4 * np.sqrt(np.diag(corr) / r.ess))
+    with pytest.warns(ConvergenceWarning):
+        s = sample(target, np.zeros(6), corr, names=list("abcdef"), seed=1, max_steps=2000,
+                   settings=dataclasses.replace(settings, move="stretch"))
+    assert np.min(s.tau) > 1.5 * np.max(r.tau)

@@ -25,10 +25,10 @@ over the whole chain, averaged over walkers):
    of that; 5 % catches a tau still growing with the chain (a transient) but
    is met by a stationary one, where 1 % was met only by chance.
 
-The proposal (``move``) is by default emcee's differential-evolution
-mixture (``DEMove`` 80 %, ``DESnookerMove`` 20 %): on the six globals of
-the default mission, a near-Gaussian posterior, its tau is about 20 steps
-against 60 for the stretch move.
+The proposal (``move``) is by default emcee's differential evolution
+(``DEMove``): on the six globals of the default mission, a near-Gaussian
+posterior, its tau is about 20 steps against 60 for the stretch move, with
+the same posterior.
 
 At ``max_steps`` the run stops with a :class:`ConvergenceWarning` (and
 a stop at a step that is not a check does not check). Burn-in is
@@ -158,13 +158,14 @@ def _converged(settings: SamplingConfig, tau, tau_prev, steps, walkers) -> bool:
 
 
 def _moves(move: str):
-    """emcee's proposal: ``"de"``, differential evolution (80 %) and its
-    snooker variant (20 %), the mixture of emcee's documentation; or
-    ``"stretch"``, emcee's default."""
+    """emcee's proposal: ``"de"``, differential evolution (``DEMove``), or
+    ``"stretch"``, emcee's default. (Not the mixture with ``DESnookerMove``
+    of emcee's documentation: with it the standard deviations of a 6-D
+    Gaussian came out 5 % low, persistently, over 6000 steps.)"""
     if move == "stretch":
         return None
     if move == "de":
-        return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+        return emcee.moves.DEMove()
     raise InputError("sampling.move", move, 'must be "de" or "stretch"')
 
 

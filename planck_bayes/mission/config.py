@@ -212,9 +212,8 @@ class SamplingConfig:
     burn-in is at least ``min_ess`` and tau changes by less than
     ``tau_rtol`` between checks; a hard cap ``max_steps``; a check (and an
     append to the chain file) every ``check_every`` steps. ``move``: emcee's
-    proposal, ``"de"`` (differential evolution, 80 %, and its snooker
-    variant, 20 %: a tau three times shorter than the stretch move's on
-    the six globals) or ``"stretch"`` (emcee's default)."""
+    proposal, ``"de"`` (differential evolution, emcee's ``DEMove``: a tau
+    three times shorter than the stretch move's on the six globals) or ``"stretch"`` (emcee's default)."""
 
     n_walkers: int = 32
     tau_factor: float = 50.0
