@@ -7,7 +7,8 @@ Simulates the default mission, builds the posterior of the six globals
 (default 1000, checks every 250 as by default, the convergence rule
 disabled so both runs do all N) with :func:`planck_bayes.bayes.sampling.sample`
 in memory, then the same N steps with a
-:class:`~planck_bayes.bayes.backend.ChainFile`. Prints both times, their
+:class:`~planck_bayes.bayes.backend.ChainFile`, twice, alternated. Prints
+the best time of each, their
 ratio (target: the file within 10 % of memory), whether the chains are
 identical, the time spent inside the file's reads and appends (what the
 file costs, whatever the load of the machine), and the file's size
@@ -58,16 +59,23 @@ def main():
     _, _, post, center, cov = build_posterior(sim)
     settings = dataclasses.replace(config.sampling, tau_factor=1e9, max_steps=n)
     post(np.tile(center, (settings.n_walkers, 1)))  # warm up
-    times, results = {}, {}
-    path = os.path.join(tempfile.mkdtemp(), "bench.h5")
-    for label, backend in (("memory", None), ("chain file", TimedChainFile(path, {"bench": 1}))):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            t0 = time.perf_counter()
-            results[label] = sample(post, center, cov, settings=settings, seed=config.seed,
-                                    backend=backend)
-            times[label] = time.perf_counter() - t0
-    io = backend.seconds
+    times, results, io = {}, {}, 0.0
+    tmp = tempfile.mkdtemp()
+    for rep in range(2):  # alternated, best of two: the machine is shared
+        for label in ("memory", "chain file"):
+            backend = None
+            if label == "chain file":
+                path = os.path.join(tmp, f"bench{rep}.h5")
+                backend = TimedChainFile(path, {"bench": 1})
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                t0 = time.perf_counter()
+                results[label] = sample(post, center, cov, settings=settings, seed=config.seed,
+                                        backend=backend)
+                dt = time.perf_counter() - t0
+            if dt < times.get(label, np.inf):
+                times[label] = dt
+                io = backend.seconds if backend is not None else io
     r = results["chain file"]
     same = np.array_equal(r.chain, results["memory"].chain)
     data = r.chain.nbytes + r.log_prob.nbytes
