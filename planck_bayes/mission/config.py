@@ -50,10 +50,12 @@ The TOML layout (every key optional)::
     offset_sd_arcsec = 60.0
     gauge_sd_arcsec = 0.01
 
-    [sampling]                    # emcee (planck_bayes/sampling.py)
+    [sampling]                    # emcee (planck_bayes/bayes/sampling.py)
     n_walkers = 32
     tau_factor = 50.0
-    tau_rtol = 0.01
+    tau_rtol = 0.05
+    min_ess = 1000.0
+    move = "de"                   # or "stretch" (emcee's default)
     max_steps = 20000
     check_every = 250
 """
@@ -201,14 +203,20 @@ class PriorsConfig:
 
 @dataclass(frozen=True)
 class SamplingConfig:
-    """emcee settings (planck_bayes/sampling.py): walkers; convergence when
-    the chain is longer than ``tau_factor`` tau and tau changes by less than
-    ``tau_rtol``; a hard cap ``max_steps``; a check (and a safe write of
-    the chain) every ``check_every`` steps."""
+    """emcee settings (planck_bayes/bayes/sampling.py, which takes this
+    object as it is): walkers; convergence when the chain is longer than
+    ``tau_factor`` tau, every parameter's effective sample size after
+    burn-in is at least ``min_ess`` and tau changes by less than
+    ``tau_rtol`` between checks; a hard cap ``max_steps``; a check (and an
+    append to the chain file) every ``check_every`` steps. ``move``: emcee's
+    proposal, ``"de"`` (differential evolution, emcee's ``DEMove``: a tau
+    three times shorter than the stretch move's on the six globals) or ``"stretch"`` (emcee's default)."""
 
     n_walkers: int = 32
     tau_factor: float = 50.0
-    tau_rtol: float = 0.01
+    tau_rtol: float = 0.05
+    min_ess: float = 1000.0
+    move: str = "de"
     max_steps: int = 20000
     check_every: int = 250
 
@@ -346,9 +354,11 @@ class Config:
             if getattr(self.priors, name) <= 0:
                 raise InputError(f"{source}: priors.{name}", getattr(self.priors, name), "must be positive")
         sp = self.sampling
-        for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol"):
+        for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol", "min_ess"):
             if getattr(sp, name) <= 0:
                 raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
+        if sp.move not in ("de", "stretch"):
+            raise InputError(f"{source}: sampling.move", sp.move, 'must be "de" or "stretch"')
         if t.offset_sigma_arcsec < 0:
             raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
 
