@@ -56,7 +56,8 @@ def main():
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
     config = Config()
     sim = simulate(config)
-    _, _, post, center, cov = build_posterior(sim)
+    setup = build_posterior(sim)
+    post, center, cov = setup.posterior, setup.start, setup.start_cov
     settings = dataclasses.replace(config.sampling, tau_factor=1e9, max_steps=n)
     post(np.tile(center, (settings.n_walkers, 1)))  # warm up
     times, results, io = {}, {}, 0.0

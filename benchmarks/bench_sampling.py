@@ -34,7 +34,8 @@ def main():
             config.sampling, max_steps=int(sys.argv[1])))
     sim = simulate(config)
     t0 = time.perf_counter()
-    _, _, post, center, cov = build_posterior(sim)
+    setup = build_posterior(sim)
+    post, center, cov = setup.posterior, setup.start, setup.start_cov
     r = sample(post, center, cov, settings=config.sampling, seed=config.seed)
     wall = time.perf_counter() - t0
     x = r.chain[r.burn:]

@@ -5,13 +5,17 @@ by Bayesian inference.
 The public API, imported on first use::
 
     Config, load_config                       configuration (TOML)
+    RingTable                                 the mission layer: a ring table and its planets
     simulate, read_simulation                 detection lists
-    Observations                              detections as arrays
+    Observations                              detections joined with their ring table
     solve, solve_single_transit               the paper's least squares
     run_monte_carlo                           its Monte Carlo
-    Posterior, MarginalOffsets                the posterior
-    sample, ChainFile                         emcee in memory; a resumable chain file
-    sample_posterior                          the Bayesian job: chains, arviz
+    Posterior, build_posterior                the posterior (and its least-squares start)
+    ForwardExpansion, RingNoise               its stand-in model and noise operator
+    MarginalOffsets                           the whole focal plane, offsets marginalised
+    sample, ChainFile                         emcee in memory; the resumable chain file
+    sample_posterior                          the job: detections in, chains and arviz out
+    corner_plot, trace_plot                   figures of a run
     coverage                                  honesty of the intervals
 """
 
@@ -19,11 +23,14 @@ __version__ = "0.1.0"
 
 _API = {
     "Config": "mission.config", "load_config": "mission.config",
+    "RingTable": "mission.rings",
     "simulate": "simulation.simulator", "read_simulation": "simulation.storage",
     "Observations": "detections.observations",
     "solve": "lsq.method", "solve_single_transit": "lsq.method",
     "run_monte_carlo": "lsq.montecarlo",
     "Posterior": "bayes.posterior", "MarginalOffsets": "bayes.marginal",
+    "build_posterior": "bayes.job", "ForwardExpansion": "bayes.surrogate",
+    "RingNoise": "bayes.noise", "corner_plot": "bayes.plots", "trace_plot": "bayes.plots",
     "sample": "bayes.sampling", "ChainFile": "bayes.backend",
     "sample_posterior": "bayes.job",
     "coverage": "bayes.validate",

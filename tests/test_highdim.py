@@ -76,7 +76,8 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
                                truth__detector_offsets="random", truth__offset_sigma_arcsec=1.0)
     sim = simulate(config)
     detectors = tuple(dict.fromkeys(np.asarray(sim.detections["detector"]).astype(str)))
-    _, _, post, center, _ = build_posterior(sim, detectors=detectors)
+    setup = build_posterior(sim, detectors=detectors)
+    post, center = setup.posterior, setup.start
     mode, cov = post.mode(center)
     draws = np.random.default_rng(4).multivariate_normal(mode[:6], cov[:6, :6], 8)
     converged = MarginalOffsets(post, refine=8)

@@ -24,7 +24,32 @@ from planck_bayes.bayes.backend import ChainFile
 from planck_bayes.bayes.sampling import SamplerResult, sample
 from planck_bayes.units import ARCSEC
 
-__all__ = ["PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec"]
+__all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec"]
+
+
+@dataclass(frozen=True)
+class PosteriorSetup:
+    """What :func:`build_posterior` builds.
+
+    Attributes
+    ----------
+    observations : Observations
+    lsq : LSQResult
+        The paper's least squares on the same detections.
+    posterior : Posterior
+        Rebuilt about its own mode.
+    start : ndarray, shape (ndim,) [arcsec]
+        The least-squares estimate in the posterior's parameters (the
+        sampler's start).
+    start_cov : ndarray, shape (ndim, ndim) [arcsec^2]
+        Its covariance (the spread of the sampler's first walkers).
+    """
+
+    observations: Observations
+    lsq: LSQResult
+    posterior: Posterior
+    start: np.ndarray
+    start_cov: np.ndarray
 
 
 @dataclass
@@ -72,15 +97,11 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
 
     Returns
     -------
-    obs, lsq, post, center, cov
-        The observations, the least-squares result, the posterior, and the
-        least-squares estimate and covariance in the posterior's parameters
-        [arcsec, arcsec^2] (the sampler's start).
+    PosteriorSetup
     """
     config = sim.config if config is None else config
     obs = Observations.from_tables(sim.detections, sim.rings, sim.config, focal_plane=focal_plane)
     lsq = solve(obs, focal_plane=bool(detectors))
-    p = config.priors
     post = Posterior(obs, detectors=detectors, reference=lsq.calibration,
                      priors=config.priors,
                      ring_errors=ring_errors, model_diameter=model_diameter)
@@ -101,7 +122,7 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
         i += len(b)
     center = np.array(center)
     post = post.recentred(post.mode(center)[0])
-    return obs, lsq, post, center, cov
+    return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov)
 
 
 def _digest(table) -> str:
@@ -142,8 +163,9 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     config = sim.config if config is None else config
     if detectors == "all" or detectors == ("all",):
         detectors = tuple(np.asarray(focal_plane_of(sim.config).names).astype(str))
-    obs, lsq, post, center, cov = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
-                                                  model_diameter=model_diameter, config=config)
+    setup = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
+                            model_diameter=model_diameter, config=config)
+    post, center, cov = setup.posterior, setup.start, setup.start_cov
     target, t_names, t_center, t_cov = post, post.names, center, cov
     if marginalise_offsets and detectors:
         from planck_bayes.bayes.marginal import MarginalOffsets
@@ -191,5 +213,5 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
                               result.acceptance, post.names, observed=observed, attrs=attrs,
                               tau=tau)
     nc = save_netcdf(idata, chains_dir / f"{run}.nc")
-    return PosteriorRun(idata=idata, result=result, lsq=lsq, posterior=post, h5_path=h5,
+    return PosteriorRun(idata=idata, result=result, lsq=setup.lsq, posterior=post, h5_path=h5,
                         nc_path=nc, truth=truth)

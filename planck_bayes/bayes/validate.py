@@ -42,9 +42,9 @@ def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, m
          method="mcmc"):
     prep = _prepared(config)
     sim = simulate(config, prepared=prep, noise_seed=seed)
-    _, _, post, center, cov = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
-                                              model_diameter=model_diameter,
-                                              focal_plane=prep.geometry.focal_plane)
+    setup = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
+                            model_diameter=model_diameter, focal_plane=prep.geometry.focal_plane)
+    post, center, cov = setup.posterior, setup.start, setup.start_cov
     t = truth_arcsec(sim, post.names)
     truth = np.array([t[n] for n in post.names])
     inside = {}
