@@ -47,6 +47,7 @@ def test_simulate_writes_three_files(tmp_path):
     assert "strategy: precessional" in out.read_text()
 
 
+@pytest.mark.slow
 def test_reproduce_prints_transits_and_counts(tmp_path, capsys):
     assert main(["reproduce", "--rings", "4000", "--output-dir", str(tmp_path),
                  "--realisations", "3", "--no-progress", "--max-steps", "300"]) == 0
@@ -116,6 +117,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_figures_and_bias_write_pngs(tmp_path, capsys):
     assert main(["figures", "--realisations", "2", "--output-dir", str(tmp_path), "--no-progress"]) == 0
     assert main(["bias", "--realisations", "2", "--output-dir", str(tmp_path), "--no-progress",
@@ -132,6 +134,7 @@ def test_realisations_below_two_refused():
     assert r.returncode == 2 and "--realisations" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_sample_corner_compare(tmp_path, capsys):
     sim = tmp_path / "s.ecsv"
     assert main(["simulate", "--start", "2008-09-15", "--rings", "1500", "-o", str(sim)]) == 0

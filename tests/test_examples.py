@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -17,6 +18,7 @@ def _load(name):
         sys.path.remove(str(EXAMPLES))
 
 
+@pytest.mark.slow
 def test_sample_posterior_and_corner(tmp_path, capsys):
     run = _load("sample_posterior")["main"](["--max-steps", "500", "--out", str(tmp_path)])
     assert (tmp_path / "example.h5").exists() and (tmp_path / "example.nc").exists()
@@ -32,6 +34,7 @@ def test_sample_posterior_and_corner(tmp_path, capsys):
     assert "r_hat" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_validate_uncertainties_negative_control_fails(capsys):
     full, control = _load("validate_uncertainties")["main"](
         ["--realisations", "6", "--control", "6", "--steps", "300"])

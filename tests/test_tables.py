@@ -46,6 +46,7 @@ def cells(tmp_path_factory):
     return json.loads(out.read_text())
 
 
+@pytest.mark.slow
 def test_every_cell_is_written(cells):
     keys = {"table", "row", "column", "paper", "mc_dispersion", "formal_error", "ratio"}
     assert all(set(c) == keys for c in cells)
@@ -56,6 +57,7 @@ def test_every_cell_is_written(cells):
         assert np.isclose(c["ratio"], c["mc_dispersion"] / c["paper"])
 
 
+@pytest.mark.slow
 def test_tables_2_and_3_within_a_factor_1_5(cells):
     """The issue's target; the cells off by more than 1.25 are explained
     in docs/lsq.md."""
