@@ -19,7 +19,7 @@ are not linear in the ordinate. emcee then samples six
 parameters instead of 154; every retained sample of the globals gets one
 conditional draw of the offsets. The approximation is that ``A`` is taken
 at the reference point (its change within the posterior is a relative
-1e-5); `tests/test_highdim.py` validates the result against plain emcee over
+1e-5); `tests/test_marginal.py` validates the result against plain emcee over
 all parameters on a reduced focal plane.
 """
 
@@ -99,7 +99,7 @@ class MarginalOffsets:
         amplitudes are not linear in the ordinate, so the first step from
         the reference is refined by ``refine`` more. An arcsec offset moves
         Jupiter's amplitudes by ``S'' dy^2 / 2``, several times their noise
-        at 217 GHz (tests/test_highdim.py measures what is left).
+        at 217 GHz (tests/test_marginal.py measures what is left).
         """
         delta = np.tile(self._ref_offsets, (len(theta), 1))
         for _ in range(1 + self.refine):
@@ -116,6 +116,16 @@ class MarginalOffsets:
         lp = np.where(np.isfinite(lp), lp, -np.inf)
         return lp
 
+    def conditional_mean(self, theta):
+        """The offsets' conditional mean given each row of ``theta``
+        [arcsec], shape (len(theta), 2 D), in the posterior's order."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        parts = []
+        for i in range(0, len(theta), 256):
+            delta, b, _ = self._conditional(theta[i:i + 256])
+            parts.append(delta + b @ self._hinv)
+        return np.concatenate(parts)
+
     def draw_offsets(self, theta, rng):
         """One draw of the offsets [arcsec] given each row of ``theta``.
 
@@ -124,12 +134,7 @@ class MarginalOffsets:
         ndarray, shape (len(theta), 2 D), in the posterior's order
         (dx, dy of each detector).
         """
-        theta = np.atleast_2d(theta)
-        parts = []
-        for i in range(0, len(theta), 256):
-            delta, b, _ = self._conditional(theta[i:i + 256])
-            parts.append(delta + b @ self._hinv)
-        mean = np.concatenate(parts)
+        mean = self.conditional_mean(theta)
         z = rng.standard_normal(mean.shape)
         # H = L L^T: a draw with covariance H^-1 is L^-T z
         return mean + np.linalg.solve(self._chol.T, z.T).T

@@ -85,8 +85,7 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
     def spread(marg):
         gaps = []
         for t in draws:
-            delta, b, _ = converged._conditional(t[None])
-            full = post(np.concatenate([t, (delta + b @ converged._hinv)[0]])[None])[0]
+            full = post(np.concatenate([t, converged.conditional_mean(t[None])[0]])[None])[0]
             gaps.append(full - marg(t[None])[0])
         return np.ptp(gaps)
 
