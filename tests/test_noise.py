@@ -7,7 +7,7 @@ import pytest
 from planck_bayes.bayes.noise import RingNoise, second_order_columns
 
 
-def _problem(seed=0, n_rings=5, per_ring=7, m=4, amplitudes=True):
+def _problem(seed=0, n_rings=5, per_ring=7, m=4, amplitudes=True, extra=0):
     """A random problem with its dense covariance and profile matrix."""
     rng = np.random.default_rng(seed)
     n = n_rings * per_ring
@@ -27,6 +27,11 @@ def _problem(seed=0, n_rings=5, per_ring=7, m=4, amplitudes=True):
     kw = dict(j_psi=j_psi, j_amp=j_amp, prior_var=prior_var)
     if amplitudes:
         kw.update(groups=groups, profile=profile, group_block=group_block)
+    if extra:  # Gaussian-prior nuisances, each seen by one detector across blocks
+        e_psi = rng.normal(size=(n, extra)) * (det[:, None] == np.arange(extra) % 3)
+        e_amp = rng.normal(size=(n, extra)) * (det[:, None] == np.arange(extra) % 3)
+        e_var = rng.uniform(0.5, 2.0, extra)
+        kw.update(extra_psi=e_psi, extra_amp=e_amp if amplitudes else None, extra_var=e_var)
     op = RingNoise(ring, phase_var, amp_var if amplitudes else None, **kw)
     # dense: residual vector [phases, amplitudes]
     rings = np.unique(ring)
@@ -38,14 +43,21 @@ def _problem(seed=0, n_rings=5, per_ring=7, m=4, amplitudes=True):
     c = np.diag(np.concatenate([phase_var, amp_var])) + big_j @ np.diag(np.tile(prior_var, len(rings))) @ big_j.T
     s = np.zeros((2 * n, len(keys)))
     s[n + np.arange(n), groups] = profile
+    if extra:  # marginalised Gaussian nuisances: part of the covariance
+        e = np.concatenate([e_psi, e_amp])
+        c = c + e @ np.diag(e_var) @ e.T
     if not amplitudes:
         c, s = c[:n, :n], None
     return op, c, s, rng, n
 
 
 @pytest.mark.parametrize("amplitudes", [True, False])
-def test_operator_matches_dense_algebra(amplitudes):
-    op, c, s, rng, n = _problem(amplitudes=amplitudes)
+@pytest.mark.parametrize("extra", [0, 4])
+def test_operator_matches_dense_algebra(amplitudes, extra):
+    """Pi r, r^T Pi r, the log-determinant and the amplitude fit against
+    dense algebra, with and without amplitudes and Gaussian-prior
+    nuisances (which the dense side adds to the covariance)."""
+    op, c, s, rng, n = _problem(amplitudes=amplitudes, extra=extra)
     r = rng.normal(size=(3, c.shape[0]))
     ci = np.linalg.inv(c)
     pi = ci if s is None else ci - ci @ s @ np.linalg.solve(s.T @ ci @ s, s.T @ ci)
@@ -60,10 +72,10 @@ def test_operator_matches_dense_algebra(amplitudes):
         assert np.allclose(op.amplitude_fit(r_psi, r_amp),
                            np.linalg.solve(s.T @ ci @ s, s.T @ ci @ r.T).T, rtol=1e-10)
     assert np.isclose(op.logdet(), logdet, rtol=1e-12, atol=1e-10)
-    # C^-1 without the projection
-    u_psi, u_amp = op.apply_inverse(r_psi, r_amp, project=False)
-    u = u_psi if u_amp is None else np.concatenate([u_psi, u_amp], axis=1)
-    assert np.allclose(u, r @ ci, rtol=1e-10, atol=1e-12)
+    if not extra:  # C^-1 without the projection
+        u_psi, u_amp = op.apply_inverse(r_psi, r_amp, project=False)
+        u = u_psi if u_amp is None else np.concatenate([u_psi, u_amp], axis=1)
+        assert np.allclose(u, r @ ci, rtol=1e-10, atol=1e-12)
 
 
 def test_white_noise_only():

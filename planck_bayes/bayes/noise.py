@@ -20,7 +20,14 @@ projected out:
     Pi = C^-1 - C^-1 S (S^T C^-1 S)^-1 S^T C^-1,
 
 with ``S^T C^-1 S`` block-diagonal over transits (groups of different
-transits share no ring). ``-r^T Pi r / 2 - logdet / 2`` is the marginal
+transits share no ring).
+
+Further linear nuisances ``y`` with Gaussian priors ``y ~ N(0, V)``
+(for example each detector's beam parameters, which span all its transits)
+enter the residuals as ``E y`` and are marginalised jointly with the
+amplitudes: with ``K = [S, E]`` and ``G = K^T C^-1 K + diag(0, V^-1)``,
+``Pi = C^-1 - C^-1 K G^-1 K^T C^-1``, solved through the transit blocks
+and the Schur complement of the ``E`` block. ``-r^T Pi r / 2 - logdet / 2`` is the marginal
 log-likelihood up to a constant. The second-order effect of the ring
 errors on the amplitudes enters as more ring nuisances
 (:func:`second_order_columns`).
@@ -57,10 +64,16 @@ class RingNoise:
         Each detection's response to its group's peak amplitude (``S``).
     group_block : ndarray of int, shape (G,)
         Block (transit) of each group: groups of different blocks share no ring.
+    extra_psi, extra_amp : array_like or sparse matrix, shape (N, Q), optional
+        Responses of the phase and amplitude residuals to ``Q`` linear
+        nuisances with Gaussian priors (either may be None: no response).
+    extra_var : ndarray, shape (Q,)
+        Their prior variances.
     """
 
     def __init__(self, ring, phase_var, amp_var=None, *, j_psi=None, j_amp=None, prior_var=None,
-                 groups=None, profile=None, group_block=None):
+                 groups=None, profile=None, group_block=None, extra_psi=None, extra_amp=None,
+                 extra_var=None):
         self._rings, self._r = np.unique(np.asarray(ring), return_inverse=True)
         self.n = len(self._r)
         self._w_psi = 1.0 / np.asarray(phase_var, dtype=float)
@@ -77,6 +90,9 @@ class RingNoise:
         if groups is not None and self.use_amplitudes:
             self._build_projection(np.asarray(groups), np.asarray(profile, dtype=float),
                                    np.asarray(group_block))
+        self._extra = None
+        if extra_var is not None:
+            self._build_extra(extra_psi, extra_amp, np.asarray(extra_var, dtype=float))
 
     # -- construction --------------------------------------------------------
     def _build_rings(self, j_psi, j_amp, prior_var):
@@ -135,16 +151,41 @@ class RingNoise:
         self._blocks = blocks
         self._gram_logdet = logdet
 
+    def _build_extra(self, e_psi, e_amp, var):
+        """The Schur complement of the Gaussian-prior nuisances' block."""
+        q = len(var)
+        if np.any(var <= 0):
+            raise ValueError("extra_var must be positive")
+        e_psi = sparse.csr_matrix((self.n, q)) if e_psi is None else sparse.csr_matrix(e_psi)
+        e_amp = None if not self.use_amplitudes else (
+            sparse.csr_matrix((self.n, q)) if e_amp is None else sparse.csr_matrix(e_amp))
+        u_psi, u_amp = self._c_inv(e_psi.T.toarray(), None if e_amp is None else e_amp.T.toarray())
+        d = (e_psi.T @ u_psi.T).T
+        if e_amp is not None:
+            d = d + (e_amp.T @ u_amp.T).T
+        d = 0.5 * (d + d.T) + np.diag(1.0 / var)
+        m_t = None
+        if self._blocks is not None:
+            b_t = self._group_sums(u_amp)  # (Q, G): E^T C^-1 S
+            m_t = self._block_solve(b_t)  # (Q, G): (A^-1 B)^T
+            d = d - b_t @ m_t.T
+            d = 0.5 * (d + d.T)
+        chol = np.linalg.cholesky(d)
+        self._extra = (e_psi, e_amp, var, m_t, np.linalg.inv(chol))
+        self._extra_logdet = 2.0 * np.sum(np.log(np.diag(chol))) + np.sum(np.log(var))
+
     # -- the operator ----------------------------------------------------------
     def logdet(self) -> float:
-        """``log det C + log det(S^T C^-1 S)``: the marginal likelihood's
+        """``log det C + log det G + log det V``: the marginal likelihood's
         normalisation, ``-logdet / 2`` (with the flat amplitude prior's
-        constant left out)."""
+        constant left out; ``G`` as in the module notes)."""
         out = self._white_logdet
         if self._linv is not None:
             out += self._ring_logdet
         if self._blocks is not None:
             out += self._gram_logdet
+        if self._extra is not None:
+            out += self._extra_logdet
         return float(out)
 
     def apply_inverse(self, r_psi, r_amp=None, *, project=True):
@@ -157,10 +198,11 @@ class RingNoise:
         """
         r_amp = r_amp if self.use_amplitudes else None
         u_psi, u_amp = self._c_inv(r_psi, r_amp)
-        if project and self._blocks is not None:
-            coef = self._gram_solve(u_amp)
-            c_psi, c_amp = self._c_inv(np.zeros_like(r_psi), coef[:, self._g] * self._s0)
-            u_psi, u_amp = u_psi - c_psi, u_amp - c_amp
+        if project and (self._blocks is not None or self._extra is not None):
+            f_psi, f_amp, _ = self._linear_fit(u_psi, u_amp)
+            c_psi, c_amp = self._c_inv(f_psi, f_amp)
+            u_psi = u_psi - c_psi
+            u_amp = None if u_amp is None else u_amp - c_amp
         return u_psi, u_amp
 
     def quad(self, r_psi, r_amp=None):
@@ -171,8 +213,15 @@ class RingNoise:
         then ``(r - J u)^T N^-1 (r - J u) + u^T P^-1 u`` at the ring
         nuisances' conditional mean ``u = M^-1 J^T N^-1 r``."""
         r_amp = r_amp if self.use_amplitudes else None
-        if r_amp is not None and self._blocks is not None:
-            r_amp = r_amp - self.amplitude_fit(r_psi, r_amp)[:, self._g] * self._s0
+        penalty = 0.0
+        if self._blocks is not None or self._extra is not None:
+            f_psi, f_amp, penalty = self._linear_fit(*self._c_inv(r_psi, r_amp))
+            r_psi = r_psi - f_psi
+            r_amp = None if r_amp is None else r_amp - f_amp
+        return self._stable_quad(r_psi, r_amp) + penalty
+
+    def _stable_quad(self, r_psi, r_amp):
+        """``r^T C^-1 r`` as a sum of positive terms."""
         if self._linv is None:
             chi2 = np.sum(r_psi**2 * self._w_psi, axis=1)
             if r_amp is not None:
@@ -187,9 +236,48 @@ class RingNoise:
         return chi2
 
     def amplitude_fit(self, r_psi, r_amp):
-        """The groups' peak amplitudes that best fit the residuals,
-        ``(S^T C^-1 S)^-1 S^T C^-1 r``, shape (W, G) [K]."""
-        return self._gram_solve(self._c_inv(r_psi, r_amp)[1])
+        """The groups' peak amplitudes that best fit the residuals (jointly
+        with the Gaussian-prior nuisances), shape (W, G) [K]."""
+        return self._fit(*self._c_inv(r_psi, r_amp))[0]
+
+    def nuisance_fit(self, r_psi, r_amp=None):
+        """The Gaussian-prior nuisances' conditional mean given the
+        residuals, shape (W, Q)."""
+        return self._fit(*self._c_inv(r_psi, r_amp if self.use_amplitudes else None))[1]
+
+    def _fit(self, u_psi, u_amp):
+        """``G^-1 K^T u`` for ``u = C^-1 r``: the groups' part (W, G) or
+        None, and the Gaussian-prior part (W, Q) or None."""
+        a = None if self._blocks is None else self._block_solve(self._group_sums(u_amp))
+        if self._extra is None:
+            return a, None
+        e_psi, e_amp, _, m_t, linv = self._extra
+        v = (e_psi.T @ u_psi.T).T
+        if e_amp is not None:
+            v = v + (e_amp.T @ u_amp.T).T
+        if a is not None:
+            v = v - self._group_sums(u_amp) @ m_t.T
+        y = (v @ linv.T) @ linv
+        if a is not None:
+            a = a - y @ m_t
+        return a, y
+
+    def _linear_fit(self, u_psi, u_amp):
+        """The fitted linear nuisances' contribution to the residuals
+        (phase, amplitude) and their prior penalty ``y^T V^-1 y``."""
+        a, y = self._fit(u_psi, u_amp)
+        f_psi = np.zeros_like(u_psi)
+        f_amp = None if u_amp is None else np.zeros_like(u_amp)
+        penalty = 0.0
+        if a is not None:
+            f_amp = f_amp + a[:, self._g] * self._s0
+        if y is not None:
+            e_psi, e_amp, var = self._extra[:3]
+            f_psi = f_psi + (e_psi @ y.T).T
+            if e_amp is not None:
+                f_amp = f_amp + (e_amp @ y.T).T
+            penalty = np.sum(y * y / var, axis=1)
+        return f_psi, f_amp, penalty
 
     # -- pieces --------------------------------------------------------------
     def _ring_means(self, r_psi, r_amp):
@@ -217,11 +305,14 @@ class RingNoise:
                 u_amp = u_amp - (self._p_amp_t @ mb).T
         return u_psi, u_amp
 
-    def _gram_solve(self, u_amp):
-        """``(S^T C^-1 S)^-1 S^T u`` for ``u = C^-1 r`` (amplitude part), (W, G)."""
+    def _group_sums(self, u_amp):
+        """``S^T u`` for (W, N) amplitude vectors, (W, G)."""
         w, n_g = u_amp.shape[0], self.n_groups
         gi = (self._g + n_g * np.arange(w)[:, None]).ravel()
-        y = np.bincount(gi, weights=(u_amp * self._s0).ravel(), minlength=w * n_g).reshape(w, n_g)
+        return np.bincount(gi, weights=(u_amp * self._s0).ravel(), minlength=w * n_g).reshape(w, n_g)
+
+    def _block_solve(self, y):
+        """``(S^T C^-1 S)^-1 y`` for (W, G) rows, through the transit blocks."""
         coef = np.zeros_like(y)
         for idx, linv in self._blocks:
             coef[:, idx] = (y[:, idx] @ linv.T) @ linv
