@@ -194,6 +194,86 @@ def test_opening_angle_and_direction_match_level_s_for_all(fp, shipped):
     assert np.max(np.abs(opening_us - (B + y))) < 2e-3
 
 
+def _level_s_beam_axis(theta_uv, phi_uv, psi_uv, psi_ell):
+    """Sky direction of a beam's major axis, built here as Level-S does:
+    R_y(90 deg - 85 deg) R_a(theta_uv) R_z(psi_uv) applied to the fiducial
+    beam's major axis (cos psi_ell, sin psi_ell, 0); a = (-sin phi, cos phi, 0)."""
+    out = []
+    for th, ph, pu, pe in zip(theta_uv, phi_uv, psi_uv, psi_ell):
+        a = np.array([-math.sin(ph), math.cos(ph), 0.0])
+        k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+        r_a = np.eye(3) + math.sin(th) * k + (1 - math.cos(th)) * k @ k  # Rodrigues
+        r_z = np.array([[math.cos(pu), -math.sin(pu), 0], [math.sin(pu), math.cos(pu), 0],
+                        [0, 0, 1]])
+        beta = math.pi / 2 - B
+        r_y = np.array([[math.cos(beta), 0, math.sin(beta)], [0, 1, 0],
+                        [-math.sin(beta), 0, math.cos(beta)]])
+        out.append(r_y @ r_a @ r_z @ np.array([math.cos(pe), math.sin(pe), 0.0]))
+    return np.array(out)
+
+
+def _line_angle(a, b):
+    """Angle between the lines of two sets of vectors (rad, in [0, pi/2])."""
+    c = np.abs(np.sum(a * b, axis=-1)) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+    return np.arccos(np.clip(c, 0.0, 1.0))
+
+
+def test_beam_angle_matches_level_s_major_axis(fp, shipped):
+    # the beam's major axis as Level-S puts it on the sky, against the
+    # direction in which the package's (x, y) move along beam_angle
+    idx = [fp.index(n) for n in shipped["detector"]]
+    x, y = fp.x[idx], fp.y[idx]
+    theta = np.asarray(shipped["theta_uv_deg"]) * DEG
+    phi = np.asarray(shipped["phi_uv_deg"]) * DEG
+    axis = _level_s_beam_axis(theta, phi, fp.psi_uv[idx], fp.psi_ell[idx])
+    d = level_s_direction(theta, phi)
+    assert np.max(np.abs(np.sum(axis * d, axis=-1))) < 1e-12  # tangent to the sky at d
+
+    def along(angle, eps=1e-7):
+        return (_our_direction(x + eps * np.cos(angle), y + eps * np.sin(angle))
+                - _our_direction(x, y))
+
+    # azimuthal-equidistant coordinates stretch azimuthal steps by
+    # sin(r)/r (r <= 4.4 deg): angles agree to r^2/6 ~ 1e-3 rad
+    beam = fp.beam_angle[idx]
+    assert np.max(_line_angle(along(beam), axis)) < 1e-3
+    # negative controls: the database angle taken as it is, or turned by
+    # 90 deg without the reflection, are wrong for most detectors
+    p = fp.psi_ell[idx] + fp.psi_uv[idx]
+    for wrong in (p, p + np.pi / 2, np.pi / 2 + p):
+        assert np.median(_line_angle(along(wrong), axis)) > 5 * DEG
+    # relative to the local scan direction at the detector (spin x d), the
+    # orientation differs from beam_angle by the convergence of the scan
+    # circles across the focal plane, ~ |x| cot(85 deg): up to 0.48 deg
+    # (LFI-25/26 at |x| = 4.8 deg), below 0.2 deg within |x| < 2 deg
+    scan = np.cross(SPIN, d)
+    local = _line_angle(scan, axis)  # angle of the major axis from the local scan line
+    ours = np.minimum(beam, np.pi - beam)
+    diff = np.abs(local - ours)
+    assert np.max(diff) < 0.5 * DEG
+    assert np.max(diff[np.abs(x) < 2 * DEG]) < 0.2 * DEG
+    assert np.max(diff) > 0.3 * DEG  # the bound is not vacuous
+
+
+def test_beam_angle_examples(fp):
+    # 30 GHz: major axes near the scan direction, tilted by -/+ 10.8 deg,
+    # mirror images across x = 0 (LFI-27 at x < 0, LFI-28 at x > 0)
+    a27 = fp.beam_angle[fp.index("LFI-27M")]
+    a28 = fp.beam_angle[fp.index("LFI-28M")]
+    # database: LFI-27M psi_uv = -22.5, psi_ell = 100.89 -> 90 - 78.39 = 11.61 deg
+    assert a27 / DEG == pytest.approx(90.0 - (-22.5 + 100.89), abs=1e-9)
+    assert (a27 + a28) / DEG == pytest.approx(180.0, abs=0.5)
+    # HFI: psi_uv ~ -90 deg, so the angle is ~ -psi_ell (mod 180)
+    i = fp.index("100-1a")
+    assert fp.beam_angle[i] / DEG == pytest.approx(90.0 - (-90.0878 + 11.2067), abs=1e-9)
+
+
+def test_tau_bol(fp):
+    assert np.all(fp.tau_bol[fp.instrument == "LFI"] == 0.0)
+    by_channel = {c: set(fp.tau_bol[fp.channel_ghz == c].tolist()) for c in (100, 143, 217, 857)}
+    assert by_channel == {100: {7.8e-3}, 143: {5.8e-3}, 217: {4.4e-3}, 857: {4.4e-3}}
+
+
 def test_positive_x_leads(fp):
     # azimuth about the spin axis increases with time (right-handed spin);
     # a detector with x > 0 is ahead of the FRP in azimuth, so it reaches a
@@ -217,7 +297,8 @@ def test_shipped_table_matches_source(shipped):
     assert list(src["channel_ghz"]) == list(shipped["channel_ghz"])
     assert list(src["instrument"]) == list(shipped["instrument"])
     for col in ("x_deg", "y_deg", "fwhm_arcmin", "net_k_sqrt_s", "ellipticity",
-                "f_samp_hz", "theta_uv_deg", "phi_uv_deg"):
+                "f_samp_hz", "theta_uv_deg", "phi_uv_deg", "psi_uv_deg", "psi_ell_deg",
+                "tau_bol_s"):
         assert np.max(np.abs(np.asarray(src[col]) - np.asarray(shipped[col]))) < 1e-12, col
         assert src[col].unit == shipped[col].unit
 
@@ -231,6 +312,23 @@ def test_loaded_focal_plane_matches_source():
     assert np.max(np.abs(fp.y - np.asarray(src["y_deg"]) * DEG)) < 1e-12
     assert np.max(np.abs(fp.fwhm - np.asarray(src["fwhm_arcmin"]) * ARCMIN)) < 1e-12
     assert np.max(np.abs(fp.net_k_sqrt_s - np.asarray(src["net_k_sqrt_s"]))) < 1e-12
+    assert np.max(np.abs(fp.psi_ell - np.asarray(src["psi_ell_deg"]) * DEG)) < 1e-12
+    assert np.max(np.abs(fp.psi_uv - np.asarray(src["psi_uv_deg"]) * DEG)) < 1e-12
+    assert np.array_equal(fp.tau_bol, np.asarray(src["tau_bol_s"]))
+    assert np.array_equal(fp.ellipticity, np.asarray(src["ellipticity"]))
+
+
+def test_source_columns_14_and_19():
+    # read the two new columns straight from the database text
+    rows = {}
+    for line in _database().read_text().splitlines():
+        f = line.split()
+        if len(f) == 23 and not line.lstrip().startswith("#"):
+            rows[f[0]] = (float(f[13]), float(f[18]))
+    fp = default_focal_plane()
+    for k, name in enumerate(fp.names):
+        assert fp.tau_bol[k] == rows[name][0]
+        assert fp.psi_ell[k] / DEG == pytest.approx(rows[name][1], abs=1e-12)
 
 
 def test_shipped_meta(shipped):

@@ -8,8 +8,8 @@ This is how ``planck_bayes/data/focalplane.ecsv`` was made::
 The input is the Level-S focal-plane database v6.1
 (planck_levels_fp_database_v6.1.txt, compiled by M. Ashdown, 2009-03-27).
 Only these of its 23 columns are used: detector (1), phi_uv (2), theta_uv
-(3), psi_uv (4), nu_cen (7), f_samp (13), fwhm_beam (17), ellipticity (18)
-and NET_RJ (20).
+(3), psi_uv (4), nu_cen (7), f_samp (13), tau_bol (14), fwhm_beam (17),
+ellipticity (18), psi_ell (19) and NET_RJ (20).
 
 Conversion
 ----------
@@ -75,8 +75,10 @@ _COLUMNS = {
     "psi_uv": 4,
     "nu_cen": 7,
     "f_samp": 13,
+    "tau_bol": 14,
     "fwhm_beam": 17,
     "ellipticity": 18,
+    "psi_ell": 19,
     "net_rj": 20,
 }
 _N_COLUMNS = 23
@@ -119,8 +121,8 @@ def read_database(path) -> list[dict]:
     list of dict
         One dict per detector, in file order, with keys ``detector``,
         ``phi_uv``, ``theta_uv``, ``psi_uv`` (deg), ``nu_cen`` (Hz),
-        ``f_samp`` (Hz), ``fwhm_beam`` (arcmin), ``ellipticity`` and
-        ``net_rj`` (K s^0.5).
+        ``f_samp`` (Hz), ``tau_bol`` (s), ``fwhm_beam`` (arcmin),
+        ``ellipticity``, ``psi_ell`` (deg) and ``net_rj`` (K s^0.5).
 
     Raises
     ------
@@ -183,7 +185,7 @@ def build_table(path_to_database) -> Table:
         within a channel), with columns ``detector``, ``instrument``,
         ``channel_ghz``, ``x_deg``, ``y_deg``, ``fwhm_arcmin``,
         ``ellipticity``, ``net_k_sqrt_s``, ``f_samp_hz``, ``theta_uv_deg``,
-        ``phi_uv_deg`` and ``psi_uv_deg``; units in the column metadata and
+        ``phi_uv_deg``, ``psi_uv_deg``, ``psi_ell_deg`` and ``tau_bol_s``; units in the column metadata and
         the provenance and conventions in ``table.meta``.
     """
     rows = read_database(path_to_database)
@@ -218,6 +220,8 @@ def build_table(path_to_database) -> Table:
     t["theta_uv_deg"] = theta
     t["phi_uv_deg"] = phi
     t["psi_uv_deg"] = np.array([r["psi_uv"] for r in rows])
+    t["psi_ell_deg"] = np.array([r["psi_ell"] for r in rows])
+    t["tau_bol_s"] = np.array([r["tau_bol"] for r in rows])
 
     units = {
         "x_deg": u.deg,
@@ -228,6 +232,8 @@ def build_table(path_to_database) -> Table:
         "theta_uv_deg": u.deg,
         "phi_uv_deg": u.deg,
         "psi_uv_deg": u.deg,
+        "psi_ell_deg": u.deg,
+        "tau_bol_s": u.s,
         "channel_ghz": u.GHz,
     }
     for name, unit in units.items():
@@ -247,7 +253,13 @@ def build_table(path_to_database) -> Table:
         "f_samp_hz": "science sampling rate",
         "theta_uv_deg": "Level-S theta_uv (provenance)",
         "phi_uv_deg": "Level-S phi_uv (provenance)",
-        "psi_uv_deg": "Level-S psi_uv (provenance; not used for positions)",
+        "psi_uv_deg": "Level-S psi_uv: turn of the beam about its own axis "
+        "(not used for positions; enters the beam orientation)",
+        "psi_ell_deg": "Level-S psi_ell: beam major axis from the fiducial "
+        "beam's x axis towards its y axis, before the psi_uv turn; in the "
+        "(x, y) frame the major axis is at 90 deg - (psi_ell + psi_uv) "
+        "from +x towards +y",
+        "tau_bol_s": "bolometer time constant (0 for the LFI radiometers)",
     }
     for name, text in descriptions.items():
         t[name].description = text
@@ -259,7 +271,7 @@ def build_table(path_to_database) -> Table:
                 "source",
                 "Planck Level-S focal-plane database, version 6.1, 2009-03-27 "
                 "(planck_levels_fp_database_v6.1.txt), compiled by M. Ashdown; "
-                "columns 1, 2, 3, 4, 7, 13, 17, 18, 20",
+                "columns 1, 2, 3, 4, 7, 13, 14, 17, 18, 19, 20",
             ),
             ("source_version", "6.1"),
             ("source_date", "2009-03-27"),

@@ -70,7 +70,9 @@ REQUIRED_COLUMNS = (
 
 Optional: ``instrument`` (``LFI``/``HFI``; default from the channel, LFI
 for channels <= 70 GHz), ``ellipticity`` (default 1), ``f_samp_hz``
-(default NaN = not given).  Other columns are ignored.
+(default NaN = not given), ``psi_ell_deg`` and ``psi_uv_deg`` (beam
+orientation, Level-S convention; default 0), ``tau_bol_s`` (bolometer time
+constant; default 0).  Other columns are ignored.
 """
 
 _SHIPPED = "focalplane.ecsv"
@@ -124,6 +126,18 @@ class FocalPlane:
         Beam max/min FWHM (default 1).
     f_samp_hz : array_like of float, optional
         Sampling rate (Hz); NaN where not known (default all NaN).
+    psi_ell : array_like of float, optional
+        Orientation of the beam's major axis (rad) in the Level-S
+        database's convention (column 19): the angle from the fiducial
+        beam's x axis towards its y axis, *before* the rotation by
+        ``psi_uv`` onto the detector (default 0).  See :attr:`beam_angle`
+        for the angle in this package's (x, y) frame.
+    psi_uv : array_like of float, optional
+        Level-S psi_uv (rad): the turn of the beam about its own axis that
+        takes it onto the detector (default 0).
+    tau_bol : array_like of float, optional
+        Bolometer time constant (s), >= 0; 0 for an instantaneous response
+        (the LFI radiometers; default 0).
 
     Notes
     -----
@@ -143,6 +157,9 @@ class FocalPlane:
     net_k_sqrt_s: np.ndarray
     ellipticity: np.ndarray | None = field(default=None)
     f_samp_hz: np.ndarray | None = field(default=None)
+    psi_ell: np.ndarray | None = field(default=None)
+    psi_uv: np.ndarray | None = field(default=None)
+    tau_bol: np.ndarray | None = field(default=None)
 
     def __post_init__(self):
         names = np.asarray(self.names, dtype=str)
@@ -159,6 +176,9 @@ class FocalPlane:
         fs = np.full(n, np.nan) if self.f_samp_hz is None else self.f_samp_hz
         set_("ellipticity", _frozen(ell, dtype=float))
         set_("f_samp_hz", _frozen(fs, dtype=float))
+        for attr in ("psi_ell", "psi_uv", "tau_bol"):
+            value = getattr(self, attr)
+            set_(attr, _frozen(np.zeros(n) if value is None else value, dtype=float))
         for attr in (
             "instrument",
             "channel_ghz",
@@ -168,6 +188,9 @@ class FocalPlane:
             "net_k_sqrt_s",
             "ellipticity",
             "f_samp_hz",
+            "psi_ell",
+            "psi_uv",
+            "tau_bol",
         ):
             if getattr(self, attr).shape != (n,):
                 raise ValueError(
@@ -181,6 +204,10 @@ class FocalPlane:
             raise ValueError("offsets must be finite")
         if not np.all(self.fwhm > 0) or not np.all(self.net_k_sqrt_s > 0):
             raise ValueError("fwhm and net_k_sqrt_s must be positive")
+        if not np.all(self.ellipticity >= 1.0):
+            raise ValueError("ellipticity must be >= 1")
+        if not np.all(self.tau_bol >= 0.0):
+            raise ValueError("tau_bol must be >= 0")
         set_("_index", {name: i for i, name in enumerate(names.tolist())})
 
     # -- basic container behaviour ------------------------------------------
@@ -198,6 +225,25 @@ class FocalPlane:
     def sigma_beam(self) -> np.ndarray:
         """Gaussian beam sigma (rad), ``fwhm * FWHM_TO_SIGMA``."""
         return self.fwhm * FWHM_TO_SIGMA
+
+    @property
+    def beam_angle(self) -> np.ndarray:
+        """Orientation of each beam's major axis in the focal-plane frame (rad).
+
+        The angle from +x (along the scan, the direction the line of sight
+        moves) towards +y (away from the spin axis), in [0, pi)::
+
+            beam_angle = pi/2 - (psi_ell + psi_uv)      (mod pi)
+
+        Level-S turns the fiducial beam, whose major axis lies at psi_ell
+        from its x axis towards its y axis, by psi_uv about its own axis
+        (x towards y) and then carries it onto the detector; the fiducial
+        x axis points (roughly) towards the spin axis (-y here) and its y
+        axis against the scan (-x here, ``LEVEL_S_SCAN_SIGN = -1``), so a
+        direction at angle P from the fiducial x axis is at pi/2 - P
+        (mod pi) from +x here.  See docs/focalplane.md, "Beam shape".
+        """
+        return np.mod(0.5 * np.pi - (self.psi_ell + self.psi_uv), np.pi)
 
     @property
     def channels(self) -> tuple[int, ...]:
@@ -244,6 +290,9 @@ class FocalPlane:
             net_k_sqrt_s=self.net_k_sqrt_s[idx],
             ellipticity=self.ellipticity[idx],
             f_samp_hz=self.f_samp_hz[idx],
+            psi_ell=self.psi_ell[idx],
+            psi_uv=self.psi_uv[idx],
+            tau_bol=self.tau_bol[idx],
         )
 
     def select(self, detectors=None, channels=None) -> "FocalPlane":
@@ -319,7 +368,8 @@ class FocalPlane:
         astropy.table.Table
             Columns ``detector``, ``instrument``, ``channel_ghz``,
             ``x_deg``, ``y_deg``, ``fwhm_arcmin``, ``ellipticity``,
-            ``net_k_sqrt_s``, ``f_samp_hz`` (with units); the format
+            ``net_k_sqrt_s``, ``f_samp_hz``, ``psi_ell_deg``, ``psi_uv_deg``,
+            ``tau_bol_s`` (with units); the format
             :func:`load_focal_plane` reads.
         """
         from astropy import units as u
@@ -335,6 +385,12 @@ class FocalPlane:
         t["ellipticity"] = np.array(self.ellipticity)
         t["net_k_sqrt_s"] = np.array(self.net_k_sqrt_s)
         t["f_samp_hz"] = np.array(self.f_samp_hz)
+        t["psi_ell_deg"] = self.psi_ell / DEG
+        t["psi_uv_deg"] = self.psi_uv / DEG
+        t["tau_bol_s"] = np.array(self.tau_bol)
+        t["psi_ell_deg"].unit = u.deg
+        t["psi_uv_deg"].unit = u.deg
+        t["tau_bol_s"].unit = u.s
         t["channel_ghz"].unit = u.GHz
         t["x_deg"].unit = u.deg
         t["y_deg"].unit = u.deg
@@ -454,6 +510,9 @@ _EXPECTED_UNITS = {
     "fwhm_arcmin": "arcmin",
     "net_k_sqrt_s": "K s(1/2)",
     "f_samp_hz": "Hz",
+    "psi_ell_deg": "deg",
+    "psi_uv_deg": "deg",
+    "tau_bol_s": "s",
 }
 
 
@@ -480,7 +539,7 @@ def _locate_bad_ecsv_cell(path):
         return
     header = records[0]
     numeric = ("channel_ghz", "x_deg", "y_deg", "fwhm_arcmin", "net_k_sqrt_s",
-               "ellipticity", "f_samp_hz")
+               "ellipticity", "f_samp_hz", "psi_ell_deg", "psi_uv_deg", "tau_bol_s")
     for i, rec in enumerate(records[1:], start=1):
         for j, name in enumerate(header):
             if name in numeric and j < len(rec) and rec[j] != "":
@@ -544,8 +603,9 @@ def load_focal_plane(path=None) -> FocalPlane:
         ``detector``, ``channel_ghz`` (integer GHz), ``x_deg``, ``y_deg``
         (offsets in degrees, convention of this module), ``fwhm_arcmin``
         and ``net_k_sqrt_s``; optionally ``instrument`` (LFI/HFI, default
-        from the channel: <= 70 GHz is LFI), ``ellipticity`` and
-        ``f_samp_hz``.  In an ECSV file, column units, if given, must be
+        from the channel: <= 70 GHz is LFI), ``ellipticity``,
+        ``f_samp_hz``, ``psi_ell_deg``, ``psi_uv_deg`` and ``tau_bol_s``
+        (see :class:`FocalPlane`).  In an ECSV file, column units, if given, must be
         convertible to the ones the names say and are converted.
 
     Returns
@@ -558,7 +618,7 @@ def load_focal_plane(path=None) -> FocalPlane:
         If the file cannot be read, has an unknown extension, lacks a
         required column, or a value is missing, non-numeric, NaN or
         infinite, a FWHM or NET is not positive, an offset exceeds 90 deg,
-        an ellipticity is below 1, an instrument is not LFI/HFI, or a
+        an ellipticity is below 1, a time constant is negative, an instrument is not LFI/HFI, or a
         detector name is repeated.  The message names the file, the column
         and the 1-based data row.
     """
@@ -598,6 +658,7 @@ def _load_path(path: Path, shipped: bool) -> FocalPlane:
         raise InputError("focal plane file", str(path), "no detector rows")
 
     names, inst, chan, xs, ys, fwhm, net, ell, fs = ([] for _ in range(9))
+    psi_ell, psi_uv, tau = ([] for _ in range(3))
     first_row = {}
     for i, rec in enumerate(rows, start=1):
         raw = rec["detector"]
@@ -651,6 +712,17 @@ def _load_path(path: Path, shipped: bool) -> FocalPlane:
                 raise _fail_row(path, i, "f_samp_hz", rec["f_samp_hz"], "must be positive")
         else:
             f = math.nan
+        angles = {}
+        for col in ("psi_ell_deg", "psi_uv_deg", "tau_bol_s"):
+            if col in rec and rec[col] not in (None, ""):
+                angles[col] = _parse_float(path, i, col, rec[col]) * factors.get(col, 1.0)
+            else:
+                angles[col] = 0.0
+        if angles["tau_bol_s"] < 0:
+            raise _fail_row(path, i, "tau_bol_s", rec["tau_bol_s"], "must be >= 0 (seconds)")
+        psi_ell.append(angles["psi_ell_deg"] * DEG)
+        psi_uv.append(angles["psi_uv_deg"] * DEG)
+        tau.append(angles["tau_bol_s"])
         names.append(name)
         inst.append(ins)
         chan.append(ch)
@@ -671,6 +743,9 @@ def _load_path(path: Path, shipped: bool) -> FocalPlane:
         net_k_sqrt_s=np.array(net),
         ellipticity=np.array(ell),
         f_samp_hz=np.array(fs),
+        psi_ell=np.array(psi_ell),
+        psi_uv=np.array(psi_uv),
+        tau_bol=np.array(tau),
     )
 
 
