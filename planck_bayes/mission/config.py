@@ -190,6 +190,35 @@ BrightnessConfig.__doc__ = """Brightness temperatures [K] that replace entries o
 
 
 @dataclass(frozen=True)
+class BeamPriorsConfig:
+    """What the posterior knows of the beams (``[priors.beams]``), for the
+    extended model (planck_bayes/bayes/posterior.py, ``beams=``): each
+    detector's beam is the instrument's nominal one (the table and the
+    ``[beams]`` section, without scatter), uncertain by
+
+    * ``width_frac_sd``: the cross-scan width, a fraction (0.01 = 1 %);
+    * ``kappa_sd``: the along-scan drift of the peak per unit cross-scan
+      distance (``Sigma_ac / Sigma_cc`` of the beam; 0.02 for beams of
+      ellipticity 1.2 whose orientation is known to 3 deg);
+    * ``tau_frac_sd``: the bolometer time constant, a fraction: a phase
+      offset per detector, degenerate with its along-scan offset;
+
+    each a Gaussian nuisance per detector, marginalised (0: known exactly,
+    no nuisance; all 0 by default). ``exclude_planets`` and
+    ``exclude_above_ghz``: detections of those planets in channels above
+    that frequency are left out of the posterior (the flight's rule for
+    the bolometers' nonlinear response to Jupiter and Saturn; default:
+    none).
+    """
+
+    width_frac_sd: float = 0.0
+    kappa_sd: float = 0.0
+    tau_frac_sd: float = 0.0
+    exclude_planets: tuple = ()
+    exclude_above_ghz: int = 0
+
+
+@dataclass(frozen=True)
 class PriorsConfig:
     """Gaussian prior widths of the posterior [arcsec] (planck_bayes/bayes/priors.py):
     10 arcmin on each global offset and drift, 1 arcmin on each sampled
@@ -199,6 +228,7 @@ class PriorsConfig:
     global_sd_arcsec: float = 600.0
     offset_sd_arcsec: float = 60.0
     gauge_sd_arcsec: float = 0.01
+    beams: BeamPriorsConfig = BeamPriorsConfig()
 
 
 @dataclass(frozen=True)
@@ -353,6 +383,15 @@ class Config:
         for name in ("global_sd_arcsec", "offset_sd_arcsec", "gauge_sd_arcsec"):
             if getattr(self.priors, name) <= 0:
                 raise InputError(f"{source}: priors.{name}", getattr(self.priors, name), "must be positive")
+        bp = self.priors.beams
+        for name in ("width_frac_sd", "kappa_sd", "tau_frac_sd", "exclude_above_ghz"):
+            if getattr(bp, name) < 0:
+                raise InputError(f"{source}: priors.beams.{name}", getattr(bp, name),
+                                 "must be zero (off) or positive")
+        for planet in bp.exclude_planets:
+            if planet not in PLANETS:
+                raise InputError(f"{source}: priors.beams.exclude_planets", planet,
+                                 f"not a planet of the package ({', '.join(PLANETS)})")
         sp = self.sampling
         for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol", "min_ess"):
             if getattr(sp, name) <= 0:
@@ -465,7 +504,14 @@ def _build_section(klass, section: dict, where: str):
     if unknown:
         key = sorted(unknown)[0]
         raise InputError(f"{where}.{key}", section[key], f"unknown key; known: {', '.join(defaults)}")
-    values = {k: _coerce(f"{where}.{k}", v, defaults[k]) for k, v in section.items()}
+    values = {}
+    for k, v in section.items():
+        if dataclasses.is_dataclass(defaults[k]):  # a nested section, e.g. [priors.beams]
+            if not isinstance(v, dict):
+                raise InputError(f"{where}.{k}", v, "must be a table")
+            values[k] = _build_section(type(defaults[k]), v, f"{where}.{k}")
+        else:
+            values[k] = _coerce(f"{where}.{k}", v, defaults[k])
     return klass(**values)
 
 
