@@ -190,7 +190,22 @@ def _mc_options(p: argparse.ArgumentParser, default_r: int) -> None:
                    help=f"Monte Carlo noise realisations (default {default_r})")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the realisations on a dask.distributed scheduler, e.g. "
+                        "tcp://host:8786 (instead of local worker processes)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _executor(args):
+    """The dask.distributed executor of ``--scheduler``, or None (a local
+    process pool of ``--workers``); a context manager."""
+    from contextlib import nullcontext
+
+    from planck_bayes._executors import open_executor
+
+    if getattr(args, "scheduler", None):
+        return open_executor(scheduler=args.scheduler)
+    return nullcontext(None)
 
 
 def _check_realisations(r: int) -> None:
@@ -203,8 +218,9 @@ def _tables_text(config, args):
 
     _check_realisations(args.realisations)
     t0 = time.perf_counter()
-    cells, mcs = run_tables(config, realisations=args.realisations, max_workers=args.workers,
-                            progress=not args.no_progress)
+    with _executor(args) as ex:
+        cells, mcs = run_tables(config, realisations=args.realisations, max_workers=args.workers,
+                                executor=ex, progress=not args.no_progress)
     note = (f"{args.realisations} realisations per Monte Carlo, seed {config.seed}; "
             f"{time.perf_counter() - t0:.0f} s.")
     return cells, to_markdown(cells, realisations={k: note for k in (2, 3, 4, 5)}), mcs
@@ -240,8 +256,9 @@ def _cmd_bias(args) -> int:
 
     config = _config_from(args)
     _check_realisations(args.realisations)
-    rows = bias_by_channel(config, realisations=args.realisations, max_workers=args.workers,
-                           progress=not args.no_progress)
+    with _executor(args) as ex:
+        rows = bias_by_channel(config, realisations=args.realisations, max_workers=args.workers,
+                               executor=ex, progress=not args.no_progress)
     sys.stdout.write(_bias_markdown(rows))
     png = _write_png(plot_bias(rows), Path(args.output_dir) / "cross_scan_bias.png", dpi=120)
     print(f"wrote {png}", file=sys.stderr)
@@ -255,14 +272,61 @@ def _cmd_figures(args) -> int:
 
     config = _config_from(args)
     _check_realisations(args.realisations)
-    kw = dict(realisations=args.realisations, max_workers=args.workers,
-              progress=not args.no_progress)
     out = Path(args.output_dir)
-    p2 = _write_png(plot_figure2(figure2_data(config, **kw)), out / "figure2.png", dpi=120)
+    with _executor(args) as ex:
+        kw = dict(realisations=args.realisations, max_workers=args.workers, executor=ex,
+                  progress=not args.no_progress)
+        data2, data3 = figure2_data(config, **kw), figure3_data(config, **kw)
+    p2 = _write_png(plot_figure2(data2), out / "figure2.png", dpi=120)
     print(f"wrote {p2}", file=sys.stderr)
-    p3 = _write_png(plot_figure3(figure3_data(config, **kw)), out / "figure3.png", dpi=120)
+    p3 = _write_png(plot_figure3(data3), out / "figure3.png", dpi=120)
     print(f"wrote {p3}", file=sys.stderr)
     return 0
+
+
+def _cmd_validate(args) -> int:
+    from planck_bayes._executors import open_executor
+    from planck_bayes.bayes import sbc
+    from planck_bayes.bayes.sbc_plots import ecdf_plot, rank_histogram_plot
+    from planck_bayes.bayes.validate import DEFAULT_DETECTORS, ValidationOptions
+    from planck_bayes.bayes.validation_run import run_validation, summary_markdown
+
+    config = _config_from(args).override(validation__n_draws=args.draws)
+    detectors = _detector_list(args.detectors) if args.detectors is not None else DEFAULT_DETECTORS
+    options = ValidationOptions(method=args.method, detectors=detectors,
+                                focal_plane=args.focal_plane, inflate=args.inflate,
+                                ring_errors=not args.independent)
+    options.check(config)
+    _check_realisations(args.realisations)
+    out = Path(args.output_dir)
+    t0 = time.perf_counter()
+    with open_executor(workers=args.workers, scheduler=args.scheduler) as ex:
+        summary, records = run_validation(config, options, args.realisations, output_dir=out,
+                                          executor=ex, progress=not args.no_progress)
+    elapsed = time.perf_counter() - t0
+    title = (f"{options.method}, focal plane {options.focal_plane}"
+             + (f", sd inflated by {options.inflate:g}" if options.inflate != 1 else "")
+             + (", detections independent" if not options.ring_errors else ""))
+    text = summary_markdown(summary, title=title)
+    _write_text_atomic(str(out / "summary.md"), text)
+    _write_text_atomic(str(out / "summary.json"), json.dumps(summary, indent=2) + "\n")
+    names = [r["parameter"] for r in summary["rows"]]
+    counts, probs = np.array(summary["counts"]), np.array(summary["probs"])
+    band = sbc.binomial_band(summary["realisations"], probs, 0.99)
+    _write_png(rank_histogram_plot(counts, probs, names, band=band,
+                                   title=f"rank histograms, {title}: {len(records)} realisations, "
+                                         "binomial 99 % band"),
+               out / "rank_histograms.png", dpi=90)
+    ranks = np.array([r["rank"] for r in records])
+    grid, diff = sbc.ecdf_difference(ranks, summary["n_draws"])
+    eband = sbc.ecdf_band(len(records), summary["n_draws"], level=0.99)
+    _write_png(ecdf_plot(grid, diff, names, band=eband,
+                         title=f"ECDF difference, {title}: simultaneous 99 % band"),
+               out / "ecdf.png", dpi=90)
+    sys.stdout.write(text)
+    print(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
+          "summary.md, summary.json, rank_histograms.png, ecdf.png", file=sys.stderr)
+    return 0 if summary["passed"] else 1
 
 
 def _summary_markdown(rows) -> str:
@@ -472,6 +536,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where to write cross_scan_bias.png (default chains/)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     p.set_defaults(func=_cmd_bias)
+
+    p = sub.add_parser("validate", help="simulation-based calibration of the posterior "
+                                        "(exit status 1 if it fails)")
+    _add_mission_options(p)
+    _mc_options(p, 200)
+    p.add_argument("--method", choices=("emcee", "laplace"), default="emcee",
+                   help="emcee chains (default) or the Gaussian about each mode")
+    p.add_argument("--detectors", metavar="LIST", default=None,
+                   help="comma-separated detectors whose offsets are checked "
+                        "(default 217-1,LFI-27M,LFI-18M,857-1)")
+    p.add_argument("--focal-plane", choices=("fixed", "free"), default="fixed",
+                   help="fixed: only the checked detectors' offsets are parameters; free: every "
+                        "detector's, marginalised, and checked together by their chi-square")
+    p.add_argument("--inflate", type=float, default=1.0, metavar="K",
+                   help="scale the posterior sd by K (a negative control for K != 1)")
+    p.add_argument("--independent", action="store_true",
+                   help="the independent-detections posterior (a negative control)")
+    p.add_argument("--draws", type=int, default=None, metavar="L",
+                   help="posterior draws the truth is ranked among (default validation.n_draws)")
+    p.add_argument("--output-dir", default="chains/validate", metavar="DIR",
+                   help="records (appended; a rerun resumes or extends), tables and plots "
+                        "(default chains/validate)")
+    p.set_defaults(func=_cmd_validate)
     return parser
 
 

@@ -116,6 +116,17 @@ class MarginalOffsets:
         lp = np.where(np.isfinite(lp), lp, -np.inf)
         return lp
 
+    def conditional(self, theta):
+        """The offsets' conditional mean [arcsec] given each row of
+        ``theta``, shape (len(theta), 2 D), and their conditional covariance
+        ``H^-1`` [arcsec^2], shape (2 D, 2 D), the same for every row."""
+        theta = np.atleast_2d(theta)
+        parts = []
+        for i in range(0, len(theta), 256):
+            delta, b, _ = self._conditional(theta[i:i + 256])
+            parts.append(delta + b @ self._hinv)
+        return np.concatenate(parts), self._hinv
+
     def draw_offsets(self, theta, rng):
         """One draw of the offsets [arcsec] given each row of ``theta``.
 

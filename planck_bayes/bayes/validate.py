@@ -1,139 +1,361 @@
-"""Are the credible intervals honest? The coverage of the posterior over
-simulated realisations.
+"""Are the credible intervals honest? Simulation-based calibration of the
+posterior (Talts et al. 2018) over realisations whose truth is drawn from a
+prior.
 
-For each realisation (seeded by ``SeedSequence(config.seed).spawn(R)``,
-the truth fixed): simulate, build the posterior as the Bayesian job does
-(:func:`~planck_bayes.bayes.job.build_posterior`: least squares, then the
-posterior rebuilt at its mode), sample it with emcee (in memory, fixed
-length) -- or, with ``method="laplace"``, take the Gaussian about its mode
--- and record whether the central 68 % and 95 % credible intervals of each
-parameter contain the truth. Over R
-realisations the fractions should be within binomial errors of 0.68 and
-0.95. ``ring_errors=False`` is the negative control: treating detections
-as independent gives intervals far too narrow.
+Realisation ``k`` (seed: child ``k`` of ``SeedSequence(config.seed)``,
+itself split into truth, noise and posterior streams, so a realisation
+does not depend on how many ran or where):
+
+1. the truth is drawn from the ``[validation]`` prior
+   (:func:`~planck_bayes.bayes.truth_prior.draw_truth`): the six globals
+   and every detector's offsets;
+2. the mission is simulated with it (the geometry is shared between
+   realisations; the candidate crossings are searched again for each truth);
+3. the posterior is built as the Bayesian job builds it
+   (:func:`~planck_bayes.bayes.job.build_posterior`: least squares, then
+   rebuilt at its mode). With ``focal_plane="fixed"`` the offsets of the
+   checked ``detectors`` are parameters and the other detectors sit at
+   their true positions (known, as after a previous calibration); with
+   ``"free"`` every detector's offsets are parameters, marginalised;
+4. the posterior is summarised by ``method``: ``"laplace"``, the Gaussian
+   about the mode with the inverse Hessian (:meth:`Posterior.mode`);
+   ``"emcee"``, a chain of ``validation.emcee_steps`` steps started from
+   that Gaussian, the first ``emcee_burn`` discarded (with the focal plane
+   free, emcee samples the globals with the offsets marginalised,
+   :class:`~planck_bayes.bayes.marginal.MarginalOffsets`, and each draw of
+   the globals gets a draw of the offsets from their conditional);
+5. recorded per checked parameter: the rank of the truth among
+   ``L = validation.n_draws`` posterior draws (:func:`thinned_draws` for
+   emcee), ``z = (mean - truth) / sd``, and whether the central 68 % and
+   95 % intervals hold the truth; per realisation the chi-square
+   ``e^T C^-1 e`` of all checked parameters (Laplace: ``C`` is the
+   Gaussian's covariance) and, with the focal plane free, of all offsets
+   (``C`` the offsets' marginal covariance).
+
+``inflate=K`` scales the posterior's sd by K (Laplace: the covariance by
+K^2; emcee: every draw's deviation from the mean by K), to test the test;
+``ring_errors=False`` is the independent-detections posterior. Both must
+fail (docs/validation.md).
+
+The verdict (:func:`summarise`) passes when no test fails at its level:
+per parameter, the p-values of the rank histogram's chi-square, of mean z,
+of rms z and of both coverages, Bonferroni-corrected over the 5 P tests
+(``alpha / (5 P)``); and the p-values of the summed chi-squares
+(``sum ~ chi2(R P)`` and ``chi2(R 2D)``), each at ``alpha``.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
+import logging
+import time
 from dataclasses import dataclass
 
 import emcee
 import numpy as np
 from scipy.stats import norm
 
-from planck_bayes.bayes.job import build_posterior, truth_arcsec
-from planck_bayes.mission.config import Config
-from planck_bayes.lsq.montecarlo import _prepared, map_realisations
+from planck_bayes.bayes import sbc
+from planck_bayes.bayes.job import build_posterior
+from planck_bayes.bayes.posterior import GLOBAL_NAMES
 from planck_bayes.bayes.sampling import initial_walkers
-from planck_bayes.simulation.simulator import simulate
+from planck_bayes.bayes.truth_prior import draw_truth
+from planck_bayes.errors import InputError
+from planck_bayes.mission.config import Config
+from planck_bayes.mission.focalplane import focal_plane_of
+from planck_bayes.simulation.simulator import mission_geometry, prepare, simulate
+from planck_bayes.units import ARCSEC
 
-__all__ = ["CoverageResult", "coverage", "binomial_band"]
+__all__ = ["DEFAULT_DETECTORS", "ValidationOptions", "realisation", "realisation_seed",
+           "thinned_draws", "summarise", "config_digest"]
 
-DEFAULT_DETECTORS = ("217-1", "LFI-27M")
-
-
-def binomial_band(p, n, k=2.0):
-    """Nominal fraction ``p`` plus or minus ``k`` binomial sigma for ``n`` trials."""
-    s = np.sqrt(p * (1 - p) / n)
-    return p - k * s, p + k * s
-
-
-def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, model_diameter=True,
-         method="mcmc"):
-    prep = _prepared(config)
-    sim = simulate(config, prepared=prep, noise_seed=seed)
-    setup = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
-                            model_diameter=model_diameter, focal_plane=prep.geometry.focal_plane)
-    post, center, cov = setup.posterior, setup.start, setup.start_cov
-    t = truth_arcsec(sim, post.names)
-    truth = np.array([t[n] for n in post.names])
-    inside = {}
-    if method == "laplace":
-        mean, laplace_cov = post.mode(center)
-        sd = np.sqrt(np.diag(laplace_cov))
-        for level in (0.68, 0.95):
-            inside[level] = np.abs(mean - truth) <= norm.ppf((1 + level) / 2) * sd
-        return {"names": post.names, "in68": inside[0.68], "in95": inside[0.95], "sd": sd,
-                "error": mean - truth}
-    n = post.ndim
-    rng = np.random.default_rng(seed)
-    walkers = max(n_walkers, 2 * n + 2)
-    p0 = initial_walkers(center, cov, walkers, rng, post)
-    sampler = emcee.EnsembleSampler(walkers, n, post, vectorize=True)
-    sampler.random_state = np.random.RandomState(int(rng.integers(2**32 - 1))).get_state()
-    sampler.run_mcmc(p0, steps, progress=False)
-    x = sampler.get_chain(discard=burn, flat=True)
-    for level in (0.68, 0.95):
-        lo, hi = np.quantile(x, [(1 - level) / 2, (1 + level) / 2], axis=0)
-        inside[level] = (lo <= truth) & (truth <= hi)
-    return {"names": post.names, "in68": inside[0.68], "in95": inside[0.95],
-            "sd": x.std(0), "error": x.mean(0) - truth}
+#: One detector of 217, 30, 70 and 857 GHz.
+DEFAULT_DETECTORS = ("217-1", "LFI-27M", "LFI-18M", "857-1")
+METHODS = ("emcee", "laplace")
+Z68 = float(norm.ppf(0.84))
+Z95 = float(norm.ppf(0.975))
 
 
 @dataclass(frozen=True)
-class CoverageResult:
-    """Coverage fractions per parameter.
+class ValidationOptions:
+    """What a validation checks and how (module docstring).
 
     Attributes
     ----------
-    names : list of str
-    in68, in95 : ndarray of bool, shape (R, ndim)
-    sd, error : ndarray, shape (R, ndim) [arcsec]
-        Posterior sd, and posterior mean minus truth.
+    method : {"emcee", "laplace"}
+    detectors : tuple of str
+        Detectors whose offsets are checked (and, with ``focal_plane =
+        "fixed"``, the only ones sampled).
+    focal_plane : {"fixed", "free"}
+    inflate : float
+        K, the factor on the posterior's sd (1: the posterior as it is).
     ring_errors : bool
+        False: the independent-detections posterior (a negative control).
     """
 
-    names: list
-    in68: np.ndarray
-    in95: np.ndarray
-    sd: np.ndarray
-    error: np.ndarray
-    ring_errors: bool
+    method: str = "emcee"
+    detectors: tuple = DEFAULT_DETECTORS
+    focal_plane: str = "fixed"
+    inflate: float = 1.0
+    ring_errors: bool = True
 
-    @property
-    def realisations(self) -> int:
-        return len(self.in68)
-
-    def rows(self) -> list[dict]:
-        n = self.realisations
-        lo68, hi68 = binomial_band(0.68, n)
-        lo95, hi95 = binomial_band(0.95, n)
-        out = []
-        for k, name in enumerate(self.names):
-            f68, f95 = float(self.in68[:, k].mean()), float(self.in95[:, k].mean())
-            out.append({"parameter": name, "coverage_68": f68, "coverage_95": f95,
-                        "within_2sigma_68": bool(lo68 <= f68 <= hi68),
-                        "within_2sigma_95": bool(lo95 <= f95 <= min(hi95, 1.0) + 1e-12),
-                        "mean_posterior_sd": float(self.sd[:, k].mean()),
-                        "rms_error": float(np.sqrt(np.mean(self.error[:, k] ** 2)))})
-        return out
+    def check(self, config: Config) -> None:
+        """Raise InputError naming the option if a value is bad."""
+        if self.method not in METHODS:
+            raise InputError("--method", self.method, "must be 'emcee' or 'laplace'")
+        if self.focal_plane not in ("fixed", "free"):
+            raise InputError("--focal-plane", self.focal_plane, "must be 'fixed' or 'free'")
+        if not self.inflate > 0:
+            raise InputError("--inflate", self.inflate, "must be positive")
+        names = set(np.asarray(focal_plane_of(config).names).astype(str))
+        for d in self.detectors:
+            if d not in names:
+                raise InputError("--detectors", d, "not a detector of the mission's focal plane")
+        if len(set(self.detectors)) != len(self.detectors):
+            raise InputError("--detectors", ",".join(self.detectors), "repeats a detector")
 
 
-def coverage(config: Config, *, realisations=50, detectors=DEFAULT_DETECTORS, ring_errors=True,
-             n_walkers=24, steps=600, burn=200, max_workers=None, progress=True,
-             model_diameter=True, method="mcmc") -> CoverageResult:
-    """Coverage of the posterior's 68 % and 95 % intervals over realisations.
+def config_digest(config: Config, options: ValidationOptions) -> str:
+    """Digest of everything a record depends on (the configuration and the
+    options): records of another digest are not mixed in."""
+    text = json.dumps({"config": config.to_dict(), "options": dataclasses.asdict(options)},
+                      sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    The parameters are the six globals and the offsets of ``detectors``
-    (by default one 217 GHz and one 30 GHz detector). ``model_diameter=False``
-    holds each planet's disc at its transit mean (the least squares' bias).
 
-    ``method="mcmc"`` samples each posterior with emcee (``steps`` x
-    ``n_walkers``, the first ``burn`` discarded) and takes the central
-    intervals of the samples. ``method="laplace"`` takes the Gaussian
-    intervals about the posterior's mode with its inverse Hessian
-    (:meth:`Posterior.mode`): a hundred times faster, so that hundreds of
-    realisations measure the coverage to a few per cent; the emcee runs
-    check that the posterior is Gaussian enough for it.
+def realisation_seed(config: Config, index: int) -> np.random.SeedSequence:
+    """Child ``index`` of ``SeedSequence(config.seed)`` (the same as
+    ``SeedSequence(config.seed).spawn(n)[index]`` for any ``n > index``)."""
+    return np.random.SeedSequence(config.seed, spawn_key=(int(index),))
+
+
+_GEOMETRY: dict = {}
+
+
+def _geometry(config: Config):
+    key = json.dumps(config.to_dict(), sort_keys=True)
+    if key not in _GEOMETRY:
+        _GEOMETRY.clear()
+        _GEOMETRY[key] = mission_geometry(config)
+    return _GEOMETRY[key]
+
+
+def _known_positions(fp, truth, sampled):
+    """The focal plane with every detector not in ``sampled`` moved to its
+    true position."""
+    free = ~np.isin(np.asarray(fp.names).astype(str), list(sampled))
+    return dataclasses.replace(fp, x=fp.x + np.where(free, truth.dx, 0.0),
+                               y=fp.y + np.where(free, truth.dy, 0.0))
+
+
+def thinned_draws(chain, n_draws: int, rng: np.random.Generator) -> np.ndarray:
+    """``n_draws`` draws spread evenly over the steps of every walker.
+
+    Each of the ``W`` walkers gives ``k = ceil(L / W)`` draws, ``n // k``
+    steps apart over its ``n`` kept steps (for the defaults, L = 99 and 32
+    walkers: 4 draws 75 steps apart, more than the integrated
+    autocorrelation time of any parameter, about 50 steps, recorded as
+    ``tau_max``); ``L`` of the ``k W`` are kept at random.
+
+    Parameters
+    ----------
+    chain : ndarray, shape (n, W, ndim)
+        Kept steps.
+
+    Returns
+    -------
+    ndarray, shape (L, ndim)
     """
-    if method not in ("mcmc", "laplace"):
-        raise ValueError(f"method must be 'mcmc' or 'laplace', got {method!r}")
-    options = dict(detectors=tuple(detectors), ring_errors=ring_errors, n_walkers=n_walkers,
-                   steps=steps, burn=burn, model_diameter=model_diameter, method=method)
-    results = map_realisations(_one, config, realisations, options, max_workers=max_workers,
-                               progress=progress, description="coverage")
-    stack = lambda k: np.array([r[k] for r in results])  # noqa: E731
-    return CoverageResult(names=results[0]["names"], in68=stack("in68"), in95=stack("in95"),
-                          sd=stack("sd"), error=stack("error"), ring_errors=ring_errors)
+    n, w, _ = chain.shape
+    k = -(-n_draws // w)
+    spacing = n // k
+    if spacing < 1:
+        raise ValueError(f"{n} kept steps are too few for {k} draws per walker")
+    steps = n - 1 - spacing * np.arange(k)
+    pool = chain[steps].reshape(k * w, -1)
+    return pool[rng.choice(len(pool), n_draws, replace=False)]
 
 
+def _laplace(post, truth, checked, options, rng, n_draws, offsets_idx):
+    mean, cov = post.mode(post.reference_params)
+    cov = cov * options.inflate**2
+    sd = np.sqrt(np.diag(cov))
+    c = np.ix_(checked, checked)
+    chol = np.linalg.cholesky(cov[c])
+    draws = mean[checked] + rng.standard_normal((n_draws, len(checked))) @ chol.T
+    z = (mean - truth)[checked] / sd[checked]
+    e = (mean - truth)[checked]
+    out = {"mean": mean[checked], "sd": sd[checked], "z": z, "rank": sbc.rank_of(truth[checked], draws),
+           "in68": np.abs(z) <= Z68, "in95": np.abs(z) <= Z95,
+           "chi2": float(e @ np.linalg.solve(cov[c], e)), "dof": len(checked)}
+    if offsets_idx is not None:
+        o = np.ix_(offsets_idx, offsets_idx)
+        eo = (mean - truth)[offsets_idx]
+        out["chi2_offsets"] = float(eo @ np.linalg.solve(cov[o], eo))
+        out["dof_offsets"] = len(offsets_idx)
+    return out
+
+
+def _run_emcee(target, centre, cov, config, rng):
+    v = config.validation
+    ndim = len(centre)
+    walkers = max(config.sampling.n_walkers, 2 * ndim + 2)
+    p0 = initial_walkers(centre, cov, walkers, rng, target, scale=1.0)
+    state = emcee.State(p0, random_state=np.random.RandomState(int(rng.integers(2**32 - 1))).get_state())
+    sampler = emcee.EnsembleSampler(walkers, ndim, target, vectorize=True, moves=emcee.moves.DEMove())
+    sampler.run_mcmc(state, v.emcee_steps, progress=False)
+    chain = sampler.get_chain()[v.emcee_burn:]
+    log = logging.getLogger("emcee")
+    level = log.level
+    log.setLevel(logging.ERROR)  # a short chain's tau is only a check, recorded
+    try:
+        tau = emcee.autocorr.integrated_time(chain, quiet=True)
+    finally:
+        log.setLevel(level)
+    return chain, float(np.max(tau))
+
+
+def _emcee(post, truth, checked, options, rng, config, offsets_idx):
+    from planck_bayes.bayes.marginal import MarginalOffsets
+
+    n_draws = config.validation.n_draws
+    mode, cov = post.mode(post.reference_params)
+    k = options.inflate
+    free = offsets_idx is not None
+    target = MarginalOffsets(post) if free else post
+    n_t = 6 if free else post.ndim
+    chain, tau_max = _run_emcee(target, mode[:n_t], cov[:n_t, :n_t], config, rng)
+    n, w, _ = chain.shape
+    draws = thinned_draws(chain, n_draws, rng)
+    flat = chain.reshape(n * w, n_t)
+    if free:
+        # offsets: one conditional draw per kept sample (of at most 4000)
+        sub = flat[rng.choice(len(flat), min(len(flat), 4000), replace=False)]
+        cmean, ccov = target.conditional(sub)
+        chol = np.linalg.cholesky(ccov)
+        full = np.concatenate([sub, cmean + rng.standard_normal(cmean.shape) @ chol.T], axis=1)
+        dmean, _ = target.conditional(draws)
+        draws = np.concatenate([draws, dmean + rng.standard_normal(dmean.shape) @ chol.T], axis=1)
+        mean = full.mean(axis=0)
+        mean[:6] = flat.mean(axis=0)
+        off_mean = cmean.mean(axis=0)
+        off_cov = ccov + np.cov(cmean, rowvar=False)
+        samples = full
+    else:
+        samples = flat
+        mean = flat.mean(axis=0)
+    sd = samples.std(axis=0)
+    mean_c, truth_c = mean[checked], truth[checked]
+    sc = mean_c + k * (samples[:, checked] - mean_c)
+    lo68, hi68, lo95, hi95 = np.quantile(sc, [0.16, 0.84, 0.025, 0.975], axis=0)
+    dc = mean_c + k * (draws[:, checked] - mean_c)
+    z = (mean_c - truth_c) / (k * sd[checked])
+    out = {"mean": mean_c, "sd": k * sd[checked], "z": z, "rank": sbc.rank_of(truth_c, dc),
+           "in68": (lo68 <= truth_c) & (truth_c <= hi68), "in95": (lo95 <= truth_c) & (truth_c <= hi95),
+           "chi2": None, "dof": len(checked), "tau_max": tau_max,
+           "draw_spacing": int(n // -(-n_draws // w))}
+    if free:
+        eo = off_mean - truth[offsets_idx]
+        out["chi2_offsets"] = float(eo @ np.linalg.solve(off_cov * k**2, eo))
+        out["dof_offsets"] = len(offsets_idx)
+    return out
+
+
+def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
+    """Draw a truth, simulate, fit and record one realisation (module
+    docstring). Returns a JSON-safe dict (lists, floats, bools)."""
+    t0 = time.perf_counter()
+    s_truth, s_noise, s_post = realisation_seed(config, index).spawn(3)
+    geo = _geometry(config)
+    fp = geo.focal_plane
+    truth = draw_truth(config, fp, np.random.default_rng(s_truth))
+    sim = simulate(config, prepared=prepare(config, truth=truth, geometry=geo), noise_seed=s_noise)
+    all_names = list(np.asarray(fp.names).astype(str))
+    free = options.focal_plane == "free"
+    sampled = tuple(all_names) if free else tuple(options.detectors)
+    setup = build_posterior(sim, detectors=sampled, ring_errors=options.ring_errors,
+                            focal_plane=fp if free else _known_positions(fp, truth, sampled))
+    post = setup.posterior
+    k_of = {d: all_names.index(d) for d in sampled}
+    truth_vec = np.concatenate([truth.calibration.as_vector() / ARCSEC] + [
+        np.array([truth.dx[k_of[d]], truth.dy[k_of[d]]]) / ARCSEC for d in sampled])
+    names = list(GLOBAL_NAMES) + [f"{a}[{d}]" for d in options.detectors for a in ("dx", "dy")]
+    checked = [post.names.index(n) for n in names]
+    offsets_idx = list(range(6, post.ndim)) if free else None
+    rng = np.random.default_rng(s_post)
+    if options.method == "laplace":
+        out = _laplace(post, truth_vec, checked, options, rng, config.validation.n_draws, offsets_idx)
+    else:
+        out = _emcee(post, truth_vec, checked, options, rng, config, offsets_idx)
+    record = {"index": int(index), "seed": [int(config.seed), int(index)], "names": names,
+              "truth": truth_vec[checked]}
+    record.update(out)
+    record["n_detections"] = len(sim.detections)
+    record["seconds"] = time.perf_counter() - t0
+    return _jsonable(record)
+
+
+def _jsonable(d: dict) -> dict:
+    out = {}
+    for key, value in d.items():
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        elif isinstance(value, np.generic):
+            value = value.item()
+        out[key] = value
+    return out
+
+
+def summarise(records: list, *, n_draws: int, alpha: float = 0.01, bins: int | None = None) -> dict:
+    """The tables of a validation, recomputed from its records.
+
+    Returns
+    -------
+    dict
+        ``realisations``, ``bins``, ``rows`` (per parameter: coverages and
+        their p-values, mean and rms z and their p-values, rank chi-square
+        and p-value, whether the ECDF stays inside the 99 % band,
+        ``passed``), ``joint`` and ``offsets`` (summed chi-square, degrees of
+        freedom, p-value; None if not recorded), ``threshold`` (the
+        per-parameter level ``alpha / (5 P)``) and ``passed``.
+    """
+    records = sorted(records, key=lambda r: r["index"])
+    r = len(records)
+    names = records[0]["names"]
+    stack = lambda key: np.array([rec[key] for rec in records])  # noqa: E731
+    ranks, z = stack("rank"), stack("z")
+    in68, in95 = stack("in68").astype(bool), stack("in95").astype(bool)
+    bins = sbc.default_bins(r, n_draws) if bins is None else bins
+    counts, probs = sbc.rank_histogram(ranks, n_draws, bins)
+    chi2, p_rank = sbc.chi2_uniformity(counts, probs)
+    zt = sbc.z_tests(z)
+    p68, p95 = sbc.coverage_pvalue(in68, 0.68), sbc.coverage_pvalue(in95, 0.95)
+    _, diff = sbc.ecdf_difference(ranks, n_draws)
+    low, high = sbc.ecdf_band(r, n_draws, level=0.99)
+    inside = sbc.ecdf_inside(diff, low, high)
+    threshold = alpha / (5 * len(names))
+    rows = []
+    for k, name in enumerate(names):
+        p = [p_rank[k], zt["p_mean"][k], zt["p_rms"][k], p68[k], p95[k]]
+        rows.append({"parameter": name, "coverage_68": float(in68[:, k].mean()), "p_68": float(p68[k]),
+                     "coverage_95": float(in95[:, k].mean()), "p_95": float(p95[k]),
+                     "mean_z": float(zt["mean"][k]), "p_mean_z": float(zt["p_mean"][k]),
+                     "rms_z": float(zt["rms"][k]), "p_rms_z": float(zt["p_rms"][k]),
+                     "rank_chi2": float(chi2[k]), "p_rank": float(p_rank[k]),
+                     "ecdf_inside_99": bool(inside[k]), "passed": bool(min(p) >= threshold)})
+
+    def total(key, dof_key):
+        if any(rec.get(key) is None for rec in records):
+            return None
+        s, dof = float(sum(rec[key] for rec in records)), int(sum(rec[dof_key] for rec in records))
+        return {"chi2": s, "dof": dof, "ratio": s / dof, "p": float(sbc.chi2_total_pvalue(s, dof)),
+                "passed": bool(sbc.chi2_total_pvalue(s, dof) >= alpha)}
+
+    joint, offsets = total("chi2", "dof"), total("chi2_offsets", "dof_offsets")
+    passed = all(row["passed"] for row in rows) and all(
+        t is None or t["passed"] for t in (joint, offsets))
+    return {"realisations": r, "n_draws": n_draws, "bins": bins, "alpha": alpha,
+            "threshold": threshold, "rows": rows, "joint": joint, "offsets": offsets,
+            "passed": bool(passed), "counts": counts.tolist(), "probs": probs.tolist()}

@@ -15,12 +15,12 @@ A process pool is the default; a ``dask.distributed`` client's
 from __future__ import annotations
 
 import json
-import os
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
 
+from planck_bayes._executors import executor_workers
 from planck_bayes.mission.config import Config
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.lsq.method import solve, solve_single_transit
@@ -95,11 +95,13 @@ def map_realisations(fn, config: Config, realisations: int, options: dict, *,
     ``seed_k`` is the k-th child of ``SeedSequence(config.seed).spawn(R)``;
     realisations go out in chunks (default about four per worker) and come
     back in order, whatever the executor (default: a process pool of
-    ``max_workers``) and however many workers ran them. ``fn`` must be a
+    ``max_workers``) and however many workers ran them; the chunks follow
+    the executor's number of workers
+    (:func:`~planck_bayes._executors.executor_workers`). ``fn`` must be a
     module-level function (it is pickled).
     """
     seeds = np.random.SeedSequence(config.seed).spawn(realisations)
-    workers = max_workers or os.cpu_count() or 1
+    workers = executor_workers(executor, max_workers)
     if chunk_size is None:
         chunk_size = max(1, min(25, realisations // (4 * workers) or 1))
     chunks = [list(range(i, min(i + chunk_size, realisations)))

@@ -58,6 +58,14 @@ The TOML layout (every key optional)::
     move = "de"                   # or "stretch" (emcee's default)
     max_steps = 20000
     check_every = 250
+
+    [validation]                  # planck-bayes validate (planck_bayes/bayes/validate.py)
+    global_halfwidth_arcsec = 60.0
+    offset_sd_arcsec = 1.0
+    n_draws = 99
+    emcee_steps = 400
+    emcee_burn = 100
+    alpha = 0.01
 """
 
 from __future__ import annotations
@@ -83,6 +91,7 @@ __all__ = [
     "BrightnessConfig",
     "PriorsConfig",
     "SamplingConfig",
+    "ValidationConfig",
     "Config",
     "load_config",
     "DE421_START",
@@ -221,6 +230,39 @@ class SamplingConfig:
     check_every: int = 250
 
 
+@dataclass(frozen=True)
+class ValidationConfig:
+    """The truth prior and the settings of ``planck-bayes validate``
+    (planck_bayes/bayes/validate.py).
+
+    The prior each realisation's truth is drawn from:
+
+    * ``global_halfwidth_arcsec = 60``: each of the six globals uniform
+      within +- 60 arcsec of the configured ``[truth]`` value;
+    * ``offset_sd_arcsec = 1``: every detector's (dx, dy) normal with 1
+      arcsec sd, conditioned on the gauge (mean dx, mean dy, mean rotation:
+      planck_bayes/bayes/priors.py) being that of the posterior's gauge
+      prior, so that the globals describe the mean focal plane.
+
+    The model has no beam or noise hyperparameters to draw (beams and
+    noise levels are known to the posterior), so the prior has none.
+
+    ``n_draws = 99``: L, the posterior draws the truth is ranked among
+    (L + 1 = 100 rank values). ``emcee_steps = 400``, ``emcee_burn = 100``:
+    each emcee chain, started from the Laplace approximation; the L draws
+    are spread evenly over the kept steps of every walker (see
+    :func:`planck_bayes.bayes.validate.thinned_draws`). ``alpha = 0.01``: the
+    false-alarm rate of each family of tests of the verdict.
+    """
+
+    global_halfwidth_arcsec: float = 60.0
+    offset_sd_arcsec: float = 1.0
+    n_draws: int = 99
+    emcee_steps: int = 400
+    emcee_burn: int = 100
+    alpha: float = 0.01
+
+
 _SECTIONS = {
     "mission": MissionConfig,
     "scanning": ScanningConfig,
@@ -229,6 +271,7 @@ _SECTIONS = {
     "brightness": BrightnessConfig,
     "priors": PriorsConfig,
     "sampling": SamplingConfig,
+    "validation": ValidationConfig,
 }
 
 
@@ -245,6 +288,7 @@ class Config:
     brightness: BrightnessConfig = field(default_factory=BrightnessConfig)
     priors: PriorsConfig = field(default_factory=PriorsConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
 
     @classmethod
     def from_dict(cls, data: dict, *, source: str = "configuration") -> "Config":
@@ -359,6 +403,7 @@ class Config:
                 raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
         if sp.move not in ("de", "stretch"):
             raise InputError(f"{source}: sampling.move", sp.move, 'must be "de" or "stretch"')
+        _validate_validation(self.validation, source)
         if t.offset_sigma_arcsec < 0:
             raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
 
@@ -375,6 +420,19 @@ class Config:
     def start_time(self) -> Time:
         """Start of ring 0, UTC."""
         return _parse_date("mission.start", self.mission.start)
+
+
+def _validate_validation(v: ValidationConfig, source: str) -> None:
+    for name in ("global_halfwidth_arcsec", "offset_sd_arcsec"):
+        if not getattr(v, name) > 0:
+            raise InputError(f"{source}: validation.{name}", getattr(v, name), "must be positive")
+    if v.n_draws < 10:
+        raise InputError(f"{source}: validation.n_draws", v.n_draws, "must be at least 10")
+    if v.emcee_burn < 0 or v.emcee_steps <= v.emcee_burn:
+        raise InputError(f"{source}: validation.emcee_steps", v.emcee_steps,
+                         f"must exceed validation.emcee_burn = {v.emcee_burn} (>= 0)")
+    if not 0 < v.alpha < 0.5:
+        raise InputError(f"{source}: validation.alpha", v.alpha, "must be in (0, 0.5)")
 
 
 def _parse_date(field_name, value) -> Time:

@@ -203,7 +203,8 @@ class PreparedMission:
     candidates: dict
 
 
-def prepare(config: Config, *, truth: Truth | None = None, ring_epochs=None) -> PreparedMission:
+def prepare(config: Config, *, truth: Truth | None = None, ring_epochs=None,
+            geometry: MissionGeometry | None = None) -> PreparedMission:
     """Geometry, truth and candidate crossings of ``config``, noise apart.
 
     Parameters
@@ -213,8 +214,12 @@ def prepare(config: Config, *, truth: Truth | None = None, ring_epochs=None) -> 
         Overrides the truth built from ``config.truth`` (and its seed).
     ring_epochs : astropy.time.Time or array_like, shape (n_rings,), optional
         Explicit mid-ring epochs (see :func:`mission_geometry`).
+    geometry : MissionGeometry, optional
+        :func:`mission_geometry` of ``config``, already built (the truth
+        differs between realisations, the geometry does not); the
+        candidates are searched again for ``truth``.
     """
-    geo = mission_geometry(config, ring_epochs=ring_epochs)
+    geo = mission_geometry(config, ring_epochs=ring_epochs) if geometry is None else geometry
     truth = make_truth(config, geo.focal_plane) if truth is None else truth
     cand = _candidates(geo, truth, config.noise.snr_min - _SNR_MARGIN)
     return PreparedMission(config=config, geometry=geo, truth=truth, candidates=cand)

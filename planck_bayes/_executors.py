@@ -1,0 +1,68 @@
+"""Executors for the Monte Carlo commands: a local process pool, or a
+dask.distributed scheduler, and how many workers an executor has (the
+chunking follows it, not the local cores)."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import contextmanager
+
+from planck_bayes.errors import InputError
+
+__all__ = ["executor_workers", "open_executor"]
+
+
+def executor_workers(executor: Executor | None, default: int | None = None) -> int:
+    """The number of workers of ``executor``: a process or thread pool's
+    ``max_workers``, a dask.distributed executor's total threads, an
+    mpi4py.futures pool's ``num_workers``; ``default`` (or the local cores)
+    when there is no executor or it does not say."""
+    if executor is not None:
+        client = getattr(executor, "_client", None)
+        if client is not None:  # dask.distributed ClientExecutor
+            try:
+                return max(1, sum(client.nthreads().values()))
+            except Exception:
+                pass
+        for attr in ("num_workers", "_max_workers"):
+            n = getattr(executor, attr, None)
+            if isinstance(n, int) and n > 0:
+                return n
+    return int(default or os.cpu_count() or 1)
+
+
+@contextmanager
+def open_executor(*, workers: int | None = None, scheduler: str | None = None,
+                  timeout: float = 10.0):
+    """A process pool of ``workers``, or the executor of the dask.distributed
+    scheduler at ``scheduler`` (e.g. ``tcp://host:8786``).
+
+    Raises
+    ------
+    InputError
+        ``workers`` below 1, or a scheduler that cannot be reached within
+        ``timeout`` seconds (or dask.distributed missing).
+    """
+    if workers is not None and workers < 1:
+        raise InputError("--workers", workers, "must be at least 1")
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise InputError("--scheduler", scheduler, "needs dask.distributed installed") from None
+        try:
+            client = Client(scheduler, timeout=timeout)
+        except Exception as exc:  # OSError, TimeoutError, ValueError of a bad address
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputError("--scheduler", scheduler, f"cannot connect: {reason}") from None
+        try:
+            yield client.get_executor()
+        finally:
+            client.close()
+        return
+    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
+    try:
+        yield pool
+    finally:
+        pool.shutdown(cancel_futures=True)

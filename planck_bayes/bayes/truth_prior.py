@@ -1,0 +1,66 @@
+"""The prior each validation realisation draws its truth from (the
+``[validation]`` section of the configuration).
+
+* the six globals: uniform within ``+- global_halfwidth_arcsec`` of the
+  configured ``[truth]`` values;
+* every detector's offsets (dx, dy): normal with ``offset_sd_arcsec``,
+  conditioned on the three gauge combinations (mean dx, mean dy, mean
+  rotation; :func:`~planck_bayes.bayes.priors.gauge_matrix`) being normal
+  with the posterior's ``gauge_sd_arcsec``: the posterior that samples
+  the whole focal plane holds the gauge by that prior, so the truth must
+  be drawn with the same one (otherwise the mean focal plane's offset
+  would be counted twice, in the globals and in the offsets).
+
+The posterior's own priors are far wider (10 arcmin on the globals,
+1 arcmin on the offsets) than this truth prior, and the data constrain
+every checked parameter to well under an arcsec: the posterior is then the
+likelihood's, and calibrated for any truth in the prior's range, which is
+what a simulation-based calibration checks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planck_bayes.bayes.priors import gauge_matrix
+from planck_bayes.mission.config import Config
+from planck_bayes.mission.focalplane import FocalPlane
+from planck_bayes.model.geometry import CalibrationParameters
+from planck_bayes.simulation.truth import Truth
+from planck_bayes.units import ARCSEC
+
+__all__ = ["draw_truth"]
+
+
+def draw_truth(config: Config, focal_plane: FocalPlane, rng: np.random.Generator) -> Truth:
+    """One truth from the configuration's validation prior (module docstring).
+
+    Parameters
+    ----------
+    config : Config
+        ``[truth]`` gives the globals' centres, ``[validation]`` the widths,
+        ``[priors]`` the gauge's width.
+    focal_plane : FocalPlane
+        The detectors (D of them) whose offsets are drawn.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    Truth
+        Calibration and offsets ``dx``, ``dy`` (shape (D,), rad).
+    """
+    v, t = config.validation, config.truth
+    centre = np.array([t.psi_ref0_arcsec, t.psi_ref1_arcsec, t.alpha_frp0_arcsec,
+                       t.alpha_frp1_arcsec, t.rho0_arcsec, t.rho1_arcsec])
+    theta = centre + rng.uniform(-1.0, 1.0, 6) * v.global_halfwidth_arcsec
+    calibration = CalibrationParameters.from_vector(theta * ARCSEC)
+    d = len(focal_plane)
+    flat = rng.standard_normal(2 * d) * v.offset_sd_arcsec
+    gauge_draw = rng.standard_normal(3) * config.priors.gauge_sd_arcsec
+    if d > 1:
+        g = gauge_matrix(focal_plane.x, focal_plane.y)
+        pinv = g.T @ np.linalg.inv(g @ g.T)  # (2D, 3): G pinv = I
+        flat = flat - pinv @ (g @ flat) + pinv @ gauge_draw
+    offsets = flat.reshape(d, 2) * ARCSEC
+    return Truth(calibration=calibration, detectors=np.asarray(focal_plane.names),
+                 dx=offsets[:, 0], dy=offsets[:, 1])

@@ -1,0 +1,209 @@
+"""Running a validation: realisations through an executor, their records
+appended to a JSON-lines file as they finish, the summary recomputed from
+all records.
+
+``OUTPUT_DIR/realisations.jsonl`` starts with one line
+``{"identity": {...}}`` (the digest of the configuration and options, and
+both in full), then one record per realisation
+(:func:`~planck_bayes.bayes.validate.realisation`), in the order they
+finished. A rerun into the same directory reads the records, skips the
+realisations already there, and appends the missing ones: an interrupted
+validation resumes, and a rerun with more realisations extends it. A
+directory holding another configuration's records is refused. A last line
+cut short by a kill is dropped (and truncated away before appending).
+
+Realisation ``k`` depends only on the configuration, the options and
+``k`` (:func:`~planck_bayes.bayes.validate.realisation_seed`), so the
+records, and the summary, are the same for any number of workers and any
+chunking.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from planck_bayes._executors import executor_workers
+from planck_bayes._io import atomic_path
+from planck_bayes.bayes.validate import ValidationOptions, config_digest, realisation, summarise
+from planck_bayes.errors import InputError
+from planck_bayes.mission.config import Config
+
+__all__ = ["RecordFile", "run_validation", "RECORDS"]
+
+RECORDS = "realisations.jsonl"
+
+
+class RecordFile:
+    """The records of one validation, appended line by line.
+
+    Parameters
+    ----------
+    path : path-like
+    identity : dict
+        Must hold ``digest``; a file with another digest is refused.
+    """
+
+    def __init__(self, path, identity: dict):
+        self.path = Path(path)
+        self.identity = identity
+
+    def read(self) -> list[dict]:
+        """The records already there ([] for a new file).
+
+        Raises
+        ------
+        InputError
+            The file holds another configuration's records, or is not a
+            record file.
+        """
+        if not self.path.exists():
+            return []
+        data = self.path.read_bytes()
+        good = data.rfind(b"\n") + 1
+        lines = data[:good].decode().splitlines()
+        try:
+            head = json.loads(lines[0])["identity"] if lines else None
+        except (ValueError, KeyError, TypeError):
+            raise InputError("--output-dir", str(self.path), "is not a validation record file") from None
+        if head is None:
+            return []
+        if head.get("digest") != self.identity["digest"]:
+            raise InputError("--output-dir", str(self.path.parent),
+                             f"holds a validation of another configuration or options (digest "
+                             f"{head.get('digest')}, this one {self.identity['digest']}); "
+                             "choose another directory")
+        if good < len(data):  # a line cut short by a kill
+            with open(self.path, "r+b") as f:
+                f.truncate(good)
+        return [json.loads(line) for line in lines[1:] if line.strip()]
+
+    def start(self) -> None:
+        """Write the identity line if the file is new."""
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            with atomic_path(self.path) as tmp:
+                tmp.write_text(json.dumps({"identity": self.identity}) + "\n")
+
+    def append(self, records) -> None:
+        """Append records, one line each, flushed to disk."""
+        text = "".join(json.dumps(r) + "\n" for r in records)
+        with open(self.path, "a") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def _chunk(config_dict: dict, indices, options: ValidationOptions):
+    config = Config.from_dict(config_dict)
+    return [realisation(config, i, options) for i in indices]
+
+
+def run_validation(config: Config, options: ValidationOptions, realisations: int, *,
+                   output_dir=None, executor: Executor | None = None,
+                   max_workers: int | None = None, chunk_size: int | None = None,
+                   progress: bool = False) -> tuple[dict, list]:
+    """Run (or resume, or extend) a validation of ``realisations``.
+
+    Parameters
+    ----------
+    config : Config
+        The mission, the truth prior (``[validation]``) and the seed.
+    options : ValidationOptions
+    realisations : int
+        R, at least 2.
+    output_dir : path-like, optional
+        Where ``realisations.jsonl`` is kept (None: in memory only).
+    executor : concurrent.futures.Executor, optional
+        Default: a process pool of ``max_workers``.
+    chunk_size : int, optional
+        Realisations per task (default: about four tasks per worker of the
+        executor, at most 10).
+
+    Returns
+    -------
+    summary : dict
+        :func:`~planck_bayes.bayes.validate.summarise` of realisations
+        ``0 .. R-1``.
+    records : list of dict
+        Their records, by index.
+
+    Raises
+    ------
+    InputError
+        Bad options, ``realisations < 2``, or an output directory holding
+        another validation.
+    """
+    if realisations < 2:
+        raise InputError("--realisations", realisations, "must be at least 2")
+    options.check(config)
+    digest = config_digest(config, options)
+    store = None
+    done: dict = {}
+    if output_dir is not None:
+        identity = {"digest": digest, "config": config.to_dict(),
+                    "options": {k: (list(v) if isinstance(v, tuple) else v)
+                                for k, v in options.__dict__.items()}}
+        store = RecordFile(Path(output_dir) / RECORDS, identity)
+        done = {r["index"]: r for r in store.read()}
+        store.start()
+    todo = [i for i in range(realisations) if i not in done]
+    if todo:
+        workers = executor_workers(executor, max_workers)
+        size = chunk_size or max(1, min(10, len(todo) // (4 * workers) or 1))
+        chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+        own = executor is None
+        if own:
+            executor = ProcessPoolExecutor(max_workers=workers)
+        bar = _progress(len(todo)) if progress else None
+        cfg = config.to_dict()
+        try:
+            futures = [executor.submit(_chunk, cfg, idx, options) for idx in chunks]
+            for fut in as_completed(futures):
+                recs = fut.result()
+                if store is not None:
+                    store.append(recs)
+                for r in recs:
+                    done[r["index"]] = r
+                if bar is not None:
+                    bar.update(len(recs))
+        finally:
+            if bar is not None:
+                bar.close()
+            if own:
+                executor.shutdown(cancel_futures=True)
+    records = [done[i] for i in range(realisations)]
+    v = config.validation
+    return summarise(records, n_draws=v.n_draws, alpha=v.alpha), records
+
+
+def _progress(total):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="validate", unit="real", leave=False)
+
+
+def summary_markdown(summary: dict, *, title: str = "") -> str:
+    """The summary as Markdown: one row per parameter, then the chi-square
+    totals and the verdict."""
+    s = summary
+    lines = [f"## {title}\n" if title else "",
+             f"{s['realisations']} realisations, L = {s['n_draws']} draws, {s['bins']} rank bins; "
+             f"a parameter fails when any of its five p-values is below "
+             f"alpha / (5 P) = {s['threshold']:.2g}.\n",
+             "| parameter | in 68 % | in 95 % | mean z | rms z | rank chi2 (p) | ECDF in 99 % band | |",
+             "|---|---:|---:|---:|---:|---:|:---:|---|"]
+    for r in s["rows"]:
+        lines.append(f"| {r['parameter']} | {r['coverage_68']:.3f} | {r['coverage_95']:.3f} | "
+                     f"{r['mean_z']:+.3f} | {r['rms_z']:.3f} | {r['rank_chi2']:.1f} ({r['p_rank']:.3f}) | "
+                     f"{'yes' if r['ecdf_inside_99'] else 'no'} | {'' if r['passed'] else 'FAIL'} |")
+    lines.append("")
+    for key, label in (("joint", "all checked parameters"), ("offsets", "all detector offsets")):
+        t = s.get(key)
+        if t is not None:
+            lines.append(f"Summed chi-square of {label}: {t['chi2']:.0f} for {t['dof']} degrees of "
+                         f"freedom (ratio {t['ratio']:.3f}, p = {t['p']:.3g})"
+                         f"{'' if t['passed'] else ' FAIL'}.")
+    lines.append(f"\n**Verdict: {'passed' if s['passed'] else 'FAILED'}** (alpha = {s['alpha']}).\n")
+    return "\n".join(lines)
