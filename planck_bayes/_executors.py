@@ -34,7 +34,7 @@ def executor_workers(executor: Executor | None, default: int | None = None) -> i
 
 @contextmanager
 def open_executor(*, workers: int | None = None, scheduler: str | None = None,
-                  timeout: float = 10.0):
+                  timeout: float = 5.0):
     """A process pool of ``workers``, or the executor of the dask.distributed
     scheduler at ``scheduler`` (e.g. ``tcp://host:8786``).
 

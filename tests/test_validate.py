@@ -1,0 +1,219 @@
+"""planck_bayes/bayes/validate.py, sbc.py, truth_prior.py, validation_run.py
+and the ``validate`` command: the validation passes for the posterior as
+it is and fails when its sd is scaled by 0.7 or 1.4."""
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from planck_bayes.bayes import sbc
+from planck_bayes.bayes.priors import gauge_matrix
+from planck_bayes.bayes.truth_prior import draw_truth
+from planck_bayes.bayes.validate import ValidationOptions, realisation, realisation_seed
+from planck_bayes.bayes.validation_run import RECORDS, run_validation
+from planck_bayes.cli import main
+from planck_bayes.errors import InputError
+from planck_bayes.mission.config import Config
+from planck_bayes.mission.focalplane import focal_plane_of
+from planck_bayes.units import ARCSEC
+
+from conftest import SHORT
+
+LAPLACE = ValidationOptions(method="laplace")
+
+
+def _strip(records):
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in records]
+
+
+# ---------------------------------------------------------------- sbc.py
+def test_rank_histogram_probabilities_and_chi2():
+    counts, probs = sbc.rank_histogram(np.array([[0], [99], [50], [49]]), 99, 4)
+    assert probs.sum() == pytest.approx(1.0) and np.allclose(probs, 0.25)
+    assert counts[:, 0].tolist() == [1, 1, 1, 1]
+    # uneven bins: 10 rank values in 3 bins
+    _, p3 = sbc.rank_histogram(np.zeros((1, 1), int), 9, 3)
+    assert np.allclose(p3 * 10, [4, 3, 3])
+    rng = np.random.default_rng(1)
+    uniform = rng.integers(0, 100, (4000, 1))
+    skewed = np.minimum(99, (rng.random((4000, 1)) ** 1.3 * 100).astype(int))
+    assert sbc.chi2_uniformity(*sbc.rank_histogram(uniform, 99, 20))[1][0] > 1e-3
+    assert sbc.chi2_uniformity(*sbc.rank_histogram(skewed, 99, 20))[1][0] < 1e-6
+
+
+def test_ecdf_band_holds_uniform_ranks_at_its_level():
+    n, L = 100, 49
+    low, high = sbc.ecdf_band(n, L, level=0.9, simulations=1000, seed=3)
+    rng = np.random.default_rng(7)
+    ranks = rng.integers(0, L + 1, (n, 400))  # 400 parameters, each n uniform ranks
+    _, diff = sbc.ecdf_difference(ranks, L)
+    inside = sbc.ecdf_inside(diff, low, high).mean()
+    assert abs(inside - 0.9) < 4 * np.sqrt(0.09 / 400)
+    # ranks of a posterior 30 % too narrow pile up at the ends
+    z = rng.standard_normal((n, 50))
+    draws = rng.standard_normal((L, n, 50)) * 0.7
+    narrow = np.sum(draws < z[None], axis=0)
+    _, d2 = sbc.ecdf_difference(narrow, L)
+    assert sbc.ecdf_inside(d2, low, high).mean() < 0.5
+
+
+def test_z_and_coverage_pvalues():
+    rng = np.random.default_rng(2)
+    z = rng.standard_normal((200, 3)) * np.array([1.0, 0.7, 1.4])
+    t = sbc.z_tests(z)
+    assert t["p_rms"][0] > 1e-3 and t["p_rms"][1] < 1e-6 and t["p_rms"][2] < 1e-6
+    assert sbc.coverage_pvalue(np.abs(z) < 1, 0.68)[1] < 1e-3
+
+
+# ---------------------------------------------------------------- the prior
+def test_truth_prior_widths_and_gauge():
+    config = SHORT
+    fp = focal_plane_of(config)
+    rng = np.random.default_rng(0)
+    truths = [draw_truth(config, fp, rng) for _ in range(200)]
+    theta = np.array([t.calibration.as_vector() for t in truths]) / ARCSEC
+    centre = np.array([10.0, 5.0, 20.0, -10.0, 60.0, 30.0])
+    assert np.all(np.abs(theta - centre) <= 60.0)
+    assert np.all(np.abs(theta - centre).max(axis=0) > 50.0)  # the whole width is used
+    off = np.array([np.column_stack([t.dx, t.dy]).ravel() for t in truths]) / ARCSEC
+    g = gauge_matrix(fp.x, fp.y) @ off.T
+    assert np.std(g) == pytest.approx(config.priors.gauge_sd_arcsec, rel=0.15)
+    assert np.std(off) == pytest.approx(1.0, rel=0.05)
+
+
+def test_bad_prior_widths_name_the_field():
+    for key, value in (("global_halfwidth_arcsec", 0.0), ("offset_sd_arcsec", -1.0),
+                       ("n_draws", 9)):
+        with pytest.raises(InputError, match=f"validation.{key}"):
+            Config().override(**{f"validation__{key}": value})
+
+
+# ---------------------------------------------------------------- realisations
+def test_seeds_do_not_depend_on_the_count():
+    child = np.random.SeedSequence(SHORT.seed).spawn(5)[3]
+    mine = realisation_seed(SHORT, 3)
+    assert np.array_equal(child.generate_state(4), mine.generate_state(4))
+
+
+def test_records_independent_of_workers_and_chunks(tmp_path):
+    a, ra = run_validation(SHORT, LAPLACE, 6, executor=ThreadPoolExecutor(1), chunk_size=6)
+    b, rb = run_validation(SHORT, LAPLACE, 6, executor=ThreadPoolExecutor(3), chunk_size=1)
+    assert _strip(ra) == _strip(rb) and a == b
+    # truths differ between realisations, not only the noise
+    assert len({r["truth"][0] for r in ra}) == 6
+
+
+def test_resume_and_extend(tmp_path):
+    out = tmp_path / "v"
+    run_validation(SHORT, LAPLACE, 3, output_dir=out, executor=ThreadPoolExecutor(2))
+    # a kill inside a write: the cut line is dropped
+    with open(out / RECORDS, "a") as f:
+        f.write('{"index": 7, "na')
+    _, rec = run_validation(SHORT, LAPLACE, 5, output_dir=out, executor=ThreadPoolExecutor(2))
+    lines = (out / RECORDS).read_text().splitlines()
+    assert len(lines) == 1 + 5 and "identity" in json.loads(lines[0])
+    _, fresh = run_validation(SHORT, LAPLACE, 5, executor=ThreadPoolExecutor(1))
+    assert _strip(rec) == _strip(fresh)
+    with pytest.raises(InputError, match="another configuration"):
+        run_validation(SHORT.override(seed=1), LAPLACE, 5, output_dir=out)
+
+
+@pytest.mark.slow
+def test_emcee_and_free_focal_plane_records():
+    r = realisation(SHORT, 0, ValidationOptions(method="emcee"))
+    assert len(r["rank"]) == 14 and all(0 <= k <= 99 for k in r["rank"])
+    assert r["draw_spacing"] >= r["tau_max"]  # the draws are a tau apart or more
+    lap = realisation(SHORT, 0, LAPLACE)
+    assert np.allclose(r["z"], lap["z"], atol=0.3)  # the same posterior, sampled
+    free = realisation(SHORT, 0, ValidationOptions(method="laplace", focal_plane="free"))
+    assert free["dof_offsets"] == 2 * len(focal_plane_of(SHORT))
+    assert 0.5 < free["chi2_offsets"] / free["dof_offsets"] < 1.5
+
+
+# ---------------------------------------------------------------- the verdict
+def test_passes_as_it_is_fails_inflated():
+    """30 realisations of the short mission, Laplace: K = 1 passes, K = 0.7
+    and 1.4 fail. The power: the summed chi-square of the 14 parameters has
+    420 degrees of freedom, its ratio to them an sd of sqrt(2/420) = 0.07
+    under the null, against 1/K^2 - 1 = +1.04 and -0.49."""
+    results = {}
+    with ThreadPoolExecutor(1) as ex:
+        for k in (1.0, 0.7, 1.4):
+            options = ValidationOptions(method="laplace", inflate=k)
+            results[k], _ = run_validation(SHORT, options, 30, executor=ex, chunk_size=30)
+    assert results[1.0]["passed"], results[1.0]["joint"]
+    assert not results[0.7]["passed"] and not results[1.4]["passed"]
+    for k in (0.7, 1.4):
+        ratio = results[k]["joint"]["ratio"]
+        assert abs(ratio - 1 / k**2) < 6 * np.sqrt(2 / 420) / k**2
+        assert results[k]["joint"]["p"] < 1e-6
+
+
+# ---------------------------------------------------------------- the command
+def _cli(args, capsys):
+    code = main(["validate", "--start", "2008-09-15", "--rings", "1500", "--method", "laplace",
+                 "--no-progress", *args])
+    return code, capsys.readouterr()
+
+
+def test_command_writes_tables_and_plots(tmp_path, capsys):
+    out = tmp_path / "v"
+    code, io = _cli(["--realisations", "8", "--workers", "1", "--output-dir", str(out)], capsys)
+    assert code in (0, 1)
+    assert "| psi_ref0 |" in io.out and "Verdict" in io.out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["realisations"] == 8 and len(summary["rows"]) == 14
+    for png in ("rank_histograms.png", "ecdf.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--realisations", "1"], "--realisations"),
+    (["--draws", "5"], "validation.n_draws"),
+    (["--inflate", "0"], "--inflate"),
+    (["--detectors", "nope"], "--detectors"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler"),
+])
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, field):
+    out = tmp_path / "v"
+    code, io = _cli([*args, "--output-dir", str(out)], capsys)
+    assert code == 2
+    lines = io.err.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0]
+    assert not out.exists()
+
+
+def test_bad_prior_in_toml(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[validation]\nglobal_halfwidth_arcsec = -5.0\n")
+    code, io = _cli(["--config", str(cfg), "--output-dir", str(tmp_path / "v")], capsys)
+    assert code == 2 and "validation.global_halfwidth_arcsec" in io.err and "-5.0" in io.err
+
+
+# ---------------------------------------------------------------- engines
+@pytest.mark.slow
+def test_dask_local_cluster_gives_the_same_records():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            ex = client.get_executor()
+            from planck_bayes._executors import executor_workers
+
+            assert executor_workers(ex) == 2
+            _, rd = run_validation(SHORT, LAPLACE, 4, executor=ex)
+    _, rs = run_validation(SHORT, LAPLACE, 4, executor=ThreadPoolExecutor(1))
+    assert _strip(rd) == _strip(rs)
+
+
+def test_mpi4py_futures():
+    """Run under ``mpiexec -n 3 python -m mpi4py.futures -m pytest ...`` to
+    use real MPI ranks; skipped where mpi4py does not import."""
+    futures = pytest.importorskip("mpi4py.futures")
+    with futures.MPIPoolExecutor(max_workers=2) as ex:
+        _, rm = run_validation(SHORT, LAPLACE, 3, executor=ex)
+    _, rs = run_validation(SHORT, LAPLACE, 3, executor=ThreadPoolExecutor(1))
+    assert _strip(rm) == _strip(rs)
