@@ -8,7 +8,7 @@ minus truth of the cross-scan offsets of 217-1 and LFI-27M (30 GHz), with
 the full model and with each planet's disc held at its transit mean (the
 assumption behind the least squares' bias, docs/lsq.md). Prints the mean
 and its error [arcsec]. ``--laplace``: the posterior's mode instead of the
-emcee mean (validate.coverage(method="laplace")), fast enough for hundreds
+emcee mean (coverage.coverage(method="laplace")), fast enough for hundreds
 of realisations.
 """
 
@@ -20,7 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import numpy as np  # noqa: E402
 
 from planck_bayes.mission.config import Config  # noqa: E402
-from planck_bayes.bayes.validate import coverage  # noqa: E402
+from planck_bayes.bayes.coverage import coverage  # noqa: E402
 
 
 def main():

@@ -16,7 +16,8 @@ The public API, imported on first use::
     sample, ChainFile                         emcee in memory; the resumable chain file
     sample_posterior                          the job: detections in, chains and arviz out
     corner_plot, trace_plot                   figures of a run
-    coverage                                  honesty of the intervals
+    coverage                                  coverage over noise realisations of one truth
+    run_validation, ValidationOptions         simulation-based calibration (planck-bayes validate)
 """
 
 __version__ = "0.1.0"
@@ -33,7 +34,8 @@ _API = {
     "RingNoise": "bayes.noise", "corner_plot": "bayes.plots", "trace_plot": "bayes.plots",
     "sample": "bayes.sampling", "ChainFile": "bayes.backend",
     "sample_posterior": "bayes.job",
-    "coverage": "bayes.validate",
+    "coverage": "bayes.coverage",
+    "run_validation": "bayes.validation_run", "ValidationOptions": "bayes.validate",
 }
 
 __all__ = ["__version__", *_API]

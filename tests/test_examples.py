@@ -4,7 +4,6 @@ import runpy
 import sys
 from pathlib import Path
 
-import numpy as np
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -32,23 +31,12 @@ def test_sample_posterior_and_corner(tmp_path, capsys):
     assert "r_hat" in capsys.readouterr().out
 
 
-def test_validate_uncertainties_negative_control_fails(capsys):
-    full, control = _load("validate_uncertainties")["main"](
-        ["--realisations", "6", "--control", "6", "--steps", "300"])
-    assert full.realisations == 6 and control.realisations == 6
-    # ignoring the ring errors, the boresight's intervals miss the truth
-    k = control.names.index("alpha_frp0")
-    assert control.in95[:, k].mean() < 0.5
-    assert np.mean(control.sd[:, k]) < 0.2 * np.mean(full.sd[:, k])
-    assert "Negative control" in capsys.readouterr().out
-
-
-def test_validate_uncertainties_laplace(capsys):
-    """The Laplace variant: the same parameters, and its negative control
-    fails as the emcee one does."""
-    full, control = _load("validate_uncertainties")["main"](
-        ["--realisations", "6", "--control", "4", "--laplace"])
-    assert full.names[:6] == ["psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1", "rho0", "rho1"]
-    k = control.names.index("alpha_frp0")
-    assert np.mean(control.sd[:, k]) < 0.2 * np.mean(full.sd[:, k])
-    assert "laplace" in capsys.readouterr().out
+def test_validate_uncertainties_passes_and_its_control_fails(capsys):
+    """The example's small validation (Laplace, short mission) passes; the
+    independent-detections posterior fails it."""
+    ok = _load("validate_uncertainties")["main"](["--realisations", "20", "--workers", "1"])
+    assert ok["passed"], ok["joint"]
+    bad = _load("validate_uncertainties")["main"](
+        ["--realisations", "8", "--independent", "--workers", "1"])
+    assert not bad["passed"] and bad["joint"]["ratio"] > 5
+    assert "Verdict" in capsys.readouterr().out
