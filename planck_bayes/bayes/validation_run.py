@@ -119,7 +119,8 @@ def run_validation(config: Config, options: ValidationOptions, realisations: int
         Default: a process pool of ``max_workers``.
     chunk_size : int, optional
         Realisations per task (default: about four tasks per worker of the
-        executor, at most 10).
+        executor, at most 5 for Laplace and 1 for emcee, so that records
+        reach the file as they finish).
 
     Returns
     -------
@@ -151,7 +152,8 @@ def run_validation(config: Config, options: ValidationOptions, realisations: int
     todo = [i for i in range(realisations) if i not in done]
     if todo:
         workers = executor_workers(executor, max_workers)
-        size = chunk_size or max(1, min(10, len(todo) // (4 * workers) or 1))
+        cap = 1 if options.method == "emcee" else 5  # records reach the file soon
+        size = chunk_size or max(1, min(cap, len(todo) // (4 * workers) or 1))
         chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
         own = executor is None
         if own:
