@@ -116,15 +116,20 @@ class MarginalOffsets:
         lp = np.where(np.isfinite(lp), lp, -np.inf)
         return lp
 
-    def conditional_mean(self, theta):
-        """The offsets' conditional mean given each row of ``theta``
-        [arcsec], shape (len(theta), 2 D), in the posterior's order."""
-        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    def conditional(self, theta):
+        """The offsets' conditional mean [arcsec] given each row of
+        ``theta``, shape (len(theta), 2 D), and their conditional covariance
+        ``H^-1`` [arcsec^2], shape (2 D, 2 D), the same for every row."""
+        theta = np.atleast_2d(theta)
         parts = []
         for i in range(0, len(theta), 256):
             delta, b, _ = self._conditional(theta[i:i + 256])
             parts.append(delta + b @ self._hinv)
-        return np.concatenate(parts)
+        return np.concatenate(parts), self._hinv
+
+    def conditional_mean(self, theta):
+        """The offsets' conditional mean [arcsec], shape (len(theta), 2 D)."""
+        return self.conditional(theta)[0]
 
     def draw_offsets(self, theta, rng):
         """One draw of the offsets [arcsec] given each row of ``theta``.
