@@ -42,6 +42,22 @@ The TOML layout (every key optional)::
     focal_length_fraction = 1e-4
     offset_sigma_arcsec = 0.0
 
+    [beams]                       # the true beams (planck_bayes/model/beams.py)
+    model = "circular"            # or "elliptical": the table's ellipticity and orientation
+    ellipticity = {}              # per channel, replaces the table's: {"30" = 1.39}; >= 1
+    fwhm_scatter_percent = 0.0    # per-detector true FWHM scatter about the table [%]
+    ellipticity_scatter = 0.0     # ... of the ellipticity (reflected at 1)
+    angle_scatter_deg = 0.0       # ... of the major-axis orientation [deg]
+    time_constants = false        # bolometer time constants (tau_bol of the table)
+    tau_bol_s = {}                # per channel, replaces the table's: {"100" = 7.8e-3}; >= 0
+    saturation_k = {}             # nonlinearity A / (1 + A / A_sat): {"857" = 100.0},
+                                  # or one number for every channel; > 0 [K]
+
+    The defaults reproduce the simulator without beam effects (circular
+    beams of the table's FWHM, instantaneous and linear detectors) bit for
+    bit; a configuration whose [beams] are all defaults writes no [beams]
+    section (:meth:`Config.to_dict`), so its files are unchanged too.
+
     [brightness]                  # replace entries of Table 1 [K]
     jupiter = {"217" = 172.0}
 
@@ -79,6 +95,8 @@ __all__ = [
     "NoiseConfig",
     "TruthConfig",
     "BrightnessConfig",
+    "BeamsConfig",
+    "BEAM_MODELS",
     "PriorsConfig",
     "SamplingConfig",
     "Config",
@@ -187,6 +205,49 @@ BrightnessConfig.__doc__ = """Brightness temperatures [K] that replace entries o
     Empty: Table 1 as published."""
 
 
+BEAM_MODELS = ("circular", "elliptical")
+"""Beam models of the simulator: ``circular`` (the table's FWHM, no
+orientation) and ``elliptical`` (FWHM, ellipticity and orientation)."""
+
+
+@dataclass(frozen=True)
+class BeamsConfig:
+    """The true beams and detector response of a simulation.
+
+    * ``model = "circular"``: circular Gaussian beams of the table's FWHM
+      (the paper's simulation); ``"elliptical"``: elliptical Gaussian beams
+      with the table's ellipticity (max / min FWHM) and major-axis
+      orientation (:attr:`~planck_bayes.mission.focalplane.FocalPlane.beam_angle`).
+    * ``ellipticity``: per-channel replacements of the table's ellipticity
+      (``((channel, e), ...)``; ``{"30" = 1.39}`` in TOML), each >= 1.
+    * ``fwhm_scatter_percent``, ``ellipticity_scatter``,
+      ``angle_scatter_deg``: Gaussian per-detector differences of the true
+      beams from the table (FWHM in %, ellipticity reflected at 1,
+      orientation in deg), drawn per realisation; all >= 0, default 0.
+    * ``time_constants``: the bolometers' single-pole time response with
+      the table's ``tau_bol`` (0 for LFI), replaced per channel by
+      ``tau_bol_s`` (each >= 0 s).
+    * ``saturation_k``: a compressive nonlinearity ``A / (1 + A / A_sat)``
+      in the channels listed (``((channel, A_sat), ...)``, channel 0 =
+      every channel; ``{"857" = 100.0}`` or ``saturation_k = 100.0`` in
+      TOML), each A_sat > 0 K. Default: none, linear.
+    """
+
+    model: str = "circular"
+    ellipticity: tuple = ()
+    fwhm_scatter_percent: float = 0.0
+    ellipticity_scatter: float = 0.0
+    angle_scatter_deg: float = 0.0
+    time_constants: bool = False
+    tau_bol_s: tuple = ()
+    saturation_k: tuple = ()
+
+    @property
+    def is_default(self) -> bool:
+        """True if these are the defaults (no beam effect at all)."""
+        return self == BeamsConfig()
+
+
 @dataclass(frozen=True)
 class PriorsConfig:
     """Gaussian prior widths of the posterior [arcsec] (planck_bayes/bayes/priors.py):
@@ -219,6 +280,7 @@ _SECTIONS = {
     "noise": NoiseConfig,
     "truth": TruthConfig,
     "brightness": BrightnessConfig,
+    "beams": BeamsConfig,
     "priors": PriorsConfig,
     "sampling": SamplingConfig,
 }
@@ -235,6 +297,7 @@ class Config:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)
     brightness: BrightnessConfig = field(default_factory=BrightnessConfig)
+    beams: BeamsConfig = field(default_factory=BeamsConfig)
     priors: PriorsConfig = field(default_factory=PriorsConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
@@ -274,6 +337,12 @@ class Config:
         out["truth"]["offsets"] = {n: [dx, dy] for n, dx, dy in self.truth.offsets}
         out["brightness"] = {p: {str(c): t for c, t in getattr(self.brightness, p)}
                              for p in PLANETS}
+        if self.beams.is_default:
+            del out["beams"]  # files of beam-free simulations stay as they were
+        else:
+            for name in _CHANNEL_TABLES:
+                out["beams"][name] = {(str(c) if c else "all"): v
+                                      for c, v in getattr(self.beams, name)}
         return out
 
     def override(self, **changes) -> "Config":
@@ -290,7 +359,7 @@ class Config:
                 data["seed"] = value
                 continue
             section, _, name = key.partition("__")
-            data[section][name] = value
+            data.setdefault(section, {})[name] = value
         return Config.from_dict(data, source="override")
 
     def validate(self, *, source: str = "configuration") -> None:
@@ -351,6 +420,25 @@ class Config:
                 raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
         if t.offset_sigma_arcsec < 0:
             raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
+        b = self.beams
+        if b.model not in BEAM_MODELS:
+            raise InputError(f"{source}: beams.model", b.model, f"unknown beam model; known: {', '.join(BEAM_MODELS)}")
+        for name in ("fwhm_scatter_percent", "ellipticity_scatter", "angle_scatter_deg"):
+            if getattr(b, name) < 0:
+                raise InputError(f"{source}: beams.{name}", getattr(b, name), "must be >= 0")
+        for c, e in b.ellipticity:
+            if c == 0:
+                raise InputError(f"{source}: beams.ellipticity", "all", "give the channels one by one")
+            if not e >= 1.0:
+                raise InputError(f"{source}: beams.ellipticity.{c}", e, "must be >= 1 (max FWHM / min FWHM)")
+        for c, tau in b.tau_bol_s:
+            if c == 0:
+                raise InputError(f"{source}: beams.tau_bol_s", "all", "give the channels one by one")
+            if not tau >= 0.0:
+                raise InputError(f"{source}: beams.tau_bol_s.{c}", tau, "must be >= 0 (seconds)")
+        for c, a in b.saturation_k:
+            if not a > 0.0:
+                raise InputError(f"{source}: beams.saturation_k.{c or 'all'}", a, "must be positive [K]")
 
     def brightness_table(self) -> dict:
         """Table 1 with this configuration's replacements, ``{planet: {GHz: K}}``."""
@@ -391,6 +479,8 @@ def _coerce(field_name, value, default):
         if value != value or value in (float("inf"), float("-inf")):
             raise InputError(field_name, value, "must be finite")
         return value
+    if ": beams." in field_name and field_name.rsplit(".", 1)[1] in _CHANNEL_TABLES:
+        return _coerce_channel_table(field_name, value)
     if field_name.endswith("truth.offsets"):
         return _coerce_offsets(field_name, value)
     if ": brightness." in field_name or field_name.startswith("brightness."):
@@ -429,6 +519,33 @@ def _coerce_offsets(field_name, value):
             raise InputError(f"{field_name}.{item[0]}", list(item[1:]), "must be [dx_arcsec, dy_arcsec]")
         out.append((str(item[0]), float(item[1]), float(item[2])))
     return tuple(out)
+
+
+_CHANNEL_TABLES = ("ellipticity", "tau_bol_s", "saturation_k")
+_KNOWN_CHANNELS = (30, 44, 70, 100, 143, 217, 353, 545, 857)
+
+
+def _coerce_channel_table(field_name, value):
+    """``{channel: number}`` (channel ``"all"`` -> 0) or one number (all
+    channels) -> sorted tuple of (int channel, float)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = {"all": value}
+    if not isinstance(value, dict):
+        raise InputError(field_name, value, 'must be a table {"857" = value, ...} by channel [GHz]')
+    out = []
+    for key, v in value.items():
+        c = 0 if str(key) == "all" else None
+        if c is None:
+            try:
+                c = int(key)
+            except (TypeError, ValueError):
+                raise InputError(f"{field_name}.{key}", v, f"unknown channel; known: {_KNOWN_CHANNELS}") from None
+            if c not in _KNOWN_CHANNELS:
+                raise InputError(f"{field_name}.{key}", v, f"unknown channel; known: {_KNOWN_CHANNELS}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v:
+            raise InputError(f"{field_name}.{key}", v, "must be a number")
+        out.append((c, float(v)))
+    return tuple(sorted(out))
 
 
 def _coerce_brightness(field_name, value):

@@ -27,6 +27,18 @@ Section 5:
 * selection: detections with observed SNR below ``noise.snr_min`` are
   dropped, as a pipeline would.
 
+Beams (``[beams]``, :class:`~planck_bayes.mission.config.BeamsConfig`):
+with the defaults, circular beams of the table's FWHM and instantaneous,
+linear detectors, exactly as above. Otherwise the true beams of the
+realisation (:func:`~planck_bayes.simulation.truth.true_beams`, scatter
+from the fifth stream of the seed, recorded in the truth) go through
+:func:`planck_bayes.model.beams.detection_response`: an elliptical beam
+tilted against the scan moves the peak along the scan with the
+cross-scan distance, a time constant delays it (a later phase) and lowers
+it, a nonlinearity compresses it. The reported errors (``sigma_A``, eq. 9)
+stay those of the table's nominal beam, as a pipeline that does not know
+the true beams would report them.
+
 Rings are one per ``mission.ring_hours`` from ``mission.start`` unless
 explicit mid-ring epochs are given (``ring_epochs=``, irregular pointing
 periods); the ring table then carries those epochs.
@@ -53,11 +65,12 @@ from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
 from planck_bayes.mission.rings import MJD_TO_JD, RingTable, planet_geometry
 from planck_bayes.mission.scanning import get_law
 from planck_bayes.model.geometry import lonlat_to_vector, mission_time, transit, vector_to_lonlat
+from planck_bayes.model.beams import detection_response
 from planck_bayes.model.perturbations import nutation_tilt, report_spin_axis
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
 from planck_bayes.simulation.storage import DETECTION_COLUMNS, Simulation, read_simulation
-from planck_bayes.simulation.truth import Truth, make_truth, seeds
-from planck_bayes.units import ARCSEC, DEG
+from planck_bayes.simulation.truth import Truth, beam_stream, make_truth, seeds, true_beams
+from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
 __all__ = [
     "MissionGeometry",
@@ -254,7 +267,11 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     # ring-level errors, drawn for every ring whatever is detected
     star_tracker = rng_st.standard_normal((n_rings, 2)) * noise.star_tracker_arcsec * ARCSEC
     nutation_phase = rng_nut.uniform(0.0, 2.0 * np.pi, n_rings)
-    truth = Truth(truth.calibration, truth.detectors, truth.dx, truth.dy, star_tracker, nutation_phase)
+    beams = None
+    if not config.beams.is_default:
+        beams = true_beams(config, fp, beam_stream(config.seed if noise_seed is None else noise_seed))
+    truth = Truth(truth.calibration, truth.detectors, truth.dx, truth.dy, star_tracker, nutation_phase,
+                  beams)
 
     cand = prep.candidates
     ring, det, ip = cand["ring"], cand["det"], cand["planet"]
@@ -279,7 +296,14 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     for k, planet in enumerate(geo.planets):
         sel = ip == k
         t_b[sel] = brightness_temperature(planet, fp.channel_ghz[det[sel]], table)
-    signal = disc_beam_response(eta, geo.planet_radius[ip, ring], sigma_b, t_b)
+    if beams is None:
+        signal = disc_beam_response(eta, geo.planet_radius[ip, ring], sigma_b, t_b)
+    else:
+        dphase, signal = detection_response(
+            eta, geo.planet_radius[ip, ring], t_b, sigma=beams.fwhm[det] * FWHM_TO_SIGMA,
+            ellipticity=beams.ellipticity[det], angle=beams.angle[det], tau=beams.tau_bol[det],
+            opening_angle=alpha_d, spin_rpm=noise.spin_rpm, a_sat=beams.a_sat[det])
+        phase = phase + dphase
     sigma_a = ring_noise(fp.net_k_sqrt_s[det], fp.fwhm[det], alpha_d,
                          n_circles=noise.n_circles, spin_rpm=noise.spin_rpm)
     z = rng_det.standard_normal((len(ring), 2))
@@ -340,8 +364,26 @@ def _candidates(geo: MissionGeometry, truth: Truth, snr_floor: float) -> dict:
     for k, planet in enumerate(geo.planets):
         sel = ip == k
         t_b[sel] = brightness_temperature(planet, fp.channel_ghz[det[sel]], table)
-    signal = disc_beam_response(np.abs(eta) - 10 * ARCSEC, geo.planet_radius[ip, ring],
-                                fp.sigma_beam[det], t_b)
+    sigma_b = fp.sigma_beam[det]
+    beams = geo.config.beams
+    if beams.is_default:
+        signal = disc_beam_response(np.abs(eta) - 10 * ARCSEC, geo.planet_radius[ip, ring],
+                                    sigma_b, t_b)
+    else:
+        # an upper bound over the true beams (5 sigma of their scatter):
+        # widest cross-scan profile, narrowest beam's peak
+        scatter = 5.0 * beams.fwhm_scatter_percent / 100.0
+        if scatter >= 1.0:
+            raise InputError("beams.fwhm_scatter_percent", beams.fwhm_scatter_percent,
+                             "must be below 20 (5 sigma below a zero FWHM)")
+        e_max = fp.ellipticity[det] if beams.model == "elliptical" else np.ones(len(det))
+        for c, e in beams.ellipticity if beams.model == "elliptical" else ():
+            e_max = np.where(fp.channel_ghz[det] == c, e, e_max)
+        e_max = e_max + 5.0 * beams.ellipticity_scatter
+        wide = sigma_b * (1.0 + scatter) * np.sqrt(e_max)
+        narrow = sigma_b * (1.0 - scatter)
+        signal = disc_beam_response(np.abs(eta) - 10 * ARCSEC, geo.planet_radius[ip, ring],
+                                    wide, t_b) * (wide / narrow) ** 2
     sigma_a = ring_noise(fp.net_k_sqrt_s[det], fp.fwhm[det], geo.boresight + y,
                          n_circles=geo.config.noise.n_circles, spin_rpm=geo.config.noise.spin_rpm)
     keep = signal / sigma_a > snr_floor

@@ -23,7 +23,7 @@ from planck_bayes._io import atomic_path
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.rings import RING_COLUMNS
 from planck_bayes.model.geometry import CalibrationParameters
-from planck_bayes.simulation.truth import Truth
+from planck_bayes.simulation.truth import TrueBeams, Truth
 from planck_bayes.units import ARCSEC, DEG
 
 __all__ = ["Simulation", "read_simulation", "DETECTION_COLUMNS"]
@@ -84,10 +84,13 @@ def _common_meta(config: Config) -> dict:
 
 
 def _truth_meta(truth: Truth) -> dict:
-    return {
+    meta = {
         "calibration_arcsec": truth.calibration.as_arcsec(),
         "detector_offsets_arcsec": {k: list(v) for k, v in truth.offsets_arcsec().items()},
     }
+    if truth.beams is not None:  # only with [beams] effects: default files unchanged
+        meta["true_beams"] = truth.beams.as_dict(truth.detectors)
+    return meta
 
 
 def _truth_table(truth: Truth, rings) -> Table:
@@ -129,6 +132,8 @@ def read_simulation(path) -> Simulation:
         names = np.array(list(offs), dtype=str)
         dxy = np.array([offs[n] for n in names], dtype=float).reshape(-1, 2) * ARCSEC
         st = np.stack([tt["star_tracker_dlon_cosb_arcsec"], tt["star_tracker_dlat_arcsec"]], axis=1)
+        beams = tt.meta.get("true_beams")
         truth = Truth(cal, names, dxy[:, 0], dxy[:, 1], np.asarray(st) * ARCSEC,
-                      np.asarray(tt["nutation_phase_deg"]) * DEG)
+                      np.asarray(tt["nutation_phase_deg"]) * DEG,
+                      None if beams is None else TrueBeams.from_dict(beams, names))
     return Simulation(detections=det, rings=rings, truth=truth, config=config)

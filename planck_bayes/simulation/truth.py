@@ -1,6 +1,6 @@
 """The truth of a simulation, kept apart from its observations: the
-calibration, the detector offsets and the drawn ring perturbations, and
-the random streams they come from."""
+calibration, the detector offsets, the drawn ring perturbations and true
+beams, and the random streams they come from."""
 
 from __future__ import annotations
 
@@ -8,12 +8,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
 from planck_bayes.model.geometry import CalibrationParameters
-from planck_bayes.units import ARCSEC
+from planck_bayes.units import ARCSEC, DEG
 
-__all__ = ["Truth", "make_truth", "seeds"]
+__all__ = ["Truth", "TrueBeams", "make_truth", "seeds", "beam_stream", "true_beams"]
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,9 @@ class Truth:
     star_tracker : ndarray, shape (n_rings, 2) [rad]
         Reported minus true spin axis: (dlon cos lat, dlat).
     nutation_phase : ndarray, shape (n_rings,) [rad]
+    beams : TrueBeams or None
+        The true beams and detector response, when ``[beams]`` is not
+        all defaults; None otherwise.
     """
 
     calibration: CalibrationParameters
@@ -37,6 +41,7 @@ class Truth:
     dy: np.ndarray
     star_tracker: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     nutation_phase: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    beams: "TrueBeams | None" = None
 
     def offsets_arcsec(self) -> dict:
         """``{detector: (dx_arcsec, dy_arcsec)}``."""
@@ -44,6 +49,107 @@ class Truth:
             str(n): (float(a / ARCSEC), float(b / ARCSEC))
             for n, a, b in zip(self.detectors, self.dx, self.dy)
         }
+
+
+@dataclass(frozen=True)
+class TrueBeams:
+    """The beams and response of each detector in one realisation.
+
+    Attributes
+    ----------
+    fwhm : ndarray, shape (n_det,) [rad]
+        Geometric-mean FWHM.
+    ellipticity : ndarray, shape (n_det,)
+        Max / min FWHM (1 for ``beams.model = "circular"``).
+    angle : ndarray, shape (n_det,) [rad]
+        Major axis from +along towards +cross (as ``FocalPlane.beam_angle``).
+    tau_bol : ndarray, shape (n_det,) [s]
+        Time constant (0: instantaneous).
+    a_sat : ndarray, shape (n_det,) [K]
+        Nonlinearity scale (inf: linear).
+    """
+
+    fwhm: np.ndarray
+    ellipticity: np.ndarray
+    angle: np.ndarray
+    tau_bol: np.ndarray
+    a_sat: np.ndarray
+
+    def as_dict(self, names) -> dict:
+        """``{detector: {fwhm_arcmin, ellipticity, angle_deg, tau_bol_s, a_sat_k}}``
+        (a_sat None where linear)."""
+        return {
+            str(n): {"fwhm_arcmin": float(f / (DEG / 60)), "ellipticity": float(e),
+                     "angle_deg": float(a / DEG), "tau_bol_s": float(t),
+                     "a_sat_k": None if not np.isfinite(s) else float(s)}
+            for n, f, e, a, t, s in zip(names, self.fwhm, self.ellipticity, self.angle,
+                                        self.tau_bol, self.a_sat)
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, names) -> "TrueBeams":
+        rows = [data[str(n)] for n in names]
+        return cls(
+            fwhm=np.array([r["fwhm_arcmin"] for r in rows]) * (DEG / 60),
+            ellipticity=np.array([r["ellipticity"] for r in rows], dtype=float),
+            angle=np.array([r["angle_deg"] for r in rows]) * DEG,
+            tau_bol=np.array([r["tau_bol_s"] for r in rows], dtype=float),
+            a_sat=np.array([np.inf if r["a_sat_k"] is None else r["a_sat_k"] for r in rows]),
+        )
+
+
+def _fresh(seed) -> np.random.SeedSequence:
+    if isinstance(seed, np.random.SeedSequence):
+        # a fresh copy: spawning must not depend on what was spawned before
+        return np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key)
+    return np.random.SeedSequence(seed)
+
+
+def beam_stream(seed) -> np.random.Generator:
+    """The fifth stream of ``seed``: the true beams' scatter.
+
+    ``SeedSequence.spawn(5)[4]``; the four streams of :func:`seeds` are
+    ``spawn(5)[:4]`` = ``spawn(4)``, so they draw what they drew before.
+    """
+    return np.random.default_rng(_fresh(seed).spawn(5)[4])
+
+
+def true_beams(config: Config, focal_plane: FocalPlane, rng: np.random.Generator) -> TrueBeams:
+    """The true beams of one realisation (``config.beams``).
+
+    Table values (FWHM; ellipticity and ``beam_angle`` for the elliptical
+    model; ``tau_bol`` with time constants), per-channel replacements,
+    then Gaussian per-detector scatter from ``rng``: FWHM times
+    ``1 + N(0, fwhm_scatter_percent / 100)``, ellipticity ``1 + |e - 1 +
+    N(0, ellipticity_scatter)|``, angle plus ``N(0, angle_scatter_deg)``.
+    The three draws are made (as one (n_det, 3) array) whatever the model,
+    so a change of model does not change the other draws.
+    """
+    b = config.beams
+    n = len(focal_plane)
+    ch = focal_plane.channel_ghz
+    elliptical = b.model == "elliptical"
+    ell = np.array(focal_plane.ellipticity) if elliptical else np.ones(n)
+    if elliptical:
+        for c, e in b.ellipticity:
+            ell[ch == c] = e
+    angle = np.array(focal_plane.beam_angle) if elliptical else np.zeros(n)
+    tau = np.array(focal_plane.tau_bol) if b.time_constants else np.zeros(n)
+    if b.time_constants:
+        for c, t in b.tau_bol_s:
+            tau[ch == c] = t
+    a_sat = np.full(n, np.inf)
+    for c, a in b.saturation_k:  # sorted: channel 0 ("all") first
+        a_sat[(ch == c) | (c == 0)] = a
+    z = rng.standard_normal((n, 3))
+    fwhm = focal_plane.fwhm * (1.0 + b.fwhm_scatter_percent / 100.0 * z[:, 0])
+    if elliptical:
+        ell = 1.0 + np.abs(ell - 1.0 + b.ellipticity_scatter * z[:, 1])
+        angle = np.mod(angle + b.angle_scatter_deg * DEG * z[:, 2], np.pi)
+    if np.any(fwhm <= 0):
+        raise InputError("beams.fwhm_scatter_percent", b.fwhm_scatter_percent,
+                         "too large: a detector's true FWHM came out non-positive")
+    return TrueBeams(fwhm=fwhm, ellipticity=ell, angle=angle, tau_bol=tau, a_sat=a_sat)
 
 
 def seeds(seed) -> list[np.random.Generator]:
@@ -57,12 +163,7 @@ def seeds(seed) -> list[np.random.Generator]:
     -------
     list of 4 numpy.random.Generator
     """
-    if isinstance(seed, np.random.SeedSequence):
-        # a fresh copy: spawning must not depend on what was spawned before
-        ss = np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key)
-    else:
-        ss = np.random.SeedSequence(seed)
-    return [np.random.default_rng(s) for s in ss.spawn(4)]
+    return [np.random.default_rng(s) for s in _fresh(seed).spawn(4)]
 
 
 def make_truth(config: Config, focal_plane: FocalPlane) -> Truth:
