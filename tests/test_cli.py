@@ -173,3 +173,21 @@ def test_sample_refuses_bad_detection_file(tmp_path):
     sim.write_text("\n".join(lines) + "\n")
     r = run("sample", str(sim), "--max-steps", "100", "--chains-dir", str(tmp_path / "c"))
     assert r.returncode == 2 and "phase_err_arcsec" in r.stderr and "rows 3" in r.stderr
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('[beams]\nmodel = "airy"\n', "beams.model"),
+    ('[beams]\nmodel = "elliptical"\nellipticity = {"30" = 0.8}\n', "beams.ellipticity.30"),
+    ('[beams]\ntime_constants = true\ntau_bol_s = {"100" = -0.001}\n', "beams.tau_bol_s.100"),
+    ('[beams]\nfwhm_scatter_percent = -2.0\n', "beams.fwhm_scatter_percent"),
+    ('[beams]\nangle_scatter_deg = -1.0\n', "beams.angle_scatter_deg"),
+    ('[beams]\nsaturation_k = {"857" = 0.0}\n', "beams.saturation_k.857"),
+    ('[beams]\nsaturation_k = {"858" = 10.0}\n', "beams.saturation_k.858"),
+])
+def test_bad_beams_config_exit_2(tmp_path, text, needle):
+    cfg = tmp_path / "beams.toml"
+    cfg.write_text(text)
+    r = run("simulate", "--config", str(cfg), "-o", str(tmp_path / "o.ecsv"))
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o.ecsv").exists()

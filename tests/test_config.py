@@ -19,7 +19,8 @@ def test_defaults_are_the_papers():
     assert c.noise.star_tracker_arcsec == 1.0 and c.noise.nutation_arcsec == 1.0
 
 
-@pytest.mark.parametrize("name", ["sinusoidal.toml", "precessional.toml", "early_start.toml"])
+@pytest.mark.parametrize("name", ["sinusoidal.toml", "precessional.toml", "early_start.toml",
+                                  "realistic.toml"])
 def test_example_configs_load(name):
     c = load_config(EXAMPLES / name)
     assert c.mission.strategy in ("sinusoidal", "precessional")
@@ -89,3 +90,21 @@ def test_brightness_scales_the_simulated_amplitudes():
     j = int(np.argmax(b["amplitude_k"]))
     assert abs(b["amplitude_k"][j] / a["amplitude_k"][i] - 0.5) < 0.01
     assert common > 0
+
+
+def test_beams_section():
+    from planck_bayes.mission.config import BeamsConfig
+
+    c = Config()
+    assert c.beams == BeamsConfig() and c.beams.is_default and "beams" not in c.to_dict()
+    b = Config.from_dict({"beams": {"model": "elliptical", "saturation_k": 80.0,
+                                    "tau_bol_s": {"100": 0.01}, "ellipticity": {"30": 1.4}}})
+    assert b.beams.saturation_k == ((0, 80.0),)  # one number: every channel
+    assert b.beams.tau_bol_s == ((100, 0.01),) and b.beams.ellipticity == ((30, 1.4),)
+    assert Config.from_dict(b.to_dict()) == b  # round trip, "all" included
+    assert b.override(beams__fwhm_scatter_percent=2.0).beams.fwhm_scatter_percent == 2.0
+    assert Config().override(beams__time_constants=True).beams.time_constants
+    with pytest.raises(InputError, match="beams.unknown"):
+        Config.from_dict({"beams": {"unknown": 1}})
+    with pytest.raises(InputError, match="beams.time_constants"):
+        Config.from_dict({"beams": {"time_constants": "yes"}})
