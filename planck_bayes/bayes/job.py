@@ -18,6 +18,8 @@ from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
+from planck_bayes.errors import InputError
+from planck_bayes.model.beams import nominal_beams
 from planck_bayes.lsq.method import LSQResult, solve
 from planck_bayes.detections.observations import Observations
 from planck_bayes.bayes.backend import ChainFile
@@ -83,7 +85,7 @@ def truth_arcsec(sim, names) -> dict | None:
 
 
 def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
-                    config: Config | None = None, focal_plane=None):
+                    config: Config | None = None, focal_plane=None, beams: str = "auto"):
     """Observations, least-squares start and the posterior of a simulation
     (or of any detection list read with :func:`~planck_bayes.simulation.storage.read_simulation`):
     anything with ``detections``, ``rings`` (the ring table, whose epochs
@@ -95,16 +97,34 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     and the groups' amplitudes are accurate enough for the roll
     (see :class:`~planck_bayes.bayes.posterior.Posterior`).
 
+    ``beams``: "circular" -- every beam a circular Gaussian of the table's
+    FWHM, exactly known (the paper's assumption, today's model);
+    "extended" -- the instrument's nominal beams (the mission's ``[beams]``
+    section: elliptical, time constants) with the uncertainties of
+    ``[priors.beams]`` as nuisances, and its exclusion rule applied; "auto"
+    -- "extended" when the mission's ``[beams]`` or ``[priors.beams]``
+    section is not all defaults. The least squares (the sampler's start)
+    use every detection, as the paper's method does.
+
     Returns
     -------
     PosteriorSetup
     """
     config = sim.config if config is None else config
+    if beams not in ("auto", "circular", "extended"):
+        raise InputError("beams", beams, "must be 'auto', 'circular' or 'extended'")
     obs = Observations.from_tables(sim.detections, sim.rings, sim.config, focal_plane=focal_plane)
     lsq = solve(obs, focal_plane=bool(detectors))
+    bp = config.priors.beams
+    if beams == "auto":
+        beams = ("extended" if not sim.config.beams.is_default or bp != type(bp)() else "circular")
+    kw = {}
+    if beams == "extended":
+        kw = dict(beams=nominal_beams(sim.config.beams, obs.focal_plane), beam_priors=bp)
+        obs = excluded(obs, bp)
     post = Posterior(obs, detectors=detectors, reference=lsq.calibration,
-                     priors=config.priors,
-                     ring_errors=ring_errors, model_diameter=model_diameter)
+                     priors=config.priors, ring_errors=ring_errors, model_diameter=model_diameter,
+                     **kw)
     center = [lsq.estimate(n) / ARCSEC for n in GLOBAL_NAMES]
     blocks = [lsq.covariance / ARCSEC**2]
     if detectors:
@@ -123,6 +143,18 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     center = np.array(center)
     post = post.recentred(post.mode(center)[0])
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov)
+
+
+def excluded(obs, beam_priors):
+    """``obs`` without the detections that ``[priors.beams]`` leaves out:
+    those of ``exclude_planets`` in channels above ``exclude_above_ghz``
+    (the bolometers' nonlinear response to the brightest planets)."""
+    if not beam_priors.exclude_planets:
+        return obs
+    planets = np.asarray(obs.planets)[obs.planet]
+    channel = obs.focal_plane.channel_ghz[obs.det]
+    drop = np.isin(planets, beam_priors.exclude_planets) & (channel > beam_priors.exclude_above_ghz)
+    return obs.subset(~drop)
 
 
 def _digest(table) -> str:

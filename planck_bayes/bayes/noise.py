@@ -240,6 +240,11 @@ class RingNoise:
         with the Gaussian-prior nuisances), shape (W, G) [K]."""
         return self._fit(*self._c_inv(r_psi, r_amp))[0]
 
+    def linear_fit(self, r_psi, r_amp=None):
+        """Both fits at once: the groups' amplitudes (W, G) or None, and the
+        Gaussian-prior nuisances' conditional mean (W, Q) or None."""
+        return self._fit(*self._c_inv(r_psi, r_amp if self.use_amplitudes else None))
+
     def nuisance_fit(self, r_psi, r_amp=None):
         """The Gaussian-prior nuisances' conditional mean given the
         residuals, shape (W, Q)."""

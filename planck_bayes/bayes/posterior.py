@@ -43,6 +43,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from planck_bayes.bayes.beam_nuisances import beam_nuisances
 from planck_bayes.bayes.noise import RingNoise, second_order_columns
 from planck_bayes.bayes.priors import Priors, gauge_matrix, log_prior, prior_precision
 from planck_bayes.bayes.surrogate import ForwardExpansion
@@ -94,6 +95,14 @@ class Posterior:
     gauge : {"auto", "on", "off"}
         The gauge prior (see :mod:`planck_bayes.bayes.priors`); "auto" applies it
         when every detector of the focal plane is sampled.
+    beams : Beams, optional
+        The instrument's nominal beams
+        (:func:`~planck_bayes.model.beams.nominal_beams`): the extended
+        model (elliptical profiles, the peak's drift along the scan, time
+        constants). Default: circular Gaussian beams of the table's FWHM.
+    beam_priors : BeamPriorsConfig, optional
+        Their uncertainty, as nuisances (:mod:`planck_bayes.bayes.beam_nuisances`);
+        used with ``beams``.
     amplitude_iterations : int
         Refits of the groups' peak amplitudes with the ring errors
         marginalised (0: the white-noise fit; see the notes).
@@ -121,11 +130,12 @@ class Posterior:
     def __init__(self, obs: Observations, *, detectors=(), reference=None, priors=None,
                  ring_errors=True, model_diameter=True, use_amplitudes=True, gauge="auto",
                  sigma_star_tracker=None, sigma_nutation=None, reference_offsets=None,
-                 amplitude_iterations=2):
+                 amplitude_iterations=2, beams=None, beam_priors=None):
         self._options = dict(detectors=detectors, priors=priors, ring_errors=ring_errors,
                              model_diameter=model_diameter, use_amplitudes=use_amplitudes,
                              gauge=gauge, sigma_star_tracker=sigma_star_tracker,
-                             sigma_nutation=sigma_nutation, amplitude_iterations=amplitude_iterations)
+                             sigma_nutation=sigma_nutation, amplitude_iterations=amplitude_iterations,
+                             beams=beams, beam_priors=beam_priors)
         if len(obs) == 0:
             raise InputError("detections", 0, "there are no detections to fit")
         if gauge not in ("auto", "on", "off"):
@@ -155,17 +165,45 @@ class Posterior:
         group_keys, self.groups = np.unique(key, return_inverse=True)
         self._group_transit = group_keys % max(obs.n_transits, 1)
         self.n_groups = len(group_keys)
-        self.expansion = ForwardExpansion(obs, sampled=self.sampled, reference=self.reference,
-                                          reference_offsets=ref_off, model_diameter=model_diameter,
-                                          groups=self.groups)
-        e = self.expansion
-        w_a = 1.0 / obs.amp_err**2
-        self.peak_amplitudes = (np.bincount(self.groups, weights=w_a * obs.amp * e.s0)
-                                / np.bincount(self.groups, weights=w_a * e.s0**2))
-
         st = obs.sigma_star_tracker if sigma_star_tracker is None else sigma_star_tracker
         nut = obs.sigma_nutation if sigma_nutation is None else sigma_nutation
         self.sigma_star_tracker, self.sigma_nutation = float(st), float(nut)
+        self.beams, self.beam_priors = beams, beam_priors
+        self.width_scale = np.ones(len(fp))
+        self._expand()
+        w_a = 1.0 / obs.amp_err**2
+        s0 = self.expansion.s0
+        self.peak_amplitudes = (np.bincount(self.groups, weights=w_a * obs.amp * s0)
+                                / np.bincount(self.groups, weights=w_a * s0**2))
+        self.noise = self._noise(self.peak_amplitudes)
+        bn = self.beam_nuisances
+        fit_widths = bn is not None and len(bn.width_columns) > 0
+        if self.use_amplitudes and (self.responses is not None or fit_widths):
+            # the ring errors' amplitude responses scale with each group's
+            # peak amplitude: the white-noise fit above is biased by the
+            # ring errors themselves (0.2 % rms, up to 0.8 %, against
+            # responses of up to 3000 sigma); replace it by the fit with the
+            # ring errors marginalised, and rebuild. The beams' widths, where
+            # they are nuisances, are fitted alike (a linearisation about the
+            # nominal width would be wrong by thousands of sigma for Jupiter)
+            for _ in range(int(amplitude_iterations) + (2 if fit_widths else 0)):
+                r_psi, r_amp = self.residuals(self.reference_params[None])
+                amp, nuis = self.noise.linear_fit(r_psi, r_amp)
+                self.peak_amplitudes = self.peak_amplitudes + amp[0]
+                if fit_widths:
+                    bn = self.beam_nuisances
+                    self.width_scale[bn.width_detectors] = 1.0 + nuis[0, bn.width_columns]
+                    self._expand()
+                self.noise = self._noise(self.peak_amplitudes)
+
+    def _expand(self):
+        """The stand-in at the reference, the ring errors' responses and blur."""
+        obs = self.obs
+        self.expansion = e = ForwardExpansion(
+            obs, sampled=self.sampled, reference=self.reference,
+            reference_offsets=self.reference_offsets, model_diameter=self.model_diameter,
+            groups=self.groups, beams=self.beams, width_scale=self.width_scale)
+        st, nut = self.sigma_star_tracker, self.sigma_nutation
         self.responses = None
         self.blur = 0.0
         if self.ring_errors and (st > 0 or nut > 0):
@@ -176,18 +214,6 @@ class Posterior:
                                            np.array([False, False, True, True])[keep])
             # the ring errors blur the profile: mean S'' var_eta / 2, exact
             self.blur = 0.5 * e.s2 * np.sum(j_eta[:, keep]**2 * prior_var[keep], axis=1)
-        self.noise = self._noise(self.peak_amplitudes)
-        if self.responses is not None and self.use_amplitudes:
-            # the ring errors' amplitude responses scale with each group's
-            # peak amplitude: the white-noise fit above is biased by the
-            # ring errors themselves (0.2 % rms, up to 0.8 %, against
-            # responses of up to 3000 sigma); replace it by the fit with the
-            # ring errors marginalised, and rebuild
-            for _ in range(int(amplitude_iterations)):
-                r_psi, r_amp = self.residuals(self.reference_params[None])
-                self.peak_amplitudes = (self.peak_amplitudes
-                                        + self.noise.amplitude_fit(r_psi, r_amp)[0])
-                self.noise = self._noise(self.peak_amplitudes)
 
     def _noise(self, peak):
         """The noise operator for the groups' peak amplitudes ``peak``."""
@@ -209,6 +235,12 @@ class Posterior:
                       prior_var=np.concatenate([prior_var, np.ones(k2.shape[1])]))
         if self.use_amplitudes:
             kw.update(groups=self.groups, profile=e.s0, group_block=self._group_transit)
+        self.beam_nuisances = bn = beam_nuisances(e, peak, self.groups, self.beam_priors,
+                                                  self.width_scale)
+        self._shift = (0.0, 0.0)
+        if bn is not None:
+            kw.update(extra_psi=bn.e_psi, extra_amp=bn.e_amp, extra_var=bn.var)
+            self._shift = bn.shift()
         return RingNoise(obs.ring, obs.phase_err**2, var_a, **kw)
 
     # ------------------------------------------------------------------
@@ -232,9 +264,10 @@ class Posterior:
     def residuals(self, params):
         """Phase and amplitude residuals of the model, each (W, N)."""
         r_psi, profile, _ = self.model(params)
+        r_psi = r_psi - self._shift[0]
         if not self.use_amplitudes:
             return r_psi, None
-        return r_psi, self.obs.amp - self.peak_amplitudes[self.groups] * profile
+        return r_psi, self.obs.amp - self.peak_amplitudes[self.groups] * profile - self._shift[1]
 
     def log_likelihood(self, params):
         """Log-likelihood with the nuisances marginalised, shape (W,), up

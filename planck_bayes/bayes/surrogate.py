@@ -22,16 +22,31 @@ model itself; tests/test_surrogate.py measures the distance between the two.
 3. Amplitude profile: the response of each detection to third order in the
    ordinate about its reference value, within 5 arcsec of it (error below
    1e-6 of the peak); beyond, the exact response.
+
+The beam: by default each detector's circular Gaussian of the table's
+FWHM (the paper's assumption, :func:`~planck_bayes.model.photometry.disc_beam_response`).
+Given ``beams`` (:class:`~planck_bayes.model.beams.Beams`, the
+instrument's nominal beams), the profile and the phase come from
+:func:`~planck_bayes.model.beams.detection_response`, the simulator's
+function: an elliptical beam tilted against the scan moves the peak along
+the scan by ``kappa eta`` (``kappa = Sigma_ac / Sigma_cc``), a time
+constant delays it by a constant; both enter the phase exactly, as a
+constant plus a term linear in the ordinate. The nonlinearity is not
+modelled (the posterior leaves the affected detections out:
+:class:`~planck_bayes.mission.config.BeamPriorsConfig`). ``width_scale``
+scales each detector's beam (the cross-scan width the data fit,
+:class:`~planck_bayes.bayes.posterior.Posterior`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from planck_bayes.model.beams import detection_response
 from planck_bayes.model.geometry import detector_expansion, spin_frame, transit
 from planck_bayes.model.perturbations import ring_error_responses
 from planck_bayes.model.photometry import disc_beam_response
-from planck_bayes.units import ARCSEC
+from planck_bayes.units import ARCSEC, FWHM_TO_SIGMA
 
 __all__ = ["ForwardExpansion", "PROFILE_RANGE"]
 
@@ -88,6 +103,10 @@ class ForwardExpansion:
         behind the least squares' cross-scan bias).
     groups : ndarray of int, shape (N,)
         (detector, transit) group of each detection, for ``model_diameter``.
+    beams : Beams, optional
+        The detectors' nominal beams (default: circular, the table's FWHM).
+    width_scale : ndarray, shape (n_det,), optional
+        Factor on each detector's beam width (default 1).
 
     Attributes
     ----------
@@ -99,7 +118,7 @@ class ForwardExpansion:
     """
 
     def __init__(self, obs, *, sampled, reference, reference_offsets, model_diameter=True,
-                 groups=None):
+                 groups=None, beams=None, width_scale=None):
         self.obs = obs
         fp = obs.focal_plane
         self.sampled = np.asarray(sampled, dtype=np.int64)
@@ -130,9 +149,22 @@ class ForwardExpansion:
         psi_ref, d_alpha, rho = reference.at(obs.t)
         _, self.eta_ref = transit(s, q, self._x_ref, self._y_ref, boresight=obs.boresight + d_alpha,
                                   psi_ref=psi_ref, roll=rho)
+        self.beams = beams
+        n_det = len(fp)
+        self.width_scale = np.ones(n_det) if width_scale is None else np.asarray(width_scale, float)
+        self._phase0 = self._phase1 = 0.0
+        if beams is not None:
+            d = obs.det
+            self._beam = dict(sigma=beams.fwhm[d] * FWHM_TO_SIGMA * self.width_scale[d],
+                              ellipticity=beams.ellipticity[d], angle=beams.angle[d],
+                              tau=beams.tau_bol[d], opening_angle=obs.boresight + d_alpha + self._y_ref,
+                              )
+            # the phase shift is exactly linear in the ordinate
+            self._phase0 = self._beam_phase(np.zeros(len(d)))
+            self._phase1 = (self._beam_phase(np.full(len(d), ARCSEC)) - self._phase0) / ARCSEC
+            self.sigma_beam = self._beam["sigma"]
         hs = self.sigma_beam / 200.0
-        vals = [disc_beam_response(self.eta_ref + k * hs, radius, self.sigma_beam, 1.0)
-                for k in (-2, -1, 0, 1, 2)]
+        vals = [self.exact_profile(self.eta_ref + k * hs) for k in (-2, -1, 0, 1, 2)]
         self.s0 = vals[2]
         self.s1 = (vals[3] - vals[1]) / (2 * hs)
         self.s2 = (vals[3] - 2 * vals[2] + vals[1]) / hs**2
@@ -164,6 +196,8 @@ class ForwardExpansion:
         eta : ndarray, shape (W, N) [rad]
         """
         r_psi, eta = self.phase_and_ordinate(theta, offsets, path=path)
+        if self.beams is not None:
+            r_psi = r_psi - (self._phase0 + self._phase1 * eta)
         return r_psi, self.profile(eta), eta
 
     def phase_and_ordinate(self, theta, offsets, *, path="auto"):
@@ -196,8 +230,39 @@ class ForwardExpansion:
         far = np.abs(de) > PROFILE_RANGE
         if far.any():
             cols = np.nonzero(far)[1]
-            profile[far] = disc_beam_response(eta[far], self.radius[cols], self.sigma_beam[cols], 1.0)
+            profile[far] = self.exact_profile(eta[far], cols)
         return profile
+
+    def exact_profile(self, eta, rows=slice(None)):
+        """The exact profile per unit brightness of the detections ``rows``
+        at ordinates ``eta`` (same shape as ``rows`` selects)."""
+        if self.beams is None:
+            return disc_beam_response(eta, self.radius[rows], self.sigma_beam[rows], 1.0)
+        kw = {k: v[rows] for k, v in self._beam.items()}
+        return detection_response(eta, self.radius[rows], 1.0, spin_rpm=self.obs.spin_rpm, **kw)[1]
+
+    def _beam_phase(self, eta, **change):
+        kw = dict(self._beam, **change)
+        return detection_response(eta, self.radius, 1.0, spin_rpm=self.obs.spin_rpm, **kw)[0]
+
+    def beam_responses(self):
+        """The beam nuisances' effect at the reference, per detection:
+        d(profile)/d(width scale), d(phase residual)/d(kappa) [rad] and
+        d(phase residual)/d(ln tau) [rad] (zero without a time constant).
+        None without ``beams``."""
+        if self.beams is None:
+            return None
+        h = 1e-4
+        b = self._beam
+        up = detection_response(self.eta_ref, self.radius, 1.0, spin_rpm=self.obs.spin_rpm,
+                                **dict(b, sigma=b["sigma"] * (1 + h)))[1]
+        down = detection_response(self.eta_ref, self.radius, 1.0, spin_rpm=self.obs.spin_rpm,
+                                  **dict(b, sigma=b["sigma"] * (1 - h)))[1]
+        width = (up - down) / (2 * h)
+        kappa = self.eta_ref / np.sin(b["opening_angle"])
+        tau = -(self._beam_phase(self.eta_ref, tau=b["tau"] * (1 + h))
+                - self._beam_phase(self.eta_ref, tau=b["tau"] * (1 - h))) / (2 * h)
+        return width, kappa, tau
 
     # -- the exact counterpart --------------------------------------------
     def positions(self, offsets):
@@ -221,8 +286,10 @@ class ForwardExpansion:
             rho = theta[w, 4] + theta[w, 5] * o.t
             phase, eta = transit(o.spin, o.planet_vec, x[w], y[w], boresight=o.boresight + d_alpha,
                                  psi_ref=psi_ref, roll=rho)
-            out.append((_wrap(o.phase - phase), disc_beam_response(eta, self.radius,
-                                                                   self.sigma_beam, 1.0), eta))
+            r_psi = _wrap(o.phase - phase)
+            if self.beams is not None:
+                r_psi = r_psi - self._beam_phase(eta)
+            out.append((r_psi, self.exact_profile(eta), eta))
         return tuple(np.stack(v) for v in zip(*out))
 
     def ring_error_responses(self):

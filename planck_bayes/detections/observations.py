@@ -60,6 +60,8 @@ class Observations:
         Per-ring error of the spin axis in each coordinate (star tracker
         and nutation added in quadrature) [rad], for the effective
         variance of the cross-scan fits.
+    spin_rpm : float
+        Spin rate [rpm] (the scan speed, for time constants).
     sigma_star_tracker, sigma_nutation : float
         The two apart [rad]: star-tracker error per coordinate, nutation
         amplitude.
@@ -85,6 +87,7 @@ class Observations:
     sigma_pointing: float
     sigma_star_tracker: float = 0.0
     sigma_nutation: float = 0.0
+    spin_rpm: float = 1.0
 
     def __len__(self) -> int:
         return len(self.ring)
@@ -194,6 +197,7 @@ class Observations:
             sigma_pointing=float(sigma_pointing),
             sigma_star_tracker=noise.star_tracker_arcsec * ARCSEC,
             sigma_nutation=noise.nutation_arcsec * ARCSEC,
+            spin_rpm=float(noise.spin_rpm),
         )
 
     def subset(self, mask) -> "Observations":

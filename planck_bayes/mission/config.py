@@ -266,23 +266,25 @@ class BeamPriorsConfig:
     detector's beam is the instrument's nominal one (the table and the
     ``[beams]`` section, without scatter), uncertain by
 
-    * ``width_frac_sd``: the cross-scan width, a fraction (0.01 = 1 %);
-    * ``kappa_sd``: the along-scan drift of the peak per unit cross-scan
-      distance (``Sigma_ac / Sigma_cc`` of the beam; 0.02 for beams of
-      ellipticity 1.2 whose orientation is known to 3 deg);
-    * ``tau_frac_sd``: the bolometer time constant, a fraction: a phase
-      offset per detector, degenerate with its along-scan offset;
+    * ``fwhm_frac_sd``: its FWHM, a fraction (0.03 = 3 %);
+    * ``ellipticity_sd``: its ellipticity (max / min FWHM);
+    * ``angle_sd_deg``: the orientation of its major axis [deg];
+    * ``tau_frac_sd``: the bolometer time constant, a fraction;
 
-    each a Gaussian nuisance per detector, marginalised (0: known exactly,
-    no nuisance; all 0 by default). ``exclude_planets`` and
+    Gaussian, independent (0: known exactly; all 0 by default). The
+    posterior sees them as per-detector nuisances
+    (planck_bayes/bayes/beam_nuisances.py): the cross-scan width and the
+    along-scan drift of the peak, their widths propagated from these, and
+    the time constant's phase lag. ``exclude_planets`` and
     ``exclude_above_ghz``: detections of those planets in channels above
     that frequency are left out of the posterior (the flight's rule for
     the bolometers' nonlinear response to Jupiter and Saturn; default:
     none).
     """
 
-    width_frac_sd: float = 0.0
-    kappa_sd: float = 0.0
+    fwhm_frac_sd: float = 0.0
+    ellipticity_sd: float = 0.0
+    angle_sd_deg: float = 0.0
     tau_frac_sd: float = 0.0
     exclude_planets: tuple = ()
     exclude_above_ghz: int = 0
@@ -497,7 +499,8 @@ class Config:
             if getattr(self.priors, name) <= 0:
                 raise InputError(f"{source}: priors.{name}", getattr(self.priors, name), "must be positive")
         bp = self.priors.beams
-        for name in ("width_frac_sd", "kappa_sd", "tau_frac_sd", "exclude_above_ghz"):
+        for name in ("fwhm_frac_sd", "ellipticity_sd", "angle_sd_deg", "tau_frac_sd",
+                     "exclude_above_ghz"):
             if getattr(bp, name) < 0:
                 raise InputError(f"{source}: priors.beams.{name}", getattr(bp, name),
                                  "must be zero (off) or positive")

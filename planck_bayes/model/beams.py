@@ -71,6 +71,8 @@ thermal filter): it lowers amplitudes and moves no peak.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.special import erfcx
 
@@ -82,6 +84,8 @@ __all__ = [
     "time_constant_peak",
     "compress",
     "detection_response",
+    "Beams",
+    "nominal_beams",
 ]
 
 _SQRT2 = np.sqrt(2.0)
@@ -250,3 +254,43 @@ def detection_response(eta, radius, t_b, *, sigma, opening_angle, ellipticity=1.
     delay, gain = time_constant_peak(sigma_along / (omega * sin_a), tau)
     dphase = -a_peak / sin_a + omega * delay
     return dphase, compress(amplitude * gain, a_sat)
+
+
+class Beams(NamedTuple):
+    """Each detector's beam and response, arrays of shape (n_det,)."""
+
+    fwhm: np.ndarray  #: geometric-mean FWHM [rad]
+    ellipticity: np.ndarray  #: max / min FWHM (1: circular)
+    angle: np.ndarray  #: major axis from +along towards +cross [rad]
+    tau_bol: np.ndarray  #: time constant [s] (0: instantaneous)
+    a_sat: np.ndarray  #: nonlinearity scale [K] (inf: linear)
+
+
+def nominal_beams(beams_config, focal_plane) -> Beams:
+    """The instrument's nominal beams: the focal-plane table with the
+    ``[beams]`` section's model and per-channel replacements, without the
+    per-detector scatter of a simulation's true beams.
+
+    Parameters
+    ----------
+    beams_config : BeamsConfig
+        ``Config.beams``.
+    focal_plane : FocalPlane
+    """
+    b = beams_config
+    n = len(focal_plane)
+    ch = focal_plane.channel_ghz
+    elliptical = b.model == "elliptical"
+    ell = np.array(focal_plane.ellipticity, dtype=float) if elliptical else np.ones(n)
+    if elliptical:
+        for c, e in b.ellipticity:
+            ell[ch == c] = e
+    angle = np.array(focal_plane.beam_angle, dtype=float) if elliptical else np.zeros(n)
+    tau = np.array(focal_plane.tau_bol, dtype=float) if b.time_constants else np.zeros(n)
+    if b.time_constants:
+        for c, t in b.tau_bol_s:
+            tau[ch == c] = t
+    a_sat = np.full(n, np.inf)
+    for c, a in b.saturation_k:  # sorted: channel 0 ("all") first
+        a_sat[(ch == c) | (c == 0)] = a
+    return Beams(np.array(focal_plane.fwhm, dtype=float), ell, angle, tau, a_sat)

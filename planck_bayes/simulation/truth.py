@@ -11,6 +11,7 @@ import numpy as np
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
+from planck_bayes.model.beams import nominal_beams
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.units import ARCSEC, DEG
 
@@ -127,22 +128,10 @@ def true_beams(config: Config, focal_plane: FocalPlane, rng: np.random.Generator
     """
     b = config.beams
     n = len(focal_plane)
-    ch = focal_plane.channel_ghz
+    fwhm, ell, angle, tau, a_sat = nominal_beams(b, focal_plane)
     elliptical = b.model == "elliptical"
-    ell = np.array(focal_plane.ellipticity) if elliptical else np.ones(n)
-    if elliptical:
-        for c, e in b.ellipticity:
-            ell[ch == c] = e
-    angle = np.array(focal_plane.beam_angle) if elliptical else np.zeros(n)
-    tau = np.array(focal_plane.tau_bol) if b.time_constants else np.zeros(n)
-    if b.time_constants:
-        for c, t in b.tau_bol_s:
-            tau[ch == c] = t
-    a_sat = np.full(n, np.inf)
-    for c, a in b.saturation_k:  # sorted: channel 0 ("all") first
-        a_sat[(ch == c) | (c == 0)] = a
     z = rng.standard_normal((n, 3))
-    fwhm = focal_plane.fwhm * (1.0 + b.fwhm_scatter_percent / 100.0 * z[:, 0])
+    fwhm = fwhm * (1.0 + b.fwhm_scatter_percent / 100.0 * z[:, 0])
     if elliptical:
         ell = 1.0 + np.abs(ell - 1.0 + b.ellipticity_scatter * z[:, 1])
         angle = np.mod(angle + b.angle_scatter_deg * DEG * z[:, 2], np.pi)
