@@ -1,29 +1,38 @@
-"""Log-likelihood of the full-mission detection list for 64 walkers at once.
+"""Log-likelihood of the full-mission detection list for 64 walkers at once,
+today's model and the extended (real-beam) model.
 
     python benchmarks/bench_likelihood.py
 
 Prints detection-evaluations per second per core (walkers x detections /
-time of one vectorised call, best of 20, on one thread), and the ratio
-against evaluating the same 64 walkers one by one in a loop. Target
-(issue 4): 2e7 detection-evaluations per second per core.
+time of one vectorised call, best of 20, on one thread), the ratio against
+the same 64 walkers one by one, and the ratio against a direct
+implementation in the same run: the exact forward model evaluated walker
+by walker (``Posterior.model(exact=True)``: ``transit`` and the beam
+functions) and the ring errors' covariance as one dense Cholesky factor
+per ring (built once), which is what a user would write. The direct
+version leaves out the amplitude projection, the second-order ring
+nuisances and the beam nuisances, so it is cheaper than the model it is
+compared with: the ratio is a lower bound. Targets: 2e7
+detection-evaluations per second per core (issues 4 and 9), 100 times
+the direct implementation (issue 9).
 """
 
 import os
 import sys
 import time
+from pathlib import Path
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
+from scipy.linalg import cho_factor, cho_solve  # noqa: E402
 
-from planck_bayes.mission.config import Config  # noqa: E402
-from planck_bayes.bayes.posterior import Posterior  # noqa: E402
-from planck_bayes.lsq.method import solve  # noqa: E402
-from planck_bayes.detections.observations import Observations  # noqa: E402
+from planck_bayes.bayes.job import build_posterior  # noqa: E402
+from planck_bayes.mission.config import Config, load_config  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
-from planck_bayes.units import ARCSEC  # noqa: E402
 
 
 def best(f, n):
@@ -35,24 +44,55 @@ def best(f, n):
     return min(times)
 
 
+class Direct:
+    """The direct implementation: exact model per walker, dense per ring."""
+
+    def __init__(self, post):
+        self.post = post
+        o = post.obs
+        j_psi, j_eta, prior_var, _ = post.responses
+        k_amp = (post.peak_amplitudes[post.groups] * post.expansion.s1)[:, None] * j_eta
+        self.rings = [np.flatnonzero(o.ring == r) for r in np.unique(o.ring)]
+        self.factors = []
+        for rows in self.rings:
+            jac = np.concatenate([j_psi[rows], k_amp[rows]])
+            cov = np.diag(np.concatenate([o.phase_err[rows]**2, o.amp_err[rows]**2]))
+            self.factors.append(cho_factor(cov + jac @ np.diag(prior_var) @ jac.T))
+
+    def __call__(self, p):
+        post = self.post
+        r_psi, profile, _ = post.model(p[None], exact=True)
+        r_amp = post.obs.amp - post.peak_amplitudes[post.groups] * profile[0]
+        chi2 = 0.0
+        for rows, f in zip(self.rings, self.factors):
+            r = np.concatenate([r_psi[0, rows], r_amp[rows]])
+            chi2 += r @ cho_solve(f, r)
+        return -0.5 * chi2
+
+
 def main():
-    config = Config()
-    prep = prepare(config)
-    obs = Observations.from_simulation(simulate(config, prepared=prep),
-                                          focal_plane=prep.geometry.focal_plane)
-    lsq = solve(obs, focal_plane=False)
     rng = np.random.default_rng(0)
-    for detectors, label in (((), "6 globals"), (("217-1", "LFI-27M"), "6 globals + 2 detectors")):
-        post = Posterior(obs, detectors=detectors, reference=lsq.calibration)
-        x = np.concatenate([lsq.calibration.as_vector() / ARCSEC, np.zeros(2 * len(detectors))])
-        p = x + 0.05 * rng.standard_normal((64, post.ndim))
-        post(p)
-        t_vec = best(lambda: post(p), 20)
-        t_loop = best(lambda: [post(q) for q in p], 3)
-        rate = 64 * len(obs) / t_vec
-        print(f"{label}: {len(obs)} detections x 64 walkers: {t_vec * 1e3:.1f} ms per call, "
-              f"{rate:.2e} detection-evaluations/s/core (target 2e7); "
-              f"one by one: {t_loop * 1e3:.0f} ms, vectorised is {t_loop / t_vec:.1f}x faster")
+    cases = [("today's model", Config(), "circular"),
+             ("extended model, examples/realistic.toml", load_config(ROOT / "examples" / "realistic.toml"),
+              "extended")]
+    for label, config, beams in cases:
+        sim = simulate(config, prepared=prepare(config))
+        for detectors in ((), ("217-1", "LFI-27M")):
+            setup = build_posterior(sim, detectors=detectors, beams=beams)
+            post = setup.posterior
+            n = len(post.obs)
+            p = post.reference_params + 0.05 * rng.standard_normal((64, post.ndim))
+            post(p)
+            t_vec = best(lambda: post(p), 20)
+            t_loop = best(lambda: [post(q) for q in p], 3)
+            direct = Direct(post)
+            t_direct = best(lambda: [direct(q) for q in p[:4]], 2) * 16  # 64 walkers
+            rate = 64 * n / t_vec
+            what = "6 globals" + (" + 2 detectors" if detectors else "")
+            print(f"{label}, {what}: {n} detections x 64 walkers: {t_vec * 1e3:.1f} ms per call, "
+                  f"{rate:.2e} detection-evaluations/s/core (target 2e7); one by one "
+                  f"{t_loop / t_vec:.1f}x slower; direct implementation {t_direct:.1f} s, "
+                  f"{t_direct / t_vec:.0f}x slower (target 100)", flush=True)
 
 
 if __name__ == "__main__":

@@ -366,7 +366,8 @@ def _sample(sim, args, run, config=None):
                                model_diameter=not args.fixed_diameter, config=config,
                                seed=args.sampler_seed, progress=not args.no_progress,
                                max_steps=args.max_steps,
-                               marginalise_offsets=getattr(args, "marginalise_offsets", False))
+                               marginalise_offsets=getattr(args, "marginalise_offsets", False),
+                               beams=getattr(args, "beams", "auto"))
     for w in caught:
         if issubclass(w.category, UserWarning) and "arviz" not in str(w.message).lower():
             print(f"planck-bayes: warning: {w.message}", file=sys.stderr)
@@ -460,6 +461,11 @@ def _sampler_options(p):
                    help="treat detections as independent (no ring errors): for the honesty test")
     p.add_argument("--fixed-diameter", action="store_true",
                    help="hold each planet's disc at its transit mean (reproduces the LSQ bias)")
+    p.add_argument("--beams", choices=("auto", "circular", "extended"), default="auto",
+                   help="circular: beams exactly the table's circular Gaussians (the paper's "
+                        "assumption); extended: the mission's [beams] with [priors.beams] as "
+                        "nuisances; auto (default): extended when the mission's [beams] or "
+                        "[priors.beams] is set")
     p.add_argument("--chains-dir", default="chains", metavar="DIR", help="default chains/")
     p.add_argument("--sampler-seed", type=int, default=None, metavar="N",
                    help="emcee seed (default: the configuration's seed)")

@@ -45,6 +45,8 @@ class PosteriorSetup:
         sampler's start).
     start_cov : ndarray, shape (ndim, ndim) [arcsec^2]
         Its covariance (the spread of the sampler's first walkers).
+    beams : str
+        The beam model used: "circular" or "extended".
     """
 
     observations: Observations
@@ -52,6 +54,7 @@ class PosteriorSetup:
     posterior: Posterior
     start: np.ndarray
     start_cov: np.ndarray
+    beams: str = "circular"
 
 
 @dataclass
@@ -142,7 +145,8 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
         i += len(b)
     center = np.array(center)
     post = post.recentred(post.mode(center)[0])
-    return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov)
+    return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
+                          beams=beams)
 
 
 def excluded(obs, beam_priors):
@@ -168,7 +172,7 @@ def _digest(table) -> str:
 def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=(),
                      ring_errors=True, model_diameter=True, config: Config | None = None,
                      seed: int | None = None, progress=True, max_steps=None,
-                     marginalise_offsets: bool = False) -> PosteriorRun:
+                     marginalise_offsets: bool = False, beams: str = "auto") -> PosteriorRun:
     """Sample the posterior of a detection list; write RUN.h5 and RUN.nc.
 
     Parameters
@@ -191,12 +195,14 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
         analytically, then draw the offsets from their conditional
         (planck_bayes/highdim.py): the way to sample the whole focal
         plane. The chain file then holds the globals only.
+    beams : {"auto", "circular", "extended"}
+        The beam model (:func:`build_posterior`).
     """
     config = sim.config if config is None else config
     if detectors == "all" or detectors == ("all",):
         detectors = tuple(np.asarray(focal_plane_of(sim.config).names).astype(str))
     setup = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
-                            model_diameter=model_diameter, config=config)
+                            model_diameter=model_diameter, config=config, beams=beams)
     post, center, cov = setup.posterior, setup.start, setup.start_cov
     target, t_names, t_center, t_cov = post, post.names, center, cov
     if marginalise_offsets and detectors:
@@ -212,6 +218,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
         "model_diameter": bool(model_diameter),
         "priors": json.loads(json.dumps(config.to_dict()["priors"])),
         "marginalise_offsets": bool(marginalise_offsets and detectors),
+        "beams": setup.beams,
     }
     chains_dir = Path(chains_dir)
     h5 = chains_dir / f"{run}.h5"
