@@ -117,7 +117,29 @@ def main(argv=None):
     if args.json:
         Path(args.json).write_text(json.dumps({"realisations": args.realisations,
                                                "full_mission": args.full, "rows": results}, indent=1))
+    print()
+    print(markdown(results))
     return results
+
+
+def markdown(results) -> str:
+    """Per row and parameter: mean z / rms z of both models."""
+    names = next(iter(results.values()))["names"]
+    lines = []
+    for model, title in (("circular", "today's model"), ("extended", "the extended model")):
+        lines += [f"{title}: mean z / rms z", "",
+                  "| row | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+        for row, cell in results.items():
+            c = cell[model]
+            lines.append(f"| {row} | " + " | ".join(
+                f"{m:+.2f} / {r:.2f}" if abs(r) < 100 else f"{m:+.1e} / {r:.1e}"
+                for m, r in zip(c["mean_z"], c["rms_z"])) + " |")
+        lines.append("")
+    lines += ["mean posterior sd [arcsec], extended model", "",
+              "| row | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    for row, cell in results.items():
+        lines.append(f"| {row} | " + " | ".join(f"{s:.3g}" for s in cell["extended"]["mean_sd_arcsec"]) + " |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
