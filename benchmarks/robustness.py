@@ -45,7 +45,8 @@ ROWS = {
     "ellipticity 0.03 + orientation 5 deg scatter": (
         {"model": "elliptical", "ellipticity_scatter": 0.03, "angle_scatter_deg": 5.0},
         {"ellipticity_sd": 0.03, "angle_sd_deg": 5.0}),
-    "time constants (table)": ({"time_constants": True}, {"tau_frac_sd": 0.05}),
+    "time constants (table, 5 % scatter)": ({"time_constants": True, "tau_scatter_percent": 5.0},
+                                            {"tau_frac_sd": 0.05}),
     "nonlinearity, A_sat 100 K at 545 and 857 GHz": (
         {"saturation_k": {"545": 100.0, "857": 100.0}},
         {"exclude_planets": ["jupiter", "saturn"], "exclude_above_ghz": 217}),
@@ -114,9 +115,13 @@ def main(argv=None):
         print(f"| {row} | {max(np.abs(today['mean_z'])):.3g} | {max(today['rms_z']):.3g} "
               f"| {max(np.abs(ext['mean_z'])):.2f} | {min(ext['rms_z']):.2f}-{max(ext['rms_z']):.2f} "
               f"| {cell['seconds']:.0f} s |", flush=True)
-    if args.json:
-        Path(args.json).write_text(json.dumps({"realisations": args.realisations,
-                                               "full_mission": args.full, "rows": results}, indent=1))
+    if args.json:  # rows run before (``--rows``) are kept, in the table's order
+        path = Path(args.json)
+        old = json.loads(path.read_text())["rows"] if path.exists() else {}
+        results = {row: results.get(row, old.get(row)) for row in names
+                   if row in results or row in old}
+        path.write_text(json.dumps({"realisations": args.realisations,
+                                    "full_mission": args.full, "rows": results}, indent=1))
     print()
     print(markdown(results))
     return results

@@ -50,6 +50,7 @@ The TOML layout (every key optional)::
     angle_scatter_deg = 0.0       # ... of the major-axis orientation [deg]
     time_constants = false        # bolometer time constants (tau_bol of the table)
     tau_bol_s = {}                # per channel, replaces the table's: {"100" = 7.8e-3}; >= 0
+    tau_scatter_percent = 0.0     # per-detector true time-constant scatter about the table [%]
     saturation_k = {}             # nonlinearity A / (1 + A / A_sat): {"857" = 100.0},
                                   # or one number for every channel; > 0 [K]
 
@@ -237,7 +238,9 @@ class BeamsConfig:
       orientation in deg), drawn per realisation; all >= 0, default 0.
     * ``time_constants``: the bolometers' single-pole time response with
       the table's ``tau_bol`` (0 for LFI), replaced per channel by
-      ``tau_bol_s`` (each >= 0 s).
+      ``tau_bol_s`` (each >= 0 s); ``tau_scatter_percent``: Gaussian
+      per-detector difference of the true time constants from those (%,
+      >= 0, default 0; reflected at 0).
     * ``saturation_k``: a compressive nonlinearity ``A / (1 + A / A_sat)``
       in the channels listed (``((channel, A_sat), ...)``, channel 0 =
       every channel; ``{"857" = 100.0}`` or ``saturation_k = 100.0`` in
@@ -251,6 +254,7 @@ class BeamsConfig:
     angle_scatter_deg: float = 0.0
     time_constants: bool = False
     tau_bol_s: tuple = ()
+    tau_scatter_percent: float = 0.0
     saturation_k: tuple = ()
 
     @property
@@ -520,7 +524,8 @@ class Config:
         b = self.beams
         if b.model not in BEAM_MODELS:
             raise InputError(f"{source}: beams.model", b.model, f"unknown beam model; known: {', '.join(BEAM_MODELS)}")
-        for name in ("fwhm_scatter_percent", "ellipticity_scatter", "angle_scatter_deg"):
+        for name in ("fwhm_scatter_percent", "ellipticity_scatter", "angle_scatter_deg",
+                     "tau_scatter_percent"):
             if getattr(b, name) < 0:
                 raise InputError(f"{source}: beams.{name}", getattr(b, name), "must be >= 0")
         for c, e in b.ellipticity:

@@ -122,7 +122,8 @@ def true_beams(config: Config, focal_plane: FocalPlane, rng: np.random.Generator
     model; ``tau_bol`` with time constants), per-channel replacements,
     then Gaussian per-detector scatter from ``rng``: FWHM times
     ``1 + N(0, fwhm_scatter_percent / 100)``, ellipticity ``1 + |e - 1 +
-    N(0, ellipticity_scatter)|``, angle plus ``N(0, angle_scatter_deg)``.
+    N(0, ellipticity_scatter)|``, angle plus ``N(0, angle_scatter_deg)``,
+    time constant times ``|1 + N(0, tau_scatter_percent / 100)|``.
     The three draws are made (as one (n_det, 3) array) whatever the model,
     so a change of model does not change the other draws.
     """
@@ -135,6 +136,8 @@ def true_beams(config: Config, focal_plane: FocalPlane, rng: np.random.Generator
     if elliptical:
         ell = 1.0 + np.abs(ell - 1.0 + b.ellipticity_scatter * z[:, 1])
         angle = np.mod(angle + b.angle_scatter_deg * DEG * z[:, 2], np.pi)
+    if b.tau_scatter_percent > 0:  # drawn after the three above: they stay as they were
+        tau = np.abs(tau * (1.0 + b.tau_scatter_percent / 100.0 * rng.standard_normal(n)))
     if np.any(fwhm <= 0):
         raise InputError("beams.fwhm_scatter_percent", b.fwhm_scatter_percent,
                          "too large: a detector's true FWHM came out non-positive")
