@@ -151,7 +151,7 @@ def _ring_epochs(config: Config, ring_epochs) -> np.ndarray:
 
 
 def mission_geometry(config: Config, *, focal_plane: FocalPlane | None = None,
-                     ring_epochs=None) -> MissionGeometry:
+                     ring_epochs=None, planets=None) -> MissionGeometry:
     """Ephemeris, scanning law and focal plane of a mission.
 
     Parameters
@@ -165,6 +165,10 @@ def mission_geometry(config: Config, *, focal_plane: FocalPlane | None = None,
         ``mission.ring_hours`` from ``mission.start``. The scanning law
         still steps the spin axis once per ring, and ``lambda0`` is the
         anti-Sun longitude at ``mission.start``.
+    planets : PlanetGeometry, optional
+        The mission's planets already computed at these ring epochs (e.g.
+        a slice of one computed for many missions,
+        :mod:`planck_bayes.bayes.forecast`); default: computed here.
 
     Raises
     ------
@@ -182,7 +186,11 @@ def mission_geometry(config: Config, *, focal_plane: FocalPlane | None = None,
     law = get_law(m.strategy, theta_arcmin=s.theta_arcmin, amplitude_deg=s.amplitude_deg,
                   n_s=s.n_s, n_p=s.n_p)
     lon, lat = law.spin_axis(rings, lambda0)
-    planets = planet_geometry(m.planets, jd_tdb, aberration=m.aberration, observer=observer)
+    if planets is None:
+        planets = planet_geometry(m.planets, jd_tdb, aberration=m.aberration, observer=observer)
+    elif planets.vectors.shape[1] != len(jd_tdb):
+        raise InputError("planets", f"{planets.vectors.shape[1]} epochs",
+                         f"must have mission.n_rings = {len(jd_tdb)} epochs")
     return MissionGeometry(
         config=config, focal_plane=fp, rings=rings, jd_tdb=jd_tdb,
         spin_axis=lonlat_to_vector(lon, lat), planets=planets.planets,
@@ -203,7 +211,8 @@ class PreparedMission:
     candidates: dict
 
 
-def prepare(config: Config, *, truth: Truth | None = None, ring_epochs=None) -> PreparedMission:
+def prepare(config: Config, *, truth: Truth | None = None, ring_epochs=None,
+            geometry: MissionGeometry | None = None) -> PreparedMission:
     """Geometry, truth and candidate crossings of ``config``, noise apart.
 
     Parameters
@@ -213,15 +222,17 @@ def prepare(config: Config, *, truth: Truth | None = None, ring_epochs=None) -> 
         Overrides the truth built from ``config.truth`` (and its seed).
     ring_epochs : astropy.time.Time or array_like, shape (n_rings,), optional
         Explicit mid-ring epochs (see :func:`mission_geometry`).
+    geometry : MissionGeometry, optional
+        :func:`mission_geometry` of ``config``, already built.
     """
-    geo = mission_geometry(config, ring_epochs=ring_epochs)
+    geo = mission_geometry(config, ring_epochs=ring_epochs) if geometry is None else geometry
     truth = make_truth(config, geo.focal_plane) if truth is None else truth
     cand = _candidates(geo, truth, config.noise.snr_min - _SNR_MARGIN)
     return PreparedMission(config=config, geometry=geo, truth=truth, candidates=cand)
 
 
 def simulate(config: Config, *, prepared: PreparedMission | None = None,
-             noise_seed=None, ring_epochs=None) -> Simulation:
+             noise_seed=None, ring_epochs=None, noise_free: bool = False) -> Simulation:
     """Simulate the detection list of a mission.
 
     Parameters
@@ -238,6 +249,14 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     ring_epochs : astropy.time.Time or array_like, shape (n_rings,), optional
         Explicit mid-ring epochs (irregular pointing periods; see
         :func:`mission_geometry`), when ``prepared`` is not given.
+    noise_free : bool
+        Switch the noise draws off: no star-tracker error, no nutation
+        tilt, amplitudes and phases at their model values. The detection
+        errors are still those the noise would have (from the noise-free
+        SNR), and so is the selection (noise-free SNR >= ``snr_min``): the
+        list at which the Fisher information is evaluated
+        (:mod:`planck_bayes.bayes.forecast`). The truth then records zero
+        star-tracker errors and NaN nutation phases.
 
     Returns
     -------
@@ -254,6 +273,9 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     # ring-level errors, drawn for every ring whatever is detected
     star_tracker = rng_st.standard_normal((n_rings, 2)) * noise.star_tracker_arcsec * ARCSEC
     nutation_phase = rng_nut.uniform(0.0, 2.0 * np.pi, n_rings)
+    if noise_free:
+        star_tracker = np.zeros_like(star_tracker)
+        nutation_phase = np.full(n_rings, np.nan)
     truth = Truth(truth.calibration, truth.detectors, truth.dx, truth.dy, star_tracker, nutation_phase)
 
     cand = prep.candidates
@@ -265,7 +287,7 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     y = fp.y[det] + truth.dy[det]
     kwargs = dict(boresight=geo.boresight + d_alpha, roll=rho)
     # nutation: tilt the body by A towards phase psi_FRP + phi_ring
-    if noise.nutation_arcsec > 0:
+    if noise.nutation_arcsec > 0 and not noise_free:
         frp_phase, _ = transit(s, q, x, y, **kwargs)
         amp = noise.nutation_arcsec * ARCSEC
         phi = nutation_phase[ring]
@@ -283,6 +305,8 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     sigma_a = ring_noise(fp.net_k_sqrt_s[det], fp.fwhm[det], alpha_d,
                          n_circles=noise.n_circles, spin_rpm=noise.spin_rpm)
     z = rng_det.standard_normal((len(ring), 2))
+    if noise_free:
+        z = np.zeros_like(z)
     amplitude = signal + sigma_a * z[:, 0]
     snr = amplitude / sigma_a
     sigma_phase = phase_error(np.maximum(snr, 1e-300), sigma_b, sigma_nu=noise.sigma_nu_arcsec * ARCSEC,
@@ -340,9 +364,17 @@ def _candidates(geo: MissionGeometry, truth: Truth, snr_floor: float) -> dict:
     for k, planet in enumerate(geo.planets):
         sel = ip == k
         t_b[sel] = brightness_temperature(planet, fp.channel_ghz[det[sel]], table)
-    signal = disc_beam_response(np.abs(eta) - 10 * ARCSEC, geo.planet_radius[ip, ring],
-                                fp.sigma_beam[det], t_b)
     sigma_a = ring_noise(fp.net_k_sqrt_s[det], fp.fwhm[det], geo.boresight + y,
                          n_circles=geo.config.noise.n_circles, spin_rpm=geo.config.noise.spin_rpm)
-    keep = signal / sigma_a > snr_floor
+    # a cheap upper bound first, S(e) <= T_b R^2 / (2 s^2) exp(-(e - R)^2 / (2 s^2))
+    # for e >= R (i0e <= 1; the quadrature obeys it too): the exact
+    # response only where the bound passes the floor
+    e = np.abs(np.abs(eta) - 10 * ARCSEC)
+    radius, sigma_b = geo.planet_radius[ip, ring], fp.sigma_beam[det]
+    bound = t_b * radius**2 / (2 * sigma_b**2) * np.exp(-np.maximum(e - radius, 0.0)**2
+                                                           / (2 * sigma_b**2))
+    keep = bound / sigma_a > snr_floor
+    idx = np.flatnonzero(keep)
+    signal = disc_beam_response(e[idx], radius[idx], sigma_b[idx], t_b[idx])
+    keep[idx] = signal / sigma_a[idx] > snr_floor
     return {"ring": ring[keep], "det": det[keep], "planet": ip[keep]}
