@@ -385,6 +385,153 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _forecast_axes(args, base: Config) -> dict:
+    """The grid's axes from the forecast options (see ``planck-bayes forecast -h``)."""
+    from planck_bayes.mission.ephemeris import PLANETS
+
+    axes = {}
+    if args.start_dates:
+        axes["mission__start"] = _start_dates(args.start_dates)
+    if args.lengths:
+        axes["mission__n_rings"] = [_number("--lengths", v, int) for v in args.lengths.split(",")]
+    if args.strategies:
+        axes["mission__strategy"] = [v.strip() for v in args.strategies.split(",") if v.strip()]
+    if args.planet_sets:
+        sets = []
+        for part in args.planet_sets.split(";"):
+            names = [v.strip().lower() for v in part.split(",") if v.strip()]
+            sets.append(list(PLANETS) if names == ["all"] else names)
+        axes["mission__planets"] = sets
+    for spec in args.vary or ():
+        field, sep, values = spec.partition("=")
+        section, dot, key = field.strip().partition(".")
+        if not sep or not dot or not values.strip():
+            raise InputError("--vary", spec, "must be SECTION.KEY=V1,V2,... e.g. "
+                             "noise.star_tracker_arcsec=0.5,1,2")
+        current = base.to_dict().get(section)
+        if not isinstance(current, dict) or key not in current:
+            raise InputError("--vary", field, "not a configuration field")
+        kind = type(current[key])
+        if kind not in (int, float, str, bool):
+            raise InputError("--vary", field, "only a number or string field can be varied")
+        axes[f"{section}__{key}"] = [v.strip() if kind is str else _number(f"--vary {field}", v, kind)
+                                     for v in values.split(",")]
+    for key, values in axes.items():
+        if not values:
+            raise InputError(f"--{key.split('__')[1]}", values, "no values")
+    return axes
+
+
+def _number(field, text, kind):
+    try:
+        value = float(str(text).strip())
+    except ValueError:
+        raise InputError(field, text, "not a number") from None
+    if kind is int:
+        if value != int(value):
+            raise InputError(field, text, "must be an integer")
+        return int(value)
+    if kind is bool:
+        raise InputError(field, text, "a true/false field cannot be varied")
+    return value
+
+
+def _start_dates(spec: str) -> list:
+    """``FROM:TO:STEP_DAYS`` (inclusive) or a comma-separated list of dates."""
+    import astropy.units as u
+
+    from planck_bayes.mission.config import _parse_date
+
+    if ":" not in spec:
+        dates = [v.strip() for v in spec.split(",") if v.strip()]
+        for d in dates:
+            _parse_date("--start-dates", d)
+        return dates
+    parts = spec.split(":")
+    if len(parts) != 3:
+        raise InputError("--start-dates", spec, "must be FROM:TO:STEP_DAYS or DATE,DATE,...")
+    first, last = (_parse_date("--start-dates", v) for v in parts[:2])
+    step = _number("--start-dates", parts[2], float)
+    if not step > 0:
+        raise InputError("--start-dates", spec, "the step (days) must be positive")
+    if last < first:
+        raise InputError("--start-dates", spec, "TO is before FROM")
+    n = int(np.floor((last - first).to_value(u.day) / step + 1e-9)) + 1
+    if n > 2000:
+        raise InputError("--start-dates", spec, f"{n} start dates; at most 2000")
+    return [(first + k * step * u.day).iso[:10] if step == int(step) else
+            (first + k * step * u.day).isot[:19] for k in range(n)]
+
+
+def _forecast_markdown(points, *, lsq, detectors) -> str:
+    from planck_bayes.bayes.posterior import GLOBAL_NAMES
+
+    varied = [k for k in points[0].overrides]
+    cols = [k.split("__")[1] for k in varied]
+    lines = ["## Expected posterior sd (arcsec), Fisher information at the truth\n",
+             "| " + " | ".join(cols + ["detections", "longest gap (d, where)"] + list(GLOBAL_NAMES))
+             + " |", "|" + "---|" * len(cols) + "---:|---|" + "---:|" * 6]
+
+    def cells(p):
+        return [(",".join(v) if isinstance(v, tuple) else str(v)) for v in p.overrides.values()]
+
+    for p in points:
+        lines.append("| " + " | ".join(cells(p) + [str(p.n_detections),
+                     f"{p.longest_gap_days:.0f} ({p.longest_gap_at})"]
+                     + [f"{v:.4f}" for v in p.sd]) + " |")
+    if lsq:
+        lines += ["", "## Least squares' formal errors (arcsec), same detections\n",
+                  "| " + " | ".join(cols + list(GLOBAL_NAMES)) + " |",
+                  "|" + "---|" * len(cols) + "---:|" * 6]
+        for p in points:
+            lines.append("| " + " | ".join(cells(p) + [f"{v:.4f}" for v in p.lsq_sd]) + " |")
+    if detectors:
+        lines += ["", "## Detector offsets: expected sd (arcsec)\n",
+                  "| " + " | ".join(cols + ["focal plane", "detector", "dx", "dy"]) + " |",
+                  "|" + "---|" * (len(cols) + 2) + "---:|---:|"]
+        for p in points:
+            for mode, v in p.offsets.items():
+                for d in detectors:
+                    lines.append("| " + " | ".join(cells(p) + [mode, d, f"{v['dx_sd'][d]:.4f}",
+                                                               f"{v['dy_sd'][d]:.4f}"]) + " |")
+    lines += ["", "## Transit calendar\n"]
+    for p in points:
+        head = ", ".join(cells(p)) or p.config.mission.start
+        cal = "; ".join(f"{t['planet']} {t['start']}..{t['end']}" for t in p.transits)
+        lines.append(f"- {head}: {cal}")
+    return "\n".join(lines) + "\n"
+
+
+def _cmd_forecast(args) -> int:
+    from planck_bayes.bayes.forecast import Grid, forecast
+    from planck_bayes.bayes.forecast_plots import plot_gaps, plot_sd_vs_start
+
+    base = _config_from(args)
+    detectors = _detector_list(args.detectors)
+    modes = ("fixed", "free") if args.focal_plane == "both" else (args.focal_plane,)
+    grid = Grid(base, _forecast_axes(args, base))
+    t0 = time.perf_counter()
+    points = forecast(grid, detectors=detectors, focal_plane_modes=modes, lsq=not args.no_lsq,
+                      ring_errors=not args.independent, model_diameter=not args.fixed_diameter)
+    elapsed = time.perf_counter() - t0
+    m = base.mission
+    print(f"# planck-bayes {__version__}: forecast\n")
+    print(f"{len(points)} missions ({m.strategy} scanning, {m.n_rings} rings from {m.start} "
+          f"unless varied), the posterior of `planck-bayes sample`"
+          f"{' with independent detections' if args.independent else ''}; {elapsed:.1f} s.\n")
+    sys.stdout.write(_forecast_markdown(points, lsq=not args.no_lsq, detectors=detectors))
+    out = Path(args.output_dir)
+    for name, fig in (("forecast_sd.png", plot_sd_vs_start(points)),
+                      ("forecast_gaps.png", plot_gaps(points))):
+        print(f"wrote {_write_png(fig, out / name, dpi=110)}", file=sys.stderr)
+    rows = [p.to_dict() for p in points]
+    json_path = args.json or str(out / "forecast.json")
+    _write_text_atomic(json_path, json.dumps(rows, indent=2) + "\n")
+    if json_path != "-":
+        print(f"wrote {json_path}", file=sys.stderr)
+    return 0
+
+
 def _sampler_options(p):
     p.add_argument("--detectors", metavar="LIST", default="",
                    help="comma-separated detectors whose offsets are sampled, or 'all' "
@@ -464,6 +611,37 @@ def build_parser() -> argparse.ArgumentParser:
     _mc_options(p, 100)
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("forecast", help="expected posterior sd over a grid of missions (Fisher, "
+                                        "no noise draws), transit calendars and gaps")
+    _add_mission_options(p)
+    g = p.add_argument_group("grid (the product of the options given; each defaults to the "
+                             "mission's own value)")
+    g.add_argument("--start-dates", metavar="SPEC",
+                   help="FROM:TO:STEP_DAYS, e.g. 2008-01-01:2008-12-31:7, or DATE,DATE,...")
+    g.add_argument("--lengths", metavar="N,N", help="mission lengths in rings")
+    g.add_argument("--strategies", metavar="LIST", help="e.g. sinusoidal,precessional")
+    g.add_argument("--planet-sets", metavar="SETS",
+                   help="semicolon-separated sets, e.g. 'all;jupiter,saturn,uranus,neptune'")
+    g.add_argument("--vary", action="append", metavar="SECTION.KEY=V1,V2",
+                   help="any number field, e.g. noise.star_tracker_arcsec=0.5,1,2 "
+                        "(repeatable)")
+    p.add_argument("--detectors", metavar="LIST", default="",
+                   help="comma-separated detectors whose offsets' sd to forecast")
+    p.add_argument("--focal-plane", choices=("fixed", "free", "both"), default="fixed",
+                   help="with --detectors: the other detectors at nominal (fixed), every "
+                        "detector free under the gauge prior (free), or both")
+    p.add_argument("--no-lsq", action="store_true", help="skip the least squares' formal errors")
+    p.add_argument("--independent", action="store_true",
+                   help="forecast the posterior with independent detections (no ring errors)")
+    p.add_argument("--fixed-diameter", action="store_true",
+                   help="forecast the posterior with each disc at its transit mean")
+    p.add_argument("--output-dir", default="chains", metavar="DIR",
+                   help="where to write forecast_sd.png, forecast_gaps.png and forecast.json "
+                        "(default chains/)")
+    p.add_argument("--json", metavar="FILE", help="JSON path (default OUTPUT_DIR/forecast.json; "
+                                                  "- for standard output)")
+    p.set_defaults(func=_cmd_forecast)
 
     p = sub.add_parser("bias", help="the cross-scan bias per channel against beam size")
     _add_mission_options(p)

@@ -351,6 +351,15 @@ class PointForecast:
         """(start_day, end_day) of the longest transit-free interval."""
         return max(self.gaps, key=lambda g: g[1] - g[0], default=(0.0, 0.0))
 
+    @property
+    def longest_gap_at(self) -> str:
+        """Where the longest gap lies: "start", "middle" or "end" of the mission."""
+        m = self.config.mission
+        a, b = self.longest_gap
+        if b >= m.n_rings * m.ring_hours / 24.0 - 1e-9:
+            return "end"
+        return "start" if a == 0 else "middle"
+
     def to_dict(self) -> dict:
         """JSON-safe summary."""
         m = self.config.mission
@@ -364,9 +373,7 @@ class PointForecast:
             "sd_arcsec": dict(zip(self.names, self.sd.tolist())),
             "correlation": (self.cov / np.outer(self.sd, self.sd)).tolist(),
             "longest_gap_days": self.longest_gap_days,
-            "longest_gap": {"from_day": a, "to_day": b,
-                            "at": "end" if b >= m.n_rings * m.ring_hours / 24 - 1e-9
-                            else ("start" if a == 0 else "middle")},
+            "longest_gap": {"from_day": a, "to_day": b, "at": self.longest_gap_at},
             "gaps_days": [list(g) for g in self.gaps],
             "transits": self.transits,
             "seconds": self.seconds,

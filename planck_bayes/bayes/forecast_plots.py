@@ -1,0 +1,124 @@
+"""Plots of a forecast (:mod:`planck_bayes.bayes.forecast`): the expected
+sd against the start date with the transit calendar beneath, and the
+longest transit-free gap against the start date.
+
+Each function takes the list of :class:`~planck_bayes.bayes.forecast.PointForecast`
+and returns the :class:`matplotlib.figure.Figure` it drew; saving it is the
+caller's business.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+
+import numpy as np
+
+from planck_bayes._figure import axes_grid
+
+__all__ = ["plot_sd_vs_start", "plot_gaps", "series"]
+
+PLANET_COLORS = {"mars": "tab:red", "jupiter": "tab:orange", "saturn": "tab:olive",
+                 "uranus": "tab:cyan", "neptune": "tab:blue"}
+_STYLES = ("-", "--", ":", "-.")
+
+
+def _date(iso: str) -> _dt.datetime:
+    return _dt.datetime.fromisoformat(str(iso)[:10])
+
+
+def series(points) -> dict:
+    """The points grouped by every grid value but the start date:
+    ``{label: [points in start order]}``."""
+    out: dict = {}
+    for p in points:
+        rest = {k.split("__")[-1]: v for k, v in p.overrides.items() if k != "mission__start"}
+        label = ", ".join(f"{k}={','.join(v) if isinstance(v, tuple) else v}"
+                          for k, v in rest.items()) or "forecast"
+        out.setdefault(label, []).append(p)
+    for label in out:
+        out[label].sort(key=lambda p: _date(p.config.mission.start))
+    return out
+
+
+def plot_sd_vs_start(points, *, parameters=None, fig=None):
+    """Expected posterior sd of the globals against the mission's start
+    date (top), and beneath it the planets' transits of the focal plane
+    on the calendar (every transit of every mission of the grid).
+
+    Parameters
+    ----------
+    points : list of PointForecast
+    parameters : sequence of str, optional
+        Default: the six globals.
+    fig : matplotlib.figure.Figure, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    names = list(points[0].names)
+    parameters = names if parameters is None else list(parameters)
+    fig, axes = axes_grid(fig, 2, 1, figsize=(9.0, 7.0), sharex=True)
+    ax, cal = axes[0, 0], axes[1, 0]
+    colors = [f"C{k}" for k in range(len(parameters))]
+    for s, (label, pts) in enumerate(series(points).items()):
+        x = [_date(p.config.mission.start) for p in pts]
+        for c, name in zip(colors, parameters):
+            k = names.index(name)
+            ax.plot(x, [p.sd[k] for p in pts], _STYLES[s % len(_STYLES)], color=c, marker=".",
+                    label=name if s == 0 else None)
+        if len(series(points)) > 1:
+            ax.plot([], [], _STYLES[s % len(_STYLES)], color="k", label=label)
+    ax.set_yscale("log")
+    ax.set_ylabel("expected posterior sd (arcsec)")
+    ax.set_title("Forecast against the start date (x: start of ring 0)")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3, which="both")
+    seen, rows = set(), {}
+    for p in points:
+        for t in p.transits:
+            key = (t["planet"], t["start"], t["end"])
+            if key in seen:
+                continue
+            seen.add(key)
+            row = rows.setdefault(t["planet"], len(rows))
+            a, b = _date(t["start"]), _date(t["end"]) + _dt.timedelta(days=1)
+            cal.barh(row, (b - a).days, left=a, height=0.6,
+                     color=PLANET_COLORS.get(t["planet"], "grey"))
+    cal.set_yticks(list(rows.values()), list(rows))
+    cal.set_ylim(-0.7, max(len(rows), 1) - 0.3)
+    cal.set_xlabel("date")
+    cal.set_title("Transits of the focal plane (calendar)", fontsize=9)
+    cal.grid(alpha=0.3, axis="x")
+    fig.autofmt_xdate()
+    return fig
+
+
+def plot_gaps(points, *, fig=None):
+    """The longest transit-free interval of each mission against its start
+    date, marked by where it falls (at the start, in the middle, at the
+    end of the mission).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, axes = axes_grid(fig, 1, 1, figsize=(9.0, 4.0))
+    ax = axes[0, 0]
+    markers = {"start": "<", "middle": "o", "end": ">"}
+    for s, (label, pts) in enumerate(series(points).items()):
+        x = [_date(p.config.mission.start) for p in pts]
+        y = [p.longest_gap_days for p in pts]
+        ax.plot(x, y, _STYLES[s % len(_STYLES)], color=f"C{s}", label=label)
+        for where, mk in markers.items():
+            sel = [i for i, p in enumerate(pts) if p.longest_gap_at == where]
+            ax.plot([x[i] for i in sel], [y[i] for i in sel], mk, color=f"C{s}", ms=4,
+                    label=f"gap at the {where}" if s == 0 else None, linestyle="none")
+    ax.axhline(152, color="grey", lw=0.8, ls=":")
+    ax.text(ax.get_xlim()[0], 152, " 5 months", va="bottom", fontsize=7, color="grey")
+    ax.set_ylabel("longest transit-free gap (days)")
+    ax.set_xlabel("start date")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.autofmt_xdate()
+    return fig
