@@ -62,6 +62,8 @@ __all__ = [
     "forecast_point",
     "forecast",
     "end_anchor",
+    "posterior_mean",
+    "monte_carlo_means",
 ]
 
 _FOCAL_PLANE_MODES = ("fixed", "free")
@@ -527,3 +529,48 @@ def end_anchor(point: PointForecast, sigma_arcsec: float, *, at: str = "end") ->
     for i in (0, 2, 4):  # (psi_ref0, psi_ref1), (alpha_frp0, alpha_frp1), (rho0, rho1)
         info[i:i + 2, i:i + 2] += np.outer(a, a) / sigma_arcsec**2
     return np.sqrt(np.diag(np.linalg.inv(info)))
+
+
+# -- validation: the dispersion of the posterior's means over noise draws ----
+
+_PREPARED: dict = {}
+
+
+def posterior_mean(config: Config, seed, *, ring_errors=True, model_diameter=True) -> np.ndarray:
+    """The posterior mean (Laplace: its mode, as :func:`~planck_bayes.bayes.job.build_posterior`
+    finds it) of the six globals for one noise realisation, shape (6,) [arcsec].
+
+    ``seed`` seeds the noise (a ``SeedSequence`` child); the mission's
+    geometry and candidates are prepared once per configuration.
+    """
+    from planck_bayes.bayes.job import build_posterior
+    from planck_bayes.simulation.simulator import prepare, simulate
+
+    key = repr(config.to_dict())
+    if key not in _PREPARED:
+        _PREPARED.clear()
+        _PREPARED[key] = prepare(config)
+    sim = simulate(config, prepared=_PREPARED[key], noise_seed=seed)
+    setup = build_posterior(sim, ring_errors=ring_errors, model_diameter=model_diameter)
+    return setup.posterior.reference_params[:6].copy()
+
+
+def monte_carlo_means(config: Config, realisations: int, *, max_workers: int = 1,
+                      progress: bool = False, **options) -> np.ndarray:
+    """:func:`posterior_mean` over ``realisations`` noise draws (children of
+    ``SeedSequence(config.seed)``), shape (R, 6) [arcsec]: their sample sd
+    is what :func:`forecast_point` forecasts.
+
+    ``max_workers > 1`` runs them in a process pool
+    (:func:`~planck_bayes.lsq.montecarlo.map_realisations`).
+    """
+    if realisations < 2:
+        raise InputError("realisations", realisations, "must be at least 2")
+    if max_workers > 1:
+        from planck_bayes.lsq.montecarlo import map_realisations
+
+        return np.array(map_realisations(posterior_mean, config, realisations, options,
+                                         max_workers=max_workers, progress=progress,
+                                         description="posterior means"))
+    seeds = np.random.SeedSequence(config.seed).spawn(realisations)
+    return np.array([posterior_mean(config, s, **options) for s in seeds])
