@@ -15,7 +15,7 @@ import numpy as np
 
 from planck_bayes._figure import axes_grid
 
-__all__ = ["plot_sd_vs_start", "plot_gaps", "series"]
+__all__ = ["plot_sd_vs_start", "plot_gaps", "plot_drift_anchor", "series"]
 
 PLANET_COLORS = {"mars": "tab:red", "jupiter": "tab:orange", "saturn": "tab:olive",
                  "uranus": "tab:cyan", "neptune": "tab:blue"}
@@ -121,4 +121,42 @@ def plot_gaps(points, *, fig=None):
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.autofmt_xdate()
+    return fig
+
+
+def plot_drift_anchor(points, sigmas_arcsec, *, parameters=("psi_ref1", "alpha_frp1", "rho1"),
+                      fig=None):
+    """The drifts' expected sd with one more measurement of the angles at
+    the mission's end (:func:`~planck_bayes.bayes.forecast.end_anchor`),
+    against that measurement's error, for a few missions.
+
+    Parameters
+    ----------
+    points : list of PointForecast
+        The missions (labelled by start date and longest gap).
+    sigmas_arcsec : array_like, shape (K,)
+        Errors of the end-of-mission measurement [arcsec].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from planck_bayes.bayes.forecast import end_anchor
+
+    sigmas = np.asarray(sigmas_arcsec, dtype=float)
+    fig, axes = axes_grid(fig, 1, len(parameters), figsize=(4.0 * len(parameters), 3.8))
+    for ax, name in zip(axes[0], parameters):
+        k = points[0].names.index(name)
+        for s, p in enumerate(points):
+            sd = [end_anchor(p, v)[k] for v in sigmas]
+            label = (f"start {p.config.mission.start} (gap {p.longest_gap_days:.0f} d "
+                     f"at the {p.longest_gap_at})")
+            ax.plot(sigmas, sd, color=f"C{s}", label=label)
+            ax.axhline(p.sd[k], color=f"C{s}", ls=":", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("error of an end-of-mission check (arcsec)")
+        ax.set_title(name, fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("expected posterior sd (arcsec)")
+    axes[0, 0].legend(fontsize=6)
     return fig
