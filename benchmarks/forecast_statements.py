@@ -61,12 +61,16 @@ def main() -> None:
     scan = forecast(Grid(base, {"mission__start": weekly("2008-01-01", "2008-12-30"),
                                 "mission__strategy": ["sinusoidal", "precessional"]}), lsq=False)
     save(plot_sd_vs_start(scan), "forecast_scanning.png")
+    july = [p for p in scan if p.config.mission.start == "2008-07-01"]
+    print("  2008-07-01, precessional / sinusoidal:", np.round(july[1].sd / july[0].sd, 3))
     sin = np.array([p.sd for p in scan if p.config.mission.strategy == "sinusoidal"])
     pre = np.array([p.sd for p in scan if p.config.mission.strategy == "precessional"])
     ratio = pre / sin
     print("Scanning: precessional / sinusoidal sd over 52 starts: median",
           np.round(np.median(ratio, 0), 3), "range", np.round(ratio.min(0), 3),
           np.round(ratio.max(0), 3))
+    print("  starts with every ratio within 20 %:",
+          int(np.sum(np.all(np.abs(ratio - 1) < 0.2, axis=1))), "of", len(ratio))
     # 3. the longest gap over start dates in 2008-2009
     gaps = forecast(Grid(base, {"mission__start": weekly("2008-01-01", "2009-12-31")}), lsq=False)
     save(plot_gaps(gaps), "forecast_gaps.png")

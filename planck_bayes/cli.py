@@ -473,7 +473,8 @@ def _forecast_markdown(points, *, lsq, detectors) -> str:
              + " |", "|" + "---|" * len(cols) + "---:|---|" + "---:|" * 6]
 
     def cells(p):
-        return [(",".join(v) if isinstance(v, tuple) else str(v)) for v in p.overrides.values()]
+        return [(",".join(map(str, v)) if isinstance(v, (tuple, list)) else str(v))
+                for v in p.overrides.values()]
 
     for p in points:
         lines.append("| " + " | ".join(cells(p) + [str(p.n_detections),

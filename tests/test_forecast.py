@@ -180,10 +180,18 @@ def test_cli_forecast_writes_markdown_json_pngs(tmp_path, capsys):
     (["--planet-sets", "pluto"], "mission.planets"),
     (["--detectors", "999-9"], "detectors"),
 ])
-def test_cli_forecast_bad_input(tmp_path, args, needle):
-    proc = subprocess.run([sys.executable, "-m", "planck_bayes", "forecast", "--rings", "600", "--start", "2008-09-15",
-                           "--output-dir", str(tmp_path), *args], capture_output=True, text=True)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
+def test_cli_forecast_bad_input(tmp_path, capsys, args, needle):
+    rc = main(["forecast", "--rings", "600", "--start", "2008-09-15",
+               "--output-dir", str(tmp_path), *args])
+    assert rc == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0]
     assert not list(tmp_path.iterdir())
+
+
+def test_cli_forecast_bad_input_no_traceback(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "planck_bayes", "forecast", "--rings", "600",
+                           "--vary", "noise.bogus=1", "--output-dir", str(tmp_path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1

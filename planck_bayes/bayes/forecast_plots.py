@@ -32,7 +32,7 @@ def series(points) -> dict:
     out: dict = {}
     for p in points:
         rest = {k.split("__")[-1]: v for k, v in p.overrides.items() if k != "mission__start"}
-        label = ", ".join(f"{k}={','.join(v) if isinstance(v, tuple) else v}"
+        label = ", ".join(f"{k}={','.join(map(str, v)) if isinstance(v, (tuple, list)) else v}"
                           for k, v in rest.items()) or "forecast"
         out.setdefault(label, []).append(p)
     for label in out:
@@ -72,7 +72,7 @@ def plot_sd_vs_start(points, *, parameters=None, fig=None):
     ax.set_yscale("log")
     ax.set_ylabel("expected posterior sd (arcsec)")
     ax.set_title("Forecast against the start date (x: start of ring 0)")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=6, ncol=2, loc="upper right", framealpha=0.8)
     ax.grid(alpha=0.3, which="both")
     seen, rows = set(), {}
     for p in points:
