@@ -17,6 +17,7 @@ The public API, imported on first use::
     sample_posterior                          the job: detections in, chains and arviz out
     corner_plot, trace_plot                   figures of a run
     coverage                                  honesty of the intervals
+    forecast, Grid                            mission planning: expected posterior sd over a grid
 """
 
 __version__ = "0.1.0"
@@ -34,6 +35,7 @@ _API = {
     "sample": "bayes.sampling", "ChainFile": "bayes.backend",
     "sample_posterior": "bayes.job",
     "coverage": "bayes.validate",
+    "forecast": "bayes.forecast", "Grid": "bayes.forecast",
 }
 
 __all__ = ["__version__", *_API]
