@@ -93,6 +93,12 @@ def main() -> None:
     for sigma in (0.1, 0.3, 1.0, 3.0):
         print(f"  with an end check of {sigma} arcsec: "
               + " ".join(f"{n}={v:.4f}" for n, v in zip(worst.names, end_anchor(worst, sigma))))
+    sigmas = np.logspace(-3, 1, 401)
+    for k in (1, 3, 5):
+        sd = np.array([end_anchor(worst, v)[k] for v in sigmas])
+        ok = sigmas[sd <= best.sd[k]]
+        need = f"{ok.max():.3f} arcsec" if len(ok) else "not reachable"
+        print(f"  {worst.names[k]}: an end check as good as the best start needs an error of {need}")
     save(plot_drift_anchor([worst, best], np.logspace(-2, 1, 31)), "forecast_drift.png")
     print(f"total {time.perf_counter() - t0:.0f} s for {len(mars) + len(scan) + len(gaps)} missions")
 

@@ -159,4 +159,5 @@ def plot_drift_anchor(points, sigmas_arcsec, *, parameters=("psi_ref1", "alpha_f
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("expected posterior sd (arcsec)")
     axes[0, 0].legend(fontsize=6)
+    fig.subplots_adjust(bottom=0.16, wspace=0.3)
     return fig
