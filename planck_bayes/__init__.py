@@ -18,6 +18,7 @@ The public API, imported on first use::
     corner_plot, trace_plot                   figures of a run
     coverage                                  coverage over noise realisations of one truth
     run_validation, ValidationOptions         simulation-based calibration (planck-bayes validate)
+    forecast, Grid                            mission planning: expected posterior sd over a grid
 """
 
 __version__ = "0.1.0"
@@ -36,6 +37,7 @@ _API = {
     "sample_posterior": "bayes.job",
     "coverage": "bayes.coverage",
     "run_validation": "bayes.validation_run", "ValidationOptions": "bayes.validate",
+    "forecast": "bayes.forecast", "Grid": "bayes.forecast",
 }
 
 __all__ = ["__version__", *_API]
