@@ -85,6 +85,32 @@ def one(config, seed):
     return out
 
 
+def one_emcee(config, seed):
+    """z of the extended model for one realisation, by emcee (in memory,
+    the [sampling] defaults, started from the Laplace Gaussian)."""
+    import warnings
+
+    from planck_bayes.bayes.sampling import sample
+
+    key = json.dumps(config.to_dict(), sort_keys=True)
+    if key not in _PREPARED:
+        _PREPARED.clear()
+        _PREPARED[key] = prepare(config)
+    sim = simulate(config, prepared=_PREPARED[key], noise_seed=seed)
+    s = build_posterior(sim, detectors=DETECTORS, beams="extended")
+    mode, cov = s.posterior.mode(s.start)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = sample(s.posterior, mode, cov, settings=config.sampling,
+                     seed=int(np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key)
+                              .generate_state(1)[0]))
+    x = res.samples().reshape(-1, s.posterior.ndim)
+    truth = truth_arcsec(sim, s.posterior.names)
+    t = np.array([truth[n] for n in s.posterior.names])
+    return {"names": s.posterior.names, "z": ((x.mean(0) - t) / x.std(0)).tolist(),
+            "converged": bool(res.converged), "steps": int(len(res.chain))}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--realisations", type=int, default=200)
@@ -92,12 +118,28 @@ def main(argv=None):
     ap.add_argument("--full", action="store_true", help="the default 10950-ring mission")
     ap.add_argument("--rows", default=None, help="comma-separated row numbers (default all)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--emcee", type=int, default=0, metavar="R",
+                    help="instead: R emcee realisations of the extended model for --rows")
     args = ap.parse_args(argv)
     base = Config() if args.full else Config().override(mission__start="2008-09-15",
                                                          mission__n_rings=1500)
     results = {}
     names = list(ROWS)
     pick = range(len(names)) if args.rows is None else [int(k) for k in args.rows.split(",")]
+    if args.emcee:
+        for k in pick:
+            t0 = time.time()
+            recs = map_realisations(one_emcee, row_config(base, *ROWS[names[k]]), args.emcee, {},
+                                    max_workers=args.workers, progress=False)
+            z = np.array([r["z"] for r in recs])
+            print(f"{names[k]}: {args.emcee} emcee realisations of the extended model "
+                  f"({sum(r['converged'] for r in recs)} converged, steps "
+                  f"{min(r['steps'] for r in recs)}-{max(r['steps'] for r in recs)}; "
+                  f"{time.time() - t0:.0f} s)\n")
+            print("| parameter | mean z | rms z |\n|---|---:|---:|")
+            for name, m, r in zip(recs[0]["names"], z.mean(0), np.sqrt((z**2).mean(0))):
+                print(f"| {name} | {m:+.2f} | {r:.2f} |")
+        return None
     for k in pick:
         row = names[k]
         config = row_config(base, *ROWS[row])
