@@ -159,17 +159,26 @@ class RingNoise:
         e_psi = sparse.csr_matrix((self.n, q)) if e_psi is None else sparse.csr_matrix(e_psi)
         e_amp = None if not self.use_amplitudes else (
             sparse.csr_matrix((self.n, q)) if e_amp is None else sparse.csr_matrix(e_amp))
-        u_psi, u_amp = self._c_inv(e_psi.T.toarray(), None if e_amp is None else e_amp.T.toarray())
-        d = (e_psi.T @ u_psi.T).T
-        if e_amp is not None:
-            d = d + (e_amp.T @ u_amp.T).T
-        d = 0.5 * (d + d.T) + np.diag(1.0 / var)
+        f_psi = e_psi.T.toarray()
+        f_amp = None if e_amp is None else e_amp.T.toarray()
         m_t = None
         if self._blocks is not None:
-            b_t = self._group_sums(u_amp)  # (Q, G): E^T C^-1 S
-            m_t = self._block_solve(b_t)  # (Q, G): (A^-1 B)^T
-            d = d - b_t @ m_t.T
-            d = 0.5 * (d + d.T)
+            # project the columns off the amplitudes first (E - S A^-1 S^T C^-1 E),
+            # then form E'^T C^-1 E': the Schur complement D - B^T A^-1 B as a
+            # difference of matrices loses all its digits where a nuisance is
+            # nearly an amplitude (a width seen by detections near the peak
+            # only) and the data fix both to 1e-10 of the prior
+            m_t = self._block_solve(self._group_sums(self._c_inv(f_psi, f_amp)[1]))  # (Q, G)
+            f_amp = f_amp - m_t[:, self._g] * self._s0
+        u_psi, u_amp = self._c_inv(f_psi, f_amp)
+        d = f_psi @ u_psi.T
+        if f_amp is not None:
+            d = d + f_amp @ u_amp.T
+        # the data's part is positive semi-definite: clip the rounding's
+        # negative eigenvalues, then add the prior's precision
+        w, v = np.linalg.eigh(0.5 * (d + d.T))
+        d = (v * np.clip(w, 0.0, None)) @ v.T + np.diag(1.0 / var)
+        d = 0.5 * (d + d.T)
         chol = np.linalg.cholesky(d)
         self._extra = (e_psi, e_amp, var, m_t, np.linalg.inv(chol))
         self._extra_logdet = 2.0 * np.sum(np.log(np.diag(chol))) + np.sum(np.log(var))
