@@ -143,3 +143,33 @@ def test_second_order_nuisances_absorb_the_beam_curvature(short_mission):
         worst_without = max(worst_without, np.abs(exact / err).max())
     assert worst_without > 10
     assert worst < 0.1
+
+
+def test_a_nuisance_that_is_nearly_an_amplitude():
+    """A Gaussian-prior nuisance whose amplitude response is a group's
+    profile (a beam width seen near the peak only) and that the data fix
+    far better than its prior: the operator stays positive definite and
+    equal to dense algebra. (At this test's scale the former Schur
+    complement, formed as a difference, passed too; it failed only on a
+    realistic mission, in benchmarks/robustness.py's last row.)"""
+    op0, c, s, rng, n = _problem(seed=5)
+    ring = np.repeat(np.arange(5) * 3 + 10, 7)
+    rng.shuffle(ring)
+    groups = np.argmax(s[n:], axis=1)
+    profile = s[n:][np.arange(n), groups]
+    e_amp = np.zeros((n, 1))
+    e_amp[groups == 0, 0] = 1e6 * profile[groups == 0] * (1 + 1e-9 * rng.normal(size=(groups == 0).sum()))
+    e_var = np.array([1e-6])
+    kw = dict(groups=groups, profile=profile, group_block=np.zeros(groups.max() + 1, int),
+              extra_psi=None, extra_amp=e_amp, extra_var=e_var)
+    var = np.diag(c)
+    op = RingNoise(np.arange(n), var[:n], var[n:], **kw)
+    r = rng.normal(size=(2, 2 * n))
+    e = np.concatenate([np.zeros((n, 1)), e_amp])
+    dense_c = np.diag(var) + e @ np.diag(e_var) @ e.T
+    ci = np.linalg.inv(dense_c)
+    ss = np.zeros((2 * n, groups.max() + 1))
+    ss[n + np.arange(n), groups] = profile
+    pi = ci - ci @ ss @ np.linalg.solve(ss.T @ ci @ ss, ss.T @ ci)
+    assert np.isfinite(op.logdet())
+    assert np.allclose(op.quad(r[:, :n], r[:, n:]), np.einsum("wi,ij,wj->w", r, pi, r), rtol=1e-6)
