@@ -31,6 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planck_bayes.bayes.job import build_posterior, truth_arcsec  # noqa: E402
+from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.lsq.montecarlo import map_realisations  # noqa: E402
 from planck_bayes.mission.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
@@ -75,7 +76,12 @@ def one(config, seed):
     sim = simulate(config, prepared=_PREPARED[key], noise_seed=seed)
     out = {}
     for beams in ("circular", "extended"):
-        s = build_posterior(sim, detectors=DETECTORS, beams=beams)
+        try:
+            s = build_posterior(sim, detectors=DETECTORS, beams=beams)
+        except FitError:  # counted as a failure of that model
+            out[beams] = [np.inf] * (6 + 2 * len(DETECTORS))
+            out[beams + "_sd"] = [np.nan] * (6 + 2 * len(DETECTORS))
+            continue
         mode, cov = s.posterior.mode(s.start)
         truth = truth_arcsec(sim, s.posterior.names)
         out[beams] = ((mode - np.array([truth[n] for n in s.posterior.names]))
@@ -146,12 +152,15 @@ def main(argv=None):
         t0 = time.time()
         recs = map_realisations(one, config, args.realisations, {}, max_workers=args.workers,
                                 progress=False)
-        cell = {"seconds": time.time() - t0, "names": recs[0]["names"]}
+        cell = {"seconds": time.time() - t0, "names": next(r["names"] for r in recs if "names" in r)}
         for model in ("circular", "extended"):
             z = np.array([r[model] for r in recs])
             sd = np.array([r[model + "_sd"] for r in recs])
-            cell[model] = {"mean_z": z.mean(0).tolist(), "rms_z": np.sqrt((z**2).mean(0)).tolist(),
-                           "mean_sd_arcsec": sd.mean(0).tolist()}
+            ok = np.all(np.isfinite(z), axis=1)  # fits that reached a mode
+            cell[model] = {"mean_z": z[ok].mean(0).tolist(),
+                           "rms_z": np.sqrt((z[ok]**2).mean(0)).tolist(),
+                           "mean_sd_arcsec": sd[ok].mean(0).tolist(),
+                           "failed_fits": int((~ok).sum())}
         results[row] = cell
         ext, today = cell["extended"], cell["circular"]
         print(f"| {row} | {max(np.abs(today['mean_z'])):.3g} | {max(today['rms_z']):.3g} "
@@ -178,7 +187,9 @@ def markdown(results) -> str:
                   "| row | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
         for row, cell in results.items():
             c = cell[model]
-            lines.append(f"| {row} | " + " | ".join(
+            failed = c.get("failed_fits", 0)
+            label = f"{row} ({failed} fits without a mode)" if failed else row
+            lines.append(f"| {label} | " + " | ".join(
                 f"{m:+.2f} / {r:.2f}" if abs(r) < 100 else f"{m:+.1e} / {r:.1e}"
                 for m, r in zip(c["mean_z"], c["rms_z"])) + " |")
         lines.append("")

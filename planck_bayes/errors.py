@@ -36,3 +36,10 @@ class InputError(PlanckBayesError, ValueError):
 
     def __reduce__(self):  # picklable across process pools
         return (type(self), (self.field, self.value, self.reason))
+
+
+class FitError(PlanckBayesError):
+    """An estimator did not reach a finite solution (the message says which)."""
+
+    def __reduce__(self):  # picklable across process pools
+        return (type(self), self.args)

@@ -18,7 +18,7 @@ from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
-from planck_bayes.errors import InputError
+from planck_bayes.errors import FitError, InputError
 from planck_bayes.model.beams import nominal_beams
 from planck_bayes.lsq.method import LSQResult, solve
 from planck_bayes.detections.observations import Observations
@@ -87,6 +87,9 @@ def truth_arcsec(sim, names) -> dict | None:
     return {k: v for k, v in out.items() if k in names}
 
 
+_RECENTRE_MAX = 4  # rebuilds of the posterior at its mode
+
+
 def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
                     config: Config | None = None, focal_plane=None, beams: str = "auto"):
     """Observations, least-squares start and the posterior of a simulation
@@ -144,7 +147,23 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
         cov[i:i + len(b), i:i + len(b)] = b
         i += len(b)
     center = np.array(center)
-    post = post.recentred(post.mode(center)[0])
+    # rebuilt at its mode, and again while the mode still moves by more than
+    # half an sd: the least squares can be arcmin off (the roll, on a short
+    # mission with real beams), beyond the reach of the stand-in's expansions
+    failed = FitError(f"the posterior's mode did not converge from the least-squares start "
+                      f"({beams} beams): the model does not describe these detections")
+    try:
+        x = post.mode(center)[0]
+        for _ in range(_RECENTRE_MAX):
+            if not np.all(np.isfinite(x)):
+                raise failed
+            post = post.recentred(x)
+            x_new, cov = post.mode(x)
+            if np.all(np.abs(x_new - x) < 0.5 * np.sqrt(np.diag(cov))):
+                break
+            x = x_new
+    except np.linalg.LinAlgError:
+        raise failed from None
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
                           beams=beams)
 

@@ -192,7 +192,10 @@ class Posterior:
                 self.peak_amplitudes = self.peak_amplitudes + amp[0]
                 if fit_widths:
                     bn = self.beam_nuisances
-                    self.width_scale[bn.width_detectors] = 1.0 + nuis[0, bn.width_columns]
+                    # within 5 prior sd: far from the mode the fit can run away
+                    sd = np.sqrt(bn.var[bn.width_columns])
+                    self.width_scale[bn.width_detectors] = 1.0 + np.clip(
+                        nuis[0, bn.width_columns], -5 * sd, 5 * sd)
                     self._expand()
                 self.noise = self._noise(self.peak_amplitudes)
 
