@@ -66,10 +66,12 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
     planet, random 1 arcsec, on the short mission) the marginal of the
     globals equals the full posterior at the offsets' conditional mode, up
     to a constant, across draws of the globals' posterior: the spread of the
-    difference is below 0.5 with the default refinement (0.19 measured; 1.5
-    with none). The first version, expanded about zero offsets, was wrong by
-    a spread of hundreds and a gradient of 95 sd in the boresight on the
-    full mission."""
+    difference is below 0.1 with the default refinement (0.022 measured at
+    1 sd; it was 0.19 before build_posterior rebuilt the posterior at its
+    mode until the mode stood still), and at draws 2 sd out below 0.5 with
+    it (0.12) and above 1 without (1.7). The first version, expanded about
+    zero offsets, was wrong by a spread of hundreds and a gradient of 95 sd
+    in the boresight on the full mission."""
     from planck_bayes.bayes.job import build_posterior
 
     config = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
@@ -79,15 +81,16 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
     setup = build_posterior(sim, detectors=detectors)
     post, center = setup.posterior, setup.start
     mode, cov = post.mode(center)
-    draws = np.random.default_rng(4).multivariate_normal(mode[:6], cov[:6, :6], 8)
     converged = MarginalOffsets(post, refine=8)
 
-    def spread(marg):
+    def spread(marg, scale):
+        draws = np.random.default_rng(4).multivariate_normal(mode[:6], scale**2 * cov[:6, :6], 8)
         gaps = []
         for t in draws:
             full = post(np.concatenate([t, converged.conditional_mean(t[None])[0]])[None])[0]
             gaps.append(full - marg(t[None])[0])
         return np.ptp(gaps)
 
-    assert spread(MarginalOffsets(post)) < 0.5
-    assert spread(MarginalOffsets(post, refine=0)) > 1.0
+    assert spread(MarginalOffsets(post), 1) < 0.1
+    assert spread(MarginalOffsets(post), 2) < 0.5
+    assert spread(MarginalOffsets(post, refine=0), 2) > 1.0
