@@ -71,7 +71,7 @@ def main(argv=None):
     free = Posterior(obs, detectors=seen, reference=fixed.posterior.reference, gauge="on", **kw)
     sd_free = np.sqrt(np.diag(free.mode()[1]))[:6]
     print(f"posterior fits: {time.time() - t0:.0f} s; {len(obs)} detections after the exclusion "
-          f"rule ({len(fixed.observations)} before), {len(top)} in the top four channels, "
+          f"rule ({len(sim.detections)} before), {len(top)} in the top four channels, "
           f"{len(seen)} detectors free", flush=True)
     mc = run_monte_carlo(config, realisations=args.realisations, max_workers=args.workers,
                          single_transit=False, progress=False)
