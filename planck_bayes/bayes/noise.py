@@ -222,12 +222,36 @@ class RingNoise:
         then ``(r - J u)^T N^-1 (r - J u) + u^T P^-1 u`` at the ring
         nuisances' conditional mean ``u = M^-1 J^T N^-1 r``."""
         r_amp = r_amp if self.use_amplitudes else None
+        if self._extra is None and self._blocks is not None and self._linv is not None:
+            return self._quad_amplitudes(r_psi, r_amp)
         penalty = 0.0
         if self._blocks is not None or self._extra is not None:
             f_psi, f_amp, penalty = self._linear_fit(*self._c_inv(r_psi, r_amp))
             r_psi = r_psi - f_psi
             r_amp = None if r_amp is None else r_amp - f_amp
         return self._stable_quad(r_psi, r_amp) + penalty
+
+    def _quad_amplitudes(self, r_psi, r_amp):
+        """:meth:`quad` with ring nuisances and amplitudes only, the
+        likelihood's hot path: the phases' ring sums computed once, ``M^-1``
+        applied as one product (its rounding is far below the likelihood's
+        needs here: the fit only sets the amplitudes, and the chi-square
+        is then formed in the stable way)."""
+        w = r_psi.shape[0]
+        # in (N, W) layout throughout: the sparse products give it, and no
+        # strided (transposed) arrays enter the element-wise work
+        rp, ra = np.ascontiguousarray(r_psi.T), np.ascontiguousarray(r_amp.T)
+        b_psi = self._p_psi @ rp
+        mb = np.matmul(self._minv, (b_psi + self._p_amp @ ra).reshape(-1, self._m, w))
+        u_amp = ra * self._w_a[:, None] - self._p_amp_t @ mb.reshape(b_psi.shape)
+        ra = ra - (self._block_solve(self._group_sums(u_amp.T))[:, self._g] * self._s0).T
+        b = b_psi + self._p_amp @ ra
+        u = np.matmul(self._minv, b.reshape(-1, self._m, w)).reshape(b.shape)
+        e_psi = rp - self._q_psi @ u
+        e_amp = ra - self._q_amp @ u
+        return (np.sum(e_psi**2 * self._w_psi[:, None], axis=0)
+                + np.sum(e_amp**2 * self._w_a[:, None], axis=0)
+                + np.sum(u * u * self._p_inv, axis=0))
 
     def _stable_quad(self, r_psi, r_amp):
         """``r^T C^-1 r`` as a sum of positive terms."""
