@@ -158,8 +158,8 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
             if not np.all(np.isfinite(x)):
                 raise failed
             post = post.recentred(x)
-            x_new, cov = post.mode(x)
-            if np.all(np.abs(x_new - x) < 0.5 * np.sqrt(np.diag(cov))):
+            x_new, laplace = post.mode(x)
+            if np.all(np.abs(x_new - x) < 0.5 * np.sqrt(np.diag(laplace))):
                 break
             x = x_new
     except np.linalg.LinAlgError:
@@ -223,12 +223,17 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     setup = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
                             model_diameter=model_diameter, config=config, beams=beams)
     post, center, cov = setup.posterior, setup.start, setup.start_cov
-    target, t_names, t_center, t_cov = post, post.names, center, cov
+    # the walkers start about the posterior's mode, with its Laplace
+    # covariance: the least squares can be far off it (78 arcsec in psi_ref0
+    # with real beams, docs/robustness.md), and walkers that are still on
+    # their way after the burn-in fatten the posterior's tails
+    mode, laplace = post.mode()
+    target, t_names, t_center, t_cov = post, post.names, mode, laplace
     if marginalise_offsets and detectors:
         from planck_bayes.bayes.marginal import MarginalOffsets
 
         target = MarginalOffsets(post)
-        t_names, t_center, t_cov = target.names, center[:6], cov[:6, :6]
+        t_names, t_center, t_cov = target.names, mode[:6], laplace[:6, :6]
     seed = config.seed if seed is None else int(seed)
     identity = {
         "detections": _digest(sim.detections),
