@@ -9,7 +9,7 @@ from planck_bayes.bayes.beam_nuisances import beam_prior_sd
 from planck_bayes.bayes.job import build_posterior, excluded, truth_arcsec
 from planck_bayes.bayes.posterior import Posterior
 from planck_bayes.detections.observations import Observations
-from planck_bayes.errors import InputError
+from planck_bayes.errors import FitError, InputError
 from planck_bayes.mission.config import load_config
 from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.model.beams import beam_covariance, nominal_beams
@@ -89,13 +89,19 @@ def test_extended_model_fits_a_realistic_mission_that_today_s_gets_wrong(mission
     """Three realisations of the realistic short mission: with the
     extended model every |z| of the globals and of 217-1's and LFI-27M's
     offsets below 4; with today's circular, exactly known beams, the
-    boresight and the roll are off by more than 20 sigma."""
+    boresight and the roll are off by more than 20 sigma, or it finds no
+    mode at all (FitError)."""
     _, sims = mission
     worst_ext, worst_today = 0.0, np.inf
     for sim in sims:
         zs = {}
         for beams in ("circular", "extended"):
-            s = build_posterior(sim, detectors=("217-1", "LFI-27M"), beams=beams)
+            try:
+                s = build_posterior(sim, detectors=("217-1", "LFI-27M"), beams=beams)
+            except FitError:  # today's model may find no mode at all
+                assert beams == "circular"
+                zs[beams] = np.full(10, np.inf)
+                continue
             mode, cov = s.posterior.mode(s.start)
             truth = truth_arcsec(sim, s.posterior.names)
             zs[beams] = (mode - np.array([truth[n] for n in s.posterior.names])) / np.sqrt(np.diag(cov))
