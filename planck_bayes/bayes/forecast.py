@@ -261,10 +261,20 @@ def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=Tru
         detectors = tuple(str(n) for n in obs.focal_plane.names)
     detectors = tuple(detectors)
     x = _truth_params(sim, detectors)
+    # the beam model `sample` fits by default (build_posterior's "auto"):
+    # the extended one when the mission's [beams] or [priors.beams] is set
+    kw = {}
+    bp = config.priors.beams
+    if not sim.config.beams.is_default or bp != type(bp)():
+        from planck_bayes.bayes.job import excluded
+        from planck_bayes.model.beams import nominal_beams
+
+        kw = dict(beams=nominal_beams(sim.config.beams, obs.focal_plane), beam_priors=bp)
+        obs = excluded(obs, bp)
     post = Posterior(obs, detectors=detectors, priors=config.priors, ring_errors=ring_errors,
                      model_diameter=model_diameter,
                      reference=CalibrationParameters.from_vector(x[:6] * ARCSEC),
-                     reference_offsets=x[6:].reshape(-1, 2) * ARCSEC)
+                     reference_offsets=x[6:].reshape(-1, 2) * ARCSEC, **kw)
     _, cov = post.mode(x, iterations=1)
     return list(post.names), cov
 
