@@ -175,7 +175,8 @@ def test_command_writes_tables_and_plots(tmp_path, capsys):
     (["--draws", "5"], "validation.n_draws"),
     (["--inflate", "0"], "--inflate"),
     (["--detectors", "nope"], "--detectors"),
-    (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler"),
+    # the unreachable scheduler waits for its connection timeout (5 s)
+    pytest.param(["--scheduler", "tcp://127.0.0.1:9"], "--scheduler", marks=pytest.mark.slow),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, field):
     out = tmp_path / "v"
