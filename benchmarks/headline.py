@@ -38,13 +38,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planck_bayes.bayes.job import build_posterior, excluded  # noqa: E402
+from planck_bayes.bayes.job import build_posterior, extended_model  # noqa: E402
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior  # noqa: E402
 from planck_bayes.lsq.montecarlo import run_monte_carlo  # noqa: E402
 from planck_bayes.lsq.tables import PAPER_TABLE3  # noqa: E402
 from planck_bayes.mission.config import load_config  # noqa: E402
 from planck_bayes.mission.focalplane import TOP_FOUR_CHANNELS  # noqa: E402
-from planck_bayes.model.beams import nominal_beams  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
@@ -62,8 +61,8 @@ def main(argv=None):
     sd_fixed = np.sqrt(np.diag(fixed.posterior.mode(fixed.start)[1]))
     obs = fixed.posterior.obs
     top = obs.subset(np.isin(obs.focal_plane.channel_ghz[obs.det], TOP_FOUR_CHANNELS))
-    kw = dict(beams=nominal_beams(config.beams, obs.focal_plane), beam_priors=config.priors.beams,
-              priors=config.priors)
+    _, kw = extended_model(obs, config)  # obs has been through the exclusion rule already
+    kw["priors"] = config.priors
     post_top = Posterior(top, reference=fixed.posterior.reference, **kw)
     sd_top = np.sqrt(np.diag(post_top.mode()[1]))
     every = tuple(np.asarray(obs.focal_plane.names).astype(str))

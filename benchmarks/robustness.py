@@ -32,9 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planck_bayes.bayes.job import build_posterior, truth_arcsec  # noqa: E402
 from planck_bayes.errors import FitError  # noqa: E402
-from planck_bayes.lsq.montecarlo import map_realisations  # noqa: E402
+from planck_bayes.lsq.montecarlo import _prepared, map_realisations  # noqa: E402
 from planck_bayes.mission.config import Config  # noqa: E402
-from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
+from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 DETECTORS = ("217-1", "LFI-27M")
 # each row: the [beams] of the truth and the [priors.beams] the extended
@@ -64,16 +64,9 @@ def row_config(base: Config, beams: dict, priors: dict) -> Config:
     return Config.from_dict(data, source="robustness row")
 
 
-_PREPARED = {}
-
-
 def one(config, seed):
     """z of both models for one realisation."""
-    key = json.dumps(config.to_dict(), sort_keys=True)
-    if key not in _PREPARED:
-        _PREPARED.clear()
-        _PREPARED[key] = prepare(config)
-    sim = simulate(config, prepared=_PREPARED[key], noise_seed=seed)
+    sim = simulate(config, prepared=_prepared(config), noise_seed=seed)
     out = {}
     for beams in ("circular", "extended"):
         try:
@@ -98,11 +91,7 @@ def one_emcee(config, seed):
 
     from planck_bayes.bayes.sampling import sample
 
-    key = json.dumps(config.to_dict(), sort_keys=True)
-    if key not in _PREPARED:
-        _PREPARED.clear()
-        _PREPARED[key] = prepare(config)
-    sim = simulate(config, prepared=_PREPARED[key], noise_seed=seed)
+    sim = simulate(config, prepared=_prepared(config), noise_seed=seed)
     s = build_posterior(sim, detectors=DETECTORS, beams="extended")
     mode, cov = s.posterior.mode(s.start)
     with warnings.catch_warnings():

@@ -264,13 +264,10 @@ def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=Tru
     # the beam model `sample` fits by default (build_posterior's "auto"):
     # the extended one when the mission's [beams] or [priors.beams] is set
     kw = {}
-    bp = config.priors.beams
-    if not sim.config.beams.is_default or bp != type(bp)():
-        from planck_bayes.bayes.job import excluded
-        from planck_bayes.model.beams import nominal_beams
+    from planck_bayes.bayes.job import extended_by_default, extended_model
 
-        kw = dict(beams=nominal_beams(sim.config.beams, obs.focal_plane), beam_priors=bp)
-        obs = excluded(obs, bp)
+    if extended_by_default(sim.config, config):
+        obs, kw = extended_model(obs, sim.config, config)
     post = Posterior(obs, detectors=detectors, priors=config.priors, ring_errors=ring_errors,
                      model_diameter=model_diameter,
                      reference=CalibrationParameters.from_vector(x[:6] * ARCSEC),

@@ -26,7 +26,8 @@ from planck_bayes.bayes.backend import ChainFile
 from planck_bayes.bayes.sampling import SamplerResult, sample
 from planck_bayes.units import ARCSEC
 
-__all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec"]
+__all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec",
+           "extended_by_default", "extended_model", "excluded"]
 
 
 @dataclass(frozen=True)
@@ -121,13 +122,11 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
         raise InputError("beams", beams, "must be 'auto', 'circular' or 'extended'")
     obs = Observations.from_tables(sim.detections, sim.rings, sim.config, focal_plane=focal_plane)
     lsq = solve(obs, focal_plane=bool(detectors))
-    bp = config.priors.beams
     if beams == "auto":
-        beams = ("extended" if not sim.config.beams.is_default or bp != type(bp)() else "circular")
+        beams = "extended" if extended_by_default(sim.config, config) else "circular"
     kw = {}
     if beams == "extended":
-        kw = dict(beams=nominal_beams(sim.config.beams, obs.focal_plane), beam_priors=bp)
-        obs = excluded(obs, bp)
+        obs, kw = extended_model(obs, sim.config, config)
     post = Posterior(obs, detectors=detectors, reference=lsq.calibration,
                      priors=config.priors, ring_errors=ring_errors, model_diameter=model_diameter,
                      **kw)
@@ -166,6 +165,29 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
         raise failed from None
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
                           beams=beams)
+
+
+def extended_by_default(mission: Config, config: Config | None = None) -> bool:
+    """Whether ``beams="auto"`` means the extended model: the mission's
+    ``[beams]`` or the priors' ``[priors.beams]`` is not all defaults."""
+    bp = (mission if config is None else config).priors.beams
+    return not mission.beams.is_default or bp != type(bp)()
+
+
+def extended_model(obs, mission: Config, config: Config | None = None):
+    """The extended model's observations and Posterior keywords: the
+    mission's nominal beams, the ``[priors.beams]`` nuisances, and the
+    observations without the detections its exclusion rule leaves out.
+
+    Returns
+    -------
+    obs : Observations
+    kwargs : dict
+        ``beams`` and ``beam_priors`` for :class:`Posterior`.
+    """
+    bp = (mission if config is None else config).priors.beams
+    kw = dict(beams=nominal_beams(mission.beams, obs.focal_plane), beam_priors=bp)
+    return excluded(obs, bp), kw
 
 
 def excluded(obs, beam_priors):

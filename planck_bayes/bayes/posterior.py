@@ -210,7 +210,10 @@ class Posterior:
         self.responses = None
         self.blur = 0.0
         if self.ring_errors and (st > 0 or nut > 0):
-            j_psi, j_eta = e.ring_error_responses()
+            # geometry only: the same for every width of the beams' refits
+            if getattr(self, "_ring_jacobian", None) is None:
+                self._ring_jacobian = e.ring_error_responses()
+            j_psi, j_eta = self._ring_jacobian
             prior_var = np.array([st**2, st**2, nut**2 / 2, nut**2 / 2])
             keep = prior_var > 0
             self.responses = RingResponses(j_psi[:, keep], j_eta[:, keep], prior_var[keep],
