@@ -48,6 +48,12 @@ def test_override_and_round_trip():
     ("[nonsense]\na = 1\n", "nonsense"),
     ("[truth]\ndetector_offsets = \"lots\"\n", "truth.detector_offsets"),
     ("[mission\n", "malformed TOML"),
+    ("[priors.beams]\nfwhm_frac_sd = -0.01\n", "priors.beams.fwhm_frac_sd"),
+    ("[priors.beams]\nangle_sd_deg = \"wide\"\n", "priors.beams.angle_sd_deg"),
+    ("[priors.beams]\nexclude_planets = [\"pluto\"]\n", "priors.beams.exclude_planets"),
+    ("[priors.beams]\nwidth = 1\n", "priors.beams.width"),
+    ("[priors]\nbeams = 3\n", "priors.beams"),
+    ("[beams]\ntau_scatter_percent = -5\n", "beams.tau_scatter_percent"),
 ])
 def test_bad_values_name_the_field(tmp_path, text, field):
     path = tmp_path / "bad.toml"
