@@ -270,3 +270,37 @@ def test_ar1_cost_is_linear_in_the_rings():
     small = min(build(2000) for _ in range(3))
     large = min(build(4000) for _ in range(3))
     assert large / small < 3.5
+
+
+@pytest.mark.parametrize("beams", ["circular", "extended"])
+def test_hot_path_matches_the_sum_of_positive_terms_on_a_mission(short_mission, beams):
+    """On a simulated mission, where the terms of the hot path's closed-form
+    ring minimum are 1e4-1e5 times the chi-square (the ring errors'
+    signature in Jupiter's amplitudes), it agrees with the general
+    operations' sum of positive terms to 1e-5 in the chi-square (measured:
+    below 1e-6) from the mode out to 10 posterior sd: today's model, and
+    the real beams with their nuisances nearly degenerate with the
+    amplitudes (which the hot path fits before it forms anything in closed
+    form)."""
+    from planck_bayes.bayes.job import build_posterior
+    from planck_bayes.simulation.simulator import simulate
+
+    from conftest import SHORT, realistic_beams
+
+    config = SHORT if beams == "circular" else realistic_beams().override(
+        mission__start=SHORT.mission.start, mission__n_rings=SHORT.mission.n_rings)
+    prep = short_mission[0] if beams == "circular" else None
+    sim = simulate(config, prepared=prep)
+    post = build_posterior(sim, detectors=("217-1",), beams=beams).posterior
+    x0, cov = post.mode()
+    rng = np.random.default_rng(2)
+    op = post.noise
+    assert op._blocks is not None and op._has_rings and (op._extra is not None) == (beams == "extended")
+    for scale in (0.0, 1.0, 3.0, 10.0):
+        p = rng.multivariate_normal(x0, scale**2 * cov, size=8)
+        r_psi, r_amp = post.residuals(p)
+        hot = op.quad(r_psi, r_amp)
+        ref = op._quad_general(r_psi, r_amp)
+        big = np.einsum("wi,i,wi->w", r_amp, op._w_a, r_amp)
+        assert np.all(big > 1e4 * ref)  # the cancellation is there
+        assert np.max(np.abs(hot - ref)) < 1e-5, (scale, np.abs(hot - ref).max())

@@ -399,13 +399,21 @@ class RingNoise:
     def quad(self, r_psi, r_amp=None):
         """``r^T Pi r`` for (W, N) residuals, shape (W,).
 
-        In the stable form (a sum of positive terms, no cancellation):
-        the groups' amplitudes at their generalised-least-squares values,
-        then ``(r - J u)^T N^-1 (r - J u) + u^T P^-1 u`` at the ring
-        nuisances' conditional mean ``u = M^-1 J^T N^-1 r``."""
+        The linear nuisances (the groups' amplitudes, the Gaussian-prior
+        ones) at their generalised-least-squares values, then the ring
+        nuisances' minimum: in general as a sum of positive terms, ``(r -
+        J u)^T N^-1 (r - J u) + u^T P^-1 u`` at their conditional mean ``u =
+        M^-1 J^T N^-1 r``; on the likelihood's hot path (ring nuisances and
+        amplitudes) in closed form (:meth:`_quad_amplitudes`)."""
         r_amp = r_amp if self.use_amplitudes else None
         if self._blocks is not None and self._has_rings:
             return self._quad_amplitudes(r_psi, r_amp)
+        return self._quad_general(r_psi, r_amp)
+
+    def _quad_general(self, r_psi, r_amp):
+        """:meth:`quad` by the general operations: the linear nuisances'
+        fit, then the sum of positive terms (:meth:`_stable_quad`). The
+        reference the hot path is tested against."""
         penalty = 0.0
         if self._blocks is not None or self._extra is not None:
             f_psi, f_amp, penalty = self._linear_fit(*self._c_inv(r_psi, r_amp))
@@ -417,31 +425,46 @@ class RingNoise:
         """:meth:`quad` with ring nuisances and amplitudes (and any
         Gaussian-prior nuisances), the likelihood's hot path.
 
-        The phase and amplitude residuals are stacked into one (2N, W)
-        array ``x`` (detections down, walkers across: the sparse products
-        give that layout, and no strided arrays enter the element-wise
-        work), so that each product with the ring sums ``P = [P_psi
-        P_amp]``, their transpose, the ring responses ``Q`` and the
-        Gaussian-prior responses ``E`` is one sparse product. ``M^-1`` is
-        applied as one product (its rounding is far below the
-        likelihood's needs here: the fit only sets the linear nuisances, an
-        error ``d`` in them moves the chi-square by ``d^T H d``), and the
-        chi-square is then formed in the stable way, as a sum of positive
-        terms."""
-        h = self._hot_operators()
+        The phase and amplitude residuals are stacked into one (2N, W) array
+        ``x`` (detections down, walkers across: the sparse products give that
+        layout, and no strided arrays enter the element-wise work), so that
+        each product with the ring sums ``P = [P_psi P_amp]``, the ring
+        responses ``Q`` and the Gaussian-prior responses ``E`` is one sparse
+        product.
+
+        The linear nuisances (the groups' amplitudes, the Gaussian-prior
+        ones) are fitted first and the chi-square is evaluated at that fit
+        (``x' = x - S a - E y``), so an error ``d`` in the fit moves it by
+        ``d^T H d`` only: ``M^-1`` may then be applied as one product, whose
+        rounding is far below the likelihood's needs. The ring nuisances are
+        then minimised in closed form, ``x'^T N^-1 x' - |L^-1 P x'|^2``
+        (``M = L L^T``): the terms are up to 1e5 times the result (the ring
+        errors' signature in Jupiter's amplitudes), and the form agrees with
+        the sum of positive terms ``|x' - Q z|^2_N + z^T P^-1 z`` to 1e-6 in
+        the chi-square across the posterior of the default and the
+        real-beam missions (tests/test_noise.py), at half its cost. With the
+        AR(1) coupling the sum of positive terms is kept."""
         n = self.n
         x = np.empty((2 * n, r_psi.shape[0]))
         x[:n] = r_psi.T
         x[n:] = r_amp.T
+        return self._quad_stacked(x)
+
+    def _quad_stacked(self, x):
+        """:meth:`_quad_amplitudes` for the stacked residuals ``x`` (2N, W),
+        which it overwrites."""
+        h = self._hot_operators()
+        n, w = self.n, x.shape[1]
         b = h["p"] @ x
         mb = self._solve(b)
         penalty = 0.0
         if self._extra is None:
-            # only the amplitudes' half of C^-1 r, and P (x - S a) as b - (P S) a
-            u_amp = x[n:] * self._w_a[:, None]
-            u_amp -= self._p_amp_t @ mb
-            a = self._block_solve_columns(self._s_mat @ u_amp)  # (G, W)
-            x[n:] -= a[self._g] * self._s0[:, None]
+            # S^T C^-1 r as S^T N^-1 r_amp - (P_amp S)^T M^-1 b, and
+            # P (x - S a) as b - (P S) a
+            su = h["sw"] @ x[n:]
+            su -= h["ps_t"] @ mb
+            a = self._block_solve_columns(su)  # (G, W)
+            x[n:] -= h["s"] @ a
             b -= h["ps"] @ a
         else:
             # the Gaussian-prior nuisances jointly with the amplitudes (:meth:`_fit`)
@@ -456,14 +479,16 @@ class RingNoise:
             a -= m_t.T @ y
             x -= h["e"] @ y
             penalty = (1.0 / var) @ (y * y)
-            x[n:] -= a[self._g] * self._s0[:, None]
+            x[n:] -= h["s"] @ a
             b = h["p"] @ x
-        z = self._solve(b)
-        # weighted sums of squares as matrix-vector products (no more (2N, W) arrays)
         if self._segments is None:
-            prior = self._p_inv[:, 0] @ (z * z)
-        else:  # the AR(1) prior couples consecutive rings
-            prior = self._prior_quad(z)
+            lb = np.matmul(self._linv, b.reshape(-1, self._m, w))
+            x *= x
+            lb *= lb
+            return h["w"] @ x - lb.sum(axis=(0, 1)) + penalty
+        # the AR(1) prior couples consecutive rings: the sum of positive terms
+        z = self._solve(b)
+        prior = self._prior_quad(z)
         x -= h["q"] @ z
         x *= x
         return h["w"] @ x + prior + penalty
@@ -476,6 +501,9 @@ class RingNoise:
                    "w": np.concatenate([self._w_psi, self._w_a])}
             hot["p_t"] = hot["p"].T.tocsr()
             hot["ps"] = (self._p_amp @ self._s_mat.T).tocsr()  # P_amp S: (rings * m, G)
+            hot["ps_t"] = hot["ps"].T.tocsr()
+            hot["s"] = self._s_mat.T.tocsr()  # S: (N, G)
+            hot["sw"] = (self._s_mat @ sparse.diags(self._w_a)).tocsr()  # S^T N_amp^-1
             if self._extra is not None:
                 e_psi, e_amp = self._extra[:2]
                 hot["e"] = sparse.vstack([e_psi, e_amp]).tocsr()
