@@ -16,11 +16,17 @@ compared with: the ratio is a lower bound. Targets: 2e7
 detection-evaluations per second per core (issues 4 and 9), 100 times
 the direct implementation (issue 9).
 
+``--chunks`` times instead one call of 64 walkers for several values of
+:data:`planck_bayes.bayes.posterior.CHUNK_ELEMENTS` (the walkers are split
+into equal chunks of at most that many detection-evaluations), interleaved
+in one process: the figure behind the default.
+
 The extended rows take examples/realistic.toml's real beams alone
 (``[beams]``, ``[priors.beams]``; benchmarks/_realistic.py), not its pointing
 noise and drift: the instrument of issue 9's figures.
 """
 
+import argparse
 import os
 import sys
 import time
@@ -34,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 from scipy.linalg import cho_factor, cho_solve  # noqa: E402
 
+from planck_bayes.bayes import posterior as posterior_module  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.mission.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
@@ -76,7 +83,25 @@ class Direct:
         return -0.5 * chi2
 
 
-def main():
+def chunk_sizes(post, p, sizes=(2**15, 2**16, 2**17, 2**18), rounds=5):
+    """Best time of one call [ms] for each chunk size, the sizes interleaved."""
+    default = posterior_module.CHUNK_ELEMENTS
+    times = {c: [] for c in sizes}
+    try:
+        for _ in range(rounds):
+            for c in sizes:
+                posterior_module.CHUNK_ELEMENTS = c
+                times[c].append(best(lambda: post(p), 8))
+    finally:
+        posterior_module.CHUNK_ELEMENTS = default
+    return {c: 1e3 * min(t) for c, t in times.items()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--chunks", action="store_true",
+                    help="time one call for several chunk sizes instead")
+    args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     cases = [("today's model", Config(), "circular"),
              ("extended model, examples/realistic.toml's beams", realistic_beams(), "extended")]
@@ -88,12 +113,18 @@ def main():
             n = len(post.obs)
             p = post.reference_params + 0.05 * rng.standard_normal((64, post.ndim))
             post(p)
+            what = "6 globals" + (" + 2 detectors" if detectors else "")
+            if args.chunks:
+                cells = ", ".join(f"{c} ({-(-64 * n // c)} chunk(s)): {t:.1f} ms"
+                                  for c, t in chunk_sizes(post, p).items())
+                print(f"{label}, {what}: 64 walkers x {n} detections, per call with chunks of "
+                      f"at most: {cells} (default {posterior_module.CHUNK_ELEMENTS})", flush=True)
+                continue
             t_vec = best(lambda: post(p), 20)
             t_loop = best(lambda: [post(q) for q in p], 3)
             direct = Direct(post)
             t_direct = best(lambda: [direct(q) for q in p[:4]], 2) * 16  # 64 walkers
             rate = 64 * n / t_vec
-            what = "6 globals" + (" + 2 detectors" if detectors else "")
             print(f"{label}, {what}: {n} detections x 64 walkers: {t_vec * 1e3:.1f} ms per call, "
                   f"{rate:.2e} detection-evaluations/s/core (target 2e7); one by one "
                   f"{t_loop / t_vec:.1f}x slower; direct implementation {t_direct:.1f} s, "

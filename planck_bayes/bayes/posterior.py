@@ -69,7 +69,7 @@ __all__ = ["Posterior", "GLOBAL_NAMES", "RingResponses", "noise_options"]
 
 GLOBAL_NAMES = CalibrationParameters.NAMES
 #: Detection-evaluations per chunk of walkers in :meth:`Posterior.log_likelihood`.
-CHUNK_ELEMENTS = 2**16
+CHUNK_ELEMENTS = 2**17
 
 
 def noise_options(mission, config=None) -> dict:
@@ -413,17 +413,20 @@ class Posterior(LogPosterior):
         """Log-likelihood with the nuisances marginalised, shape (W,), up
         to a constant: ``-r^T Pi r / 2``.
 
-        Walkers are evaluated in chunks of about :data:`CHUNK_ELEMENTS`
-        detection-evaluations: every (W, N) temporary then stays small
-        enough to be reused from the heap and the cache (64 walkers of the
-        default mission at once cost 1.8 times four chunks of 16).
+        Walkers are evaluated in equal chunks of at most
+        :data:`CHUNK_ELEMENTS` detection-evaluations, so that every (W, N)
+        temporary stays small enough to be reused from the heap and the
+        cache: 64 walkers of the default mission go in two chunks of 32
+        (``python benchmarks/bench_likelihood.py --chunks`` times the
+        choices side by side).
         """
         params = np.atleast_2d(np.asarray(params, dtype=float))
-        step = max(4, CHUNK_ELEMENTS // max(len(self.obs), 1))
-        if len(params) <= step:
+        chunks = -(-len(params) * len(self.obs) // CHUNK_ELEMENTS)  # ceil
+        chunks = min(chunks, -(-len(params) // 4))  # at least 4 walkers a chunk
+        if chunks <= 1:
             return -0.5 * self.noise.quad(*self.residuals(params))
-        return np.concatenate([-0.5 * self.noise.quad(*self.residuals(params[i:i + step]))
-                               for i in range(0, len(params), step)])
+        return np.concatenate([-0.5 * self.noise.quad(*self.residuals(p))
+                               for p in np.array_split(params, chunks)])
 
     def log_likelihood_constant(self) -> float:
         """What :meth:`log_likelihood` leaves out: ``-logdet / 2 - (n -
