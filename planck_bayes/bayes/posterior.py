@@ -399,14 +399,13 @@ class Posterior(LogPosterior):
     def residuals(self, params):
         """Phase and amplitude residuals of the model, each (W, N)."""
         theta, offsets = self.split(params)
-        r_psi, profile, _ = self.expansion(theta, offsets)
-        r_psi -= self._shift[0]  # in place: the stand-in's arrays are this call's own
         if not self.use_amplitudes:
-            return r_psi, None
-        profile += self.blur
-        profile *= self.peak_amplitudes[self.groups]
-        r_amp = self.obs.amp - profile
-        r_amp -= self._shift[1]
+            return self.expansion(theta, offsets, phase_offset=self._shift[0])[0], None
+        # amp - shift - c (blur + profile), c the groups' peak amplitudes,
+        # formed with the profile's series
+        c = self.peak_amplitudes[self.groups]
+        r_psi, r_amp, _ = self.expansion(theta, offsets, scale=-c, phase_offset=self._shift[0],
+                                         offset=self.obs.amp - self._shift[1] - c * self.blur)
         return r_psi, r_amp
 
     def log_likelihood(self, params):

@@ -69,13 +69,6 @@ def _series_coefficients(value, grad, hess, det):
             0.5 * h[:, 2, 2], h[:, 0, 1], h[:, 0, 2], h[:, 1, 2])
 
 
-def _series(coef, prods):
-    out = coef[0] + coef[1] * prods[0]
-    for c, p in zip(coef[2:], prods[1:]):
-        out = out + c * p
-    return out
-
-
 def _monomials(theta):
     """The globals' monomials, (W, 17): 1, p0, p1, a0, a1, r0, r1, r0^2,
     r0 r1, r1^2, r0 a0, r0 a1, r1 a0, r1 a1, a0^2, a0 a1, a1^2."""
@@ -142,6 +135,9 @@ class ForwardExpansion:
         value, grad, hess = detector_expansion(fp.x, fp.y, obs.boresight, step=_H_GEOM, order=2)
         self._alpha_coef = _series_coefficients(value[:, 0], grad[..., 0], hess[..., 0], obs.det)
         self._lead_coef = _series_coefficients(value[:, 1], grad[..., 1], hess[..., 1], obs.det)
+        # both series' coefficients per detection, (N, 2, 10): opening angle, lead
+        self._series_matrix = np.stack([np.stack(self._alpha_coef, axis=-1),
+                                        np.stack(self._lead_coef, axis=-1)], axis=1)
         self._fast_matrix = self._monomial_matrix()
         self._rb_lead = self._roll_boresight(self._lead_coef)
         self._rb_alpha = self._roll_boresight(self._alpha_coef)
@@ -183,7 +179,7 @@ class ForwardExpansion:
         return len(self._t)
 
     # -- the stand-in ------------------------------------------------------
-    def __call__(self, theta, offsets, *, path="auto"):
+    def __call__(self, theta, offsets, *, path="auto", scale=None, offset=None, phase_offset=0.0):
         """Phase residuals, profiles and ordinates for W parameter sets.
 
         Parameters
@@ -196,6 +192,11 @@ class ForwardExpansion:
         path : {"auto", "series"}
             "auto" takes the monomial product for the detectors at nominal
             where the roll allows; "series" the general series everywhere.
+        scale, offset : ndarray, shape (N,), optional
+            Return ``offset + scale * profile`` instead of the profile (see
+            :meth:`profile`).
+        phase_offset : float or ndarray, shape (N,)
+            Subtracted from the phase residuals.
 
         Returns
         -------
@@ -208,8 +209,10 @@ class ForwardExpansion:
         r_psi, eta = self.phase_and_ordinate(theta, offsets, path=path)
         if self.beams is not None:  # in place: r_psi is this call's own array
             r_psi -= self._phase1 * eta
-            r_psi -= self._phase0
-        return r_psi, self.profile(eta), eta
+        shift = self._phase0 + phase_offset
+        if np.any(shift):
+            r_psi -= shift
+        return r_psi, self.profile(eta, scale, offset), eta
 
     def phase_and_ordinate(self, theta, offsets, *, path="auto"):
         """``(r_psi, eta)``, each (W, N) [rad]: see :meth:`__call__`."""
@@ -275,22 +278,28 @@ class ForwardExpansion:
                                       values=(d_alpha, rho))
         return self._dpsi + lead - psi_ref, self._alpha_p - alpha_d
 
-    def profile(self, eta):
+    def profile(self, eta, scale=None, offset=None):
         """The profile per unit brightness at ordinates ``eta`` (W, N):
         the third-order series within :data:`PROFILE_RANGE` of the
-        reference ordinate, the exact response beyond."""
+        reference ordinate, the exact response beyond. Given ``scale`` and
+        ``offset`` (N,), ``offset + scale * profile``, formed in the same
+        passes (the amplitudes' residuals)."""
         de = eta - self.eta_ref
+        c = (self.s0, self.s1, self.s2 / 2, self.s3 / 6)
+        if scale is not None:
+            c = (offset + scale * c[0],) + tuple(scale * v for v in c[1:])
         # Horner's rule in place: one (W, N) array besides ``de``
-        profile = de * (self.s3 / 6)
-        profile += self.s2 / 2
+        profile = de * c[3]
+        profile += c[2]
         profile *= de
-        profile += self.s1
+        profile += c[1]
         profile *= de
-        profile += self.s0
+        profile += c[0]
         if de.size and (de.max() > PROFILE_RANGE or de.min() < -PROFILE_RANGE):
             far = np.abs(de) > PROFILE_RANGE
             cols = np.nonzero(far)[1]
-            profile[far] = self.exact_profile(eta[far], cols)
+            exact = self.exact_profile(eta[far], cols)
+            profile[far] = exact if scale is None else offset[cols] + scale[cols] * exact
         return profile
 
     def exact_profile(self, eta, rows=slice(None)):
@@ -369,30 +378,43 @@ class ForwardExpansion:
         """Opening angle and lead of the detections ``rows`` by the
         second-order series in the rolled offsets and the boresight
         (``values``: every detection's (d_alpha, rho), (W, N) each, for a
-        non-linear drift)."""
+        non-linear drift); each (W, n).
+
+        The work is done detections down, walkers across: the nine products
+        of the series stacked as (n, 9, W), both series are one batched
+        product with the detections' (2, 9) coefficients."""
         t = self._t[rows]
         if values is None:
-            d_alpha = theta[:, 2:3] + theta[:, 3:4] * t
-            rho = theta[:, 4:5] + theta[:, 5:6] * t
+            d_alpha = theta[:, 2] + np.multiply.outer(t, theta[:, 3])  # (n, W)
+            rho = theta[:, 4] + np.multiply.outer(t, theta[:, 5])
         else:
-            d_alpha, rho = values[0][:, rows], values[1][:, rows]
-        x0, y0 = self._x[rows], self._y[rows]
+            d_alpha, rho = values[0][:, rows].T, values[1][:, rows].T
+        x0, y0 = self._x[rows][:, None], self._y[rows][:, None]
         x, y = x0, y0
         if offsets.shape[1]:
-            x, y = self.positions(offsets, rows)  # only the rows' (not all N)
+            x, y = (v.T for v in self.positions(offsets, rows))  # only the rows' (not all N)
         if np.max(np.abs(rho)) < 1e-2:
             r2 = rho * rho
             cr = 1.0 - r2 / 2 + r2 * r2 / 24
             sr = rho * (1.0 - r2 / 6 + r2 * r2 / 120)
         else:
             cr, sr = np.cos(rho), np.sin(rho)
-        dx = x * cr + y * sr - x0
-        dy = -x * sr + y * cr - y0
-        db = np.broadcast_to(d_alpha, dx.shape)
-        prods = (dx, dy, db, dx * dx, dy * dy, db * db, dx * dy, dx * db, dy * db)
-        alpha_d = _series(tuple(c[rows] for c in self._alpha_coef), prods)
-        lead = _series(tuple(c[rows] for c in self._lead_coef), prods)
-        return alpha_d, lead
+        prods = np.empty((len(t), 9, theta.shape[0]))  # dx, dy, db, their squares, cross products
+        dx, dy = prods[:, 0], prods[:, 1]
+        np.multiply(x, cr, out=dx)
+        dx += y * sr
+        dx -= x0
+        np.multiply(y, cr, out=dy)
+        dy -= x * sr
+        dy -= y0
+        prods[:, 2] = d_alpha
+        np.multiply(prods[:, :3], prods[:, :3], out=prods[:, 3:6])
+        np.multiply(dx, dy, out=prods[:, 6])
+        np.multiply(prods[:, :2], prods[:, 2:3], out=prods[:, 7:9])
+        coef = self._series_matrix[rows]  # (n, 2, 10)
+        out = coef[:, :, 1:] @ prods  # (n, 2, W)
+        out += coef[:, :, :1]
+        return out[:, 0].T, out[:, 1].T
 
     def _roll_boresight(self, coef):
         """The series with the detectors at nominal as a polynomial in the
