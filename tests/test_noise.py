@@ -304,3 +304,5 @@ def test_hot_path_matches_the_sum_of_positive_terms_on_a_mission(short_mission, 
         big = np.einsum("wi,i,wi->w", r_amp, op._w_a, r_amp)
         assert np.all(big > 1e4 * ref)  # the cancellation is there
         assert np.max(np.abs(hot - ref)) < 1e-5, (scale, np.abs(hot - ref).max())
+        # and the posterior's own route (the stand-in's whitened, stacked residuals)
+        assert np.max(np.abs(-2 * post.log_likelihood(p) - ref)) < 1e-5

@@ -79,3 +79,47 @@ def test_monomial_path_equals_the_series(post, short_mission):
     assert 0 < len(post.expansion.offset_rows) < len(post.expansion)
     with pytest.raises(ValueError, match="path"):
         post.expansion(theta, offsets, path="fast")
+
+
+@pytest.mark.parametrize("beams", ["circular", "extended"])
+def test_stacked_residuals_are_the_residuals_weighted_and_stacked(short_mission, beams):
+    """The likelihood's hot path (:meth:`ForwardExpansion.stacked`: the
+    weights, the beams' phase shift and the reference ordinate folded into
+    the monomial product) against the residuals weighted and stacked, to
+    1e-8 of the noise: near the reference, beyond the profile series' range
+    (20 arcsec: the exact profile), with the sampled offsets at zero and
+    not, and with a roll beyond the monomial product's reach (the general
+    series)."""
+    from conftest import SHORT, realistic_beams
+    from planck_bayes.bayes.job import build_posterior
+    from planck_bayes.simulation.simulator import simulate
+
+    if beams == "circular":
+        sim = simulate(SHORT, prepared=short_mission[0])
+    else:
+        sim = simulate(realistic_beams().override(mission__start=SHORT.mission.start,
+                                                  mission__n_rings=SHORT.mission.n_rings))
+    post = build_posterior(sim, detectors=("217-1", "LFI-27M"), beams=beams).posterior
+    weight = post.noise.whitening()
+    n = len(post.obs)
+    c = post.peak_amplitudes[post.groups]
+    offset = post.obs.amp - post._shift[1] - c * post.blur
+    rng = np.random.default_rng(5)
+    cases = [(0.1, False), (0.1, True), (20.0, False), (20.0, True), ("roll", False)]
+    for scale, zero in cases:
+        if scale == "roll":  # 400 arcsec of roll: past the monomial product's 1e-3 rad
+            p = _points(post, rng, 0.1)
+            p[:, 4] += 400.0
+        else:
+            p = _points(post, rng, scale, zero_offsets=zero)
+        theta, offsets = post.split(p)
+        x = post.expansion.stacked(theta, offsets, weight=weight, scale=-c, offset=offset,
+                                   phase_offset=post._shift[0])
+        r_psi, r_amp = post.residuals(p)
+        ref = np.concatenate([r_psi.T, r_amp.T]) * weight[:, None]
+        assert np.max(np.abs(x - ref)) < 1e-8, (scale, zero, np.abs(x - ref).max())
+        if scale == 20.0:  # the far branch was taken, and it matters
+            de = post.model(p)[2] - post.expansion.eta_ref
+            assert np.abs(de).max() > PROFILE_RANGE
+        assert np.abs(ref).max() > 1.0  # residuals of several sigma: the test can fail
+    assert n == x.shape[0] // 2

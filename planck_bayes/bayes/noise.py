@@ -362,6 +362,11 @@ class RingNoise:
         self._extra_logdet = 2.0 * np.sum(np.log(np.diag(chol))) + np.sum(np.log(var))
 
     @property
+    def has_hot_path(self) -> bool:
+        """True when :meth:`quad_whitened` applies: ring nuisances and amplitudes."""
+        return self._blocks is not None and self._has_rings
+
+    @property
     def _has_rings(self) -> bool:
         return self._linv is not None or self._segments is not None
 
@@ -406,7 +411,7 @@ class RingNoise:
         M^-1 J^T N^-1 r``; on the likelihood's hot path (ring nuisances and
         amplitudes) in closed form (:meth:`_quad_amplitudes`)."""
         r_amp = r_amp if self.use_amplitudes else None
-        if self._blocks is not None and self._has_rings:
+        if self.has_hot_path:
             return self._quad_amplitudes(r_psi, r_amp)
         return self._quad_general(r_psi, r_amp)
 
@@ -423,43 +428,63 @@ class RingNoise:
 
     def _quad_amplitudes(self, r_psi, r_amp):
         """:meth:`quad` with ring nuisances and amplitudes (and any
-        Gaussian-prior nuisances), the likelihood's hot path.
+        Gaussian-prior nuisances), the likelihood's hot path: the residuals
+        whitened and stacked (:meth:`whitening`), then :meth:`quad_whitened`."""
+        n = self.n
+        x = np.empty((2 * n, r_psi.shape[0]))
+        np.multiply(r_psi.T, self._hot_operators()["root_w"][:n, None], out=x[:n])
+        np.multiply(r_amp.T, self._hot["root_w"][n:, None], out=x[n:])
+        return self.quad_whitened(x)
 
-        The phase and amplitude residuals are stacked into one (2N, W) array
-        ``x`` (detections down, walkers across: the sparse products give that
-        layout, and no strided arrays enter the element-wise work), so that
-        each product with the ring sums ``P = [P_psi P_amp]``, the ring
-        responses ``Q`` and the Gaussian-prior responses ``E`` is one sparse
-        product.
+    def whitening(self):
+        """``N^-1/2`` (2N,): what :meth:`quad_whitened` wants the phase
+        residuals, then the amplitude residuals, multiplied by."""
+        return self._hot_operators()["root_w"]
+
+    def quad_whitened(self, x):
+        """:meth:`quad` for residuals whitened by :meth:`whitening` and
+        stacked, (2N, W): the phases' rows, then the amplitudes'
+        (detections down, walkers across); overwrites ``x``. Needs ring
+        nuisances and amplitudes.
+
+        The stacked layout is the sparse products' own (no strided arrays
+        enter the element-wise work), and each product with the whitened
+        ring sums ``P = J^T N^-1/2``, the ring responses ``Q`` and the
+        Gaussian-prior responses ``E`` is one sparse product.
 
         The linear nuisances (the groups' amplitudes, the Gaussian-prior
         ones) are fitted first and the chi-square is evaluated at that fit
         (``x' = x - S a - E y``), so an error ``d`` in the fit moves it by
         ``d^T H d`` only: ``M^-1`` may then be applied as one product, whose
         rounding is far below the likelihood's needs. The ring nuisances are
-        then minimised in closed form, ``x'^T N^-1 x' - |L^-1 P x'|^2``
-        (``M = L L^T``): the terms are up to 1e5 times the result (the ring
-        errors' signature in Jupiter's amplitudes), and the form agrees with
-        the sum of positive terms ``|x' - Q z|^2_N + z^T P^-1 z`` to 1e-6 in
-        the chi-square across the posterior of the default and the
-        real-beam missions (tests/test_noise.py), at half its cost. With the
-        AR(1) coupling the sum of positive terms is kept."""
-        n = self.n
-        x = np.empty((2 * n, r_psi.shape[0]))
-        x[:n] = r_psi.T
-        x[n:] = r_amp.T
-        return self._quad_stacked(x)
-
-    def _quad_stacked(self, x):
-        """:meth:`_quad_amplitudes` for the stacked residuals ``x`` (2N, W),
-        which it overwrites."""
+        then minimised in closed form, ``|x'|^2 - |L^-1 P x'|^2`` (``M = L
+        L^T``): the terms are up to 1e5 times the result (the ring errors'
+        signature in Jupiter's amplitudes), and the form agrees with the sum
+        of positive terms ``|x' - Q z|^2 + z^T P^-1 z`` to 1e-6 in the
+        chi-square across the posterior of the default and the real-beam
+        missions (tests/test_noise.py), at half its cost. With the AR(1)
+        coupling the sum of positive terms is kept."""
+        if not self.has_hot_path:
+            raise ValueError("quad_whitened needs ring nuisances and amplitudes")
         h = self._hot_operators()
         n, w = self.n, x.shape[1]
         b = h["p"] @ x
-        mb = self._solve(b)
         penalty = 0.0
+        if self._extra is None and self._segments is None:
+            # with lb = L^-1 P x: S^T C^-1 r as S^T N^-1/2 x_amp - (L^-1 P S)^T
+            # lb, and L^-1 P (x - S a) as lb - (L^-1 P S) a
+            lb = np.matmul(self._linv, b.reshape(-1, self._m, w)).reshape(b.shape)
+            su = h["sw"] @ x[n:]
+            su -= h["lps_t"] @ lb
+            a = self._block_solve_columns(su)  # (G, W)
+            x[n:] -= h["s"] @ a
+            lb -= h["lps"] @ a
+            x *= x
+            lb *= lb
+            return h["ones_x"] @ x - h["ones"] @ lb
+        mb = self._solve(b)
         if self._extra is None:
-            # S^T C^-1 r as S^T N^-1 r_amp - (P_amp S)^T M^-1 b, and
+            # S^T C^-1 r as S^T N^-1/2 x_amp - (P S)^T M^-1 b, and
             # P (x - S a) as b - (P S) a
             su = h["sw"] @ x[n:]
             su -= h["ps_t"] @ mb
@@ -468,9 +493,9 @@ class RingNoise:
             b -= h["ps"] @ a
         else:
             # the Gaussian-prior nuisances jointly with the amplitudes (:meth:`_fit`)
-            u = x * h["w"][:, None]
-            u -= h["p_t"] @ mb  # C^-1 r
-            su = self._s_mat @ u[n:]  # S^T C^-1 r, (G, W)
+            u = h["p_t"] @ mb
+            np.subtract(x, u, out=u)  # N^1/2 C^-1 r
+            su = h["sw"] @ u[n:]  # S^T C^-1 r, (G, W)
             a = self._block_solve_columns(su)
             _, _, var, _, linv = self._extra
             v = h["e_t"] @ u
@@ -482,31 +507,45 @@ class RingNoise:
             x[n:] -= h["s"] @ a
             b = h["p"] @ x
         if self._segments is None:
-            lb = np.matmul(self._linv, b.reshape(-1, self._m, w))
+            lb = np.matmul(self._linv, b.reshape(-1, self._m, w)).reshape(b.shape)
             x *= x
             lb *= lb
-            return h["w"] @ x - lb.sum(axis=(0, 1)) + penalty
+            return h["ones_x"] @ x - h["ones"] @ lb + penalty
         # the AR(1) prior couples consecutive rings: the sum of positive terms
         z = self._solve(b)
         prior = self._prior_quad(z)
         x -= h["q"] @ z
         x *= x
-        return h["w"] @ x + prior + penalty
+        return h["ones_x"] @ x + prior + penalty
 
     def _hot_operators(self) -> dict:
-        """The stacked operators of :meth:`_quad_amplitudes`, built once."""
+        """The whitened, stacked operators of :meth:`quad_whitened`, built once."""
         if getattr(self, "_hot", None) is None:
-            hot = {"p": sparse.hstack([self._p_psi, self._p_amp]).tocsr(),
-                   "q": sparse.vstack([self._q_psi, self._q_amp]).tocsr(),
-                   "w": np.concatenate([self._w_psi, self._w_a])}
+            root_w = np.sqrt(np.concatenate([self._w_psi, self._w_a]))
+            sd = sparse.diags(1.0 / root_w)
+            sd_amp = sparse.diags(1.0 / root_w[self.n:])
+            hot = {"root_w": root_w, "ones_x": np.ones(2 * self.n)}
+            hot["p"] = (sparse.hstack([self._p_psi, self._p_amp]) @ sd).tocsr()  # J^T N^-1/2
             hot["p_t"] = hot["p"].T.tocsr()
+            hot["q"] = (sparse.diags(root_w) @ sparse.vstack([self._q_psi, self._q_amp])).tocsr()
+            s_w = self._s_mat @ sparse.diags(root_w[self.n:])  # S^T N_amp^-1/2
+            hot["sw"] = s_w.tocsr()
+            hot["s"] = s_w.T.tocsr()  # N_amp^-1/2 S: (N, G)
             hot["ps"] = (self._p_amp @ self._s_mat.T).tocsr()  # P_amp S: (rings * m, G)
             hot["ps_t"] = hot["ps"].T.tocsr()
-            hot["s"] = self._s_mat.T.tocsr()  # S: (N, G)
-            hot["sw"] = (self._s_mat @ sparse.diags(self._w_a)).tocsr()  # S^T N_amp^-1
+            hot["ones"] = np.ones(hot["p"].shape[0])
+            if self._linv is not None:  # L^-1 P_amp S, L the ring blocks' Cholesky factors
+                m, n_r = self._m, len(self._rings)
+                rows = np.repeat(np.arange(n_r * m), m)
+                cols = (np.arange(n_r)[:, None, None] * m + np.arange(m)[None, None, :]
+                        + np.zeros((1, m, 1), dtype=np.int64)).ravel()
+                linv = sparse.csr_matrix((self._linv.ravel(), (rows, cols)), shape=(n_r * m,) * 2)
+                hot["lps"] = (linv @ hot["ps"]).tocsr()
+                hot["lps"].eliminate_zeros()
+                hot["lps_t"] = hot["lps"].T.tocsr()
             if self._extra is not None:
                 e_psi, e_amp = self._extra[:2]
-                hot["e"] = sparse.vstack([e_psi, e_amp]).tocsr()
+                hot["e"] = (sparse.diags(root_w) @ sparse.vstack([e_psi, e_amp])).tocsr()
                 hot["e_t"] = hot["e"].T.tocsr()
                 # the coupling of the Gaussian-prior nuisances to the
                 # amplitudes lives within the transits that see each

@@ -421,11 +421,24 @@ class Posterior(LogPosterior):
         """
         params = np.atleast_2d(np.asarray(params, dtype=float))
         chunks = -(-len(params) * len(self.obs) // CHUNK_ELEMENTS)  # ceil
-        chunks = min(chunks, -(-len(params) // 4))  # at least 4 walkers a chunk
-        if chunks <= 1:
-            return -0.5 * self.noise.quad(*self.residuals(params))
-        return np.concatenate([-0.5 * self.noise.quad(*self.residuals(p))
-                               for p in np.array_split(params, chunks)])
+        chunks = max(1, min(chunks, -(-len(params) // 4)))  # at least 4 walkers a chunk
+        quad = self._hot_quad if self.noise.has_hot_path else (
+            lambda p: self.noise.quad(*self.residuals(p)))
+        if chunks == 1:
+            return -0.5 * quad(params)
+        return np.concatenate([-0.5 * quad(p) for p in np.array_split(params, chunks)])
+
+    def _hot_quad(self, params):
+        """``r^T Pi r`` by the hot path: the stand-in's residuals whitened
+        and stacked (:meth:`ForwardExpansion.stacked`), then the noise
+        operator's :meth:`~planck_bayes.bayes.noise.RingNoise.quad_whitened`.
+        Tested against ``noise.quad(*residuals(params))``."""
+        theta, offsets = self.split(params)
+        c = self.peak_amplitudes[self.groups]
+        x = self.expansion.stacked(theta, offsets, weight=self.noise.whitening(), scale=-c,
+                                   offset=self.obs.amp - self._shift[1] - c * self.blur,
+                                   phase_offset=self._shift[0])
+        return self.noise.quad_whitened(x)
 
     def log_likelihood_constant(self) -> float:
         """What :meth:`log_likelihood` leaves out: ``-logdet / 2 - (n -

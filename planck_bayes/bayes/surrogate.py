@@ -214,17 +214,95 @@ class ForwardExpansion:
             r_psi -= shift
         return r_psi, self.profile(eta, scale, offset), eta
 
-    def phase_and_ordinate(self, theta, offsets, *, path="auto"):
-        """``(r_psi, eta)``, each (W, N) [rad]: see :meth:`__call__`."""
+    def _paths(self, theta, offsets, path):
+        """``(moved, every, fast)``: any sampled offset is nonzero; every
+        detection is a sampled detector's; the monomial product holds."""
         if path not in ("auto", "series"):
             raise ValueError(f"path must be 'auto' or 'series', got {path!r}")
         t = self._t
-        moved = offsets.shape[1] and np.any(offsets)
+        moved = bool(offsets.shape[1]) and bool(np.any(offsets))
         every = moved and len(self.offset_rows) == len(t)  # nothing left at nominal
+        rho_max = np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t)))
+        return moved, every, path == "auto" and not every and rho_max < _FAST_LIMIT
+
+    def stacked(self, theta, offsets, *, weight, scale, offset, phase_offset=0.0):
+        """The posterior's hot path: ``[(r_psi - phase_offset) w_psi,
+        (offset + scale profile) w_amp]`` stacked, (2N, W): detections
+        down, walkers across (:meth:`~planck_bayes.bayes.noise.RingNoise.quad_whitened`'s
+        layout), for ``weight = [w_psi, w_amp]`` (2N,).
+
+        On the monomial path the phases' weight, the beams' phase shift and
+        ``phase_offset`` are folded into the product's matrix, and so is the
+        reference ordinate: one product gives the weighted phase residuals
+        and the ordinates' distance from the reference, in this layout.
+        Elsewhere (a non-linear drift, a large roll, every detector
+        sampled) it is :meth:`__call__`, weighted and stacked."""
+        n = len(self._t)
+        moved, every, fast = self._paths(theta, offsets, "auto")
+        x = np.empty((2 * n, theta.shape[0]))
+        if self._extra is not None or not fast:
+            r_psi, r_amp, _ = self(theta, offsets, scale=scale, offset=offset,
+                                   phase_offset=phase_offset)
+            np.multiply(r_psi.T, weight[:n, None], out=x[:n])
+            np.multiply(r_amp.T, weight[n:, None], out=x[n:])
+            return x
+        matrix = self._stacked_matrix(weight, phase_offset)  # (2N, 17)
+        mono = _monomials(theta).T
+        np.matmul(matrix[:n], mono, out=x[:n])
+        de = matrix[n:] @ mono  # (N, W)
+        if moved:
+            rows = self.offset_rows
+            alpha_d, lead = self._general(theta, offsets, rows)
+            eta = self._alpha_p[rows, None] - alpha_d.T
+            r_psi = lead.T + (self._dpsi[rows, None] - theta[:, 0])
+            r_psi -= np.multiply.outer(self._t[rows], theta[:, 1])
+            if self.beams is not None:
+                r_psi -= self._phase1[rows, None] * eta
+            r_psi -= np.broadcast_to(self._phase0 + phase_offset, (n,))[rows, None]
+            x[rows] = r_psi * weight[rows, None]
+            de[rows] = eta - self.eta_ref[rows, None]
+        w_a = weight[n:]
+        c = (offset + scale * self.s0, scale * self.s1, scale * self.s2 / 2, scale * self.s3 / 6)
+        c = [(v * w_a)[:, None] for v in c]
+        amp = x[n:]
+        np.multiply(de, c[3], out=amp)  # Horner's rule in place
+        amp += c[2]
+        amp *= de
+        amp += c[1]
+        amp *= de
+        amp += c[0]
+        if de.max() > PROFILE_RANGE or de.min() < -PROFILE_RANGE:
+            far = np.abs(de) > PROFILE_RANGE
+            det = np.nonzero(far)[0]
+            exact = self.exact_profile(de[far] + self.eta_ref[det], det)
+            amp[far] = w_a[det] * (offset[det] + scale[det] * exact)
+        return x
+
+    def _stacked_matrix(self, weight, phase_offset):
+        """:meth:`stacked`'s product matrix (2N, 17), kept for the last
+        ``weight`` and ``phase_offset`` (the same values call after call,
+        whichever of the hyperparameters' nodes asks)."""
+        key = getattr(self, "_stacked_key", None)
+        if key is None or not all(a is b or np.array_equal(a, b)
+                                  for a, b in zip(key, (weight, phase_offset))):
+            n = len(self._t)
+            psi, eta = self._fast_matrix[:, :n].copy(), self._fast_matrix[:, n:].copy()
+            if self.beams is not None:
+                psi -= self._phase1 * eta
+            psi[0] -= self._phase0 + phase_offset
+            psi *= weight[:n]
+            eta[0] -= self.eta_ref
+            self._stacked_key = (weight, phase_offset)
+            self._stacked = np.ascontiguousarray(np.concatenate([psi, eta], axis=1).T)
+        return self._stacked
+
+    def phase_and_ordinate(self, theta, offsets, *, path="auto"):
+        """``(r_psi, eta)``, each (W, N) [rad]: see :meth:`__call__`."""
+        t = self._t
+        moved, every, fast = self._paths(theta, offsets, path)
         if self._extra is not None:
             return self._drift_phase_and_ordinate(theta, offsets, moved, every, path)
-        rho_max = np.max(np.abs(theta[:, 4]) + np.abs(theta[:, 5]) * np.max(np.abs(t)))
-        if path == "auto" and not every and rho_max < _FAST_LIMIT:
+        if fast:
             out = _monomials(theta) @ self._fast_matrix
             r_psi, eta = out[:, :len(t)], out[:, len(t):]
             if moved:
