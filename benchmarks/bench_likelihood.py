@@ -4,7 +4,7 @@ today's model and the extended (real-beam) model.
     python benchmarks/bench_likelihood.py
 
 Prints detection-evaluations per second per core (walkers x detections /
-time of one vectorised call, best of 20, on one thread), the ratio against
+time of one vectorised call, best of 50, on one thread), the ratio against
 the same 64 walkers one by one, and the ratio against a direct
 implementation in the same run: the exact forward model evaluated walker
 by walker (``Posterior.model(exact=True)``: ``transit`` and the beam
@@ -120,10 +120,10 @@ def main(argv=None):
                 print(f"{label}, {what}: 64 walkers x {n} detections, per call with chunks of "
                       f"at most: {cells} (default {posterior_module.CHUNK_ELEMENTS})", flush=True)
                 continue
-            t_vec = best(lambda: post(p), 20)
+            t_vec = best(lambda: post(p), 50)
             t_loop = best(lambda: [post(q) for q in p], 3)
             direct = Direct(post)
-            t_direct = best(lambda: [direct(q) for q in p[:4]], 2) * 16  # 64 walkers
+            t_direct = best(lambda: [direct(q) for q in p[:4]], 3) * 16  # 64 walkers
             rate = 64 * n / t_vec
             print(f"{label}, {what}: {n} detections x 64 walkers: {t_vec * 1e3:.1f} ms per call, "
                   f"{rate:.2e} detection-evaluations/s/core (target 2e7); one by one "

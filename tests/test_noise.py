@@ -272,7 +272,7 @@ def test_ar1_cost_is_linear_in_the_rings():
     assert large / small < 3.5
 
 
-@pytest.mark.parametrize("beams", ["circular", "extended"])
+@pytest.mark.parametrize("beams", ["circular", "extended", "extended+ar1"])
 def test_hot_path_matches_the_sum_of_positive_terms_on_a_mission(short_mission, beams):
     """On a simulated mission, where the terms of the hot path's closed-form
     ring minimum are 1e4-1e5 times the chi-square (the ring errors'
@@ -281,7 +281,8 @@ def test_hot_path_matches_the_sum_of_positive_terms_on_a_mission(short_mission, 
     below 1e-6) from the mode out to 10 posterior sd: today's model, and
     the real beams with their nuisances nearly degenerate with the
     amplitudes (which the hot path fits before it forms anything in closed
-    form)."""
+    form), and with the AR(1) star tracker coupling the rings (the banded
+    factor's half solve)."""
     from planck_bayes.bayes.job import build_posterior
     from planck_bayes.simulation.simulator import simulate
 
@@ -289,13 +290,16 @@ def test_hot_path_matches_the_sum_of_positive_terms_on_a_mission(short_mission, 
 
     config = SHORT if beams == "circular" else realistic_beams().override(
         mission__start=SHORT.mission.start, mission__n_rings=SHORT.mission.n_rings)
+    if beams.endswith("+ar1"):  # the correlated star tracker: the rings coupled
+        config = config.override(noise__star_tracker_corr_arcsec=1.0, noise__star_tracker_corr_rings=24)
     prep = short_mission[0] if beams == "circular" else None
     sim = simulate(config, prepared=prep)
-    post = build_posterior(sim, detectors=("217-1",), beams=beams).posterior
+    post = build_posterior(sim, detectors=("217-1",), beams=beams.split("+")[0]).posterior
     x0, cov = post.mode()
     rng = np.random.default_rng(2)
     op = post.noise
-    assert op._blocks is not None and op._has_rings and (op._extra is not None) == (beams == "extended")
+    assert op.has_hot_path and (op._extra is not None) == (beams != "circular")
+    assert op.coupled_rings == beams.endswith("+ar1")
     for scale in (0.0, 1.0, 3.0, 10.0):
         p = rng.multivariate_normal(x0, scale**2 * cov, size=8)
         r_psi, r_amp = post.residuals(p)

@@ -53,6 +53,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 from scipy.linalg import cho_solve_banded, cholesky_banded
+from scipy.linalg.lapack import dtbtrs
 
 __all__ = ["RingNoise", "second_order_columns"]
 
@@ -449,7 +450,7 @@ class RingNoise:
 
         The stacked layout is the sparse products' own (no strided arrays
         enter the element-wise work), and each product with the whitened
-        ring sums ``P = J^T N^-1/2``, the ring responses ``Q`` and the
+        ring sums ``P = J^T N^-1/2``, their transpose and the whitened
         Gaussian-prior responses ``E`` is one sparse product.
 
         The linear nuisances (the groups' amplitudes, the Gaussian-prior
@@ -462,8 +463,9 @@ class RingNoise:
         signature in Jupiter's amplitudes), and the form agrees with the sum
         of positive terms ``|x' - Q z|^2 + z^T P^-1 z`` to 1e-6 in the
         chi-square across the posterior of the default and the real-beam
-        missions (tests/test_noise.py), at half its cost. With the AR(1)
-        coupling the sum of positive terms is kept."""
+        missions (tests/test_noise.py), at half its cost; with the AR(1)
+        coupling likewise, through the banded factor's half solve
+        (:meth:`_inverse_quad`)."""
         if not self.has_hot_path:
             raise ValueError("quad_whitened needs ring nuisances and amplitudes")
         h = self._hot_operators()
@@ -481,7 +483,7 @@ class RingNoise:
             lb -= h["lps"] @ a
             x *= x
             lb *= lb
-            return h["ones_x"] @ x - h["ones"] @ lb
+            return h["ones_x"] @ x - h["ones"] @ lb  # |x'|^2 - |L^-1 P x'|^2
         mb = self._solve(b)
         if self._extra is None:
             # S^T C^-1 r as S^T N^-1/2 x_amp - (P S)^T M^-1 b, and
@@ -506,17 +508,32 @@ class RingNoise:
             penalty = (1.0 / var) @ (y * y)
             x[n:] -= h["s"] @ a
             b = h["p"] @ x
-        if self._segments is None:
-            lb = np.matmul(self._linv, b.reshape(-1, self._m, w)).reshape(b.shape)
-            x *= x
-            lb *= lb
-            return h["ones_x"] @ x - h["ones"] @ lb + penalty
-        # the AR(1) prior couples consecutive rings: the sum of positive terms
-        z = self._solve(b)
-        prior = self._prior_quad(z)
-        x -= h["q"] @ z
         x *= x
-        return h["ones_x"] @ x + prior + penalty
+        return h["ones_x"] @ x - self._inverse_quad(b) + penalty
+
+    def _inverse_quad(self, b):
+        """``b^T Q^-1 b`` for (rings * m, W) ``b``, shape (W,), by half
+        solves: ``|L^-1 b|^2`` with the ring blocks' factors, or, with the
+        AR(1) coupling, ``|L_A^-1 b_A|^2 + |U^-T (b_c - B^T A^-1 b_A)|^2``
+        (``A = L_A L_A^T`` the white nuisances' blocks, ``U^T U`` the
+        banded Schur complement of :meth:`_build_ar1`)."""
+        w = b.shape[1]
+        if self._segments is None:
+            lb = np.matmul(self._linv, b.reshape(-1, self._m, w))
+            lb *= lb
+            return lb.reshape(-1, w).sum(axis=0)
+        k = self._ar1[0]
+        m0 = self._m - k
+        bb = b.reshape(-1, self._m, w)
+        la = np.matmul(self._linv_a, bb[:, :m0])
+        rc = (bb[:, m0:] - np.matmul(self._ainv_b_t, bb[:, :m0])).reshape(-1, w)
+        out = np.einsum("rkw,rkw->w", la, la)
+        for a, z, cb in self._bands:
+            y, info = dtbtrs(cb, rc[a:z], uplo="U", trans="T")
+            if info != 0:
+                raise np.linalg.LinAlgError(f"dtbtrs: info {info}")
+            out += np.einsum("iw,iw->w", y, y)
+        return out
 
     def _hot_operators(self) -> dict:
         """The whitened, stacked operators of :meth:`quad_whitened`, built once."""
@@ -527,7 +544,6 @@ class RingNoise:
             hot = {"root_w": root_w, "ones_x": np.ones(2 * self.n)}
             hot["p"] = (sparse.hstack([self._p_psi, self._p_amp]) @ sd).tocsr()  # J^T N^-1/2
             hot["p_t"] = hot["p"].T.tocsr()
-            hot["q"] = (sparse.diags(root_w) @ sparse.vstack([self._q_psi, self._q_amp])).tocsr()
             s_w = self._s_mat @ sparse.diags(root_w[self.n:])  # S^T N_amp^-1/2
             hot["sw"] = s_w.tocsr()
             hot["s"] = s_w.T.tocsr()  # N_amp^-1/2 S: (N, G)
