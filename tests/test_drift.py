@@ -233,6 +233,24 @@ def test_posterior_drift_stand_in_matches_exact(piecewise_sim):
     assert np.max(np.abs(pw.model(x0)[0] - r1)) > 1.0 * ARCSEC
 
 
+def test_posterior_drift_log_likelihood_by_the_hot_route(piecewise_sim):
+    """With a non-linear drift the stand-in's stacked residuals fall back
+    on its general evaluation: within 3 posterior sd of the mode the
+    log-likelihood equals the general operations' to 1e-5 (measured 3e-7;
+    1e-10 of it at chi-squares of 7e5, hundreds of sd out)."""
+    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.detections.observations import Observations
+
+    obs = Observations.from_simulation(piecewise_sim)
+    pw = Posterior(obs, detectors=("217-1",), drift=model("piecewise"))
+    assert pw.noise.has_hot_path
+    mode, cov = pw.mode()
+    x = np.random.default_rng(4).multivariate_normal(mode, 9 * cov, size=5)  # 3 sd
+    ref = -0.5 * pw.noise._quad_general(*pw.residuals(x))
+    assert np.max(np.abs(pw.log_likelihood(x) - ref)) < 1e-5
+    assert np.ptp(ref) > 1.0  # the points differ: the test can fail
+
+
 @pytest.mark.slow
 def test_right_model_recovers_the_truth(piecewise_sim):
     """The piecewise fit's non-linear coefficients within 4 sd of the truth;
