@@ -257,3 +257,68 @@ def test_widths_with_the_focal_plane_free_refused_before_any_file(tmp_path, caps
                       "--output-dir", str(out)], capsys)
     assert code == 2 and len(cap.err.strip().splitlines()) == 1 and "hyper_widths" in cap.err
     assert not out.exists() or not any(out.iterdir())
+
+
+# ---------------------------------------------------------------- non-linear drift
+DRIFTING = SHORT.override(drift__model="piecewise", drift__breakpoints_days=[30.0],
+                          drift__jumps_days=[16.5], priors__drift_sd_arcsec=30.0)
+
+
+def test_drift_coefficients_drawn_from_the_posterior_prior_and_checked():
+    """With a piecewise drift each realisation draws the 6 non-linear
+    coefficients from the posterior's own N(0, drift_sd) prior, simulates
+    with them and checks them beside the globals; without, the draws are
+    those of a linear model (the drift comes after the offsets)."""
+    fp = focal_plane_of(SHORT)
+    draws = np.array([draw_truth(DRIFTING, fp, np.random.default_rng(k)).drift.ravel()
+                      for k in range(300)]) / ARCSEC
+    assert draws.shape == (300, 6)
+    assert np.all(np.abs(draws.mean(axis=0)) < 4 * 30 / np.sqrt(300))
+    assert np.all(np.abs(draws.std(axis=0) - 30) < 4 * 30 / np.sqrt(2 * 300))
+    plain, drifting = (draw_truth(c, fp, np.random.default_rng(3)) for c in (SHORT, DRIFTING))
+    assert plain.drift.shape == (3, 0)
+    assert np.array_equal(plain.dx, drifting.dx) and plain.calibration == drifting.calibration
+    rec = realisation(DRIFTING, 0, LAPLACE)
+    assert rec["names"][6:12] == ["psi_ref_c2", "psi_ref_c3", "alpha_frp_c2", "alpha_frp_c3",
+                                  "rho_c2", "rho_c3"]
+    truth = draw_truth(DRIFTING, fp, np.random.default_rng(realisation_seed(DRIFTING, 0).spawn(4)[0]))
+    assert np.allclose(rec["truth"][6:12], truth.drift.ravel() / ARCSEC)
+    assert np.all(np.abs(rec["z"]) < 5)  # recovered: the right model fitted to its own data
+    # the jumps (c3, within Jupiter's transit) are measured far better than
+    # their 30-arcsec prior; a change of slope between the planets need not be
+    assert np.all(np.array(rec["sd"])[[7, 9, 11]] < 1.0)
+
+
+def test_drift_with_the_focal_plane_free_refused_before_any_file(tmp_path, capsys):
+    toml = tmp_path / "d.toml"
+    toml.write_text('[mission]\nstart = "2008-09-15"\nn_rings = 1500\n'
+                    '[drift]\nmodel = "piecewise"\nbreakpoints_days = [30.0]\n')
+    out = tmp_path / "v"
+    code, cap = _cli(["--config", str(toml), "--focal-plane", "free", "--realisations", "4",
+                      "--output-dir", str(out)], capsys)
+    assert code == 2 and len(cap.err.strip().splitlines()) == 1 and "drift.model" in cap.err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_fit_from_a_start_arcmin_off_converges():
+    """Realisation 35 under a 60-arcsec drift prior: a 144-arcsec jump of
+    psi_ref that the linear least squares cannot follow puts their roll
+    1500 arcsec off. The mode's Gauss-Newton steps, halved where they
+    would lower the log-posterior, still reach it: every checked parameter
+    within 4 sd of its truth (without the halving the fit diverged)."""
+    wide = DRIFTING.override(priors__drift_sd_arcsec=60.0)
+    rec = realisation(wide, 35, LAPLACE)
+    assert max(abs(v) for v in rec["truth"][6:12]) > 100  # the jump that throws the start
+    assert np.all(np.abs(rec["z"]) < 4)
+
+
+def test_a_fit_that_fails_names_its_realisation_and_the_drift_prior():
+    """Under a 600-arcsec drift prior (the posterior's default) some drawn
+    drifts are beyond the fit's reach: the error names the realisation and
+    the prior it was drawn from."""
+    from planck_bayes.errors import FitError
+
+    wide = DRIFTING.override(priors__drift_sd_arcsec=600.0)
+    with pytest.raises(FitError, match=r"realisation \d+: .*drift_sd_arcsec"):
+        for k in range(10):
+            realisation(wide, k, LAPLACE)

@@ -520,6 +520,7 @@ class Posterior(LogPosterior):
         lam = prior_precision(self.priors, len(self.detectors), self.gauge,
                               n_globals=self.n_globals)
         n = self.ndim
+        f = None
         for _ in range(int(iterations)):
             eye = np.eye(n) * step
             r_psi, r_amp = self.residuals(np.concatenate([x + eye, x - eye, x[None]]))
@@ -532,5 +533,15 @@ class Posterior(LogPosterior):
             hess = sum(j @ v[:n].T for j, v in zip(jac, u))
             grad = sum(j @ v[n] for j, v in zip(jac, u))
             hess = 0.5 * (hess + hess.T) + lam
-            x = x - np.linalg.solve(hess, grad + lam @ x)
+            dx = -np.linalg.solve(hess, grad + lam @ x)
+            # far from the mode (a start arcmin off) the full step can
+            # overshoot: it is halved until the log-posterior does not drop
+            # (by more than its rounding), 30 times at most
+            f = self(x) if f is None else f
+            for _ in range(30):
+                f_new = self(x + dx)
+                if f_new >= f - 1e-6:
+                    break
+                dx = 0.5 * dx
+            x, f = x + dx, f_new
         return x, np.linalg.inv(hess)

@@ -18,6 +18,14 @@
   nominal ones;
 * the beams, where ``[beams]`` scatters them: each realisation's truth
   draws its own true beams about the table (planck_bayes/simulation/truth.py).
+* a non-linear drift model's coefficients (``[drift]`` model ``piecewise``
+  or ``bspline``: the changes of slope, jumps or B-spline weights of each
+  of psi_ref, alpha_frp and rho), from the posterior's own prior on them:
+  normal, mean zero, sd ``[priors] drift_sd_arcsec``. Between the
+  transits the data may say little of them, so the truth must come from
+  the prior the posterior uses (the SBC's premise; ``[truth]``
+  ``drift_arcsec`` is then not used). For a linear drift nothing is drawn,
+  and the draws of the globals and offsets are those of a linear model.
 
 The posterior's own priors are far wider (10 arcmin on the globals,
 1 arcmin on the offsets) than this truth prior, and the data constrain
@@ -33,6 +41,7 @@ import numpy as np
 from planck_bayes.bayes.priors import gauge_matrix
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
+from planck_bayes.model.drift import DriftModel
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.simulation.truth import Truth
 from planck_bayes.units import ARCSEC
@@ -55,7 +64,9 @@ def draw_truth(config: Config, focal_plane: FocalPlane, rng: np.random.Generator
     Returns
     -------
     Truth
-        Calibration and offsets ``dx``, ``dy`` (shape (D,), rad).
+        Calibration, offsets ``dx``, ``dy`` (shape (D,), rad) and the
+        non-linear drift coefficients (shape (3, m), rad; m = 0 for a
+        linear drift).
     """
     v, t = config.validation, config.truth
     centre = np.array([t.psi_ref0_arcsec, t.psi_ref1_arcsec, t.alpha_frp0_arcsec,
@@ -70,8 +81,12 @@ def draw_truth(config: Config, focal_plane: FocalPlane, rng: np.random.Generator
         pinv = g.T @ np.linalg.inv(g @ g.T)  # (2D, 3): G pinv = I
         flat = flat - pinv @ (g @ flat) + pinv @ gauge_draw
     offsets = flat.reshape(d, 2) * ARCSEC
+    m = DriftModel.from_config(config.drift, config.mission).n_extra
+    drift = np.zeros((3, 0))
+    if m:  # after the offsets: a linear model's draws are unchanged
+        drift = rng.standard_normal((3, m)) * config.priors.drift_sd_arcsec * ARCSEC
     return Truth(calibration=calibration, detectors=np.asarray(focal_plane.names),
-                 dx=offsets[:, 0], dy=offsets[:, 1])
+                 dx=offsets[:, 0], dy=offsets[:, 1], drift=drift)
 
 
 def draw_widths(config: Config, rng: np.random.Generator) -> dict:

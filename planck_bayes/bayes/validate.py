@@ -7,8 +7,9 @@ itself split into truth, noise and posterior streams, so a realisation
 does not depend on how many ran or where):
 
 1. the truth is drawn from the ``[validation]`` prior
-   (:func:`~planck_bayes.bayes.truth_prior.draw_truth`): the six globals
-   and every detector's offsets;
+   (:func:`~planck_bayes.bayes.truth_prior.draw_truth`): the six globals,
+   every detector's offsets and, for a non-linear ``[drift]`` model, its
+   coefficients (from the posterior's own prior on them), all checked;
 2. the mission is simulated with it (the geometry is shared between
    realisations; the candidate crossings are searched again for each truth);
 3. the posterior is built as the Bayesian job builds it
@@ -59,10 +60,9 @@ from scipy.stats import norm
 
 from planck_bayes.bayes import sbc
 from planck_bayes.bayes.job import build_posterior
-from planck_bayes.bayes.posterior import GLOBAL_NAMES
 from planck_bayes.bayes.sampling import initial_walkers
 from planck_bayes.bayes.truth_prior import draw_truth, draw_widths
-from planck_bayes.errors import InputError
+from planck_bayes.errors import FitError, InputError
 from planck_bayes.lsq.montecarlo import per_config
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import focal_plane_of
@@ -120,12 +120,12 @@ class ValidationOptions:
 
 
 def _check_model(config: Config, focal_plane: str) -> None:
-    """What validate can check: the linear drift model (the truth prior
-    draws the six globals of eq. 1 only), and the widths as
-    hyperparameters with the focal plane fixed only."""
-    if config.drift.model != "linear":
+    """What validate can check: a non-linear drift model and the widths as
+    hyperparameters with the focal plane fixed only (the whole focal
+    plane's marginal sampler takes the six globals of eq. 1)."""
+    if config.drift.model != "linear" and focal_plane == "free":
         raise InputError("drift.model", config.drift.model,
-                         'validate checks the linear drift model only: set [drift] model = "linear"')
+                         "validate checks a non-linear drift model with --focal-plane fixed only")
     if config.priors.hyper_widths and focal_plane == "free":
         raise InputError("priors.hyper_widths", list(config.priors.hyper_widths),
                          "validate takes the widths as hyperparameters with --focal-plane "
@@ -293,13 +293,19 @@ def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
     sim = dataclasses.replace(sim, config=config)
     all_names = list(np.asarray(fp.names).astype(str))
     sampled = tuple(all_names) if free else tuple(options.detectors)
-    setup = build_posterior(sim, detectors=sampled, ring_errors=options.ring_errors,
-                            focal_plane=fp if free else _known_positions(fp, truth, sampled))
+    try:
+        setup = build_posterior(sim, detectors=sampled, ring_errors=options.ring_errors,
+                                focal_plane=fp if free else _known_positions(fp, truth, sampled))
+    except FitError as err:
+        drift = (f"; its drift coefficients were drawn from N(0, {config.priors.drift_sd_arcsec:g} "
+                 f"arcsec) ([priors] drift_sd_arcsec): a narrower drift prior keeps the drifts "
+                 f"within the fit's reach" if truth.drift.size else "")
+        raise FitError(f"realisation {index}: {err}{drift}") from None
     post = setup.posterior
     k_of = {d: all_names.index(d) for d in sampled}
-    truth_vec = np.concatenate([truth.calibration.as_vector() / ARCSEC] + [
+    truth_vec = np.concatenate([truth.calibration.as_vector() / ARCSEC, truth.drift.ravel() / ARCSEC] + [
         np.array([truth.dx[k_of[d]], truth.dy[k_of[d]]]) / ARCSEC for d in sampled])
-    names = list(GLOBAL_NAMES) + [f"{a}[{d}]" for d in options.detectors for a in ("dx", "dy")]
+    names = post.names[:post.n_globals] + [f"{a}[{d}]" for d in options.detectors for a in ("dx", "dy")]
     checked = [post.names.index(n) for n in names]
     offsets_idx = list(range(6, post.ndim)) if free else None
     rng = np.random.default_rng(s_post)
