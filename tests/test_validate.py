@@ -260,8 +260,21 @@ def test_widths_with_the_focal_plane_free_refused_before_any_file(tmp_path, caps
 
 
 # ---------------------------------------------------------------- non-linear drift
-DRIFTING = SHORT.override(drift__model="piecewise", drift__breakpoints_days=[30.0],
-                          drift__jumps_days=[16.5], priors__drift_sd_arcsec=30.0)
+def _drifting():
+    """examples/drift_validation.toml: the short mission with a piecewise
+    drift (a jump on day 16.5, a change of slope on day 30) and a 30-arcsec
+    drift prior."""
+    from pathlib import Path
+
+    from planck_bayes.mission.config import load_config
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "examples" / "drift_validation.toml")
+    assert cfg == SHORT.override(drift__model="piecewise", drift__breakpoints_days=[30.0],
+                                 drift__jumps_days=[16.5], priors__drift_sd_arcsec=30.0)
+    return cfg
+
+
+DRIFTING = _drifting()
 
 
 def test_drift_coefficients_drawn_from_the_posterior_prior_and_checked():
@@ -312,6 +325,7 @@ def test_a_fit_from_a_start_arcmin_off_converges():
     assert np.all(np.abs(rec["z"]) < 4)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the fits far off the data divide by zero
 def test_a_fit_that_fails_names_its_realisation_and_the_drift_prior():
     """Under a 600-arcsec drift prior (the posterior's default) some drawn
     drifts are beyond the fit's reach: the error names the realisation and
