@@ -1,0 +1,116 @@
+"""Where the star tracker's width, marginalised as a hyperparameter, lands
+against its truth (docs/validation.md, "The star tracker's width unknown").
+
+    python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
+
+Each realisation is the validation's own (planck_bayes/bayes/validate.py:
+the truth, the true width from its log-normal prior, the noise, the
+posterior with the offsets of the four default detectors), on the short
+mission (1500 rings from 2008-09-15, Jupiter-dominated) or with --full the
+default mission. It prints, over the realisations, mean and rms of
+
+* z = (log true width - h_hat) / sd, for the width's Laplace posterior as
+  `WidthMarginal` gives it: the mode and curvature of the widths' evidence
+  with the calibration held at its mode (``cond``);
+* the same with the calibration marginalised in the Laplace approximation
+  at each width (its mode found again, plus half the log-determinant of its
+  covariance; ``marg``), fitted by a parabola through 5 widths 1 sd apart;
+
+and the median ratio of the two sds. ``--no-jupiter`` leaves Jupiter out of
+the planets (with --full: the short mission then has one transit only),
+``--no-nutation`` switches the nutation off, ``--circles N`` bins N
+circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from planck_bayes.bayes.hyper import WidthMarginal  # noqa: E402
+from planck_bayes.bayes.job import build_posterior  # noqa: E402
+from planck_bayes.bayes.truth_prior import draw_truth, draw_widths  # noqa: E402
+from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
+                                         realisation_seed)
+from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
+from planck_bayes.units import ARCSEC  # noqa: E402
+
+
+def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None) -> Config:
+    over = dict(priors__hyper_widths=["star_tracker"], priors__width_log_sd=0.5, priors__width_nodes=2)
+    if not full:
+        over.update(mission__start="2008-09-15", mission__n_rings=1500)
+    if no_jupiter:
+        over["mission__planets"] = ["mars", "saturn", "uranus", "neptune"]
+    if no_nutation:
+        over["noise__nutation_arcsec"] = 0.0
+    if circles is not None:  # fewer circles a ring: every detection's noise up by sqrt(60 / circles)
+        over["noise__n_circles"] = circles
+    return Config().override(**over)
+
+
+def one(args):
+    cfg, index = args
+    s_truth, s_noise, _, s_width = realisation_seed(cfg, index).spawn(4)
+    geo = _geometry(cfg)
+    fp = geo.focal_plane
+    truth = draw_truth(cfg, fp, np.random.default_rng(s_truth))
+    widths = draw_widths(cfg, np.random.default_rng(s_width))
+    data = cfg.override(**{f"noise__{w}_arcsec": v for w, v in widths.items()})
+    sim = simulate(data, prepared=prepare(cfg, truth=truth, geometry=geo), noise_seed=s_noise)
+    sim = dataclasses.replace(sim, config=cfg)
+    post = build_posterior(sim, detectors=DEFAULT_DETECTORS,
+                           focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
+    wm = WidthMarginal(post, ["star_tracker"], log_sd=0.5, nodes=2)
+    h_true = np.log(widths["star_tracker"] * ARCSEC / wm.sigma0[0])
+    hc, sdc = wm.h_hat[0], float(np.sqrt(wm.h_cov[0, 0]))
+
+    def marginal(h):
+        node = wm._at(wm.sigma0 * np.exp([h]))
+        x, cov = node.mode(wm.theta_hat)
+        return (wm._log_hprior(np.array([h])) + node.log_likelihood(x[None])[0]
+                + node.log_prior(x[None])[0] - 0.5 * node.noise.logdet()
+                + 0.5 * np.linalg.slogdet(cov)[1])
+
+    hs = hc + sdc * np.arange(-2.0, 3.0)
+    a, b, _ = np.polyfit(hs - hc, [marginal(h) for h in hs], 2)
+    hm, sdm = hc - b / (2 * a), float(np.sqrt(-1 / (2 * a)))
+    return (h_true - hc) / sdc, (h_true - hm) / sdm, sdm / sdc
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--realisations", type=int, default=40)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--full", action="store_true", help="the default mission, not the short one")
+    ap.add_argument("--no-jupiter", action="store_true")
+    ap.add_argument("--no-nutation", action="store_true")
+    ap.add_argument("--circles", type=float, help="circles a ring (default 60)")
+    args = ap.parse_args(argv)
+    cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
+    with ProcessPoolExecutor(args.workers) as ex:
+        out = np.array(list(ex.map(one, [(cfg, k) for k in range(args.realisations)])))
+    zc, zm, ratio = out.T
+    err = 1 / np.sqrt(2 * len(out))
+    print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"
+          f"{', no Jupiter' if args.no_jupiter else ''}{', no nutation' if args.no_nutation else ''}"
+          f"{f', {args.circles:g} circles a ring' if args.circles else ''}): "
+          f"width z with the calibration held at its mode: mean {zc.mean():+.2f}, rms "
+          f"{np.sqrt(np.mean(zc**2)):.2f}; with it marginalised: mean {zm.mean():+.2f}, rms "
+          f"{np.sqrt(np.mean(zm**2)):.2f} (statistical error of an rms about {err:.2f}); "
+          f"median sd ratio marginalised / held {np.median(ratio):.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
