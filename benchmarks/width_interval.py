@@ -16,7 +16,11 @@ default mission. It prints, over the realisations, mean and rms of
   at each width (its mode found again, plus half the log-determinant of its
   covariance; ``marg``), fitted by a parabola through 5 widths 1 sd apart;
 
-and the median ratio of the two sds. ``--no-jupiter`` leaves Jupiter out of
+* the same with the posterior built anew at each width (the groups' peak
+  amplitudes refitted with that width's ring errors, which `WidthMarginal`
+  shares across its nodes; ``rebuilt``);
+
+and the median ratio of the rebuilt and the held sds. ``--no-jupiter`` leaves Jupiter out of
 the planets (with --full: the short mission then has one transit only),
 ``--no-nutation`` switches the nutation off, ``--circles N`` bins N
 circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
@@ -83,10 +87,22 @@ def one(args):
                 + node.log_prior(x[None])[0] - 0.5 * node.noise.logdet()
                 + 0.5 * np.linalg.slogdet(cov)[1])
 
+    def rebuilt(h):  # the posterior built anew at that width: its peak amplitudes refitted
+        from planck_bayes.bayes.posterior import Posterior
+
+        node = Posterior(post._obs_input, reference=post.reference,
+                         reference_offsets=post.reference_offsets,
+                         **{**post._options, "sigma_star_tracker": float(wm.sigma0[0] * np.exp(h))})
+        return (wm._log_hprior(np.array([h])) + node.log_likelihood(wm.theta_hat[None])[0]
+                - 0.5 * node.noise.logdet())
+
     hs = hc + sdc * np.arange(-2.0, 3.0)
-    a, b, _ = np.polyfit(hs - hc, [marginal(h) for h in hs], 2)
-    hm, sdm = hc - b / (2 * a), float(np.sqrt(-1 / (2 * a)))
-    return (h_true - hc) / sdc, (h_true - hm) / sdm, sdm / sdc
+    out = [(h_true - hc) / sdc]
+    for f in (marginal, rebuilt):
+        a, b, _ = np.polyfit(hs - hc, [f(h) for h in hs], 2)
+        hm, sdm = hc - b / (2 * a), float(np.sqrt(-1 / (2 * a)))
+        out.append((h_true - hm) / sdm)
+    return out[0], out[1], out[2], sdm / sdc
 
 
 def main(argv=None):
@@ -101,15 +117,17 @@ def main(argv=None):
     cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
     with ProcessPoolExecutor(args.workers) as ex:
         out = np.array(list(ex.map(one, [(cfg, k) for k in range(args.realisations)])))
-    zc, zm, ratio = out.T
+    zc, zm, zr, ratio = out.T
     err = 1 / np.sqrt(2 * len(out))
     print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"
           f"{', no Jupiter' if args.no_jupiter else ''}{', no nutation' if args.no_nutation else ''}"
           f"{f', {args.circles:g} circles a ring' if args.circles else ''}): "
           f"width z with the calibration held at its mode: mean {zc.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zc**2)):.2f}; with it marginalised: mean {zm.mean():+.2f}, rms "
-          f"{np.sqrt(np.mean(zm**2)):.2f} (statistical error of an rms about {err:.2f}); "
-          f"median sd ratio marginalised / held {np.median(ratio):.3f}", flush=True)
+          f"{np.sqrt(np.mean(zm**2)):.2f}; with the posterior rebuilt at each width (its peak "
+          f"amplitudes refitted): mean {zr.mean():+.2f}, rms {np.sqrt(np.mean(zr**2)):.2f} "
+          f"(statistical error of an rms about {err:.2f}); median sd ratio rebuilt / held "
+          f"{np.median(ratio):.3f}", flush=True)
 
 
 if __name__ == "__main__":
