@@ -741,8 +741,8 @@ def _forecast_markdown(points, *, lsq, detectors) -> str:
     varied = [k for k in points[0].overrides]
     cols = [k.split("__")[1] for k in varied]
     lines = ["## Expected posterior sd (arcsec), Fisher information at the truth\n",
-             "| " + " | ".join(cols + ["detections", "longest gap (d, where)"] + list(GLOBAL_NAMES))
-             + " |", "|" + "---|" * len(cols) + "---:|---|" + "---:|" * 6]
+             "| " + " | ".join(cols + ["detections", "longest gap (d, where)"] + list(points[0].names))
+             + " |", "|" + "---|" * len(cols) + "---:|---|" + "---:|" * len(points[0].names)]
 
     def cells(p):
         return [(",".join(map(str, v)) if isinstance(v, (tuple, list)) else str(v))

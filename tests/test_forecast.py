@@ -206,3 +206,36 @@ def test_cli_forecast_bad_input_no_traceback(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+# -- a non-linear drift ---------------------------------------------------------
+
+def _drift_config():
+    from pathlib import Path
+
+    from planck_bayes.mission.config import load_config
+
+    return load_config(Path(__file__).resolve().parents[1] / "examples" / "drift.toml")
+
+
+def test_forecast_with_a_drift_model_matches_the_posterior_means():
+    """examples/drift.toml (a jump on day 16.5, a change of slope on day
+    30): the forecast marginalises the drift's 6 coefficients, its sd of
+    all 12 parameters matches the dispersion of the posterior's means over
+    40 noise draws, and every global's sd grows against the linear
+    model's on the same mission (by 21-64 %, the slopes most)."""
+    cfg = _drift_config()
+    fc = forecast_point(cfg, lsq=False)
+    assert fc.names[6:] == ["psi_ref_c2", "psi_ref_c3", "alpha_frp_c2", "alpha_frp_c3",
+                            "rho_c2", "rho_c3"]
+    r = 40
+    means = monte_carlo_means(cfg, r, max_workers=2)
+    assert means.shape == (r, 12)
+    sd_mc = means.std(axis=0, ddof=1)
+    assert np.all(_within(sd_mc, fc.sd, r)), (sd_mc, fc.sd)
+    linear = forecast_point(cfg.override(drift__model="linear", truth__drift_arcsec={}), lsq=False)
+    assert linear.names == fc.names[:6]
+    assert np.all(fc.sd[:6] > 1.15 * linear.sd)  # measured: 21-64 % larger
+    # the end anchor sees the model's columns: a measurement at the end pins the slopes
+    tight = end_anchor(fc, 1e-3)
+    assert tight.shape == (12,) and np.all(tight <= fc.sd * (1 + 1e-9))

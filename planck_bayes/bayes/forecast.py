@@ -52,6 +52,7 @@ from planck_bayes.mission.ephemeris import PLANETS
 from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import PlanetGeometry, planet_geometry
+from planck_bayes.model.drift import DriftModel
 from planck_bayes.model.geometry import mission_time
 from planck_bayes.units import ARCSEC
 
@@ -235,11 +236,12 @@ def noise_free_simulation(config: Config, *, shared: SharedPlanets | None = None
 
 
 def _truth_params(sim, detectors) -> np.ndarray:
-    """The truth in a posterior's parameters [arcsec]."""
+    """The truth in a posterior's parameters [arcsec]: the six globals, a
+    non-linear drift's coefficients, the detectors' offsets."""
     truth = sim.truth
     names = [str(n) for n in truth.detectors]
     off = [(truth.dx[names.index(d)], truth.dy[names.index(d)]) for d in detectors]
-    return np.concatenate([truth.calibration.as_vector(), np.ravel(off)]) / ARCSEC
+    return np.concatenate([truth.calibration.as_vector(), truth.drift.ravel(), np.ravel(off)]) / ARCSEC
 
 
 def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=True,
@@ -282,10 +284,13 @@ def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=Tru
 
     if extended_by_default(sim.config, config):
         obs, kw = extended_model(obs, sim.config, config)
+    drift = DriftModel.from_config(sim.config.drift, sim.config.mission)
+    g = drift.n_globals
     post = Posterior(obs, detectors=detectors, priors=config.priors, ring_errors=ring_errors,
                      model_diameter=model_diameter,
                      reference=CalibrationParameters.from_vector(x[:6] * ARCSEC),
-                     reference_offsets=x[6:].reshape(-1, 2) * ARCSEC, **kw)
+                     drift=drift, reference_drift=x[6:g] * ARCSEC,
+                     reference_offsets=x[g:].reshape(-1, 2) * ARCSEC, **kw)
     _, cov = post.mode(x, iterations=1)
     return list(post.names), cov
 
@@ -329,9 +334,11 @@ class PointForecast:
         The grid's values at this point (``section__key``).
     config : Config
     names : list of str
-        The six globals.
-    cov : ndarray, shape (6, 6) [arcsec^2]
-        Expected posterior covariance of the globals (focal plane at
+        The six globals, then a non-linear ``[drift]`` model's coefficients
+        (``psi_ref_c2 ..``, marginalised with the rest: the globals' sd is
+        the one that model leaves).
+    cov : ndarray, shape (n, n) [arcsec^2]
+        Expected posterior covariance of ``names`` (focal plane at
         nominal apart from ``detectors``, see ``offsets``).
     n_detections : int
     transits : list of dict
@@ -362,7 +369,7 @@ class PointForecast:
 
     @property
     def sd(self) -> np.ndarray:
-        """Expected posterior sd of the six globals, shape (6,) [arcsec]."""
+        """Expected posterior sd of :attr:`names`, shape (n,) [arcsec]."""
         return np.sqrt(np.diag(self.cov))
 
     @property
@@ -526,12 +533,15 @@ def end_anchor(point: PointForecast, sigma_arcsec: float, *, at: str = "end") ->
     no planet is seen.
 
     The measurement adds ``a a^T / sigma^2`` to the information of each
-    angle's (offset, drift) pair, ``a = (1, t)`` with ``t`` the mission
-    time of eq. (1) of the epoch.
+    angle's drift coefficients, ``a = (1, t)`` with ``t`` the mission
+    time of eq. (1) of the epoch, followed by a non-linear ``[drift]``
+    model's columns there.
 
     Returns
     -------
-    ndarray, shape (6,) [arcsec]
+    ndarray, shape (n,) [arcsec]
+        The sd of the point's parameters (:attr:`PointForecast.names`: the
+        six globals, then any drift coefficients).
     """
     if not sigma_arcsec > 0:
         raise InputError("sigma_arcsec", sigma_arcsec, "must be positive")
@@ -546,9 +556,13 @@ def end_anchor(point: PointForecast, sigma_arcsec: float, *, at: str = "end") ->
         raise InputError("at", at, "must be 'end' or 'gap'")
     t = float(mission_time(ring, ring_max))
     info = np.linalg.inv(point.cov)
-    a = np.array([1.0, t])
-    for i in (0, 2, 4):  # (psi_ref0, psi_ref1), (alpha_frp0, alpha_frp1), (rho0, rho1)
-        info[i:i + 2, i:i + 2] += np.outer(a, a) / sigma_arcsec**2
+    drift = DriftModel.from_config(point.config.drift, m)
+    k = drift.n_extra
+    extra = drift.extra_basis(np.array([ring]))[0] if k else np.zeros(0)
+    a = np.concatenate([[1.0, t], extra])
+    for i in range(3):  # psi_ref, alpha_frp, rho: (offset, slope, the model's columns)
+        idx = np.concatenate([[2 * i, 2 * i + 1], 6 + k * i + np.arange(k)]).astype(int)
+        info[np.ix_(idx, idx)] += np.outer(a, a) / sigma_arcsec**2
     return np.sqrt(np.diag(np.linalg.inv(info)))
 
 
@@ -559,7 +573,8 @@ _PREPARED: dict = {}
 
 def posterior_mean(config: Config, seed, *, ring_errors=True, model_diameter=True) -> np.ndarray:
     """The posterior mean (Laplace: its mode, as :func:`~planck_bayes.bayes.job.build_posterior`
-    finds it) of the six globals for one noise realisation, shape (6,) [arcsec].
+    finds it) of the six globals and any drift coefficients for one noise
+    realisation, shape (6 + 3 m,) [arcsec].
 
     ``seed`` seeds the noise (a ``SeedSequence`` child); the mission's
     geometry and candidates are prepared once per configuration.
@@ -573,14 +588,16 @@ def posterior_mean(config: Config, seed, *, ring_errors=True, model_diameter=Tru
         _PREPARED[key] = prepare(config)
     sim = simulate(config, prepared=_PREPARED[key], noise_seed=seed)
     setup = build_posterior(sim, ring_errors=ring_errors, model_diameter=model_diameter)
-    return setup.posterior.reference_params[:6].copy()
+    post = setup.posterior
+    return post.reference_params[:post.n_globals].copy()
 
 
 def monte_carlo_means(config: Config, realisations: int, *, max_workers: int = 1,
                       progress: bool = False, **options) -> np.ndarray:
     """:func:`posterior_mean` over ``realisations`` noise draws (children of
-    ``SeedSequence(config.seed)``), shape (R, 6) [arcsec]: their sample sd
-    is what :func:`forecast_point` forecasts.
+    ``SeedSequence(config.seed)``), shape (R, 6 + 3 m) [arcsec] (m: a
+    non-linear drift model's columns): their sample sd is what
+    :func:`forecast_point` forecasts.
 
     ``max_workers > 1`` runs them in a process pool
     (:func:`~planck_bayes.lsq.montecarlo.map_realisations`).

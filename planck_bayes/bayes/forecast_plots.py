@@ -57,7 +57,7 @@ def plot_sd_vs_start(points, *, parameters=None, fig=None):
     matplotlib.figure.Figure
     """
     names = list(points[0].names)
-    parameters = names if parameters is None else list(parameters)
+    parameters = names[:6] if parameters is None else list(parameters)
     fig, axes = axes_grid(fig, 2, 1, figsize=(9.0, 7.0), sharex=True)
     ax, cal = axes[0, 0], axes[1, 0]
     colors = [f"C{k}" for k in range(len(parameters))]
