@@ -135,3 +135,27 @@ def test_ring_error_responses_use_accurate_peak_amplitudes():
     assert response_error(at_lsq) > 2
     white = Posterior(obs, reference=lsq.calibration, amplitude_iterations=0)
     assert response_error(white.recentred(white.mode()[0])) > 2
+
+
+def test_build_posterior_records_and_warns_when_the_rebuilds_have_not_settled(monkeypatch):
+    """The real beams on the short mission: their least-squares start is
+    arcmin off in the roll, so the first rebuild moves the mode by many sd.
+    With one rebuild allowed the setup says so (mode_shift >= 0.5) and
+    warns; with the default four it settles (below 0.5), silently."""
+    import warnings
+
+    from planck_bayes.bayes import job
+    from planck_bayes.simulation.simulator import simulate
+
+    from conftest import SHORT, realistic_beams
+
+    sim = simulate(realistic_beams().override(mission__start=SHORT.mission.start,
+                                              mission__n_rings=SHORT.mission.n_rings))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        settled = job.build_posterior(sim, beams="extended")
+    assert settled.mode_shift < 0.5
+    monkeypatch.setattr(job, "_RECENTRE_MAX", 1)
+    with pytest.warns(RuntimeWarning, match="had not settled after 1 rebuilds"):
+        once = job.build_posterior(sim, beams="extended")
+    assert once.mode_shift >= 0.5

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,6 +52,10 @@ class PosteriorSetup:
         Its covariance (the spread of the sampler's first walkers).
     beams : str
         The beam model used: "circular" or "extended".
+    mode_shift : float
+        How far the last rebuild moved the mode, in its Laplace sd (the
+        largest over the parameters): below 0.5 when the rebuilds
+        converged, larger when :data:`_RECENTRE_MAX` of them did not.
     """
 
     observations: Observations
@@ -59,6 +64,7 @@ class PosteriorSetup:
     start: np.ndarray
     start_cov: np.ndarray
     beams: str = "circular"
+    mode_shift: float = 0.0
 
 
 @dataclass
@@ -179,6 +185,7 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     # mission with real beams), beyond the reach of the stand-in's expansions
     failed = FitError(f"the posterior's mode did not converge from the least-squares start "
                       f"({beams} beams): the model does not describe these detections")
+    shift = float("inf")
     try:
         x = post.mode(center)[0]
         for _ in range(_RECENTRE_MAX):
@@ -186,13 +193,18 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
                 raise failed
             post = post.recentred(x)
             x_new, laplace = post.mode(x)
-            if np.all(np.abs(x_new - x) < 0.5 * np.sqrt(np.diag(laplace))):
+            shift = float(np.max(np.abs(x_new - x) / np.sqrt(np.diag(laplace))))
+            if shift < 0.5:
                 break
             x = x_new
     except np.linalg.LinAlgError:
         raise failed from None
+    if not shift < 0.5:
+        warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
+                      f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
+                      f"the same", RuntimeWarning, stacklevel=2)
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
-                          beams=beams)
+                          beams=beams, mode_shift=shift)
 
 
 def extended_by_default(mission: Config, config: Config | None = None) -> bool:
