@@ -29,7 +29,6 @@ circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -43,11 +42,9 @@ import numpy as np  # noqa: E402
 
 from planck_bayes.bayes.hyper import WidthMarginal  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
-from planck_bayes.bayes.truth_prior import draw_truth, draw_widths  # noqa: E402
 from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
-                                         realisation_seed)
+                                         simulate_realisation)
 from planck_bayes.mission.config import Config  # noqa: E402
-from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 
@@ -66,14 +63,8 @@ def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None)
 
 def one(args):
     cfg, index = args
-    s_truth, s_noise, _, s_width = realisation_seed(cfg, index).spawn(4)
-    geo = _geometry(cfg)
-    fp = geo.focal_plane
-    truth = draw_truth(cfg, fp, np.random.default_rng(s_truth))
-    widths = draw_widths(cfg, np.random.default_rng(s_width))
-    data = cfg.override(**{f"noise__{w}_arcsec": v for w, v in widths.items()})
-    sim = simulate(data, prepared=prepare(cfg, truth=truth, geometry=geo), noise_seed=s_noise)
-    sim = dataclasses.replace(sim, config=cfg)
+    sim, truth, widths, _ = simulate_realisation(cfg, index)
+    fp = _geometry(cfg).focal_plane
     post = build_posterior(sim, detectors=DEFAULT_DETECTORS,
                            focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
     wm = WidthMarginal(post, ["star_tracker"], log_sd=0.5, nodes=2)

@@ -70,6 +70,7 @@ from planck_bayes.simulation.simulator import mission_geometry, prepare, simulat
 from planck_bayes.units import ARCSEC
 
 __all__ = ["DEFAULT_DETECTORS", "ValidationOptions", "realisation", "realisation_seed",
+           "simulate_realisation",
            "thinned_draws", "summarise", "config_digest"]
 
 #: One detector of 217, 30, 70 and 857 GHz.
@@ -274,6 +275,32 @@ def _emcee(post, truth, checked, options, rng, config, offsets_idx, widths=None)
     return out
 
 
+def simulate_realisation(config: Config, index: int):
+    """Realisation ``index``'s truth and data (steps 1 and 2 of the module
+    docstring), before any fit.
+
+    Returns
+    -------
+    sim : Simulation
+        Simulated with the drawn truth and noise widths; its ``config``
+        reports the nominal widths (the truth's are unknown to the fit).
+    truth : Truth
+    true_widths : dict
+        :func:`~planck_bayes.bayes.truth_prior.draw_widths`'s ({} without
+        hyperparameters).
+    posterior_seed : SeedSequence
+        The realisation's stream for the posterior's draws.
+    """
+    # a fourth stream for the widths: the first three are those of spawn(3)
+    s_truth, s_noise, s_post, s_width = realisation_seed(config, index).spawn(4)
+    geo = _geometry(config)
+    truth = draw_truth(config, geo.focal_plane, np.random.default_rng(s_truth))
+    true_widths = draw_widths(config, np.random.default_rng(s_width))
+    data_config = config.override(**{f"noise__{w}_arcsec": v for w, v in true_widths.items()})
+    sim = simulate(data_config, prepared=prepare(config, truth=truth, geometry=geo), noise_seed=s_noise)
+    return dataclasses.replace(sim, config=config), truth, true_widths, s_post
+
+
 def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
     """Draw a truth, simulate, fit and record one realisation (module
     docstring). Returns a JSON-safe dict (lists, floats, bools)."""
@@ -281,16 +308,8 @@ def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
     _check_model(config, options.focal_plane)
     free = options.focal_plane == "free"
     hyper = config.priors.hyper_widths
-    # a fourth stream for the widths: the first three are those of spawn(3)
-    s_truth, s_noise, s_post, s_width = realisation_seed(config, index).spawn(4)
-    geo = _geometry(config)
-    fp = geo.focal_plane
-    truth = draw_truth(config, fp, np.random.default_rng(s_truth))
-    true_widths = draw_widths(config, np.random.default_rng(s_width))
-    data_config = config.override(**{f"noise__{w}_arcsec": v for w, v in true_widths.items()})
-    sim = simulate(data_config, prepared=prepare(config, truth=truth, geometry=geo), noise_seed=s_noise)
-    # the detection file reports the nominal widths: the truth's are unknown to the fit
-    sim = dataclasses.replace(sim, config=config)
+    sim, truth, true_widths, s_post = simulate_realisation(config, index)
+    fp = _geometry(config).focal_plane
     all_names = list(np.asarray(fp.names).astype(str))
     sampled = tuple(all_names) if free else tuple(options.detectors)
     try:
