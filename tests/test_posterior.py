@@ -159,3 +159,25 @@ def test_build_posterior_records_and_warns_when_the_rebuilds_have_not_settled(mo
     with pytest.warns(RuntimeWarning, match="had not settled after 1 rebuilds"):
         once = job.build_posterior(sim, beams="extended")
     assert once.mode_shift >= 0.5
+
+
+def test_build_posterior_reports_the_fit_s_goodness():
+    """The real beams on the short mission: the extended model describes
+    them (chi-square per degree of freedom within 0.1 of 1, no warning);
+    today's circular beams do not, by orders of magnitude, and say so."""
+    import warnings
+
+    from planck_bayes.bayes import job
+    from planck_bayes.simulation.simulator import simulate
+
+    from conftest import SHORT, realistic_beams
+
+    sim = simulate(realistic_beams().override(mission__start=SHORT.mission.start,
+                                              mission__n_rings=SHORT.mission.n_rings))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        good = job.build_posterior(sim, beams="extended")
+    assert abs(good.chi2_per_dof - 1) < 0.1
+    with pytest.warns(RuntimeWarning, match="does not describe the detections"):
+        bad = job.build_posterior(sim, beams="circular")
+    assert bad.chi2_per_dof > 100

@@ -56,6 +56,14 @@ class PosteriorSetup:
         How far the last rebuild moved the mode, in its Laplace sd (the
         largest over the parameters): below 0.5 when the rebuilds
         converged, larger when :data:`_RECENTRE_MAX` of them did not.
+    chi2_per_dof : float
+        The fit's goodness: ``r^T Pi r`` at the mode over its degrees of
+        freedom (the phases and amplitudes less the groups' flat-prior
+        amplitudes). About 1 (0.96-0.99 measured) when the model describes
+        the detections; a mode the fit was drawn to far from the truth,
+        or a model that does not describe the data (today's circular beams
+        on real beams: 1.5e5), gives far more, and a warning
+        (:data:`CHI2_WARN` standard deviations above 1).
     """
 
     observations: Observations
@@ -65,6 +73,7 @@ class PosteriorSetup:
     start_cov: np.ndarray
     beams: str = "circular"
     mode_shift: float = 0.0
+    chi2_per_dof: float = float("nan")
 
 
 @dataclass
@@ -103,6 +112,9 @@ def truth_arcsec(sim, names, drift=None) -> dict | None:
 
 
 _RECENTRE_MAX = 4  # rebuilds of the posterior at its mode
+#: build_posterior warns when the fit's chi-square per degree of freedom is
+#: more than this many of its standard deviations, sqrt(2 / dof), above 1.
+CHI2_WARN = 5.0
 
 
 def data_drift(sim, config: Config | None = None) -> DriftModel:
@@ -185,9 +197,40 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     # mission with real beams), beyond the reach of the stand-in's expansions
     failed = FitError(f"the posterior's mode did not converge from the least-squares start "
                       f"({beams} beams): the model does not describe these detections")
+    try:
+        post, shift = _settle(post, center, failed)
+    except FitError:
+        # a start too far off for the amplitudes (a drift with jumps of
+        # arcmin the linear least squares cannot follow): the phases alone
+        # first, whose residuals stay nearly linear that far out, then all
+        phases = Posterior(obs, detectors=detectors, reference=lsq.calibration,
+                           priors=config.priors, ring_errors=ring_errors,
+                           model_diameter=model_diameter, drift=drift, use_amplitudes=False,
+                           beams=kw.get("beams"))
+        phases, _ = _settle(phases, center, failed)
+        post, shift = _settle(post, phases.reference_params, failed)
+    if not shift < 0.5:
+        warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
+                      f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
+                      f"the same", RuntimeWarning, stacklevel=2)
+    dof = len(post.obs) * (2 if post.use_amplitudes else 1) - post.noise.n_flat()
+    chi2 = float(-2.0 * post.log_likelihood(post.reference_params[None])[0]) / dof
+    if chi2 > 1.0 + CHI2_WARN * np.sqrt(2.0 / dof):
+        warnings.warn(f"the fit does not describe the detections: chi-square per degree of "
+                      f"freedom {chi2:.3g} at the mode ({dof} degrees of freedom; about 1 when it "
+                      f"does)", RuntimeWarning, stacklevel=2)
+    return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
+                          beams=beams, mode_shift=shift, chi2_per_dof=chi2)
+
+
+def _settle(post, start, failed):
+    """The posterior rebuilt at its mode from ``start``, and again while the
+    mode moves by half an sd or more (at most :data:`_RECENTRE_MAX` times).
+    Returns it and the last move [sd]; raises ``failed`` where the mode is
+    lost."""
     shift = float("inf")
     try:
-        x = post.mode(center)[0]
+        x = post.mode(start)[0]
         for _ in range(_RECENTRE_MAX):
             if not np.all(np.isfinite(x)):
                 raise failed
@@ -199,12 +242,9 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
             x = x_new
     except np.linalg.LinAlgError:
         raise failed from None
-    if not shift < 0.5:
-        warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
-                      f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
-                      f"the same", RuntimeWarning, stacklevel=2)
-    return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
-                          beams=beams, mode_shift=shift)
+    if not np.isfinite(shift):
+        raise failed
+    return post, shift
 
 
 def extended_by_default(mission: Config, config: Config | None = None) -> bool:

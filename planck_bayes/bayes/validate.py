@@ -347,6 +347,7 @@ def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
                              for w, (med, sd) in widths.width_summary().items()}
     record.update(out)
     record["n_detections"] = len(sim.detections)
+    record["fit_chi2_per_dof"] = setup.chi2_per_dof  # about 1; far more: a mode far from the truth
     record["seconds"] = time.perf_counter() - t0
     return _jsonable(record)
 
