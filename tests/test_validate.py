@@ -337,3 +337,15 @@ def test_a_fit_that_fails_names_its_realisation_and_the_drift_prior():
     with pytest.raises(FitError, match=r"realisation \d+: .*drift_sd_arcsec"):
         for k in range(10):
             realisation(wide, k, LAPLACE)
+
+
+@pytest.mark.filterwarnings("ignore:the posterior's mode had not settled")
+def test_a_start_49_arcmin_off_is_rescued_by_the_phases_alone():
+    """Realisation 20 under a 120-arcsec drift prior: the least squares'
+    roll is 49 arcmin off and the mode is lost from there; settled on the
+    phases alone first, the fit finds the truth (every checked parameter
+    within 4 sd) and describes the detections (chi-square per degree of
+    freedom within 0.15 of 1)."""
+    rec = realisation(DRIFTING.override(priors__drift_sd_arcsec=120.0), 20, LAPLACE)
+    assert np.all(np.abs(rec["z"]) < 4)
+    assert abs(rec["fit_chi2_per_dof"] - 1) < 0.15

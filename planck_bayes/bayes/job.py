@@ -227,21 +227,23 @@ def _settle(post, start, failed):
     """The posterior rebuilt at its mode from ``start``, and again while the
     mode moves by half an sd or more (at most :data:`_RECENTRE_MAX` times).
     Returns it and the last move [sd]; raises ``failed`` where the mode is
-    lost."""
+    lost (a start so far off that the arithmetic gives NaN or infinity is
+    one: checked here, not warned of by numpy)."""
     shift = float("inf")
-    try:
-        x = post.mode(start)[0]
-        for _ in range(_RECENTRE_MAX):
-            if not np.all(np.isfinite(x)):
-                raise failed
-            post = post.recentred(x)
-            x_new, laplace = post.mode(x)
-            shift = float(np.max(np.abs(x_new - x) / np.sqrt(np.diag(laplace))))
-            if shift < 0.5:
-                break
-            x = x_new
-    except np.linalg.LinAlgError:
-        raise failed from None
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        try:
+            x = post.mode(start)[0]
+            for _ in range(_RECENTRE_MAX):
+                if not np.all(np.isfinite(x)):
+                    raise failed
+                post = post.recentred(x)
+                x_new, laplace = post.mode(x)
+                shift = float(np.max(np.abs(x_new - x) / np.sqrt(np.diag(laplace))))
+                if shift < 0.5:
+                    break
+                x = x_new
+        except np.linalg.LinAlgError:
+            raise failed from None
     if not np.isfinite(shift):
         raise failed
     return post, shift
