@@ -27,6 +27,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,11 @@ from planck_bayes.model.drift import DriftModel, calibration_at  # noqa: E402
 from planck_bayes.model.geometry import mission_time  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
+
+# the rows fit models that do not describe their data, on purpose: the
+# fits' goodness-of-fit and settling warnings are expected there
+warnings.filterwarnings("ignore", message="the fit does not describe the detections")
+warnings.filterwarnings("ignore", message="the posterior's mode had not settled")
 
 DETECTORS = ("217-1", "LFI-27M")
 EPOCH_DAYS = (14.0, 19.0, 53.5)

@@ -32,6 +32,7 @@ import argparse
 import dataclasses
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,11 @@ from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.lsq.montecarlo import _prepared, map_realisations  # noqa: E402
 from planck_bayes.mission.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
+
+# the rows fit models that do not describe their data, on purpose: the
+# fits' goodness-of-fit and settling warnings are expected there
+warnings.filterwarnings("ignore", message="the fit does not describe the detections")
+warnings.filterwarnings("ignore", message="the posterior's mode had not settled")
 
 # each row: (the data's overrides, today's model's, the extended model's)
 ROWS = {

@@ -24,6 +24,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,11 @@ from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.lsq.montecarlo import _prepared, map_realisations  # noqa: E402
 from planck_bayes.mission.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
+
+# the rows fit models that do not describe their data, on purpose: the
+# fits' goodness-of-fit and settling warnings are expected there
+warnings.filterwarnings("ignore", message="the fit does not describe the detections")
+warnings.filterwarnings("ignore", message="the posterior's mode had not settled")
 
 DETECTORS = ("217-1", "LFI-27M")
 # each row: the [beams] of the truth and the [priors.beams] the extended
