@@ -36,7 +36,7 @@ from astropy.table import Table
 from astropy.time import Time
 
 from planck_bayes.errors import InputError
-from planck_bayes.mission.rings import RingTable
+from planck_bayes.mission.rings import RingTable, _rows
 from planck_bayes.units import DEG
 
 __all__ = ["AttitudeTable", "read_attitude", "write_attitude", "ATTITUDE_COLUMNS", "TIME_SCALES"]
@@ -48,12 +48,6 @@ TIME_SCALES = ("utc", "tt", "tdb", "tai")
 
 _FORMATS = {".csv": "ascii.csv", ".ecsv": "ascii.ecsv", ".fits": "fits", ".fit": "fits",
             ".fits.gz": "fits"}
-
-
-def _rows(mask, limit=10) -> str:
-    rows = np.nonzero(mask)[0] + 1
-    text = ", ".join(str(r) for r in rows[:limit])
-    return text + (f" and {len(rows) - limit} more" if len(rows) > limit else "")
 
 
 @dataclass(frozen=True)

@@ -156,6 +156,8 @@ def planets_at_epochs(planets, planet, jd_tdb, *, aberration: bool = True, obser
 
 
 def _rows(mask, limit=10) -> str:
+    """The 1-based rows where ``mask`` holds, for an error message: the
+    first ``limit``, then how many more."""
     rows = np.nonzero(mask)[0] + 1
     text = ", ".join(str(r) for r in rows[:limit])
     return text + (f" and {len(rows) - limit} more" if len(rows) > limit else "")
