@@ -7,7 +7,7 @@ command line turns it into one line on standard error and exit status 2.
 
 from __future__ import annotations
 
-__all__ = ["PlanckBayesError", "InputError", "FitError", "plain"]
+__all__ = ["PlanckBayesError", "InputError", "FitError", "FitWarning", "plain"]
 
 
 def plain(value) -> str:
@@ -61,3 +61,9 @@ class FitError(PlanckBayesError):
 
     def __reduce__(self):  # picklable across process pools
         return (type(self), self.args)
+
+
+class FitWarning(UserWarning):
+    """A fit that returned but may not be trusted: its rebuilds did not
+    settle, or the model does not describe the detections. The command
+    line prints it as one line (``planck-bayes: warning: ...``)."""

@@ -145,6 +145,7 @@ def test_build_posterior_records_and_warns_when_the_rebuilds_have_not_settled(mo
     import warnings
 
     from planck_bayes.bayes import job
+    from planck_bayes.errors import FitWarning
     from planck_bayes.simulation.simulator import simulate
 
     from conftest import SHORT, realistic_beams
@@ -156,7 +157,7 @@ def test_build_posterior_records_and_warns_when_the_rebuilds_have_not_settled(mo
         settled = job.build_posterior(sim, beams="extended")
     assert settled.mode_shift < 0.5
     monkeypatch.setattr(job, "_RECENTRE_MAX", 1)
-    with pytest.warns(RuntimeWarning, match="had not settled after 1 rebuilds"):
+    with pytest.warns(FitWarning, match="had not settled after 1 rebuilds"):
         once = job.build_posterior(sim, beams="extended")
     assert once.mode_shift >= 0.5
 
@@ -168,6 +169,7 @@ def test_build_posterior_reports_the_fit_s_goodness():
     import warnings
 
     from planck_bayes.bayes import job
+    from planck_bayes.errors import FitWarning
     from planck_bayes.simulation.simulator import simulate
 
     from conftest import SHORT, realistic_beams
@@ -178,6 +180,8 @@ def test_build_posterior_reports_the_fit_s_goodness():
         warnings.simplefilter("error")
         good = job.build_posterior(sim, beams="extended")
     assert abs(good.chi2_per_dof - 1) < 0.1
-    with pytest.warns(RuntimeWarning, match="does not describe the detections"):
+    with pytest.warns(FitWarning, match="does not describe the detections"):
         bad = job.build_posterior(sim, beams="circular")
     assert bad.chi2_per_dof > 100
+    # a UserWarning: `planck-bayes sample` prints it as one line (cli._sample)
+    assert issubclass(FitWarning, UserWarning)

@@ -326,7 +326,7 @@ def test_a_fit_from_a_start_arcmin_off_converges():
     assert np.all(np.abs(rec["z"]) < 4)
 
 
-@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the fits far off the data divide by zero
+@pytest.mark.filterwarnings("ignore::planck_bayes.errors.FitWarning")  # the fits far off the data
 def test_a_fit_that_fails_names_its_realisation_and_the_drift_prior():
     """Under a 600-arcsec drift prior (the posterior's default) some drawn
     drifts are beyond the fit's reach: the error names the realisation and

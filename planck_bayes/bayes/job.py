@@ -20,7 +20,7 @@ from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior, noise_options
-from planck_bayes.errors import FitError, InputError
+from planck_bayes.errors import FitError, FitWarning, InputError
 from planck_bayes.model.beams import nominal_beams
 from planck_bayes.model.drift import DriftModel
 from planck_bayes.lsq.method import LSQResult, solve
@@ -212,13 +212,13 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     if not shift < 0.5:
         warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
                       f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
-                      f"the same", RuntimeWarning, stacklevel=2)
+                      f"the same", FitWarning, stacklevel=2)
     dof = len(post.obs) * (2 if post.use_amplitudes else 1) - post.noise.n_flat()
     chi2 = float(-2.0 * post.log_likelihood(post.reference_params[None])[0]) / dof
     if chi2 > 1.0 + CHI2_WARN * np.sqrt(2.0 / dof):
         warnings.warn(f"the fit does not describe the detections: chi-square per degree of "
                       f"freedom {chi2:.3g} at the mode ({dof} degrees of freedom; about 1 when it "
-                      f"does)", RuntimeWarning, stacklevel=2)
+                      f"does)", FitWarning, stacklevel=2)
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
                           beams=beams, mode_shift=shift, chi2_per_dof=chi2)
 
