@@ -59,8 +59,8 @@ class PosteriorSetup:
     chi2_per_dof : float
         The fit's goodness: ``r^T Pi r`` at the mode over its degrees of
         freedom (the phases and amplitudes less the groups' flat-prior
-        amplitudes). About 1 (0.96-0.99 measured) when the model describes
-        the detections; a mode the fit was drawn to far from the truth,
+        amplitudes). About 1 when the model describes the detections
+        (0.89-1.08 over 90 validation fits, benchmarks/fit_diagnostics.py); a mode the fit was drawn to far from the truth,
         or a model that does not describe the data (today's circular beams
         on real beams: 1.5e5), gives far more, and a warning
         (:data:`CHI2_WARN` standard deviations above 1).
