@@ -19,6 +19,7 @@ import numpy as np
 
 from planck_bayes import __version__
 from planck_bayes._io import atomic_path, check_writable, companion
+from planck_bayes._threads import fixed_blas_threads
 from planck_bayes.mission.config import Config, load_config
 from planck_bayes.errors import InputError, PlanckBayesError
 
@@ -1238,7 +1239,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         _check_arguments(args)
-        return args.func(args)
+        with fixed_blas_threads():  # the workers' count too (planck_bayes/_threads.py)
+            return args.func(args)
     except InputError as exc:
         print(f"planck-bayes: error: {exc}", file=sys.stderr)
         return 2

@@ -59,6 +59,7 @@ import numpy as np
 from scipy.stats import norm
 
 from planck_bayes.bayes import sbc
+from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.bayes.job import build_posterior
 from planck_bayes.bayes.sampling import initial_walkers
 from planck_bayes.bayes.truth_prior import draw_truth, draw_widths
@@ -301,6 +302,7 @@ def simulate_realisation(config: Config, index: int):
     return dataclasses.replace(sim, config=config), truth, true_widths, s_post
 
 
+@with_fixed_blas_threads
 def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
     """Draw a truth, simulate, fit and record one realisation (module
     docstring). Returns a JSON-safe dict (lists, floats, bools)."""

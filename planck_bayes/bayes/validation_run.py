@@ -27,6 +27,7 @@ from pathlib import Path
 
 from planck_bayes._executors import executor_workers
 from planck_bayes._io import atomic_path
+from planck_bayes._threads import blas_threads, fixed_blas_threads
 from planck_bayes.bayes.validate import ValidationOptions, config_digest, realisation, summarise
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
@@ -95,9 +96,12 @@ class RecordFile:
             os.fsync(f.fileno())
 
 
-def _chunk(config_dict: dict, indices, options: ValidationOptions):
+def _chunk(config_dict: dict, indices, options: ValidationOptions, blas: int):
+    """One task: realisations ``indices`` with the parent's BLAS thread
+    count ``blas`` (:mod:`planck_bayes._threads`)."""
     config = Config.from_dict(config_dict)
-    return [realisation(config, i, options) for i in indices]
+    with fixed_blas_threads(blas):
+        return [realisation(config, i, options) for i in indices]
 
 
 def run_validation(config: Config, options: ValidationOptions, realisations: int, *,
@@ -161,7 +165,8 @@ def run_validation(config: Config, options: ValidationOptions, realisations: int
         bar = _progress(len(todo)) if progress else None
         cfg = config.to_dict()
         try:
-            futures = [executor.submit(_chunk, cfg, idx, options) for idx in chunks]
+            blas = blas_threads()
+            futures = [executor.submit(_chunk, cfg, idx, options, blas) for idx in chunks]
             for fut in as_completed(futures):
                 recs = fut.result()
                 if store is not None:

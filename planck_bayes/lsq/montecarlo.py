@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planck_bayes._executors import executor_workers
+from planck_bayes._threads import blas_threads, fixed_blas_threads
 from planck_bayes.mission.config import Config
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.lsq.method import solve, solve_single_transit
@@ -87,9 +88,12 @@ def realisation(config: Config, seed: np.random.SeedSequence, *, single_transit:
     return out
 
 
-def _chunk(fn, config_dict: dict, indices, seeds, options):
+def _chunk(fn, config_dict: dict, indices, seeds, options, blas: int):
+    """One task: realisations ``indices`` with the parent's BLAS thread
+    count ``blas`` (:mod:`planck_bayes._threads`)."""
     config = Config.from_dict(config_dict)
-    return [(i, fn(config, s, **options)) for i, s in zip(indices, seeds)]
+    with fixed_blas_threads(blas):
+        return [(i, fn(config, s, **options)) for i, s in zip(indices, seeds)]
 
 
 def map_realisations(fn, config: Config, realisations: int, options: dict, *,
@@ -118,7 +122,8 @@ def map_realisations(fn, config: Config, realisations: int, options: dict, *,
     results: list = [None] * realisations
     cfg = config.to_dict()
     try:
-        futures = [executor.submit(_chunk, fn, cfg, idx, [seeds[i] for i in idx], options)
+        blas = blas_threads()
+        futures = [executor.submit(_chunk, fn, cfg, idx, [seeds[i] for i in idx], options, blas)
                    for idx in chunks]
         bar = _progress(realisations, description) if progress else None
         for fut in as_completed(futures):
