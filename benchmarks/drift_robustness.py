@@ -92,7 +92,7 @@ def one(config, seed):
     for kind in FITS:
         drift = DriftModel.from_config(config.drift.__class__(model=kind, **DRIFT), config.mission)
         try:
-            post = build_posterior(sim, detectors=DETECTORS, drift=drift).posterior
+            post = build_posterior(sim, detectors=DETECTORS, drift=drift, misfit="warn").posterior
             mode, cov = post.mode()
             ev = laplace_evidence(post, mode, cov)["log_evidence"]
         except (FitError, np.linalg.LinAlgError):

@@ -98,7 +98,7 @@ def settling(realisations):
             fp = _known_positions(_geometry(config).focal_plane, truth, DEFAULT_DETECTORS)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                s = job.build_posterior(sim, detectors=DEFAULT_DETECTORS, focal_plane=fp)
+                s = job.build_posterior(sim, detectors=DEFAULT_DETECTORS, focal_plane=fp, misfit="warn")
             shifts.append(s.mode_shift)
             chi2.append(s.chi2_per_dof)
         shifts = np.array(shifts)

@@ -78,7 +78,7 @@ def fit(sim, model: Config, detectors=()):
     """(mean, sd, names) of the six globals and the offsets of ``detectors``
     by Laplace for the model ``model``."""
     sim = dataclasses.replace(sim, config=model)  # the detection file's noise model
-    post = build_posterior(sim, detectors=detectors).posterior
+    post = build_posterior(sim, detectors=detectors, misfit="warn").posterior
     if model.priors.hyper_widths:
         from planck_bayes.bayes.hyper import WidthMarginal
 

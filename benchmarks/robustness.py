@@ -78,7 +78,7 @@ def one(config, seed):
     out = {}
     for beams in ("circular", "extended"):
         try:
-            s = build_posterior(sim, detectors=DETECTORS, beams=beams)
+            s = build_posterior(sim, detectors=DETECTORS, beams=beams, misfit="warn")
         except FitError:  # counted as a failure of that model
             out[beams] = [np.inf] * (6 + 2 * len(DETECTORS))
             out[beams + "_sd"] = [np.nan] * (6 + 2 * len(DETECTORS))

@@ -140,12 +140,13 @@ def test_ring_error_responses_use_accurate_peak_amplitudes():
 def test_build_posterior_records_and_warns_when_the_rebuilds_have_not_settled(monkeypatch):
     """The real beams on the short mission: their least-squares start is
     arcmin off in the roll, so the first rebuild moves the mode by many sd.
-    With one rebuild allowed the setup says so (mode_shift >= 0.5) and
-    warns; with the default four it settles (below 0.5), silently."""
+    With one rebuild allowed that mode is still far off: refused, or, with
+    the misfit let through, the setup says so (mode_shift >= 0.5) and
+    warns; with the default count it settles (below 0.5), silently."""
     import warnings
 
     from planck_bayes.bayes import job
-    from planck_bayes.errors import FitWarning
+    from planck_bayes.errors import FitError, FitWarning
     from planck_bayes.simulation.simulator import simulate
 
     from conftest import SHORT, realistic_beams
@@ -157,19 +158,22 @@ def test_build_posterior_records_and_warns_when_the_rebuilds_have_not_settled(mo
         settled = job.build_posterior(sim, beams="extended")
     assert settled.mode_shift < 0.5
     monkeypatch.setattr(job, "_RECENTRE_MAX", 1)
+    with pytest.raises(FitError, match="does not describe the detections"):
+        job.build_posterior(sim, beams="extended")  # the unsettled mode is also far off: refused
     with pytest.warns(FitWarning, match="had not settled after 1 rebuilds"):
-        once = job.build_posterior(sim, beams="extended")
+        once = job.build_posterior(sim, beams="extended", misfit="warn")
     assert once.mode_shift >= 0.5
 
 
 def test_build_posterior_reports_the_fit_s_goodness():
     """The real beams on the short mission: the extended model describes
     them (chi-square per degree of freedom within 0.1 of 1, no warning);
-    today's circular beams do not, by orders of magnitude, and say so."""
+    today's circular beams do not, by orders of magnitude: refused, or,
+    asked for, built with a warning."""
     import warnings
 
     from planck_bayes.bayes import job
-    from planck_bayes.errors import FitWarning
+    from planck_bayes.errors import FitError, FitWarning
     from planck_bayes.simulation.simulator import simulate
 
     from conftest import SHORT, realistic_beams
@@ -180,8 +184,10 @@ def test_build_posterior_reports_the_fit_s_goodness():
         warnings.simplefilter("error")
         good = job.build_posterior(sim, beams="extended")
     assert abs(good.chi2_per_dof - 1) < 0.1
+    with pytest.raises(FitError, match=r"chi-square per degree of freedom \S+ at the mode .*refused"):
+        job.build_posterior(sim, beams="circular")
     with pytest.warns(FitWarning, match="does not describe the detections"):
-        bad = job.build_posterior(sim, beams="circular")
-    assert bad.chi2_per_dof > 100
+        bad = job.build_posterior(sim, beams="circular", misfit="warn")
+    assert bad.chi2_per_dof > 100 and bad.chi2_per_dof > job.chi2_limit(len(bad.observations))
     # a UserWarning: `planck-bayes sample` prints it as one line (cli._sample)
     assert issubclass(FitWarning, UserWarning)

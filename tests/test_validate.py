@@ -206,7 +206,10 @@ def test_dask_local_cluster_gives_the_same_records():
 
             assert executor_workers(ex) == 2
             _, rd = run_validation(SHORT, LAPLACE, 4, executor=ex)
-    _, rs = run_validation(SHORT, LAPLACE, 4, executor=ThreadPoolExecutor(1))
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2, user_api="blas"):  # the parent's own BLAS count does not matter
+        _, rs = run_validation(SHORT, LAPLACE, 4, executor=ThreadPoolExecutor(1))
     assert _strip(rd) == _strip(rs)
 
 
@@ -339,13 +342,46 @@ def test_a_fit_that_fails_names_its_realisation_and_the_drift_prior():
             realisation(wide, k, LAPLACE)
 
 
-@pytest.mark.filterwarnings("ignore:the posterior's mode had not settled")
 def test_a_start_49_arcmin_off_is_rescued_by_the_phases_alone():
     """Realisation 20 under a 120-arcsec drift prior: the least squares'
-    roll is 49 arcmin off and the mode is lost from there; settled on the
-    phases alone first, the fit finds the truth (every checked parameter
-    within 4 sd) and describes the detections (chi-square per degree of
-    freedom within 0.15 of 1)."""
-    rec = realisation(DRIFTING.override(priors__drift_sd_arcsec=120.0), 20, LAPLACE)
+    roll is 47 arcmin off and the mode is lost from there (on some CPUs in
+    NaN, on others in a mode with a chi-square per degree of freedom of
+    4e7); settled on the phases alone first, the fit finds the truth (every
+    checked parameter within 4 sd) and describes the detections
+    (chi-square per degree of freedom within 0.15 of 1), with no warning."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rec = realisation(DRIFTING.override(priors__drift_sd_arcsec=120.0), 20, LAPLACE)
     assert np.all(np.abs(rec["z"]) < 4)
     assert abs(rec["fit_chi2_per_dof"] - 1) < 0.15
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("roll_arcmin", [-30.0, 30.0])
+@pytest.mark.parametrize("jitter", [-1e-9, 1e-9])
+def test_far_starts_reach_the_truth_whatever_the_rounding(roll_arcmin, jitter):
+    """The mode search of realisation 20 (120-arcsec drift prior) from the
+    least squares' start moved by 30 arcmin either way in the roll (17 and
+    77 arcmin off the truth), and every start scaled by 1 +- 1e-9 (a change
+    of the size of another CPU's rounding): each reaches the truth (every
+    global and drift coefficient within 4 sd) with a chi-square per degree
+    of freedom within its limit. benchmarks/far_starts.py runs the wider
+    set and prints the fraction rescued."""
+    from planck_bayes.bayes.job import build_posterior, chi2_limit
+    from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,
+                                             simulate_realisation)
+
+    cfg = DRIFTING.override(priors__drift_sd_arcsec=120.0)
+    sim, truth, _, _ = simulate_realisation(cfg, 20)
+    kw = dict(detectors=tuple(DEFAULT_DETECTORS),
+              focal_plane=_known_positions(_geometry(cfg).focal_plane, truth, DEFAULT_DETECTORS))
+    start = build_posterior(sim, **kw).start
+    start[4] += roll_arcmin * 60.0
+    s = build_posterior(sim, start=start * (1.0 + jitter), **kw)
+    mode, cov = s.posterior.mode(s.posterior.reference_params)
+    tv = np.concatenate([truth.calibration.as_vector(), truth.drift.ravel()]) / ARCSEC
+    z = (mode[:len(tv)] - tv) / np.sqrt(np.diag(cov))[:len(tv)]
+    assert np.all(np.abs(z) < 4)
+    assert s.chi2_per_dof <= chi2_limit(len(s.observations) * 2 - s.posterior.noise.n_flat())

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
@@ -29,7 +30,8 @@ from planck_bayes.bayes.backend import ChainFile
 from planck_bayes.bayes.sampling import SamplerResult, sample
 from planck_bayes.units import ARCSEC, DEG
 
-__all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec",
+__all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "find_mode", "chi2_limit", "fit_chi2",
+           "sample_posterior", "truth_arcsec",
            "extended_by_default", "extended_model", "excluded", "ring_loglike_draws",
            "detection_data", "data_drift"]
 
@@ -60,10 +62,10 @@ class PosteriorSetup:
         The fit's goodness: ``r^T Pi r`` at the mode over its degrees of
         freedom (the phases and amplitudes less the groups' flat-prior
         amplitudes). About 1 when the model describes the detections
-        (0.89-1.08 over 90 validation fits, benchmarks/fit_diagnostics.py); a mode the fit was drawn to far from the truth,
-        or a model that does not describe the data (today's circular beams
-        on real beams: 1.5e5), gives far more, and a warning
-        (:data:`CHI2_WARN` standard deviations above 1).
+        (0.89-1.08 over 90 validation fits, benchmarks/fit_diagnostics.py);
+        a mode far from the truth, or a model that does not describe the
+        data (today's circular beams on real beams: 1.5e5), gives far more:
+        beyond :func:`chi2_limit` the build is refused, or warned of.
     """
 
     observations: Observations
@@ -111,9 +113,10 @@ def truth_arcsec(sim, names, drift=None) -> dict | None:
     return {k: v for k, v in out.items() if k in names}
 
 
-_RECENTRE_MAX = 4  # rebuilds of the posterior at its mode
-#: build_posterior warns when the fit's chi-square per degree of freedom is
-#: more than this many of its standard deviations, sqrt(2 / dof), above 1.
+_RECENTRE_MAX = 8  # rebuilds of the posterior at its mode, per route of find_mode
+#: build_posterior refuses (or warns of) a fit whose chi-square per degree of
+#: freedom is more than this many of its standard deviations, sqrt(2 / dof),
+#: above 1 (:func:`chi2_limit`).
 CHI2_WARN = 5.0
 
 
@@ -124,19 +127,34 @@ def data_drift(sim, config: Config | None = None) -> DriftModel:
     return DriftModel.from_config(config.drift, sim.config.mission)
 
 
+@with_fixed_blas_threads
 def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
                     config: Config | None = None, focal_plane=None, beams: str = "auto",
-                    drift: DriftModel | None = None):
+                    drift: DriftModel | None = None, misfit: str = "refuse", start=None):
     """Observations, least-squares start and the posterior of a simulation
     (or of any detection list read with :func:`~planck_bayes.simulation.storage.read_simulation`):
     anything with ``detections``, ``rings`` (the ring table, whose epochs
     place the planets) and ``config`` (the mission). ``focal_plane``
     overrides the one ``sim.config`` selects.
 
-    The posterior is built twice: at the least-squares solution, then at
+    The posterior is built at the least-squares solution, then rebuilt at
     its own mode (:meth:`Posterior.mode`), where its ring-error responses
     and the groups' amplitudes are accurate enough for the roll
-    (see :class:`~planck_bayes.bayes.posterior.Posterior`).
+    (see :class:`~planck_bayes.bayes.posterior.Posterior`), by
+    :func:`find_mode`: from the least-squares start, or, where that start
+    is beyond the fit's reach, from the mode of the phases alone.
+
+    ``start``: where the mode search starts [arcsec, the posterior's
+    parameters] (default: the least-squares estimate, with the non-linear
+    drift coefficients at zero); the returned ``start`` is the least
+    squares' all the same.
+
+    ``misfit``: what to do when the fit at the mode does not describe the
+    detections (its chi-square per degree of freedom beyond
+    :func:`chi2_limit`: a mode far from the truth, or a model that does not
+    describe the data): "refuse" (raise :class:`FitError`) or "warn" (a
+    :class:`FitWarning`, and the posterior built there all the same, for
+    studies that fit a wrong model on purpose).
 
     ``beams``: "circular" -- every beam a circular Gaussian of the table's
     FWHM, exactly known (the paper's assumption, today's model);
@@ -160,6 +178,8 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     config = sim.config if config is None else config
     if beams not in ("auto", "circular", "extended"):
         raise InputError("beams", beams, "must be 'auto', 'circular' or 'extended'")
+    if misfit not in ("refuse", "warn"):
+        raise InputError("misfit", misfit, "must be 'refuse' or 'warn'")
     obs = Observations.from_tables(sim.detections, sim.rings, sim.config, focal_plane=focal_plane)
     lsq = solve(obs, focal_plane=bool(detectors))
     if beams == "auto":
@@ -192,35 +212,102 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
         cov[i:i + len(b), i:i + len(b)] = b
         i += len(b)
     center = np.array(center)
-    # rebuilt at its mode, and again while the mode still moves by more than
-    # half an sd: the least squares can be arcmin off (the roll, on a short
-    # mission with real beams), beyond the reach of the stand-in's expansions
-    failed = FitError(f"the posterior's mode did not converge from the least-squares start "
-                      f"({beams} beams): the model does not describe these detections")
-    try:
-        post, shift = _settle(post, center, failed)
-    except FitError:
-        # a start too far off for the amplitudes (a drift with jumps of
-        # arcmin the linear least squares cannot follow): the phases alone
-        # first, whose residuals stay nearly linear that far out, then all
-        phases = Posterior(obs, detectors=detectors, reference=lsq.calibration,
-                           priors=config.priors, ring_errors=ring_errors,
-                           model_diameter=model_diameter, drift=drift, use_amplitudes=False,
-                           beams=kw.get("beams"))
-        phases, _ = _settle(phases, center, failed)
-        post, shift = _settle(post, phases.reference_params, failed)
+
+    def phases_alone():
+        return Posterior(obs, detectors=detectors, reference=lsq.calibration, priors=config.priors,
+                         ring_errors=ring_errors, model_diameter=model_diameter, drift=drift,
+                         use_amplitudes=False, beams=kw.get("beams"))
+
+    if start is not None:
+        start = np.asarray(start, dtype=float)
+        if start.shape != center.shape:
+            raise InputError("start", start.shape, f"must have {len(center)} parameters")
+    post, shift, chi2, dof = find_mode(post, center if start is None else start, phases_alone,
+                                       beams=beams)
     if not shift < 0.5:
         warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
                       f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
-                      f"the same", FitWarning, stacklevel=2)
-    dof = len(post.obs) * (2 if post.use_amplitudes else 1) - post.noise.n_flat()
-    chi2 = float(-2.0 * post.log_likelihood(post.reference_params[None])[0]) / dof
-    if chi2 > 1.0 + CHI2_WARN * np.sqrt(2.0 / dof):
-        warnings.warn(f"the fit does not describe the detections: chi-square per degree of "
-                      f"freedom {chi2:.3g} at the mode ({dof} degrees of freedom; about 1 when it "
-                      f"does)", FitWarning, stacklevel=2)
+                      f"the same", FitWarning, stacklevel=3)  # past with_fixed_blas_threads
+    if not chi2 <= chi2_limit(dof):
+        message = (f"the fit does not describe the detections: chi-square per degree of freedom "
+                   f"{chi2:.3g} at the mode ({dof} degrees of freedom; about 1 when it does, at most "
+                   f"{chi2_limit(dof):.3g} accepted): a mode far from the truth, or a model that "
+                   f"does not describe these data")
+        if misfit == "refuse":
+            raise FitError(message + "; refused (build_posterior(misfit='warn'), or `planck-bayes "
+                                     "sample --accept-misfit`, builds the posterior there all the same)")
+        warnings.warn(message, FitWarning, stacklevel=3)  # past with_fixed_blas_threads
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
                           beams=beams, mode_shift=shift, chi2_per_dof=chi2)
+
+
+def chi2_limit(dof: int) -> float:
+    """The largest chi-square per degree of freedom :func:`build_posterior`
+    accepts: :data:`CHI2_WARN` of its standard deviations, sqrt(2 / dof),
+    above 1."""
+    return 1.0 + CHI2_WARN * np.sqrt(2.0 / dof)
+
+
+def fit_chi2(post) -> tuple[float, int]:
+    """``r^T Pi r`` at the posterior's reference over its degrees of freedom
+    (the phases, and the amplitudes where used, less the groups'
+    flat-prior amplitudes), and those degrees of freedom."""
+    dof = len(post.obs) * (2 if post.use_amplitudes else 1) - post.noise.n_flat()
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        chi2 = float(-2.0 * post.log_likelihood(post.reference_params[None])[0]) / dof
+    return (chi2 if np.isfinite(chi2) else float("inf")), dof
+
+
+def find_mode(post, start, phases_alone, *, beams: str = ""):
+    """The posterior rebuilt at its mode, by the first of two routes that
+    settles and describes the detections:
+
+    1. all the detections from ``start`` (:func:`_settle`);
+    2. where that is lost, does not settle or leaves a chi-square beyond
+       :func:`chi2_limit` (a start arcmin off, beyond the reach of the
+       amplitudes' expansion): the phases alone first
+       (``phases_alone()``, a posterior with ``use_amplitudes=False``,
+       whose residuals stay nearly linear that far out), then all the
+       detections from the phases' mode.
+
+    Where neither route passes, the one with the smaller chi-square is
+    returned, for the caller to refuse or flag.
+
+    Returns
+    -------
+    post : Posterior
+    shift : float
+        How far its last rebuild moved the mode [sd].
+    chi2 : float
+        :func:`fit_chi2` there.
+    dof : int
+
+    Raises
+    ------
+    FitError
+        Both routes lost the mode (NaN, infinity or a singular Hessian).
+    """
+    failed = FitError(f"the posterior's mode did not converge from the least-squares start "
+                      f"({beams + ' beams' if beams else 'the detections'}): the model does not "
+                      f"describe these detections")
+    found = []
+    for route in ("all", "phases first"):
+        try:
+            if route == "all":
+                settled, shift = _settle(post, start, failed)
+            else:
+                phases, _ = _settle(phases_alone(), start, failed)
+                settled, shift = _settle(post, phases.reference_params, failed)
+        except FitError:
+            continue
+        chi2, dof = fit_chi2(settled)
+        found.append((chi2, shift, settled, dof))
+        if shift < 0.5 and chi2 <= chi2_limit(dof):
+            break
+    if not found:
+        raise failed
+    chi2, shift, settled, dof = min(found, key=lambda f: f[0])
+    return settled, shift, chi2, dof
 
 
 def _settle(post, start, failed):
@@ -319,6 +406,7 @@ def _digest(table) -> str:
     return h.hexdigest()[:16]
 
 
+@with_fixed_blas_threads
 def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=(),
                      ring_errors=True, model_diameter=True, config: Config | None = None,
                      seed: int | None = None, progress=True, max_steps=None,
