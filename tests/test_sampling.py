@@ -173,6 +173,21 @@ def test_other_configuration_refused(tmp_path):
         run(chain_file(path), settings=dataclasses.replace(SMALL, check_every=25), max_steps=200)
 
 
+def test_digests_and_other_versions_named(tmp_path):
+    """A key ending in _sha256 names its input; a key only one identity has
+    is another version's chain."""
+    path = tmp_path / "a.h5"
+    with pytest.warns(ConvergenceWarning):
+        run(ChainFile(path, {"ring_table_sha256": "00aa"}), max_steps=100)
+    with pytest.raises(InputError, match=r"written for another ring table \(sha256 00aa, now 11bb\)"):
+        run(ChainFile(path, {"ring_table_sha256": "11bb"}), max_steps=200)
+    with pytest.raises(InputError, match="another version of planck_bayes .its identity lacks 'x'"):
+        run(ChainFile(path, {"ring_table_sha256": "00aa", "x": 1}), max_steps=200)
+    with pytest.raises(InputError, match="another version of planck_bayes .its identity has "
+                                         "'ring_table_sha256'"):
+        run(ChainFile(path, {}), max_steps=200)
+
+
 def test_unrelated_files_refused(tmp_path):
     other = tmp_path / "other.h5"
     with h5py.File(other, "w") as f:

@@ -19,9 +19,9 @@ Layout: one group, ``mcmc`` (W walkers, ndim parameters)::
     resume_accepted         float64 (2, W): per slot, accepted proposals per walker
     attrs:
     planck_bayes_commit     int: the slot in use (-1: none yet); the commit, written last
-    planck_bayes_identity   JSON, sorted keys: what defines the run (data digest, model
-                            switches, priors, names, walkers, seed, the sampling
-                            settings but max_steps)
+    planck_bayes_identity   JSON, sorted keys: what defines the run (digests of the
+                            inputs, model switches, priors, names, walkers, seed, the
+                            sampling settings but max_steps)
     planck_bayes_layout     1, the version of this layout
     emcee's own (HDFBackend): dataset accepted, attrs iteration, random_state_0..4,
     nwalkers, ndim, has_blobs, version: a mirror of the slot in use
@@ -42,7 +42,9 @@ behind until the next append. HDF5 has no transactions: a kill inside the
 millisecond of a write can still, rarely, leave a file h5py cannot open.
 
 A file written for another identity is refused, naming the first
-difference; so is an HDF5 file that is not such a chain (:class:`InputError`).
+difference (a key ending in ``_sha256`` is the digest of the input the
+rest of its name names: ``ring_table_sha256``, "another ring table"); so
+is an HDF5 file that is not such a chain (:class:`InputError`).
 """
 
 from __future__ import annotations
@@ -90,6 +92,18 @@ def identity_difference(stored: dict, current: dict):
         if stored.get(key) != current.get(key):
             return key, stored.get(key), current.get(key)
     return None
+
+
+def _difference_text(stored: dict, current: dict, key, old, new) -> str:
+    """Why a chain of identity ``stored`` is not the run ``current``: a key
+    one of them lacks (another version's identity), a digest (a key ending
+    in ``_sha256``, of the input the rest of the key names), or a value."""
+    if (key in stored) != (key in current):
+        return (f"written by another version of planck_bayes (its identity "
+                f"{'has' if key in stored else 'lacks'} {key!r})")
+    if key.endswith("_sha256"):
+        return f"written for another {key[:-7].replace('_', ' ')} (sha256 {old}, now {new})"
+    return f"written for another configuration: {key} was {old!r}, now {new!r}"
 
 
 def _not_a_chain(path) -> InputError:
@@ -194,11 +208,9 @@ class ChainFile:
             stored = json.loads(g.attrs["planck_bayes_identity"])
             diff = identity_difference(stored, ident)
             if diff is not None:
-                key, old, new = diff
-                raise InputError(
-                    "chain file", str(self.path),
-                    f"written for another configuration: {key} was {old!r}, now {new!r} "
-                    "(use another --run name, or delete the file)")
+                raise InputError("chain file", str(self.path),
+                                 f"{_difference_text(stored, ident, *diff)} "
+                                 "(use another --run name, or delete the file)")
             slot = int(g.attrs["planck_bayes_commit"])
             if slot < 0:  # created, never committed
                 return None
