@@ -31,7 +31,7 @@ from planck_bayes.units import ARCSEC, DEG
 
 __all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "sample_posterior", "truth_arcsec",
            "extended_by_default", "extended_model", "excluded", "ring_loglike_draws",
-           "detection_data", "data_drift"]
+           "detection_data", "data_drift", "chain_identity"]
 
 
 @dataclass(frozen=True)
@@ -311,12 +311,82 @@ def detection_data(obs) -> dict:
                "truth": "arcsec", "lsq_estimate": "arcsec", "lsq_sd": "arcsec"})
 
 
-def _digest(table) -> str:
+def _canonical(value) -> bytes:
+    """``value``'s bytes, the same for equal values whatever their dtype's
+    width or byte order: strings (and objects) as a JSON list, integers
+    and booleans as little-endian int64, other numbers as float64, after
+    a header of the kind and the shape; a masked array's mask follows."""
+    a = np.asarray(value)
+    if a.dtype.kind in "USO":
+        kind, data = "str", json.dumps(a.astype(str).ravel().tolist()).encode()
+    elif a.dtype.kind in "iub":
+        kind, data = "int", np.ascontiguousarray(a, dtype="<i8").tobytes()
+    else:
+        kind, data = "float", np.ascontiguousarray(a, dtype="<f8").tobytes()
+    out = json.dumps([kind, list(a.shape)]).encode() + data
+    if np.ma.isMaskedArray(value):
+        out += np.ascontiguousarray(np.ma.getmaskarray(value), dtype="u1").tobytes()
+    return out
+
+
+def _sha256(named) -> str:
+    """The first 16 hex digits of sha256 over ``(name, value)`` pairs: each
+    name, then :func:`_canonical` of its value."""
     h = hashlib.sha256()
-    for col in ("ring", "phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k"):
-        h.update(np.ascontiguousarray(np.asarray(table[col], dtype=float)).tobytes())
-    h.update("|".join(np.asarray(table["detector"]).astype(str)).encode())
+    for name, value in named:
+        h.update(json.dumps(str(name)).encode())
+        h.update(_canonical(value))
     return h.hexdigest()[:16]
+
+
+def _table_digest(table) -> str:
+    """Digest of every column of an astropy table (by name: name, unit and
+    values), not its metadata."""
+    return _sha256((f"{name} [{getattr(table[name], 'unit', None) or ''}]", table[name])
+                   for name in sorted(table.colnames))
+
+
+def _focal_plane_digest(focal_plane, beams) -> str:
+    """Digest of the focal plane and beams the likelihood uses: every field
+    of the :class:`~planck_bayes.mission.focalplane.FocalPlane`, then the
+    nominal beams' arrays (None for the table's circular beams)."""
+    named = [(f.name, getattr(focal_plane, f.name)) for f in dataclasses.fields(focal_plane)]
+    if beams is not None:
+        named += [(f"beams.{k}", v) for k, v in beams._asdict().items()]
+    return _sha256(named)
+
+
+def _mission_digest(mission: Config) -> str:
+    """Digest of the mission's configuration (sorted JSON) but its
+    ``[priors]`` and ``[sampling]``, which the identity holds on their own
+    terms (the sampling settings but ``max_steps``)."""
+    d = {k: v for k, v in mission.to_dict().items() if k not in ("priors", "sampling")}
+    text = json.dumps(d, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def chain_identity(sim, config: Config, post, *, detectors, ring_errors, model_diameter,
+                   marginalise_offsets, beams) -> dict:
+    """What the posterior of :func:`sample_posterior` depends on, as a chain
+    file's identity (:class:`~planck_bayes.bayes.backend.ChainFile`; the
+    sampler adds its settings): digests of the detection list and the
+    ring table (every column), of the mission's configuration and of the
+    focal plane and beams as used, then the priors and the model options
+    in full. A resumed chain is one whose inputs are all the same."""
+    return {
+        "detection_list_sha256": _table_digest(sim.detections),
+        "ring_table_sha256": _table_digest(sim.rings),
+        "mission_sha256": _mission_digest(sim.config),
+        "focal_plane_sha256": _focal_plane_digest(post.obs.focal_plane, post.beams),
+        "detectors": list(detectors),
+        "ring_errors": bool(ring_errors),
+        "model_diameter": bool(model_diameter),
+        "priors": json.loads(json.dumps(config.to_dict()["priors"])),
+        "marginalise_offsets": bool(marginalise_offsets and detectors),
+        "beams": beams,
+        "drift": None if post.drift is None else dataclasses.asdict(post.drift),
+        "noise": noise_options(sim.config, config),
+    }
 
 
 def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=(),
@@ -355,6 +425,15 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     estimate (docs/bayes.md lists the groups).
     drift : DriftModel, optional
         The drift model (:func:`build_posterior`; default ``config``'s).
+
+    An existing RUN.h5 is resumed when it was written for the same
+    inputs (:func:`chain_identity`) and sampling settings, and refused
+    otherwise, naming the first difference.
+
+    Raises
+    ------
+    InputError
+        RUN.h5 holds a chain of other inputs or settings, or is not a chain.
     """
     config = sim.config if config is None else config
     if detectors == "all" or detectors == ("all",):
@@ -386,19 +465,9 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
         target = MarginalOffsets(post)
         t_names, t_center, t_cov = target.names, mode[:6], laplace[:6, :6]
     seed = config.seed if seed is None else int(seed)
-    identity = {
-        "detections": _digest(sim.detections),
-        "detectors": list(detectors),
-        "ring_errors": bool(ring_errors),
-        "model_diameter": bool(model_diameter),
-        "priors": json.loads(json.dumps(config.to_dict()["priors"])),
-        "marginalise_offsets": bool(marginalise_offsets and detectors),
-        "beams": setup.beams,
-    }
-    if post.drift is not None:  # linear-drift runs keep their identity
-        identity["drift"] = dataclasses.asdict(post.drift)
-    if pr.hyper_widths:  # only then: the identity of earlier runs unchanged
-        identity["hyper_widths"] = list(pr.hyper_widths)
+    identity = chain_identity(sim, config, post, detectors=detectors, ring_errors=ring_errors,
+                              model_diameter=model_diameter,
+                              marginalise_offsets=marginalise_offsets, beams=setup.beams)
     chains_dir = Path(chains_dir)
     h5 = chains_dir / f"{run}.h5"
     result = sample(target, t_center, t_cov, names=t_names, settings=config.sampling, seed=seed,
