@@ -153,8 +153,20 @@ def _pid_alive(pid: int) -> bool:
 
 
 @contextmanager
-def run_lock(directory, run: str, field: str = "--run"):
+def run_lock(directory, run: str, field: str = "--run", *, value=None,
+             instead: str = "choose another --run name"):
     """Hold ``directory/.RUN.lock`` (the pid inside) for the block.
+
+    Parameters
+    ----------
+    directory : path
+        Created if missing.
+    run : str
+        The lock's name.
+    field, value : str
+        The option a refusal names, and its value (default ``run``).
+    instead : str
+        What a refusal advises besides waiting.
 
     Raises
     ------
@@ -173,15 +185,16 @@ def run_lock(directory, run: str, field: str = "--run"):
             except (OSError, ValueError):
                 pid = 0
             if _pid_alive(pid):
-                raise InputError(field, run, f"in use by process {pid} (lock {lock}); wait for "
-                                 "it to finish, or choose another --run name") from None
+                raise InputError(field, run if value is None else value,
+                                 f"in use by process {pid} (lock {lock}); wait for it to "
+                                 f"finish, or {instead}") from None
             lock.unlink(missing_ok=True)  # stale: its process is gone
             continue
         with os.fdopen(fd, "w") as f:
             f.write(f"{os.getpid()}\n")
         break
     else:
-        raise InputError(field, run, f"cannot take the lock {lock}")
+        raise InputError(field, run if value is None else value, f"cannot take the lock {lock}")
     try:
         yield lock
     finally:
