@@ -13,6 +13,7 @@ import re
 import sys
 import time
 from collections import Counter
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -337,33 +338,53 @@ def _cmd_validate(args) -> int:
     _check_realisations(args.realisations)
     out = Path(args.output_dir)
     t0 = time.perf_counter()
-    with open_executor(workers=args.workers, scheduler=args.scheduler) as ex:
+    # the executor first: an unreachable scheduler is refused before the directory is made
+    with open_executor(workers=args.workers, scheduler=args.scheduler) as ex, _validation_lock(out):
         summary, records = run_validation(config, options, args.realisations, output_dir=out,
                                           executor=ex, progress=not args.no_progress)
-    elapsed = time.perf_counter() - t0
-    title = (f"{options.method}, focal plane {options.focal_plane}"
-             + (f", sd inflated by {options.inflate:g}" if options.inflate != 1 else "")
-             + (", detections independent" if not options.ring_errors else ""))
-    text = summary_markdown(summary, title=title)
-    _write_text_atomic(str(out / "summary.md"), text)
-    _write_text_atomic(str(out / "summary.json"), json.dumps(summary, indent=2) + "\n")
-    names = [r["parameter"] for r in summary["rows"]]
-    counts, probs = np.array(summary["counts"]), np.array(summary["probs"])
-    band = sbc.binomial_band(summary["realisations"], probs, 0.99)
-    _write_png(rank_histogram_plot(counts, probs, names, band=band,
-                                   title=f"rank histograms, {title}: {len(records)} realisations, "
-                                         "binomial 99 % band"),
-               out / "rank_histograms.png", dpi=90)
-    ranks = np.array([r["rank"] for r in records])
-    grid, diff = sbc.ecdf_difference(ranks, summary["n_draws"])
-    eband = sbc.ecdf_band(len(records), summary["n_draws"], level=0.99)
-    _write_png(ecdf_plot(grid, diff, names, band=eband,
-                         title=f"ECDF difference, {title}: simultaneous 99 % band"),
-               out / "ecdf.png", dpi=90)
-    sys.stdout.write(text)
-    print(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
-          "summary.md, summary.json, rank_histograms.png, ecdf.png", file=sys.stderr)
+        elapsed = time.perf_counter() - t0
+        title = (f"{options.method}, focal plane {options.focal_plane}"
+                 + (f", sd inflated by {options.inflate:g}" if options.inflate != 1 else "")
+                 + (", detections independent" if not options.ring_errors else ""))
+        text = summary_markdown(summary, title=title)
+        _write_text_atomic(str(out / "summary.md"), text)
+        _write_text_atomic(str(out / "summary.json"), json.dumps(summary, indent=2) + "\n")
+        names = [r["parameter"] for r in summary["rows"]]
+        counts, probs = np.array(summary["counts"]), np.array(summary["probs"])
+        band = sbc.binomial_band(summary["realisations"], probs, 0.99)
+        _write_png(rank_histogram_plot(counts, probs, names, band=band,
+                                       title=f"rank histograms, {title}: {len(records)} "
+                                             "realisations, binomial 99 % band"),
+                   out / "rank_histograms.png", dpi=90)
+        ranks = np.array([r["rank"] for r in records])
+        grid, diff = sbc.ecdf_difference(ranks, summary["n_draws"])
+        eband = sbc.ecdf_band(len(records), summary["n_draws"], level=0.99)
+        _write_png(ecdf_plot(grid, diff, names, band=eband,
+                             title=f"ECDF difference, {title}: simultaneous 99 % band"),
+                   out / "ecdf.png", dpi=90)
+        sys.stdout.write(text)
+        print(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
+              "summary.md, summary.json, rank_histograms.png, ecdf.png", file=sys.stderr)
     return 0 if summary["passed"] else 1
+
+
+#: what ``validate`` writes in its output directory
+_VALIDATION_OUTPUTS = ("realisations.jsonl", "summary.md", "summary.json", "rank_histograms.png",
+                       "ecdf.png")
+
+
+@contextmanager
+def _validation_lock(out):
+    """One validation per output directory: the lock ``OUT/.validate.lock``
+    (refused while another live process holds it, taken over from a dead
+    one), and the temporaries a killed run left removed."""
+    from planck_bayes._io import remove_stale_temporaries, run_lock
+
+    with run_lock(out, "validate", "--output-dir", value=str(out),
+                  instead="choose another --output-dir"):
+        for name in _VALIDATION_OUTPUTS:
+            remove_stale_temporaries(Path(out) / name)
+        yield
 
 
 def _summary_markdown(rows) -> str:
@@ -954,7 +975,8 @@ reads:
 writes:
   in --output-dir (default chains/validate): realisations.jsonl (appended),
   summary.md, summary.json, rank_histograms.png, ecdf.png; the summary on
-  standard output. Exit status 1 if the calibration fails.
+  standard output. Exit status 1 if the calibration fails. While a run
+  holds the directory (lock file DIR/.validate.lock) a second one is refused.
 example:
   planck-bayes validate --rings 1500 --method laplace --realisations 200""",
 }

@@ -194,6 +194,66 @@ def test_bad_prior_in_toml(tmp_path, capsys):
     assert code == 2 and "validation.global_halfwidth_arcsec" in io.err and "-5.0" in io.err
 
 
+# ---------------------------------------------------------------- one run per directory
+@pytest.fixture(scope="module")
+def two_records(tmp_path_factory):
+    """The record file of two realisations, as the command writes it: the
+    identity line, then one line per record."""
+    out = tmp_path_factory.mktemp("records")
+    code = main(["validate", "--start", "2008-09-15", "--rings", "1500", "--method", "laplace",
+                 "--no-progress", "--realisations", "2", "--workers", "1", "--output-dir", str(out)])
+    assert code in (0, 1)
+    data = (out / RECORDS).read_bytes()
+    assert data.count(b"\n") == 3 and data.endswith(b"\n")
+    return data
+
+
+def _one_line(err, *needles):
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]
+
+
+def test_second_validation_on_a_directory_in_use_refused(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    out = tmp_path / "v"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        lock = out / ".validate.lock"
+        lock.write_text(f"{holder.pid}\n")
+        code, io = _cli(["--realisations", "2", "--workers", "1", "--output-dir", str(out)], capsys)
+        assert code == 2
+        _one_line(io.err, "--output-dir", str(out), f"in use by process {holder.pid}")
+        assert lock.read_text() == f"{holder.pid}\n"  # the holder's lock left alone
+        assert sorted(p.name for p in out.iterdir()) == [".validate.lock"]
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_lock_of_a_killed_validation_taken_over(tmp_path, capsys, two_records):
+    import subprocess
+    import sys
+
+    out = tmp_path / "v"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / ".validate.lock").write_text(f"{dead.pid}\n")
+    (out / RECORDS).write_bytes(two_records)
+    (out / ".summary.md.k2j3x.tmp").write_text("half")  # as atomic_path leaves on SIGKILL
+    code, io = _cli(["--realisations", "2", "--workers", "1", "--output-dir", str(out)], capsys)
+    assert code in (0, 1) and "error" not in io.err
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [RECORDS, "summary.md", "summary.json", "rank_histograms.png", "ecdf.png"])
+    assert (out / RECORDS).read_bytes() == two_records  # nothing computed again
+
+
 # ---------------------------------------------------------------- engines
 @pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_records():
