@@ -12,6 +12,7 @@ import json
 import re
 import sys
 import time
+import warnings
 from collections import Counter
 from contextlib import contextmanager
 from pathlib import Path
@@ -327,7 +328,8 @@ def _cmd_validate(args) -> int:
     from planck_bayes.bayes import sbc
     from planck_bayes.bayes.sbc_plots import ecdf_plot, rank_histogram_plot
     from planck_bayes.bayes.validate import DEFAULT_DETECTORS, ValidationOptions
-    from planck_bayes.bayes.validation_run import run_validation, summary_markdown
+    from planck_bayes.bayes.validation_run import (RecordFileWarning, run_validation,
+                                                   summary_markdown)
 
     config = _config_from(args).override(validation__n_draws=args.draws)
     detectors = _detector_list(args.detectors) if args.detectors is not None else DEFAULT_DETECTORS
@@ -339,7 +341,8 @@ def _cmd_validate(args) -> int:
     out = Path(args.output_dir)
     t0 = time.perf_counter()
     # the executor first: an unreachable scheduler is refused before the directory is made
-    with open_executor(workers=args.workers, scheduler=args.scheduler) as ex, _validation_lock(out):
+    with (open_executor(workers=args.workers, scheduler=args.scheduler) as ex,
+          _validation_lock(out), _warnings_in_one_line(RecordFileWarning)):
         summary, records = run_validation(config, options, args.realisations, output_dir=out,
                                           executor=ex, progress=not args.no_progress)
         elapsed = time.perf_counter() - t0
@@ -384,6 +387,24 @@ def _validation_lock(out):
                   instead="choose another --output-dir"):
         for name in _VALIDATION_OUTPUTS:
             remove_stale_temporaries(Path(out) / name)
+        yield
+
+
+@contextmanager
+def _warnings_in_one_line(category):
+    """Warnings of ``category`` printed, as they are issued, as one line
+    ``planck-bayes: warning: ...`` on standard error; others as before."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", category)
+        shown = warnings.showwarning
+
+        def show(message, cat, filename, lineno, file=None, line=None):
+            if issubclass(cat, category):
+                print(f"planck-bayes: warning: {message}", file=sys.stderr)
+            else:
+                shown(message, cat, filename, lineno, file, line)
+
+        warnings.showwarning = show
         yield
 
 
@@ -971,7 +992,9 @@ example:
   planck-bayes bias --realisations 100 --output-dir chains/bias""",
     "validate": f"""\
 reads:
-{_MISSION_READS}; the records already in --output-dir (a rerun resumes).
+{_MISSION_READS}; the records already in --output-dir (a rerun resumes;
+  a damaged line is refused, naming its number; a last line cut short by a
+  kill is dropped, with a warning).
 writes:
   in --output-dir (default chains/validate): realisations.jsonl (appended),
   summary.md, summary.json, rank_histograms.png, ecdf.png; the summary on

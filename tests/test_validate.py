@@ -13,7 +13,7 @@ from planck_bayes.bayes import sbc
 from planck_bayes.bayes.priors import gauge_matrix
 from planck_bayes.bayes.truth_prior import draw_truth
 from planck_bayes.bayes.validate import ValidationOptions, realisation, realisation_seed
-from planck_bayes.bayes.validation_run import RECORDS, run_validation
+from planck_bayes.bayes.validation_run import RECORDS, RecordFileWarning, run_validation
 from planck_bayes.cli import main
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
@@ -112,7 +112,8 @@ def test_resume_and_extend(tmp_path):
     # a kill inside a write: the cut line is dropped
     with open(out / RECORDS, "a") as f:
         f.write('{"index": 7, "na')
-    _, rec = run_validation(SHORT, LAPLACE, 5, output_dir=out, executor=ThreadPoolExecutor(2))
+    with pytest.warns(RecordFileWarning, match="line 5 dropped"):
+        _, rec = run_validation(SHORT, LAPLACE, 5, output_dir=out, executor=ThreadPoolExecutor(2))
     lines = (out / RECORDS).read_text().splitlines()
     assert len(lines) == 1 + 5 and "identity" in json.loads(lines[0])
     _, fresh = run_validation(SHORT, LAPLACE, 5, executor=ThreadPoolExecutor(1))
@@ -194,7 +195,7 @@ def test_bad_prior_in_toml(tmp_path, capsys):
     assert code == 2 and "validation.global_halfwidth_arcsec" in io.err and "-5.0" in io.err
 
 
-# ---------------------------------------------------------------- one run per directory
+# ---------------------------------------------------------------- the record file, damaged or shared
 @pytest.fixture(scope="module")
 def two_records(tmp_path_factory):
     """The record file of two realisations, as the command writes it: the
@@ -214,6 +215,53 @@ def _one_line(err, *needles):
     for needle in needles:
         assert needle in lines[0], (needle, lines[0])
     return lines[0]
+
+
+def _replace_line(data, k, line):
+    lines = data.split(b"\n")
+    lines[k] = line
+    return b"\n".join(lines)
+
+
+@pytest.mark.parametrize("edit, needles", [
+    (lambda d: _replace_line(d, 1, d.split(b"\n")[1][:-40]), ["line 2", "not JSON"]),
+    (lambda d: _replace_line(d, 2, d.split(b"\n")[2].replace(b"names", b"n\xffmes")),
+     ["line 3", "not UTF-8", "0xff"]),
+    (lambda d: _replace_line(d, 2, b"[1, 2]"), ["line 3", "not a realisation's record"]),
+    (lambda d: _replace_line(d, 2, d.split(b"\n")[2].replace(b'"index": 1', b'"index": -1')),
+     ["line 3", "not a realisation's record"]),
+    (lambda d: d.split(b"\n")[0][:-10], ["is not a validation record file", "line 1"]),
+], ids=["not JSON", "not UTF-8", "not an object", "negative index", "identity cut"])
+def test_damaged_line_named_exit_2_file_left_alone(tmp_path, capsys, two_records, edit, needles):
+    out = tmp_path / "v"
+    out.mkdir()
+    damaged = edit(two_records)
+    (out / RECORDS).write_bytes(damaged)
+    code, io = _cli(["--realisations", "3", "--workers", "1", "--output-dir", str(out)], capsys)
+    assert code == 2
+    _one_line(io.err, "planck-bayes: error: ", *needles)
+    assert (out / RECORDS).read_bytes() == damaged
+    assert sorted(p.name for p in out.iterdir()) == [RECORDS]  # no summary, no lock left
+
+
+def test_cut_last_line_dropped_with_a_warning_and_resumed(tmp_path, capsys, two_records):
+    """An append cut short by a kill: the last line, without its newline,
+    is dropped with one line of warning, the file truncated after the last
+    complete record, and the rerun appends the realisation again."""
+    out = tmp_path / "v"
+    out.mkdir()
+    (out / RECORDS).write_bytes(two_records[:-60])
+    code, io = _cli(["--realisations", "2", "--workers", "1", "--output-dir", str(out)], capsys)
+    assert code in (0, 1)
+    warning = [line for line in io.err.splitlines() if "warning" in line]
+    assert len(warning) == 1 and "Traceback" not in io.err
+    assert warning[0].startswith("planck-bayes: warning: ")
+    assert "line 3 dropped" in warning[0] and "interrupted append" in warning[0]
+    lines = (out / RECORDS).read_bytes().split(b"\n")
+    before = two_records.split(b"\n")
+    assert len(lines) == 4 and lines[3] == b""
+    assert lines[:2] == before[:2]  # the identity and the last good record kept as they were
+    assert _strip([json.loads(lines[2])]) == _strip([json.loads(before[2])])
 
 
 def test_second_validation_on_a_directory_in_use_refused(tmp_path, capsys):

@@ -9,8 +9,10 @@ both in full), then one record per realisation
 finished. A rerun into the same directory reads the records, skips the
 realisations already there, and appends the missing ones: an interrupted
 validation resumes, and a rerun with more realisations extends it. A
-directory holding another configuration's records is refused. A last line
-cut short by a kill is dropped (and truncated away before appending).
+directory holding another configuration's records is refused, and so is a
+damaged line (not UTF-8, not JSON, not a record), named by its number. A
+last line cut short by a kill (no newline) is dropped with a warning, and
+truncated away before appending.
 
 Realisation ``k`` depends only on the configuration, the options and
 ``k`` (:func:`~planck_bayes.bayes.validate.realisation_seed`), so the
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -31,13 +34,24 @@ from planck_bayes.bayes.validate import ValidationOptions, config_digest, realis
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
 
-__all__ = ["RecordFile", "run_validation", "RECORDS"]
+__all__ = ["RecordFile", "RecordFileWarning", "run_validation", "RECORDS"]
 
 RECORDS = "realisations.jsonl"
 
 
+class RecordFileWarning(UserWarning):
+    """A record file repaired on reading: its last line, cut short by an
+    interrupted append, dropped (its realisation is computed again)."""
+
+
+#: the keys every realisation's record has (the summary reads them)
+_RECORD_KEYS = ("index", "names", "truth", "rank", "z", "in68", "in95")
+
+
 class RecordFile:
-    """The records of one validation, appended line by line.
+    """The records of one validation, appended line by line. One process
+    at a time may use a file (the ``validate`` command holds
+    :func:`~planck_bayes._io.run_lock` on its directory).
 
     Parameters
     ----------
@@ -51,34 +65,75 @@ class RecordFile:
         self.identity = identity
 
     def read(self) -> list[dict]:
-        """The records already there ([] for a new file).
+        """The records already there ([] for a new file), every line checked.
+
+        A last line without its newline (an append cut short by a kill) is
+        dropped with a :class:`RecordFileWarning`, and the file truncated
+        after the last complete record, so that new records follow it.
+        Nothing else is changed: a refused file is left as it is.
 
         Raises
         ------
         InputError
-            The file holds another configuration's records, or is not a
-            record file.
+            The file holds another configuration's records, is not a record
+            file (its first line is not an identity), or has a damaged line
+            (not UTF-8, not JSON, not a realisation's record), named by its
+            number.
         """
         if not self.path.exists():
             return []
         data = self.path.read_bytes()
-        good = data.rfind(b"\n") + 1
-        lines = data[:good].decode().splitlines()
-        try:
-            head = json.loads(lines[0])["identity"] if lines else None
-        except (ValueError, KeyError, TypeError):
-            raise InputError("--output-dir", str(self.path), "is not a validation record file") from None
-        if head is None:
+        if not data:
             return []
-        if head.get("digest") != self.identity["digest"]:
+        good = data.rfind(b"\n") + 1
+        lines = data[:good].split(b"\n")[:-1]
+        try:
+            head = self._line(1, lines[0]) if lines else None
+        except InputError:
+            head = None
+        if not (isinstance(head, dict) and isinstance(head.get("identity"), dict)):
+            raise InputError("--output-dir", str(self.path),
+                             "is not a validation record file (its line 1 is not a complete "
+                             "identity line)")
+        digest = head["identity"].get("digest")
+        if digest != self.identity["digest"]:
             raise InputError("--output-dir", str(self.path.parent),
                              f"holds a validation of another configuration or options (digest "
-                             f"{head.get('digest')}, this one {self.identity['digest']}); "
+                             f"{digest}, this one {self.identity['digest']}); "
                              "choose another directory")
-        if good < len(data):  # a line cut short by a kill
+        records = []
+        for n, raw in enumerate(lines[1:], start=2):
+            if not raw.strip():
+                continue
+            record = self._line(n, raw)
+            if not (isinstance(record, dict) and all(k in record for k in _RECORD_KEYS)
+                    and type(record["index"]) is int and record["index"] >= 0):
+                raise self._damaged(n, raw, "not a realisation's record (a JSON object with "
+                                       f"{', '.join(_RECORD_KEYS)}; index a non-negative integer)")
+            records.append(record)
+        if good < len(data):
+            warnings.warn(f"{self.path}: line {len(lines) + 1} dropped, cut short by an "
+                          f"interrupted append ({len(data) - good} bytes); its realisation is "
+                          "computed again", RecordFileWarning, stacklevel=2)
             with open(self.path, "r+b") as f:
                 f.truncate(good)
-        return [json.loads(line) for line in lines[1:] if line.strip()]
+        return records
+
+    def _line(self, n: int, raw: bytes):
+        """Line ``n`` (1-based) parsed."""
+        try:
+            return json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError as exc:
+            raise self._damaged(n, raw, f"not UTF-8 text (byte {raw[exc.start]:#04x} at "
+                                        f"offset {exc.start})") from None
+        except ValueError as exc:
+            raise self._damaged(n, raw, f"not JSON ({exc.msg} at column {exc.colno})") from None
+
+    def _damaged(self, n: int, raw: bytes, why: str) -> InputError:
+        text = raw.decode("utf-8", "replace")
+        return InputError(f"{self.path}: line {n}", text[:32] + ("..." if len(text) > 32 else ""),
+                          f"{why}: the record file is damaged; remove that line (its "
+                          "realisation is computed again), or choose another --output-dir")
 
     def start(self) -> None:
         """Write the identity line if the file is new."""
@@ -114,7 +169,9 @@ def run_validation(config: Config, options: ValidationOptions, realisations: int
     realisations : int
         R, at least 2.
     output_dir : path-like, optional
-        Where ``realisations.jsonl`` is kept (None: in memory only).
+        Where ``realisations.jsonl`` is kept (None: in memory only); one
+        process at a time (the caller holds the directory's lock, as the
+        ``validate`` command does with :func:`~planck_bayes._io.run_lock`).
     executor : concurrent.futures.Executor, optional
         Default: a process pool of ``max_workers``.
     chunk_size : int, optional
@@ -134,7 +191,12 @@ def run_validation(config: Config, options: ValidationOptions, realisations: int
     ------
     InputError
         Bad options, ``realisations < 2``, or an output directory holding
-        another validation.
+        another validation or a damaged record file (:meth:`RecordFile.read`).
+
+    Warns
+    -----
+    RecordFileWarning
+        The record file's last line, cut short, dropped.
     """
     if realisations < 2:
         raise InputError("--realisations", realisations, "must be at least 2")
