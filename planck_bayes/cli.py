@@ -12,7 +12,9 @@ import json
 import re
 import sys
 import time
+import warnings
 from collections import Counter
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -327,7 +329,8 @@ def _cmd_validate(args) -> int:
     from planck_bayes.bayes import sbc
     from planck_bayes.bayes.sbc_plots import ecdf_plot, rank_histogram_plot
     from planck_bayes.bayes.validate import DEFAULT_DETECTORS, ValidationOptions
-    from planck_bayes.bayes.validation_run import run_validation, summary_markdown
+    from planck_bayes.bayes.validation_run import (RecordFileWarning, run_validation,
+                                                   summary_markdown)
 
     config = _config_from(args).override(validation__n_draws=args.draws)
     detectors = _detector_list(args.detectors) if args.detectors is not None else DEFAULT_DETECTORS
@@ -338,33 +341,72 @@ def _cmd_validate(args) -> int:
     _check_realisations(args.realisations)
     out = Path(args.output_dir)
     t0 = time.perf_counter()
-    with open_executor(workers=args.workers, scheduler=args.scheduler) as ex:
+    # the executor first: an unreachable scheduler is refused before the directory is made
+    with (open_executor(workers=args.workers, scheduler=args.scheduler) as ex,
+          _validation_lock(out), _warnings_in_one_line(RecordFileWarning)):
         summary, records = run_validation(config, options, args.realisations, output_dir=out,
                                           executor=ex, progress=not args.no_progress)
-    elapsed = time.perf_counter() - t0
-    title = (f"{options.method}, focal plane {options.focal_plane}"
-             + (f", sd inflated by {options.inflate:g}" if options.inflate != 1 else "")
-             + (", detections independent" if not options.ring_errors else ""))
-    text = summary_markdown(summary, title=title)
-    _write_text_atomic(str(out / "summary.md"), text)
-    _write_text_atomic(str(out / "summary.json"), json.dumps(summary, indent=2) + "\n")
-    names = [r["parameter"] for r in summary["rows"]]
-    counts, probs = np.array(summary["counts"]), np.array(summary["probs"])
-    band = sbc.binomial_band(summary["realisations"], probs, 0.99)
-    _write_png(rank_histogram_plot(counts, probs, names, band=band,
-                                   title=f"rank histograms, {title}: {len(records)} realisations, "
-                                         "binomial 99 % band"),
-               out / "rank_histograms.png", dpi=90)
-    ranks = np.array([r["rank"] for r in records])
-    grid, diff = sbc.ecdf_difference(ranks, summary["n_draws"])
-    eband = sbc.ecdf_band(len(records), summary["n_draws"], level=0.99)
-    _write_png(ecdf_plot(grid, diff, names, band=eband,
-                         title=f"ECDF difference, {title}: simultaneous 99 % band"),
-               out / "ecdf.png", dpi=90)
-    sys.stdout.write(text)
-    print(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
-          "summary.md, summary.json, rank_histograms.png, ecdf.png", file=sys.stderr)
+        elapsed = time.perf_counter() - t0
+        title = (f"{options.method}, focal plane {options.focal_plane}"
+                 + (f", sd inflated by {options.inflate:g}" if options.inflate != 1 else "")
+                 + (", detections independent" if not options.ring_errors else ""))
+        text = summary_markdown(summary, title=title)
+        _write_text_atomic(str(out / "summary.md"), text)
+        _write_text_atomic(str(out / "summary.json"), json.dumps(summary, indent=2) + "\n")
+        names = [r["parameter"] for r in summary["rows"]]
+        counts, probs = np.array(summary["counts"]), np.array(summary["probs"])
+        band = sbc.binomial_band(summary["realisations"], probs, 0.99)
+        _write_png(rank_histogram_plot(counts, probs, names, band=band,
+                                       title=f"rank histograms, {title}: {len(records)} "
+                                             "realisations, binomial 99 % band"),
+                   out / "rank_histograms.png", dpi=90)
+        ranks = np.array([r["rank"] for r in records])
+        grid, diff = sbc.ecdf_difference(ranks, summary["n_draws"])
+        eband = sbc.ecdf_band(len(records), summary["n_draws"], level=0.99)
+        _write_png(ecdf_plot(grid, diff, names, band=eband,
+                             title=f"ECDF difference, {title}: simultaneous 99 % band"),
+                   out / "ecdf.png", dpi=90)
+        sys.stdout.write(text)
+        print(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
+              "summary.md, summary.json, rank_histograms.png, ecdf.png", file=sys.stderr)
     return 0 if summary["passed"] else 1
+
+
+#: what ``validate`` writes in its output directory
+_VALIDATION_OUTPUTS = ("realisations.jsonl", "summary.md", "summary.json", "rank_histograms.png",
+                       "ecdf.png")
+
+
+@contextmanager
+def _validation_lock(out):
+    """One validation per output directory: the lock ``OUT/.validate.lock``
+    (refused while another live process holds it, taken over from a dead
+    one), and the temporaries a killed run left removed."""
+    from planck_bayes._io import remove_stale_temporaries, run_lock
+
+    with run_lock(out, "validate", "--output-dir", value=str(out),
+                  instead="choose another --output-dir"):
+        for name in _VALIDATION_OUTPUTS:
+            remove_stale_temporaries(Path(out) / name)
+        yield
+
+
+@contextmanager
+def _warnings_in_one_line(category):
+    """Warnings of ``category`` printed, as they are issued, as one line
+    ``planck-bayes: warning: ...`` on standard error; others as before."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", category)
+        shown = warnings.showwarning
+
+        def show(message, cat, filename, lineno, file=None, line=None):
+            if issubclass(cat, category):
+                print(f"planck-bayes: warning: {message}", file=sys.stderr)
+            else:
+                shown(message, cat, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
 
 
 def _summary_markdown(rows) -> str:
@@ -405,7 +447,8 @@ def _sample(sim, args, run, config=None):
                                seed=args.sampler_seed, progress=not args.no_progress,
                                max_steps=args.max_steps,
                                marginalise_offsets=getattr(args, "marginalise_offsets", False),
-                               beams=getattr(args, "beams", "auto"))
+                               beams=getattr(args, "beams", "auto"),
+                               misfit="warn" if getattr(args, "accept_misfit", False) else "refuse")
     for w in caught:
         if issubclass(w.category, UserWarning) and "arviz" not in str(w.message).lower():
             print(f"planck-bayes: warning: {w.message}", file=sys.stderr)
@@ -822,6 +865,10 @@ def _sampler_options(p):
                         "assumption); extended: the mission's [beams] with [priors.beams] as "
                         "nuisances; auto (default): extended when the mission's [beams] or "
                         "[priors.beams] is set")
+    p.add_argument("--accept-misfit", action="store_true",
+                   help="sample a fit whose chi-square per degree of freedom at the mode says it "
+                        "does not describe the detections (a wrong mode or a wrong model), with a "
+                        "warning, instead of refusing it")
     p.add_argument("--chains-dir", default="chains", metavar="DIR", help="default chains/")
     p.add_argument("--sampler-seed", type=int, default=None, metavar="N",
                    help="emcee seed (default: the configuration's seed)")
@@ -951,11 +998,14 @@ example:
   planck-bayes bias --realisations 100 --output-dir chains/bias""",
     "validate": f"""\
 reads:
-{_MISSION_READS}; the records already in --output-dir (a rerun resumes).
+{_MISSION_READS}; the records already in --output-dir (a rerun resumes;
+  a damaged line is refused, naming its number; a last line cut short by a
+  kill is dropped, with a warning).
 writes:
   in --output-dir (default chains/validate): realisations.jsonl (appended),
   summary.md, summary.json, rank_histograms.png, ecdf.png; the summary on
-  standard output. Exit status 1 if the calibration fails.
+  standard output. Exit status 1 if the calibration fails. While a run
+  holds the directory (lock file DIR/.validate.lock) a second one is refused.
 example:
   planck-bayes validate --rings 1500 --method laplace --realisations 200""",
 }

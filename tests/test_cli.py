@@ -194,3 +194,29 @@ def test_bad_beams_config_exit_2(tmp_path, text, needle):
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "o.ecsv").exists()
+
+
+def test_sample_refuses_a_fit_that_does_not_describe_the_detections(tmp_path, capsys):
+    """The real beams (examples/realistic_beams.toml) fitted with today's
+    circular beams: the chi-square per degree of freedom at the mode is far
+    beyond its limit, so `sample` refuses in one line, exit 2, before any
+    chain is written; with --accept-misfit it samples, and warns in one line."""
+    from pathlib import Path
+
+    toml = Path(__file__).resolve().parents[1] / "examples" / "realistic_beams.toml"
+    sim = tmp_path / "real.ecsv"
+    assert main(["simulate", "--config", str(toml), "--start", "2008-09-15", "--rings", "1500",
+                 "-o", str(sim)]) == 0
+    chains = tmp_path / "chains"
+    capsys.readouterr()
+    args = ["sample", str(sim), "--beams", "circular", "--chains-dir", str(chains),
+            "--max-steps", "40", "--no-progress"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "does not describe the detections" in err[0]
+    assert "--accept-misfit" in err[0]
+    assert not list(chains.glob("*.h5")) and not list(chains.glob("*.nc"))
+    assert main(args + ["--accept-misfit"]) == 0
+    warned = [l for l in capsys.readouterr().err.splitlines() if "does not describe" in l]
+    assert len(warned) == 1 and warned[0].startswith("planck-bayes: warning:")
+    assert (chains / "real.h5").exists()
