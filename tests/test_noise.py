@@ -251,25 +251,30 @@ def test_ar1_operator_matches_dense_algebra(amplitudes, extra, gap):
 
 
 def test_ar1_cost_is_linear_in_the_rings():
-    """Building and applying the operator for 4000 rings costs about twice
-    what 2000 do (a dense or block-dense coupling would cost 4-8 times)."""
-    import time
+    """Building and applying the operator for 4000 rings takes about twice
+    the memory that 2000 do, at its peak (a dense or block-dense coupling
+    would take 4 times): counted by tracemalloc, which sees numpy's
+    allocations, so the verdict does not depend on the machine's speed or
+    load. The time it takes: benchmarks/bench_likelihood.py."""
+    import tracemalloc
 
     def build(n_rings):
         rng = np.random.default_rng(0)
         ring = np.repeat(np.arange(n_rings), 3)
         n = len(ring)
         j = rng.normal(size=(n, 4))
-        t0 = time.perf_counter()
-        op = RingNoise(ring, np.ones(n), np.ones(n), j_psi=j, j_amp=j, prior_var=np.ones(4),
-                       ar1=((0, 1), 1.0, 50.0))
-        op.quad(rng.normal(size=(8, n)), rng.normal(size=(8, n)))
-        return time.perf_counter() - t0
+        x, y = rng.normal(size=(8, n)), rng.normal(size=(8, n))
+        tracemalloc.start()
+        try:
+            op = RingNoise(ring, np.ones(n), np.ones(n), j_psi=j, j_amp=j, prior_var=np.ones(4),
+                           ar1=((0, 1), 1.0, 50.0))
+            op.quad(x, y)
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
 
-    build(500)
-    small = min(build(2000) for _ in range(3))
-    large = min(build(4000) for _ in range(3))
-    assert large / small < 3.5
+    small, large = build(2000), build(4000)
+    assert 1.5 < large / small < 2.5
 
 
 @pytest.mark.parametrize("beams", ["circular", "extended", "extended+ar1"])

@@ -318,14 +318,13 @@ def test_run_name_must_be_plain(sim, tmp_path, capsys, no_sampling, name):
 
 
 def test_second_run_on_a_name_in_use_refused(sim, tmp_path, capsys, no_sampling):
-    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
     try:
         lock = tmp_path / ".s.lock"
         lock.write_text(f"{holder.pid}\n")
-        t0 = time.perf_counter()
         refused(capsys, ["sample", sim, "--chains-dir", tmp_path], "--run", "'s'",
                 f"in use by process {holder.pid}")
-        assert time.perf_counter() - t0 < 5
+        assert holder.poll() is None  # refused at once, not after waiting for the holder to end
         assert lock.read_text() == f"{holder.pid}\n"  # the holder's lock left alone
     finally:
         holder.kill()
