@@ -276,3 +276,25 @@ def test_default_move_unbiased_on_a_correlated_gaussian():
         s = sample(target, np.zeros(6), corr, names=list("abcdef"), seed=1, max_steps=2000,
                    settings=dataclasses.replace(settings, move="stretch"))
     assert np.min(s.tau) > 1.5 * np.max(r.tau)
+
+
+def test_chain_file_never_exists_half_created(tmp_path, monkeypatch, whole):
+    """A run killed while its chain file is first written leaves no RUN.h5
+    (only a temporary the next run removes): the file is created whole,
+    beside, and renamed. Here the first write fails half way."""
+    path = tmp_path / "a.h5"
+    real = ChainFile._create
+    calls = []
+
+    def broken(self, f, nwalkers, ndim):
+        real(self, f, nwalkers, ndim)
+        calls.append(1)
+        raise KeyboardInterrupt  # stands for the kill, after the layout and before the rows
+
+    monkeypatch.setattr(ChainFile, "_create", broken)
+    with pytest.raises(KeyboardInterrupt):
+        run(chain_file(path))
+    assert calls and not path.exists() and list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(ChainFile, "_create", real)
+    r = run(chain_file(path))  # a fresh start, the same chain
+    assert np.array_equal(r.chain, whole.chain)

@@ -38,7 +38,10 @@ What lies beyond the committed ``steps`` and ``checks`` is ignored when read
 and cut off at the next append, so a process killed while sampling
 (nearly all of its time) or while writing loses at most the running chunk;
 a kill between the commit and the mirror leaves emcee's reader one chunk
-behind until the next append. HDF5 has no transactions: a kill inside the
+behind until the next append. The file is created whole: its first chunk is
+written to a temporary file beside it, which is then renamed (a kill
+before leaves only the temporary, which the next run removes). HDF5 has no
+transactions: a kill inside the
 millisecond of a write can still, rarely, leave a file h5py cannot open.
 
 A file written for another identity is refused, naming the first
@@ -245,8 +248,19 @@ class ChainFile:
         if self._bound is None:
             raise RuntimeError("ChainFile.read(run_identity) must come before append")
         n_new, nwalkers, ndim = chain.shape
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with h5py.File(self.path, "a") as f:
+        if not self.path.exists():
+            # the file's first chunk: written beside it and renamed, so that
+            # RUN.h5 never exists half created
+            from planck_bayes._io import atomic_path
+
+            with atomic_path(self.path) as tmp:
+                self._append(h5py.File(tmp, "w"), chain, log_prob, checkpoint)
+            return
+        self._append(h5py.File(self.path, "a"), chain, log_prob, checkpoint)
+
+    def _append(self, handle, chain, log_prob, checkpoint) -> None:
+        n_new, nwalkers, ndim = chain.shape
+        with handle as f:
             g = f[self.group] if self.group in f else self._create(f, nwalkers, ndim)
             slot = int(g.attrs["planck_bayes_commit"])
             done, checks = (0, 0) if slot < 0 else (int(v) for v in g["resume_scalars"][slot, :2])
