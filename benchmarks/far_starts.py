@@ -1,6 +1,7 @@
 """How often the mode search reaches the right mode from a start far off.
 
 ``python benchmarks/far_starts.py [--realisations 20,35,3] [--offsets-arcmin -60,-30,0,30,60]``
+``python benchmarks/far_starts.py --lsq-starts 100``
 
 For each realisation of examples/drift_validation.toml under a 120-arcsec
 drift prior, the mode search of ``build_posterior`` starts at the least
@@ -69,9 +70,26 @@ def main(argv=None):
     ap.add_argument("--realisations", default="20,35,3")
     ap.add_argument("--offsets-arcmin", default="-60,-30,0,30,60")
     ap.add_argument("--jitters", default="0,1e-9,-1e-9")
+    ap.add_argument("--lsq-starts", type=int, default=0, metavar="N")
     a = ap.parse_args(argv)
     cfg = config()
     rows = []
+    if a.lsq_starts:
+        print("| realisation | LSQ roll off the truth [arcmin] | outcome | max abs z | chi2/dof | s |")
+        print("|---:|---:|---|---:|---:|---:|")
+        for i in range(a.lsq_starts):
+            t0 = time.perf_counter()
+            what, zmax, chi2, lsq_start = outcome(cfg, i, 0.0, 0.0)
+            rows.append(what)
+            off = (lsq_start[4] - simulate_realisation(cfg, i)[1].calibration.as_vector()[4]
+                   / ARCSEC) / 60
+            if abs(off) > 5 or what != "rescued":
+                print(f"| {i} | {off:+.1f} | {what} | {zmax:.3g} | {chi2:.4g} | "
+                      f"{time.perf_counter() - t0:.1f} |", flush=True)
+        n = len(rows)
+        print(f"\nrescued {rows.count('rescued')}/{n} = {rows.count('rescued') / n:.2f}; "
+              f"refused {rows.count('refused')}/{n}; wrong posteriors returned {rows.count('wrong')}/{n}")
+        return 1 if "wrong" in rows else 0
     print("| realisation | roll start off the LSQ [arcmin] | LSQ roll off the truth [arcmin] | "
           "relative jitter | outcome | max abs z | chi2/dof | s |")
     print("|---:|---:|---:|---:|---|---:|---:|---:|")

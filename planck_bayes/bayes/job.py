@@ -30,7 +30,8 @@ from planck_bayes.bayes.backend import ChainFile
 from planck_bayes.bayes.sampling import SamplerResult, sample
 from planck_bayes.units import ARCSEC, DEG
 
-__all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "find_mode", "chi2_limit", "fit_chi2",
+__all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "find_mode", "ModeSearch",
+           "chi2_limit", "fit_chi2",
            "sample_posterior", "truth_arcsec",
            "extended_by_default", "extended_model", "excluded", "ring_loglike_draws",
            "detection_data", "data_drift", "chain_identity"]
@@ -149,21 +150,13 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     drift coefficients at zero); the returned ``start`` is the least
     squares' all the same.
 
-    ``misfit``: what to do when the fit at the mode does not describe the
-    detections (its chi-square per degree of freedom beyond
-    :func:`chi2_limit`: a mode far from the truth, or a model that does not
-    describe the data): "refuse" (raise :class:`FitError`) or "warn" (a
-    :class:`FitWarning`, and the posterior built there all the same, for
-    studies that fit a wrong model on purpose).
-
-    ``beams``: "circular" -- every beam a circular Gaussian of the table's
-    FWHM, exactly known (the paper's assumption, today's model);
-    "extended" -- the instrument's nominal beams (the mission's ``[beams]``
-    section: elliptical, time constants) with the uncertainties of
-    ``[priors.beams]`` as nuisances, and its exclusion rule applied; "auto"
-    -- "extended" when the mission's ``[beams]`` or ``[priors.beams]``
-    section is not all defaults. The least squares (the sampler's start)
-    use every detection, as the paper's method does.
+    ``misfit``: what to do with a fit whose chi-square per degree of
+    freedom at the mode is beyond :func:`chi2_limit` and whose mode the two
+    routes of :func:`find_mode` do not agree on (a lost mode): "refuse"
+    (raise :class:`FitError`) or "warn" (a :class:`FitWarning`, and the
+    posterior built there all the same). A misfit both routes agree on is
+    the model's (independent detections, a linear drift on a piecewise
+    one, circular beams on real ones): built, with a :class:`FitWarning`.
 
     ``drift``: the calibration's drift model
     (:class:`~planck_bayes.model.drift.DriftModel`); default that of
@@ -222,20 +215,26 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
         start = np.asarray(start, dtype=float)
         if start.shape != center.shape:
             raise InputError("start", start.shape, f"must have {len(center)} parameters")
-    post, shift, chi2, dof = find_mode(post, center if start is None else start, phases_alone,
-                                       beams=beams)
+    found = find_mode(post, center if start is None else start, phases_alone, beams=beams)
+    post, shift, chi2, dof = found.posterior, found.shift, found.chi2_per_dof, found.dof
     if not shift < 0.5:
         warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
                       f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
                       f"the same", FitWarning, stacklevel=3)  # past with_fixed_blas_threads
-    if not chi2 <= chi2_limit(dof):
+    if found.verdict != "fit":
         message = (f"the fit does not describe the detections: chi-square per degree of freedom "
                    f"{chi2:.3g} at the mode ({dof} degrees of freedom; about 1 when it does, at most "
-                   f"{chi2_limit(dof):.3g} accepted): a mode far from the truth, or a model that "
-                   f"does not describe these data")
-        if misfit == "refuse":
-            raise FitError(message + "; refused (build_posterior(misfit='warn'), or `planck-bayes "
-                                     "sample --accept-misfit`, builds the posterior there all the same)")
+                   f"{chi2_limit(dof):.3g} accepted)")
+        if found.verdict == "lost":
+            message += (f"; the mode search's two routes ended {found.disagreement:.3g} sd apart: "
+                        f"the mode is lost")
+            if misfit == "refuse":
+                raise FitError(message + "; refused (build_posterior(misfit='warn'), or "
+                                         "`planck-bayes sample --accept-misfit`, builds the posterior "
+                                         "there all the same)")
+        else:
+            message += ("; both routes of the mode search reach this mode: the model does not "
+                        "describe these data")
         warnings.warn(message, FitWarning, stacklevel=3)  # past with_fixed_blas_threads
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
                           beams=beams, mode_shift=shift, chi2_per_dof=chi2)
@@ -258,7 +257,46 @@ def fit_chi2(post) -> tuple[float, int]:
     return (chi2 if np.isfinite(chi2) else float("inf")), dof
 
 
-def find_mode(post, start, phases_alone, *, beams: str = ""):
+@dataclass(frozen=True)
+class ModeSearch:
+    """What :func:`find_mode` found.
+
+    Attributes
+    ----------
+    posterior : Posterior
+        Rebuilt at the mode.
+    shift : float
+        How far its last rebuild moved the mode [sd].
+    chi2_per_dof : float
+        :func:`fit_chi2` there.
+    dof : int
+    route : str
+        "all" or "phases first".
+    verdict : str
+        "fit": the chi-square is within :func:`chi2_limit`; "misfit": it is
+        not, and both routes settle on the same mode (within
+        :data:`ROUTES_AGREE` sd in every parameter), so the model, not the
+        search, is at fault; "lost": it is not, and the routes end apart,
+        one did not settle, or one failed.
+    disagreement : float
+        The largest distance between the two routes' modes [sd of the
+        better], where both ran (NaN where one did not).
+    """
+
+    posterior: Posterior
+    shift: float
+    chi2_per_dof: float
+    dof: int
+    route: str
+    verdict: str
+    disagreement: float = float("nan")
+
+
+#: find_mode's routes agree when their modes are within this many sd.
+ROUTES_AGREE = 1.0
+
+
+def find_mode(post, start, phases_alone, *, beams: str = "") -> ModeSearch:
     """The posterior rebuilt at its mode, by the first of two routes that
     settles and describes the detections:
 
@@ -270,17 +308,10 @@ def find_mode(post, start, phases_alone, *, beams: str = ""):
        whose residuals stay nearly linear that far out), then all the
        detections from the phases' mode.
 
-    Where neither route passes, the one with the smaller chi-square is
-    returned, for the caller to refuse or flag.
-
-    Returns
-    -------
-    post : Posterior
-    shift : float
-        How far its last rebuild moved the mode [sd].
-    chi2 : float
-        :func:`fit_chi2` there.
-    dof : int
+    Where neither passes, the one with the smaller chi-square is returned
+    with the verdict of :class:`ModeSearch`: a misfit both routes agree on
+    is the model's (a deliberately simpler model, such as independent
+    detections), one they disagree on is a lost mode.
 
     Raises
     ------
@@ -294,29 +325,38 @@ def find_mode(post, start, phases_alone, *, beams: str = ""):
     for route in ("all", "phases first"):
         try:
             if route == "all":
-                settled, shift = _settle(post, start, failed)
+                settled, shift, cov = _settle(post, start, failed)
             else:
-                phases, _ = _settle(phases_alone(), start, failed)
-                settled, shift = _settle(post, phases.reference_params, failed)
+                phases, _, _ = _settle(phases_alone(), start, failed)
+                settled, shift, cov = _settle(post, phases.reference_params, failed)
         except FitError:
             continue
         chi2, dof = fit_chi2(settled)
-        found.append((chi2, shift, settled, dof))
         if shift < 0.5 and chi2 <= chi2_limit(dof):
-            break
+            return ModeSearch(settled, shift, chi2, dof, route, "fit")
+        found.append((chi2, shift, settled, dof, route, cov))
     if not found:
         raise failed
-    chi2, shift, settled, dof = min(found, key=lambda f: f[0])
-    return settled, shift, chi2, dof
+    best = min(found, key=lambda f: f[0])
+    chi2, shift, settled, dof, route, cov = best
+    verdict = "fit" if chi2 <= chi2_limit(dof) else "lost"
+    apart = float("nan")
+    if len(found) == 2:
+        a, b = (f[2].reference_params for f in found)
+        apart = float(np.max(np.abs(a - b) / np.sqrt(np.diag(cov))))
+        if verdict == "lost" and apart < ROUTES_AGREE and all(f[1] < 0.5 for f in found):
+            verdict = "misfit"
+    return ModeSearch(settled, shift, chi2, dof, route, verdict, apart)
 
 
 def _settle(post, start, failed):
     """The posterior rebuilt at its mode from ``start``, and again while the
     mode moves by half an sd or more (at most :data:`_RECENTRE_MAX` times).
-    Returns it and the last move [sd]; raises ``failed`` where the mode is
+    Returns it, the last move [sd] and the Laplace covariance at the mode
+    [arcsec^2]; raises ``failed`` where the mode is
     lost (a start so far off that the arithmetic gives NaN or infinity is
     one: checked here, not warned of by numpy)."""
-    shift = float("inf")
+    shift, laplace = float("inf"), None
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         try:
             x = post.mode(start)[0]
@@ -333,7 +373,7 @@ def _settle(post, start, failed):
             raise failed from None
     if not np.isfinite(shift):
         raise failed
-    return post, shift
+    return post, shift, laplace
 
 
 def extended_by_default(mission: Config, config: Config | None = None) -> bool:
