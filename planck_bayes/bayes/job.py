@@ -217,17 +217,16 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
             raise InputError("start", start.shape, f"must have {len(center)} parameters")
     found = find_mode(post, center if start is None else start, phases_alone, beams=beams)
     post, shift, chi2, dof = found.posterior, found.shift, found.chi2_per_dof, found.dof
-    if not shift < 0.5:
-        warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
-                      f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
-                      f"the same", FitWarning, stacklevel=3)  # past with_fixed_blas_threads
     if found.verdict != "fit":
         message = (f"the fit does not describe the detections: chi-square per degree of freedom "
                    f"{chi2:.3g} at the mode ({dof} degrees of freedom; about 1 when it does, at most "
                    f"{chi2_limit(dof):.3g} accepted)")
         if found.verdict == "lost":
-            message += (f"; the mode search's two routes ended {found.disagreement:.3g} sd apart: "
-                        f"the mode is lost")
+            apart = found.disagreement
+            message += ("; " + ("the mode search's other route found no mode" if np.isnan(apart) else
+                                f"the mode search's two routes ended {apart:.3g} sd apart"
+                                if apart >= ROUTES_AGREE else "the mode search's routes did not settle")
+                        + ": the mode is lost")
             if misfit == "refuse":
                 raise FitError(message + "; refused (build_posterior(misfit='warn'), or "
                                          "`planck-bayes sample --accept-misfit`, builds the posterior "
@@ -236,6 +235,10 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
             message += ("; both routes of the mode search reach this mode: the model does not "
                         "describe these data")
         warnings.warn(message, FitWarning, stacklevel=3)  # past with_fixed_blas_threads
+    if not shift < 0.5:
+        warnings.warn(f"the posterior's mode had not settled after {_RECENTRE_MAX} rebuilds: the "
+                      f"last moved it by {shift:.2f} of its sd; the posterior is built there all "
+                      f"the same", FitWarning, stacklevel=3)  # past with_fixed_blas_threads
     return PosteriorSetup(observations=obs, lsq=lsq, posterior=post, start=center, start_cov=cov,
                           beams=beams, mode_shift=shift, chi2_per_dof=chi2)
 
