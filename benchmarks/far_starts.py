@@ -26,6 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from planck_bayes.bayes.job import build_posterior
+from planck_bayes.bayes.posterior import GLOBAL_NAMES
+from planck_bayes.detections.observations import Observations
+from planck_bayes.lsq.method import solve
 from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,
                                          simulate_realisation)
 from planck_bayes.errors import FitError
@@ -47,7 +50,14 @@ def outcome(cfg, index, roll_arcmin, jitter, detectors=tuple(DEFAULT_DETECTORS))
     kw = dict(detectors=detectors, focal_plane=_known_positions(fp, truth, detectors))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        lsq_start = build_posterior(sim, misfit="warn", **kw).start
+        try:
+            lsq_start = build_posterior(sim, misfit="warn", **kw).start
+        except FitError:  # both routes lost from the least squares' own start
+            obs = Observations.from_tables(sim.detections, sim.rings, sim.config,
+                                           focal_plane=kw["focal_plane"])
+            lsq = solve(obs, focal_plane=True)
+            return "refused", np.nan, np.nan, np.array([lsq.estimate(n) / ARCSEC
+                                                         for n in GLOBAL_NAMES])
         start = lsq_start.copy()
         start[4] += roll_arcmin * 60.0
         start *= 1.0 + jitter
