@@ -62,12 +62,13 @@ def test_iso_with_a_space():
 
 
 def test_radian_column_is_converted():
-    t = Table({"start": ["2009-08-12T00:00:00"], "end": ["2009-08-12T00:50:00"],
-               "spin_lon_deg": [np.pi], "spin_lat_deg": [0.1]})
+    t = Table({"start": ["2009-08-12T00:00:00", "2009-08-12T01:00:00"],
+               "end": ["2009-08-12T00:50:00", "2009-08-12T01:50:00"],
+               "spin_lon_deg": [np.pi, 3.0], "spin_lat_deg": [0.1, 0.2]})
     t["spin_lon_deg"].unit = "rad"
     att = attitude_from_table(t)
-    assert att.spin_lon[0] == pytest.approx(np.pi)
-    assert att.spin_lat[0] == pytest.approx(0.1 * DEG)
+    assert att.spin_lon == pytest.approx([np.pi, 3.0])
+    assert att.spin_lat == pytest.approx([0.1 * DEG, 0.2 * DEG])
 
 
 def _good():

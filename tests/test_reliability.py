@@ -605,3 +605,41 @@ def test_compare_runs_its_monte_carlo_on_the_scheduler(tmp_path, monkeypatch):
     nc.write_bytes(b"")
     assert cli.main(["compare", str(nc), "--scheduler", "tcp://127.0.0.1:8786"]) == 0
     assert seen == {"scheduler": "tcp://127.0.0.1:8786", "executor": sentinel}
+
+
+# --- values that used to be accepted or to end in a traceback ---------------------------------
+
+@pytest.mark.parametrize("command", ["transits", "simulate", "forecast", "validate", "reproduce",
+                                     "bias"])
+def test_a_one_ring_mission_refused_before_any_work(tmp_path, capsys, command):
+    out = tmp_path / "out"
+    args = {"simulate": ["-o", out / "s.ecsv"], "transits": []}.get(command, ["--output-dir", out])
+    refused(capsys, [command, "--rings", "1", *args], "mission.n_rings", "at least 2")
+    assert not out.exists()
+
+
+def test_a_one_row_attitude_table_refused(tmp_path, capsys):
+    table = tmp_path / "att.csv"
+    table.write_text("start,end,spin_lon_deg,spin_lat_deg\n"
+                     "2008-09-20T00:00:00,2008-09-20T00:59:00,10.0,0.0\n")
+    cfg = tmp_path / "m.toml"
+    cfg.write_text(f'[attitude]\nfile = "{table}"\n')
+    refused(capsys, ["transits", "--config", cfg], "rows = 1", "at least two pointing periods")
+
+
+@pytest.mark.parametrize("toml, needles", [
+    ("seed = 18446744073709551616\n", ["seed", "below 2**63"]),
+    ('[mission]\nplanets = ["jupiter", "saturn", "Jupiter"]\n', ["mission.planets", "more than once"]),
+    ("[priors]\nglobal_sd_arcsec = 1e300\n", ["priors.global_sd_arcsec", "full turn"]),
+    ("[sampling]\nn_walkers = 100000000\n", ["sampling.n_walkers", "at most 10000"]),
+])
+def test_values_beyond_reason_refused(tmp_path, capsys, toml, needles):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(toml)
+    refused(capsys, ["transits", "--config", cfg, "--rings", "10"], *needles)
+
+
+def test_a_seed_of_2_to_the_64_refused_on_the_command_line(tmp_path, capsys):
+    refused(capsys, ["simulate", "--rings", "10", "--seed", str(2**64), "-o", tmp_path / "s.ecsv"],
+            "seed", "below 2**63")
+    assert not list(tmp_path.iterdir())

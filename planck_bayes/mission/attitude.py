@@ -107,14 +107,15 @@ class AttitudeTable:
         Raises
         ------
         InputError
-            No rows; a NaN or infinite value; a period that ends before
+            Fewer than two rows; a NaN or infinite value; a period that ends before
             it starts; periods out of time order or overlapping; a
             longitude outside [-180, 360] or a latitude outside [-90, 90]
             degrees. The message names the column, the rows and the value.
         """
         n = len(self.start_jd_tdb)
-        if n == 0:
-            raise InputError(f"{source}: rows", 0, "the attitude table has no pointing periods")
+        if n < 2:
+            raise InputError(f"{source}: rows", n, "the attitude table needs at least two pointing "
+                                                   "periods (a drift over the mission needs two rings)")
         for name, data, scale in (("start", self.start_jd_tdb, 1.0), ("end", self.end_jd_tdb, 1.0),
                                   ("spin_lon_deg", self.spin_lon, 1 / DEG),
                                   ("spin_lat_deg", self.spin_lat, 1 / DEG)):

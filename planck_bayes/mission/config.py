@@ -178,6 +178,11 @@ DE421_START = "1899-07-30"  # the first day is kept free for the light time
 DE421_END = "2053-10-09"
 
 
+#: The largest prior width [arcsec] the configuration accepts: a full turn.
+FULL_TURN_ARCSEC = 1296000
+#: The most walkers ``[sampling] n_walkers`` accepts.
+MAX_WALKERS = 10000
+
 @dataclass(frozen=True)
 class MissionConfig:
     """The mission: when, how long, which scanning law, which instrument.
@@ -685,10 +690,13 @@ class Config:
     def validate(self, *, source: str = "configuration") -> None:
         """Check ranges and names; raise InputError naming the field."""
         m, n, t = self.mission, self.noise, self.truth
-        if self.seed < 0:
-            raise InputError(f"{source}: seed", self.seed, "must be a non-negative integer")
-        if m.n_rings <= 0:
-            raise InputError(f"{source}: mission.n_rings", m.n_rings, "must be a positive integer")
+        if not 0 <= self.seed < 2**63:
+            raise InputError(f"{source}: seed", self.seed,
+                             "must be a non-negative integer below 2**63 (it is stored as a 64-bit "
+                             "integer in the chains and records)")
+        if m.n_rings < 2:
+            raise InputError(f"{source}: mission.n_rings", m.n_rings,
+                             "must be at least 2 (a drift over the mission needs two rings)")
         if m.ring_hours <= 0:
             raise InputError(f"{source}: mission.ring_hours", m.ring_hours, "must be positive")
         with warnings.catch_warnings():
@@ -713,6 +721,11 @@ class Config:
                 )
         if not m.planets:
             raise InputError(f"{source}: mission.planets", [], "at least one planet is needed")
+        seen = [str(p).lower() for p in m.planets]
+        for p in seen:
+            if seen.count(p) > 1:
+                raise InputError(f"{source}: mission.planets", p,
+                                 "listed more than once (each planet's detections would be doubled)")
         if not 0 < m.boresight_deg < 180:
             raise InputError(f"{source}: mission.boresight_deg", m.boresight_deg, "must be in (0, 180)")
         if m.observer_distance_km < 0:
@@ -734,8 +747,10 @@ class Config:
             )
         _validate_drift(self, source)
         for name in ("global_sd_arcsec", "offset_sd_arcsec", "gauge_sd_arcsec", "drift_sd_arcsec"):
-            if getattr(self.priors, name) <= 0:
-                raise InputError(f"{source}: priors.{name}", getattr(self.priors, name), "must be positive")
+            value = getattr(self.priors, name)
+            if not 0 < value <= FULL_TURN_ARCSEC:
+                raise InputError(f"{source}: priors.{name}", value,
+                                 f"must be positive and at most a full turn, {FULL_TURN_ARCSEC} arcsec")
         bp = self.priors.beams
         for name in ("fwhm_frac_sd", "ellipticity_sd", "angle_sd_deg", "tau_frac_sd",
                      "exclude_above_ghz"):
@@ -750,6 +765,10 @@ class Config:
         for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol", "min_ess"):
             if getattr(sp, name) <= 0:
                 raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
+        if sp.n_walkers > MAX_WALKERS:
+            raise InputError(f"{source}: sampling.n_walkers", sp.n_walkers,
+                             f"must be at most {MAX_WALKERS} (the chain keeps walkers x parameters "
+                             f"numbers per step)")
         if sp.move not in ("de", "stretch"):
             raise InputError(f"{source}: sampling.move", sp.move, 'must be "de" or "stretch"')
         _validate_validation(self.validation, source)
