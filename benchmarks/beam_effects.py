@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 
 from planck_bayes.mission.config import Config, load_config  # noqa: E402
 from planck_bayes.model.beams import detection_response  # noqa: E402
-from planck_bayes.model.geometry import mission_time, transit  # noqa: E402
+from planck_bayes.model.geometry import transit  # noqa: E402
 from planck_bayes.model.photometry import (  # noqa: E402
     brightness_temperature, disc_beam_response, phase_error, ring_noise)
 from planck_bayes.simulation.simulator import prepare  # noqa: E402
@@ -46,7 +46,7 @@ def _crossings(config):
     geo, truth, cand = prep.geometry, prep.truth, prep.candidates
     fp = geo.focal_plane
     ring, det, ip = cand["ring"], cand["det"], cand["planet"]
-    _, d_alpha, rho = truth.calibration.at(mission_time(ring, geo.ring_max))
+    _, d_alpha, rho = truth.calibration.at(geo.clock.t(geo.days[ring]))
     x, y = fp.x[det] + truth.dx[det], fp.y[det] + truth.dy[det]
     _, eta = transit(geo.spin_axis[ring], geo.planet_vectors[ip, ring], x, y,
                      boresight=geo.boresight + d_alpha, roll=rho)

@@ -40,7 +40,6 @@ from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.lsq.montecarlo import _prepared, map_realisations  # noqa: E402
 from planck_bayes.mission.config import Config  # noqa: E402
 from planck_bayes.model.drift import DriftModel, calibration_at  # noqa: E402
-from planck_bayes.model.geometry import mission_time  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
@@ -74,19 +73,20 @@ def row_config(base: Config, model: str, coefficients: dict, drift_sd=None) -> C
     return Config.from_dict(data, source="drift row")
 
 
-def _epoch_rows(drift: DriftModel):
-    ring = np.array([d * 24.0 / drift.ring_hours - 0.5 for d in EPOCH_DAYS])
-    return np.rint(ring).astype(int)
+def _epoch_days(drift: DriftModel):
+    """EPOCH_DAYS at the mid-epochs of their rings [days from the start]."""
+    ring = np.rint(np.array([d * 24.0 / drift.ring_hours - 0.5 for d in EPOCH_DAYS]))
+    return (ring + 0.5) * drift.ring_hours / 24.0
 
 
 def one(config, seed):
     """z of each fitted model and its evidence, for one realisation."""
     sim = simulate(config, prepared=_prepared(config), noise_seed=seed)
     truth_model = DriftModel.from_config(config.drift, config.mission)
-    ring = _epoch_rows(truth_model)
-    t = mission_time(ring, truth_model.ring_max)
+    day = _epoch_days(truth_model)
     tr = sim.truth
-    true_values = np.concatenate(calibration_at(tr.calibration, tr.drift, truth_model, ring, t)) / ARCSEC
+    true_values = np.concatenate(calibration_at(tr.calibration, tr.drift, truth_model, day,
+                                                truth_model.clock)) / ARCSEC
     true_globals = tr.calibration.as_vector() / ARCSEC
     out = {}
     for kind in FITS:
@@ -101,7 +101,7 @@ def one(config, seed):
         sd = np.sqrt(np.diag(cov))
         z_globals = (mode[:6] - true_globals) / sd[:6]
         # the drift's values at the epochs: rows psi_ref, alpha_frp, rho
-        b = drift.basis(ring)  # (3 epochs, 2 + m)
+        b = drift.basis(day)  # (3 epochs, 2 + m)
         m = drift.n_extra
         z_values = []
         for k in range(3):

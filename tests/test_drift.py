@@ -12,7 +12,8 @@ import pytest
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config, load_config
 from planck_bayes.model.drift import DriftModel, calibration_at
-from planck_bayes.model.geometry import CalibrationParameters, mission_time
+from planck_bayes.model.clock import MissionClock
+from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.units import ARCSEC
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,13 +33,23 @@ def model(kind, **kw):
     return DriftModel(model=kind, n_rings=1500, ring_hours=1.0, **{**DRIFT, **kw})
 
 
+def days(ring):
+    """Mid-ring days of hourly rings from the start [days]."""
+    return (np.asarray(ring, dtype=float) + 0.5) / 24.0
+
+
+def paper_t(ring, ring_max):
+    """The paper's eq. (1), written out: (ring - ring_max / 2) / ring_max."""
+    return (np.asarray(ring, dtype=float) - 0.5 * ring_max) / ring_max
+
+
 # -- the bases ---------------------------------------------------------------
 def test_linear_basis_is_eq1():
     ring = np.arange(0, 1500, 7)
-    b = model("linear").basis(ring)
+    b = model("linear").basis(days(ring))
     assert b.shape == (len(ring), 2)
     assert np.array_equal(b[:, 0], np.ones(len(ring)))
-    assert np.array_equal(b[:, 1], mission_time(ring, 1499))
+    assert np.max(np.abs(b[:, 1] - paper_t(ring, 1499))) < 1e-14
     assert model("linear").names == list(CalibrationParameters.NAMES)
 
 
@@ -47,7 +58,7 @@ def test_extra_columns_orthogonal_to_the_line(kind, m):
     """gamma0 and gamma1 keep their meaning: the mission mean and slope."""
     d = model(kind)
     ring = np.arange(1500)
-    b = d.basis(ring)
+    b = d.basis(days(ring))
     assert d.n_extra == m and b.shape == (1500, 2 + m) and d.n_globals == 6 + 3 * m
     assert np.max(np.abs(b[:, :2].T @ b[:, 2:])) < 1e-9 * 1500
     assert np.linalg.matrix_rank(b) == 2 + m
@@ -58,8 +69,8 @@ def test_piecewise_hinge_and_jump():
     """The hinge is continuous with a change of slope (per unit of t); the
     step jumps by exactly 1 at its day."""
     d = model("piecewise")
-    b = d.extra_basis(np.arange(1500))
-    day = d.days(np.arange(1500))
+    day = days(np.arange(1500))
+    b = d.extra_basis(day)
     k = np.searchsorted(day, 16.5)  # first ring after the jump
     steps = np.diff(b, axis=0)
     assert steps[k - 1, 1] == pytest.approx(1.0 + steps[k - 2, 1], abs=1e-12)
@@ -79,22 +90,23 @@ def test_bspline_spans_the_spline_space():
     ring = np.arange(0, 1500, 3)
     knots = np.r_[[0.0] * 4, 16.5, 30.0, [62.5] * 4]
     coef = np.random.default_rng(1).normal(size=6)
-    f = BSpline(knots, coef, 3)(d.days(ring))
-    b = d.basis(ring)
+    f = BSpline(knots, coef, 3)(days(ring))
+    b = d.basis(days(ring))
     fit = b @ np.linalg.lstsq(b, f, rcond=None)[0]
     assert np.max(np.abs(fit - f)) < 1e-10
     # while the linear and piecewise bases do not
-    lin = model("linear").basis(ring)
+    lin = model("linear").basis(days(ring))
     assert np.max(np.abs(lin @ np.linalg.lstsq(lin, f, rcond=None)[0] - f)) > 0.01
 
 
 def test_calibration_at_linear_is_exactly_eq1():
     cal = CalibrationParameters.from_arcsec(psi_ref0=10, psi_ref1=5, rho0=60, rho1=30)
-    ring = np.arange(0, 1500, 11)
-    t = mission_time(ring, 1499)
+    day = days(np.arange(0, 1500, 11))
+    clock = MissionClock.regular(1500, 1.0)
+    t = clock.t(day)
     for d, extra in ((None, None), (model("linear"), np.zeros((3, 0))),
                      (model("piecewise"), np.zeros((3, 2)))):
-        assert all(np.array_equal(a, b) for a, b in zip(calibration_at(cal, extra, d, ring, t),
+        assert all(np.array_equal(a, b) for a, b in zip(calibration_at(cal, extra, d, day, clock),
                                                          cal.at(t)))
 
 
@@ -165,7 +177,7 @@ def test_simulated_phases_carry_the_drift():
     b = simulate(drifting(coefficients={}))
     assert len(a.detections) == len(b.detections)
     ring = np.asarray(a.detections["ring"])
-    shift = model("piecewise").extra_basis(ring) @ np.array(coef["psi_ref"])
+    shift = model("piecewise").extra_basis(days(ring)) @ np.array(coef["psi_ref"])
     d = np.angle(np.exp(1j * np.radians(a.detections["phase_deg"] - b.detections["phase_deg"])))
     assert np.max(np.abs(d / ARCSEC - shift)) < 1e-6
     assert np.array_equal(a.detections["amplitude_k"], b.detections["amplitude_k"])

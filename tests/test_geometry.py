@@ -6,13 +6,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from planck_bayes.model.clock import MissionClock
 from planck_bayes.model.geometry import (
     NOMINAL_BORESIGHT,
     CalibrationParameters,
     detector_direction,
     detector_in_spin_frame,
     lonlat_to_vector,
-    mission_time,
     paper_expected_phase,
     paper_nominal_offsets,
     paper_ordinate,
@@ -164,7 +164,7 @@ def test_transit_broadcasts_over_walkers():
 def test_calibration_parameters_eq1():
     p = CalibrationParameters.from_arcsec(psi_ref0=1, psi_ref1=2, alpha_frp0=3,
                                           alpha_frp1=4, rho0=5, rho1=6)
-    t = mission_time(np.array([0, 50, 100]), 100)
+    t = MissionClock.regular(101, 1.0).t((np.array([0, 50, 100]) + 0.5) / 24.0)
     assert np.allclose(t, [-0.5, 0, 0.5])
     psi, da, rho = p.at(t)
     assert np.allclose(psi / ARCSEC, [0, 1, 2])

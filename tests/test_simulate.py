@@ -7,7 +7,7 @@ import pytest
 
 from planck_bayes.mission.config import Config
 from planck_bayes.errors import InputError
-from planck_bayes.model.geometry import lonlat_to_vector, mission_time, transit
+from planck_bayes.model.geometry import lonlat_to_vector, transit
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response
 from planck_bayes.detections.transits import find_transits
 from planck_bayes.simulation.simulator import mission_geometry, simulate
@@ -78,7 +78,7 @@ def _model(sim, geometry, spin_axis):
     ip = np.array([geometry.planets.index(p) for p in det["planet"]])
     q = geometry.planet_vectors[ip, ring]
     truth = sim.truth
-    psi_ref, d_alpha, rho = truth.calibration.at(mission_time(ring, geometry.ring_max))
+    psi_ref, d_alpha, rho = truth.calibration.at(geometry.clock.t(geometry.days[ring]))
     x = fp.x[idx] + truth.dx[idx]
     y = fp.y[idx] + truth.dy[idx]
     phase, eta = transit(spin_axis, q, x, y, boresight=geometry.boresight + d_alpha,

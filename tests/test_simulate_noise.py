@@ -12,7 +12,7 @@ import pytest
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config, load_config
-from planck_bayes.model.geometry import mission_time, transit
+from planck_bayes.model.geometry import transit
 from planck_bayes.simulation.simulator import ar1_series, prepare, simulate
 from planck_bayes.units import ARCSEC
 
@@ -105,7 +105,7 @@ def test_planet_at_crossing_is_one_forward_model():
     for flag in (True, False):
         obs = Observations.from_tables(sim.detections, sim.rings,
                                        config.override(noise__planet_at_crossing=flag))
-        psi_ref, d_alpha, rho = cal.at(mission_time(obs.ring, obs.ring_max))
+        psi_ref, d_alpha, rho = cal.at(obs.t)
         phase, _ = transit(obs.spin, obs.planet_vec, obs.x, obs.y, boresight=obs.boresight + d_alpha,
                            roll=rho, psi_ref=psi_ref)
         d = np.mod(phase - obs.phase + np.pi, 2 * np.pi) - np.pi

@@ -53,7 +53,6 @@ from planck_bayes.mission.focalplane import focal_plane_of
 from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import PlanetGeometry, planet_geometry
 from planck_bayes.model.drift import DriftModel
-from planck_bayes.model.geometry import mission_time
 from planck_bayes.units import ARCSEC
 
 __all__ = [
@@ -350,8 +349,6 @@ class PointForecast:
     offsets : dict
         ``{mode: {"globals_sd": (6,), "dx_sd": {det: sd}, "dy_sd": {...}}}``
         for the focal-plane modes asked ("fixed", "free") [arcsec].
-    t_ring_max : int
-        Last ring (for eq. 1's mission time).
     seconds : float
         Wall time of this point.
     """
@@ -546,19 +543,19 @@ def end_anchor(point: PointForecast, sigma_arcsec: float, *, at: str = "end") ->
     if not sigma_arcsec > 0:
         raise InputError("sigma_arcsec", sigma_arcsec, "must be positive")
     m = point.config.mission
-    ring_max = m.n_rings - 1
+    drift = DriftModel.from_config(point.config.drift, m)
+    clock = drift.clock  # the forecast's rings are regular: start + (k + 1/2) ring_hours
     if at == "end":
-        ring = ring_max
+        day = clock.last_day
     elif at == "gap":
         a, b = point.longest_gap
-        ring = 0.5 * (a + b) * 24.0 / m.ring_hours
+        day = 0.5 * (a + b)
     else:
         raise InputError("at", at, "must be 'end' or 'gap'")
-    t = float(mission_time(ring, ring_max))
+    t = float(clock.t(day))
     info = np.linalg.inv(point.cov)
-    drift = DriftModel.from_config(point.config.drift, m)
     k = drift.n_extra
-    extra = drift.extra_basis(np.array([ring]))[0] if k else np.zeros(0)
+    extra = drift.extra_basis(np.array([day]))[0] if k else np.zeros(0)
     a = np.concatenate([[1.0, t], extra])
     for i in range(3):  # psi_ref, alpha_frp, rho: (offset, slope, the model's columns)
         idx = np.concatenate([[2 * i, 2 * i + 1], 6 + k * i + np.arange(k)]).astype(int)

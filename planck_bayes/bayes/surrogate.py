@@ -120,7 +120,7 @@ class ForwardExpansion:
         self._extra = None  # (N, m): the drift's non-linear columns
         self.reference_drift = np.zeros((3, 0))
         if self.drift is not None:
-            self._extra = self.drift.extra_basis(obs.ring)
+            self._extra = self.drift.extra_basis(obs.day, clock=obs.clock)
             self.reference_drift = (np.zeros((3, self.drift.n_extra)) if reference_drift is None
                                     else np.asarray(reference_drift, float).reshape(3, -1))
         self.reference_offsets = np.asarray(reference_offsets, dtype=float).reshape(-1, 2)

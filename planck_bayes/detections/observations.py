@@ -21,8 +21,9 @@ from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
 from planck_bayes.mission.orbit import observer_of
-from planck_bayes.mission.rings import RingTable
-from planck_bayes.model.geometry import mission_time, transit
+from planck_bayes.mission.rings import RingTable, mission_days
+from planck_bayes.model.clock import MissionClock
+from planck_bayes.model.geometry import transit
 from planck_bayes.units import ARCSEC, DEG
 
 __all__ = ["Observations", "NOT_SEEN"]
@@ -62,7 +63,10 @@ class Observations:
         Ring number; index into ``focal_plane``; index into ``planets``;
         transit number (see :func:`~planck_bayes.detections.transits.transit_labels`).
     t : ndarray, shape (N,)
-        Mission time of eq. (1).
+        Mission time of eq. (1): ``clock.t(day)``.
+    day : ndarray, shape (N,)
+        The detection's ring mid-epoch [days of TT from ``mission.start``:
+        :func:`~planck_bayes.mission.rings.mission_days`].
     spin : ndarray, shape (N, 3)
         Spin axis of the ring as reported (ecliptic unit vectors).
     planet_vec : ndarray, shape (N, 3)
@@ -77,7 +81,10 @@ class Observations:
     transit_planet : tuple of str
         Planet of each transit.
     ring_max : int
-        The ring table's last ring number (eq. 1).
+        The ring table's last ring number.
+    clock : MissionClock
+        The ring table's first and last epochs: the drift's time
+        (:mod:`planck_bayes.model.clock`).
     boresight : float
         Nominal boresight angle [rad].
     sigma_pointing : float
@@ -96,6 +103,7 @@ class Observations:
     planet: np.ndarray
     transit: np.ndarray
     t: np.ndarray
+    day: np.ndarray
     spin: np.ndarray
     planet_vec: np.ndarray
     radius: np.ndarray
@@ -107,6 +115,7 @@ class Observations:
     planets: tuple
     transit_planet: tuple
     ring_max: int
+    clock: MissionClock
     boresight: float
     sigma_pointing: float
     sigma_star_tracker: float = 0.0
@@ -154,8 +163,11 @@ class Observations:
         ``noise.planet_at_crossing``, at the detection's crossing time
         from that epoch, its phase and the spin rate) by the mission
         layer (:class:`~planck_bayes.mission.rings.RingTable`); the spin
-        axis is the ring table's; ``ring_max`` of eq. (1) is the ring
-        table's last ring number.
+        axis is the ring table's; the mission time ``t`` of eq. (1) is
+        the ring's epoch scaled to the ring table's first and last epochs
+        (:class:`~planck_bayes.model.clock.MissionClock`, days of TT from
+        ``mission.start``, :func:`~planck_bayes.mission.rings.mission_days`); transits are grouped by gaps in time
+        (:func:`~planck_bayes.detections.transits.transit_labels`).
 
         Parameters
         ----------
@@ -209,21 +221,24 @@ class Observations:
                                                  aberration=m.aberration, observer=observer, **crossing)
         _check_planets_seen(table.spin_axis[pos], planet_vec, fp, det, m.boresight_deg * DEG,
                             planet_names, ring)
-        labels = transit_labels(ring, planet_names)
+        days = mission_days(table.jd_tdb, config.start_time)
+        clock = MissionClock(float(days[0]), float(days[-1]))
+        day = days[pos]
+        labels = transit_labels(day, planet_names)
         n_transits = labels.max() + 1 if len(labels) else 0
         transit_planet = tuple(str(planet_names[labels == k][0]) for k in range(n_transits))
         noise = config.noise
         sigma_pointing = np.hypot(noise.star_tracker_arcsec, noise.nutation_arcsec / np.sqrt(2)) * ARCSEC
         return cls(
             ring=ring, det=det, planet=planet, transit=labels,
-            t=mission_time(ring, table.ring_max),
+            t=clock.t(day), day=day,
             spin=table.spin_axis[pos], planet_vec=planet_vec, radius=radius,
             phase=phase,
             phase_err=np.asarray(detections["phase_err_arcsec"], dtype=float) * ARCSEC,
             amp=np.asarray(detections["amplitude_k"], dtype=float),
             amp_err=np.asarray(detections["amplitude_err_k"], dtype=float),
             focal_plane=fp, planets=planets, transit_planet=transit_planet,
-            ring_max=table.ring_max, boresight=m.boresight_deg * DEG,
+            ring_max=table.ring_max, clock=clock, boresight=m.boresight_deg * DEG,
             sigma_pointing=float(sigma_pointing),
             sigma_star_tracker=noise.star_tracker_arcsec * ARCSEC,
             sigma_nutation=noise.nutation_arcsec * ARCSEC,
@@ -239,7 +254,7 @@ class Observations:
         renumber[kept] = np.arange(len(kept))
         arrays = {
             name: getattr(self, name)[mask]
-            for name in ("ring", "det", "planet", "t", "spin", "planet_vec", "radius",
+            for name in ("ring", "det", "planet", "t", "day", "spin", "planet_vec", "radius",
                          "phase", "phase_err", "amp", "amp_err")
         }
         return replace(

@@ -27,7 +27,7 @@ from planck_bayes.mission import ephemeris as _eph
 from planck_bayes.model.geometry import lonlat_to_vector
 from planck_bayes.units import DEG
 
-__all__ = ["RingTable", "PlanetGeometry", "planet_geometry", "crossing_epochs", "planets_at_epochs",
+__all__ = ["mission_days", "RingTable", "PlanetGeometry", "planet_geometry", "crossing_epochs", "planets_at_epochs",
            "RING_COLUMNS", "MJD_TO_JD"]
 
 #: The ring table's columns, in order.
@@ -161,6 +161,34 @@ def _rows(mask, limit=10) -> str:
     rows = np.nonzero(mask)[0] + 1
     text = ", ".join(str(r) for r in rows[:limit])
     return text + (f" and {len(rows) - limit} more" if len(rows) > limit else "")
+
+
+def mission_days(jd_tdb, start) -> np.ndarray:
+    """Ring epochs as days of TT from the mission's start: the drift's clock.
+
+    The drift is a process on board, timed by the clocks near the Earth:
+    TT, not TDB, which runs ahead and behind TT by a periodic 1.7 ms over
+    the year. Equal rings (equal in UTC, TAI and TT) are then equal in these
+    days, to the 40 microseconds of a float JD, and the mission time of
+    :class:`~planck_bayes.model.clock.MissionClock` is the paper's
+    ring-number ``t`` to 1e-12 (in TDB days, to 7e-11 on a 456-day mission).
+
+    Parameters
+    ----------
+    jd_tdb : array_like, shape (n,)
+        Epochs, TDB Julian dates.
+    start : astropy.time.Time
+        The mission's start (``mission.start``), any scale.
+
+    Returns
+    -------
+    ndarray, shape (n,) [days]
+    """
+    from astropy.time import Time
+
+    tt = Time(np.asarray(jd_tdb, dtype=float), format="jd", scale="tdb").tt
+    t0 = start.tt
+    return (tt.jd1 - t0.jd1) + (tt.jd2 - t0.jd2)
 
 
 @dataclass(frozen=True)

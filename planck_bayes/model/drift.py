@@ -2,23 +2,31 @@
 ``alpha_frp`` and ``rho`` change over the mission.
 
 Each parameter ``gamma`` in {psi_ref, alpha_frp, rho} is a linear
-combination of the same basis functions of the ring number,
-``gamma(ring) = B(ring) @ c``, with ``B`` (n, 2 + m):
+combination of the same basis functions of time,
+``gamma(day) = B(day) @ c``, with ``B`` (n, 2 + m) and ``day`` a ring's
+mid-epoch in days from the mission's start:
 
-* columns 0 and 1 are the paper's eq. (1), ``1`` and
-  ``t = (ring - ring_max / 2) / ring_max``, whose coefficients keep the
-  paper's names and units (``gamma0`` [arcsec], ``gamma1`` [arcsec per
-  unit of t, i.e. over the whole mission]);
+* columns 0 and 1 are eq. (1), ``1`` and the mission time ``t`` of
+  :class:`~planck_bayes.model.clock.MissionClock` (the epoch scaled to
+  the first and last ring epochs, in [-1/2, 1/2]; the paper's
+  ``(ring - ring_max / 2) / ring_max`` with equal rings), whose
+  coefficients keep the paper's names and units (``gamma0`` [arcsec],
+  ``gamma1`` [arcsec per unit of t, i.e. over the whole mission]);
 * columns 2 .. m + 1 are the model's non-linear part, each made
-  orthogonal to ``1`` and ``t`` over the mission's rings ``0 .. ring_max``.
-  So ``gamma0`` is the drift's mean over the mission and ``gamma1`` its
-  least-squares slope in every model, and the gauge (the detectors' mean
-  offset against ``psi_ref0``, ``alpha_frp0``, ``rho0``:
-  :mod:`planck_bayes.bayes.priors`) is that of the linear model.
+  orthogonal to ``1`` and ``t`` over the mission (a uniform grid of
+  ``n_rings`` epochs from the first ring's to the last's: with equal rings,
+  the rings themselves). So ``gamma0`` is the drift's mean over the
+  mission and ``gamma1`` its least-squares slope in every model, and the
+  gauge (the detectors' mean offset against ``psi_ref0``, ``alpha_frp0``,
+  ``rho0``: :mod:`planck_bayes.bayes.priors`) is that of the linear model.
+
+The clock (first and last ring epochs) is the caller's: the simulator's
+ring epochs, the ring table's (``Observations.clock``); without one, the
+regular rings of ``n_rings`` and ``ring_hours`` (ring ``k`` at day
+``(k + 1/2) ring_hours / 24``).
 
 The models (``[drift]`` in the TOML, one model shared by the three
-parameters; times in days from the mission's start, ring ``k`` at
-``(k + 1/2) ring_hours / 24``):
+parameters; times in days from the mission's start):
 
 * ``linear``: the paper's ``gamma0 + gamma1 t`` (m = 0), the default;
 * ``piecewise``: continuous piecewise linear with a change of slope at each
@@ -27,7 +35,8 @@ parameters; times in days from the mission's start, ring ``k`` at
   ``jumps_days`` (``1`` after the day, ``0`` before: its coefficient is
   the jump, arcsec) -- the flight's discontinuities;
 * ``bspline``: a clamped B-spline of ``degree`` on the mission
-  ``[0, n_rings ring_hours / 24]`` with interior ``knots_days``; its
+  ``[0, end_day]`` (the clock's :attr:`~MissionClock.end_day`;
+  ``n_rings ring_hours / 24`` with equal rings) with interior ``knots_days``; its
   ``n_knots + degree + 1`` functions span ``1`` and ``t``, so the first and
   last are dropped and the interior ones kept (coefficient in arcsec: the
   height of that bump beyond the line).
@@ -42,7 +51,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planck_bayes.errors import InputError
-from planck_bayes.model.geometry import CalibrationParameters, mission_time
+from planck_bayes.model.clock import MissionClock
+from planck_bayes.model.geometry import CalibrationParameters
 
 __all__ = ["DRIFT_MODELS", "CALIBRATION", "DriftModel", "calibration_at", "check_drift"]
 
@@ -102,7 +112,8 @@ class DriftModel:
     ----------
     model : {"linear", "piecewise", "bspline"}
     n_rings : int
-        The mission's rings (``ring_max = n_rings - 1`` of eq. 1).
+        The mission's rings (the projection's grid; with ``ring_hours``
+        the default, regular, :attr:`clock`).
     ring_hours : float
     breakpoints_days, jumps_days, knots_days : tuple of float
         Days from the mission's start (see the module notes).
@@ -132,12 +143,13 @@ class DriftModel:
 
     @property
     def span_days(self) -> float:
-        """The mission's length [days]."""
+        """The regular mission's length [days]: ``n_rings ring_hours / 24``."""
         return self.n_rings * self.ring_hours / 24.0
 
     @property
-    def ring_max(self) -> int:
-        return self.n_rings - 1
+    def clock(self) -> MissionClock:
+        """The regular mission's clock: ``n_rings`` rings of ``ring_hours``."""
+        return MissionClock.regular(self.n_rings, self.ring_hours)
 
     @property
     def is_linear(self) -> bool:
@@ -162,58 +174,60 @@ class DriftModel:
     def n_globals(self) -> int:
         return 6 + 3 * self.n_extra
 
-    def days(self, ring) -> np.ndarray:
-        """Mid-ring days from the mission's start, shape of ``ring``."""
-        return (np.asarray(ring, dtype=float) + 0.5) * self.ring_hours / 24.0
-
-    def _raw(self, ring) -> np.ndarray:
+    def _raw(self, day, clock: MissionClock) -> np.ndarray:
         """The non-linear columns before the projection, (n, m)."""
-        ring = np.asarray(ring)
+        day = np.asarray(day, dtype=float)
         if self.model == "piecewise":
-            t = mission_time(ring, self.ring_max)
-            d = self.days(ring)
-            cols = [np.maximum(0.0, t - self._t_of_day(b)) for b in self.breakpoints_days]
-            cols += [(d >= b).astype(float) for b in self.jumps_days]
+            t = clock.t(day)
+            cols = [np.maximum(0.0, t - clock.t(b)) for b in self.breakpoints_days]
+            cols += [(day >= b).astype(float) for b in self.jumps_days]
             return np.stack(cols, axis=1)
         if self.model == "bspline":
             from scipy.interpolate import BSpline
 
             k = self.degree
+            end = max(clock.end_day, float(self.knots_days[-1]))
             knots = np.concatenate([[0.0] * (k + 1), np.asarray(self.knots_days, float),
-                                    [self.span_days] * (k + 1)])
-            mat = BSpline.design_matrix(self.days(ring), knots, k).toarray()
+                                    [end] * (k + 1)])
+            mat = BSpline.design_matrix(np.clip(day, 0.0, end), knots, k).toarray()
             return mat[:, 1:-1]
-        return np.zeros((ring.size, 0))
+        return np.zeros((day.size, 0))
 
-    def _t_of_day(self, day: float) -> float:
-        ring = day * 24.0 / self.ring_hours - 0.5
-        return float(mission_time(ring, self.ring_max))
+    def _projection(self, clock: MissionClock) -> np.ndarray:
+        """(2, m): the raw columns' least-squares line over the mission
+        (``n_rings`` epochs evenly from the clock's first to its last)."""
+        cache = self.__dict__.setdefault("_proj", {})
+        if clock not in cache:
+            grid = clock.day(np.linspace(-0.5, 0.5, self.n_rings))
+            a = np.stack([np.ones(self.n_rings), clock.t(grid)], axis=1)
+            cache[clock] = np.linalg.lstsq(a, self._raw(grid, clock), rcond=None)[0]
+        return cache[clock]
 
-    def _projection(self) -> np.ndarray:
-        """(2, m): the raw columns' least-squares line over the mission's rings."""
-        cached = self.__dict__.get("_proj")
-        if cached is None:
-            grid = np.arange(self.n_rings)
-            a = np.stack([np.ones(self.n_rings), mission_time(grid, self.ring_max)], axis=1)
-            cached = np.linalg.lstsq(a, self._raw(grid), rcond=None)[0]
-            object.__setattr__(self, "_proj", cached)
-        return cached
+    def extra_basis(self, day, *, clock: MissionClock | None = None) -> np.ndarray:
+        """The non-linear columns, orthogonal to 1 and t over the mission, (n, m).
 
-    def extra_basis(self, ring) -> np.ndarray:
-        """The non-linear columns, orthogonal to 1 and t over the mission, (n, m)."""
-        ring = np.asarray(ring)
+        Parameters
+        ----------
+        day : array_like, shape (n,)
+            Ring mid-epochs [days from the mission's start].
+        clock : MissionClock, optional
+            The mission's first and last ring epochs; default :attr:`clock`.
+        """
+        day = np.asarray(day, dtype=float)
         if self.n_extra == 0:
-            return np.zeros((ring.size, 0))
-        t = mission_time(ring, self.ring_max)
+            return np.zeros((day.size, 0))
+        clock = self.clock if clock is None else clock
+        t = clock.t(day)
         line = np.stack([np.ones_like(t), t], axis=1)
-        return self._raw(ring) - line @ self._projection()
+        return self._raw(day, clock) - line @ self._projection(clock)
 
-    def basis(self, ring) -> np.ndarray:
-        """``B(ring)``, (n, 2 + m): ``[1, t, extra_basis]``."""
-        ring = np.asarray(ring)
-        t = mission_time(ring, self.ring_max)
-        return np.concatenate([np.ones((ring.size, 1)), t.reshape(-1, 1), self.extra_basis(ring)],
-                              axis=1)
+    def basis(self, day, *, clock: MissionClock | None = None) -> np.ndarray:
+        """``B(day)``, (n, 2 + m): ``[1, t, extra_basis]`` (see :meth:`extra_basis`)."""
+        day = np.asarray(day, dtype=float)
+        clock = self.clock if clock is None else clock
+        t = clock.t(day)
+        return np.concatenate([np.ones((day.size, 1)), t.reshape(-1, 1),
+                               self.extra_basis(day, clock=clock)], axis=1)
 
     def split(self, theta) -> tuple[np.ndarray, np.ndarray]:
         """``(linear (W, 6), extra (W, 3, m))`` from globals (W, n_globals)."""
@@ -223,8 +237,9 @@ class DriftModel:
         return theta[..., :6], theta[..., 6:].reshape(*theta.shape[:-1], 3, self.n_extra)
 
 
-def calibration_at(linear: CalibrationParameters, extra, model: DriftModel | None, ring, t):
-    """``(psi_ref, d_alpha, rho)`` [rad] at rings ``ring`` (mission times ``t``).
+def calibration_at(linear: CalibrationParameters, extra, model: DriftModel | None,
+                   day, clock: MissionClock):
+    """``(psi_ref, d_alpha, rho)`` [rad] at epochs ``day`` of the mission ``clock``.
 
     Parameters
     ----------
@@ -235,15 +250,18 @@ def calibration_at(linear: CalibrationParameters, extra, model: DriftModel | Non
     model : DriftModel or None
         None, or no extra coefficients: the linear model, exactly
         :meth:`CalibrationParameters.at`.
-    ring, t : ndarray, shape (n,)
+    day : ndarray, shape (n,)
+        Ring mid-epochs [days from the mission's start].
+    clock : MissionClock
+        The mission's first and last ring epochs (``t = clock.t(day)``).
 
     Returns
     -------
     psi_ref, d_alpha, rho : ndarray, shape (n,) [rad]
     """
-    values = linear.at(t)
+    values = linear.at(clock.t(day))
     extra = np.zeros((3, 0)) if extra is None else np.asarray(extra, dtype=float)
     if model is None or extra.shape[1] == 0:
         return values
-    e = model.extra_basis(ring)
+    e = model.extra_basis(day, clock=clock)
     return tuple(v + e @ c for v, c in zip(values, extra))

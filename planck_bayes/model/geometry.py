@@ -56,7 +56,6 @@ from planck_bayes.units import ARCSEC, DEG
 __all__ = [
     "NOMINAL_BORESIGHT",
     "CalibrationParameters",
-    "mission_time",
     "spin_frame",
     "lonlat_to_vector",
     "vector_to_lonlat",
@@ -84,8 +83,10 @@ class CalibrationParameters:
     """Offsets and drifts of the geometric-calibration parameters [rad].
 
     Each parameter ``gamma`` in {psi_ref, alpha_frp, rho} follows eq. (1):
-    ``gamma(ring) = gamma0 + gamma1 * t`` with
-    ``t = (ring - ring_max / 2) / ring_max``. ``alpha_frp`` is the offset
+    ``gamma(t) = gamma0 + gamma1 * t`` with ``t`` the mission time of
+    :class:`~planck_bayes.model.clock.MissionClock` (the ring's epoch
+    scaled to the mission's first and last; the paper's
+    ``(ring - ring_max / 2) / ring_max`` with equal rings). ``alpha_frp`` is the offset
     of the boresight angle from its nominal value, not the angle itself.
     """
 
@@ -129,7 +130,8 @@ class CalibrationParameters:
         Parameters
         ----------
         t : array_like, shape (...)
-            Mission time of eq. (1), from :func:`mission_time`.
+            Mission time of eq. (1), from
+            :meth:`~planck_bayes.model.clock.MissionClock.t`.
 
         Returns
         -------
@@ -141,22 +143,6 @@ class CalibrationParameters:
             self.alpha_frp0 + self.alpha_frp1 * t,
             self.rho0 + self.rho1 * t,
         )
-
-
-def mission_time(ring, ring_max):
-    """Eq. (1): ``t = (ring - ring_max / 2) / ring_max``, in [-1/2, 1/2].
-
-    Parameters
-    ----------
-    ring : array_like of int
-        Ring numbers, from zero.
-    ring_max : int
-        The final ring of the mission (number of rings minus one).
-    """
-    ring_max = float(ring_max)
-    if ring_max <= 0:
-        raise ValueError("ring_max must be positive")
-    return (np.asarray(ring, dtype=float) - 0.5 * ring_max) / ring_max
 
 
 def lonlat_to_vector(lon, lat):

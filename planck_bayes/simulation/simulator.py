@@ -67,6 +67,7 @@ seed gives the same bytes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import astropy.units as u
 import numpy as np
@@ -80,11 +81,12 @@ from planck_bayes.mission.attitude import read_attitude
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
 from planck_bayes.mission.orbit import observer_of
-from planck_bayes.mission.rings import (MJD_TO_JD, RingTable, crossing_epochs, planet_geometry,
-                                        planets_at_epochs)
+from planck_bayes.mission.rings import (MJD_TO_JD, RingTable, crossing_epochs, mission_days,
+                                        planet_geometry, planets_at_epochs)
 from planck_bayes.mission.scanning import get_law
+from planck_bayes.model.clock import MissionClock
 from planck_bayes.model.drift import DriftModel, calibration_at
-from planck_bayes.model.geometry import lonlat_to_vector, mission_time, transit, vector_to_lonlat
+from planck_bayes.model.geometry import lonlat_to_vector, transit, vector_to_lonlat
 from planck_bayes.model.beams import detection_response
 from planck_bayes.model.perturbations import nutation_tilt, report_spin_axis
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
@@ -149,8 +151,19 @@ class MissionGeometry:
 
     @property
     def ring_max(self) -> int:
-        """The last ring number (eq. 1)."""
+        """The last ring number."""
         return int(self.rings[-1])
+
+    @cached_property
+    def days(self) -> np.ndarray:
+        """Mid-ring epochs [days of TT from ``mission.start``:
+        :func:`~planck_bayes.mission.rings.mission_days`], shape (n_rings,)."""
+        return mission_days(self.jd_tdb, self.config.start_time)
+
+    @cached_property
+    def clock(self) -> MissionClock:
+        """The drift's time: the first and last ring epochs (:mod:`planck_bayes.model.clock`)."""
+        return MissionClock(float(self.days[0]), float(self.days[-1]))
 
     @property
     def boresight(self) -> float:
@@ -337,7 +350,7 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     s = geo.spin_axis[ring]
     q = geo.planet_vectors[ip, ring]
     psi_ref, d_alpha, rho = calibration_at(truth.calibration, truth.drift, _drift_model(geo),
-                                           ring, mission_time(ring, geo.ring_max))
+                                           geo.days[ring], geo.clock)
     x = fp.x[det] + truth.dx[det]
     y = fp.y[det] + truth.dy[det]
     kwargs = dict(boresight=geo.boresight + d_alpha, roll=rho)
@@ -386,7 +399,7 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
     if noise.gain_drift_percent > 0 and not noise_free:
         # a calibration error: the reported amplitude (and SNR) only, not
         # the phase's precision
-        amplitude = amplitude * (1.0 + _gain_drift(rng_gain, noise, ring, ip, n_rings))
+        amplitude = amplitude * (1.0 + _gain_drift(rng_gain, noise, ring, ip, n_rings, geo.days))
         snr = amplitude / sigma_a
     keep = snr >= noise.snr_min
 
@@ -412,7 +425,7 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
 
 
 def _drift_model(geo: MissionGeometry) -> DriftModel:
-    """The mission's drift model (its basis on ``geo``'s rings)."""
+    """The mission's drift model (evaluated on ``geo.clock``)."""
     c = geo.config
     return DriftModel.from_config(c.drift, c.mission)
 
@@ -442,16 +455,16 @@ def ar1_series(z, rho):
     return x
 
 
-def _gain_drift(rng, noise, ring, planet, n_rings) -> np.ndarray:
+def _gain_drift(rng, noise, ring, planet, n_rings, days) -> np.ndarray:
     """Each candidate's fractional gain error: per ring, per transit (the
-    planet's consecutive rings, as :func:`transit_labels` groups them) or
-    per detection."""
+    planet's consecutive rings, as :func:`transit_labels` groups them by
+    their epochs ``days[ring]``) or per detection."""
     sd = noise.gain_drift_percent / 100.0
     if noise.gain_drift_per == "ring":
         return sd * rng.standard_normal(n_rings)[ring]
     if noise.gain_drift_per == "detection":
         return sd * rng.standard_normal(len(ring))
-    labels = transit_labels(ring, planet.astype(str))
+    labels = transit_labels(days[ring], planet.astype(str))
     return sd * rng.standard_normal(labels.max() + 1 if len(labels) else 0)[labels]
 
 
@@ -474,7 +487,7 @@ def _candidates(geo: MissionGeometry, truth: Truth, snr_floor: float) -> dict:
     s = geo.spin_axis[ring]
     q = geo.planet_vectors[ip, ring]
     _, d_alpha, rho = calibration_at(truth.calibration, truth.drift, _drift_model(geo),
-                                     ring, mission_time(ring, geo.ring_max))
+                                     geo.days[ring], geo.clock)
     x = fp.x[det] + truth.dx[det]
     y = fp.y[det] + truth.dy[det]
     _, eta = transit(s, q, x, y, boresight=geo.boresight + d_alpha, roll=rho)
