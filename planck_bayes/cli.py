@@ -82,6 +82,9 @@ def _write_corner_and_trace(nc_path, corner_png=None):
 
 
 def _markdown_transits(transits) -> str:
+    if not transits:
+        return ("No planet crosses the focal plane during this mission: there is nothing to "
+                "calibrate from (a longer mission, or another start, has transits).\n")
     lines = [
         "| planet | start | end | first ring | last ring | rings | detections |",
         "|---|---|---|---:|---:|---:|---:|",

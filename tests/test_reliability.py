@@ -643,3 +643,13 @@ def test_a_seed_of_2_to_the_64_refused_on_the_command_line(tmp_path, capsys):
     refused(capsys, ["simulate", "--rings", "10", "--seed", str(2**64), "-o", tmp_path / "s.ecsv"],
             "seed", "below 2**63")
     assert not list(tmp_path.iterdir())
+
+
+def test_transits_of_a_mission_without_any_say_so(capsys):
+    """Ten hourly rings from 2008-09-20 see no planet: a sentence, not an
+    empty table; a mission with transits still gets its table."""
+    assert main(["transits", "--start", "2008-09-20", "--rings", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "No planet crosses the focal plane" in out and "|" not in out
+    assert main(["transits", "--start", "2008-09-20", "--rings", "1200"]) == 0
+    assert "| planet |" in capsys.readouterr().out
