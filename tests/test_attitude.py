@@ -165,3 +165,15 @@ def test_ecsv_time_columns_carry_their_scale(tmp_path):
     att = read_attitude(tmp_path / "a.ecsv", time_scale="utc")  # ignored for Time columns
     expected = Time("2009-08-12T00:00:00", scale="tt").tdb.jd
     assert abs(att.start_jd_tdb[0] - expected) * 86400 < 1e-4
+
+
+def test_a_csv_with_a_byte_order_mark_reads(tmp_path):
+    from planck_bayes.mission.attitude import read_attitude
+
+    text = ("start,end,spin_lon_deg,spin_lat_deg\n"
+            "2009-08-12T00:00:00,2009-08-12T00:50:00,320,0\n"
+            "2009-08-12T01:00:00,2009-08-12T01:50:00,320.04,0.1\n")
+    (tmp_path / "a.csv").write_text(text)
+    (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    a, b = read_attitude(tmp_path / "a.csv"), read_attitude(tmp_path / "bom.csv")
+    assert np.array_equal(a.start_jd_tdb, b.start_jd_tdb) and np.array_equal(a.spin_lat, b.spin_lat)

@@ -114,3 +114,11 @@ def test_beams_section():
         Config.from_dict({"beams": {"unknown": 1}})
     with pytest.raises(InputError, match="beams.time_constants"):
         Config.from_dict({"beams": {"time_constants": "yes"}})
+
+
+def test_a_toml_file_with_a_byte_order_mark_loads(tmp_path):
+    from planck_bayes.mission.config import load_config
+
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf[mission]\nn_rings = 1234\n")
+    assert load_config(path).mission.n_rings == 1234

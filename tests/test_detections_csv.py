@@ -97,3 +97,14 @@ def test_a_simulated_list_through_csv_is_the_same_list(tmp_path):
     a = Observations.from_tables(back, sim.rings, cfg)
     b = Observations.from_tables(sim.detections, sim.rings, cfg)
     assert np.array_equal(a.phase, b.phase) and np.array_equal(a.planet_vec, b.planet_vec)
+
+
+def test_a_byte_order_mark_is_dropped(tmp_path):
+    """Spreadsheets save CSV with a UTF-8 byte-order mark: the same list as
+    without (it named column 'ring' missing while listing it)."""
+    plain = read_detections_csv(_write(tmp_path), rings=RINGS)
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + "\n".join([HEADER] + ROWS).encode() + b"\n")
+    bom = read_detections_csv(path, rings=RINGS)
+    assert bom.colnames == plain.colnames
+    assert all(np.array_equal(bom[c], plain[c]) for c in plain.colnames)

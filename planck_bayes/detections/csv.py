@@ -124,7 +124,7 @@ def read_detections_csv(path, *, focal_plane=None, rings=None, planets=PLANETS) 
     path = Path(path)
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark, as spreadsheets write, dropped
     except FileNotFoundError:
         raise InputError("detections", source, "file not found") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -191,9 +191,13 @@ def _read_table(path, what: str) -> Table:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # astropy's unit warnings of foreign FITS files
-            return Table.read(path, format=fmt)
+            table = Table.read(path, format=fmt)
     except Exception as exc:
         raise InputError(f"{what}.file", str(path), f"not a readable table ({exc})") from None
+    first = table.colnames[0] if table.colnames else ""
+    if first.startswith("\ufeff"):  # a UTF-8 byte-order mark, as spreadsheets write CSV
+        table.rename_column(first, first[1:])
+    return table
 
 
 def _column(table: Table, name: str, source: str):

@@ -1085,7 +1085,7 @@ def load_config(path=None) -> Config:
         return Config()
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark dropped
     except OSError as exc:
         raise InputError("config", str(path), f"cannot read: {exc.strerror}") from None
     except UnicodeDecodeError as exc:

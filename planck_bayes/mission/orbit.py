@@ -300,7 +300,7 @@ def _horizons_body(text: str, source: str):
 
 def _read_orbit_csv(path: Path):
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark dropped
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError("orbit.file", str(path), f"cannot read ({exc})") from None
     header, rows = _horizons_body(text, str(path))
