@@ -1283,7 +1283,15 @@ def _check_arguments(args) -> None:
 
 
 def _os_error_line(exc: OSError) -> str:
-    where = f"{exc.filename}: " if exc.filename else ""
+    """The error's file and cause; a temporary of :func:`planck_bayes._io.atomic_path`
+    (``.NAME.XXXXXXXX.tmp``) is named as the output it stands for, NAME."""
+    name = exc.filename
+    if name:
+        path = Path(str(name))
+        hidden = re.fullmatch(r"\.(.+)\.[A-Za-z0-9_]+\.tmp", path.name)
+        if hidden:
+            name = str(path.with_name(hidden.group(1)))
+    where = f"{name}: " if name else ""
     return f"{where}{exc.strerror or exc}"
 
 

@@ -653,3 +653,12 @@ def test_transits_of_a_mission_without_any_say_so(capsys):
     assert "No planet crosses the focal plane" in out and "|" not in out
     assert main(["transits", "--start", "2008-09-20", "--rings", "1200"]) == 0
     assert "| planet |" in capsys.readouterr().out
+
+
+def test_a_write_error_names_the_output_not_its_temporary():
+    from planck_bayes.cli import _os_error_line
+
+    err = OSError(28, "No space left on device", "/out/v/.summary.md.k2x9_q1a.tmp")
+    assert _os_error_line(err) == "/out/v/summary.md: No space left on device"
+    plain = OSError(13, "Permission denied", "/out/v/summary.md")
+    assert _os_error_line(plain) == "/out/v/summary.md: Permission denied"
