@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -452,9 +453,13 @@ def _sample(sim, args, run, config=None):
                                marginalise_offsets=getattr(args, "marginalise_offsets", False),
                                beams=getattr(args, "beams", "auto"),
                                misfit="warn" if getattr(args, "accept_misfit", False) else "refuse")
-    for w in caught:
-        if issubclass(w.category, UserWarning) and "arviz" not in str(w.message).lower():
-            print(f"planck-bayes: warning: {w.message}", file=sys.stderr)
+    said = set()
+    for w in caught:  # each once; arviz's own notices of a short chain left to the summary
+        text = str(w.message)
+        from_arviz = "arviz" in text.lower() or f"{os.sep}arviz{os.sep}" in str(w.filename)
+        if issubclass(w.category, UserWarning) and not from_arviz and text not in said:
+            said.add(text)
+            print(f"planck-bayes: warning: {text}", file=sys.stderr)
     return out
 
 

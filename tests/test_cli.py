@@ -217,6 +217,11 @@ def test_sample_refuses_a_fit_that_does_not_describe_the_detections(tmp_path, ca
     assert "--accept-misfit" in err[0]
     assert not list(chains.glob("*.h5")) and not list(chains.glob("*.nc"))
     assert main(args + ["--accept-misfit"]) == 0
-    warned = [l for l in capsys.readouterr().err.splitlines() if "does not describe" in l]
+    lines = capsys.readouterr().err.splitlines()
+    warned = [l for l in lines if "does not describe" in l]
     assert len(warned) == 1 and warned[0].startswith("planck-bayes: warning:")
+    # each warning once, and none of arviz's notices of a short chain (it said "More chains
+    # (32) than draws" four times)
+    notes = [l for l in lines if l.startswith("planck-bayes: warning:")]
+    assert len(notes) == len(set(notes)) and not any("than draws" in l for l in lines)
     assert (chains / "real.h5").exists()
