@@ -662,3 +662,14 @@ def test_a_write_error_names_the_output_not_its_temporary():
     assert _os_error_line(err) == "/out/v/summary.md: No space left on device"
     plain = OSError(13, "Permission denied", "/out/v/summary.md")
     assert _os_error_line(plain) == "/out/v/summary.md: Permission denied"
+
+
+@pytest.mark.parametrize("start, side", [("2053-10-09", "ends after its last day"),
+                                         ("1899-07-29", "starts before its first day")])
+def test_a_mission_off_the_ephemeris_says_which_end(capsys, start, side):
+    """At a day's resolution the mission and the ephemeris's edge printed
+    the same date (2053-10-09 .. 2053-10-09 against .. 2053-10-09): the
+    message gives the minutes, the rings and which end is outside."""
+    line = refused(capsys, ["transits", "--start", start, "--rings", "10"], "mission.start", side,
+                   "10 rings of 1 h")
+    assert f"{start} 00:00 .. {start} 10:00" in line

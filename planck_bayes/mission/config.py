@@ -703,12 +703,15 @@ class Config:
             warnings.simplefilter("ignore", erfa.ErfaWarning)  # "dubious year" far from now
             start = _parse_date(f"{source}: mission.start", m.start)
             end = start + m.n_rings * m.ring_hours * u.hour
-            if (start.tdb.jd < Time(DE421_START, scale="tdb").jd
-                    or end.tdb.jd > Time(DE421_END, scale="tdb").jd):
+            first, last = Time(DE421_START, scale="tdb"), Time(DE421_END, scale="tdb")
+            if start.tdb.jd < first.jd or end.tdb.jd > last.jd:
+                side = (f"starts before its first day, {DE421_START}" if start.tdb.jd < first.jd
+                        else f"ends after its last day, {DE421_END} 00:00 TDB")
                 raise InputError(
                     f"{source}: mission.start", m.start,
-                    f"the mission ({start.iso[:10]} .. {end.iso[:10]}) must lie within the "
-                    f"DE421 ephemeris, {DE421_START} .. {DE421_END}",
+                    f"the mission ({start.iso[:16]} .. {end.iso[:16]}, {m.n_rings} rings of "
+                    f"{m.ring_hours:g} h) {side}: it must lie within the DE421 ephemeris, "
+                    f"{DE421_START} .. {DE421_END}",
                 )
         if m.strategy not in ("sinusoidal", "precessional"):
             raise InputError(
