@@ -1300,12 +1300,38 @@ def _os_error_line(exc: OSError) -> str:
     return f"{where}{exc.strerror or exc}"
 
 
+@contextmanager
+def _leap_second_note():
+    """ERFA's "dubious year" warnings (UTC epochs beyond its leap-second
+    table, or near the ephemeris's edges; ten of them on a mission there)
+    as one line at the end; every other warning shown as it comes."""
+    dubious = []
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if category.__name__ == "ErfaWarning" and "dubious year" in str(message):
+            dubious.append(message)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("always", message=r'ERFA function .*dubious year')
+        warnings.showwarning = show
+        try:
+            yield
+        finally:
+            if dubious:
+                print("planck-bayes: warning: some epochs lie beyond the leap-second table that "
+                      "converts UTC to TDB (ERFA's \"dubious year\"): they are converted without "
+                      "the leap seconds still to come, so may be a few seconds off", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         _check_arguments(args)
-        with fixed_blas_threads():  # the workers' count too (planck_bayes/_threads.py)
+        with fixed_blas_threads(), _leap_second_note():  # the BLAS count is the workers' too
             return args.func(args)
     except InputError as exc:
         print(f"planck-bayes: error: {exc}", file=sys.stderr)

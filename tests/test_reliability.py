@@ -673,3 +673,14 @@ def test_a_mission_off_the_ephemeris_says_which_end(capsys, start, side):
     line = refused(capsys, ["transits", "--start", start, "--rings", "10"], "mission.start", side,
                    "10 rings of 1 h")
     assert f"{start} 00:00 .. {start} 10:00" in line
+
+
+def test_erfa_s_dubious_years_are_one_line(capsys):
+    """A mission near the ephemeris's end: ERFA warned ten times of a
+    'dubious year' (UTC beyond its leap-second table); now one line says
+    what it means."""
+    assert main(["transits", "--start", "2052-01-01", "--rings", "200"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("planck-bayes: warning:") and "leap-second" in err[0]
+    assert main(["transits", "--start", "2010-01-01", "--rings", "200"]) == 0
+    assert capsys.readouterr().err == ""  # within the table: nothing said
