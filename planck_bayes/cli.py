@@ -15,7 +15,7 @@ import sys
 import time
 import warnings
 from collections import Counter
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -46,9 +46,14 @@ def _config_from(args) -> Config:
     )
 
 
+#: Where ``--json -`` writes: standard output as it was when the command
+#: started (its Markdown then goes to standard error, :func:`main`).
+_json_stdout = None
+
+
 def _write_text_atomic(path: str, text: str) -> None:
     if path == "-":
-        sys.stdout.write(text)
+        (_json_stdout or sys.stdout).write(text)
         return
     with atomic_path(path) as tmp:
         tmp.write_text(text)
@@ -467,7 +472,7 @@ def _run_lock(chains_dir, run):
     """One run name, one run: the lock of ``chains_dir/RUN`` (refused while
     another live process holds it), and the temporaries a killed run left
     removed."""
-    from contextlib import contextmanager
+    from contextlib import contextmanager, redirect_stdout
 
     from planck_bayes._io import remove_stale_temporaries, run_lock
 
@@ -1301,6 +1306,22 @@ def _os_error_line(exc: OSError) -> str:
 
 
 @contextmanager
+def _json_alone(args):
+    """With ``--json -`` the JSON alone on standard output: the command's
+    Markdown goes to standard error."""
+    global _json_stdout
+    if getattr(args, "json", None) != "-":
+        yield
+        return
+    _json_stdout = sys.stdout
+    try:
+        with redirect_stdout(sys.stderr):
+            yield
+    finally:
+        _json_stdout = None
+
+
+@contextmanager
 def _leap_second_note():
     """ERFA's "dubious year" warnings (UTC epochs beyond its leap-second
     table, or near the ephemeris's edges; ten of them on a mission there)
@@ -1331,8 +1352,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         _check_arguments(args)
-        with fixed_blas_threads(), _leap_second_note():  # the BLAS count is the workers' too
-            return args.func(args)
+        with fixed_blas_threads(), _leap_second_note(), _json_alone(args):
+            return args.func(args)  # the BLAS count is the workers' too (planck_bayes/_threads.py)
     except InputError as exc:
         print(f"planck-bayes: error: {exc}", file=sys.stderr)
         return 2

@@ -225,3 +225,17 @@ def test_sample_refuses_a_fit_that_does_not_describe_the_detections(tmp_path, ca
     notes = [l for l in lines if l.startswith("planck-bayes: warning:")]
     assert len(notes) == len(set(notes)) and not any("than draws" in l for l in lines)
     assert (chains / "real.h5").exists()
+
+
+@pytest.mark.parametrize("command", [["lsq"], ["compare", "--drift", "linear"]])
+def test_json_to_standard_output_comes_alone(tmp_path, capsys, command):
+    """`--json -`: standard output is the JSON and nothing else (the
+    Markdown goes to standard error)."""
+    sim = tmp_path / "s.ecsv"
+    assert main(["simulate", "--start", "2008-09-20", "--rings", "1200", "-o", str(sim)]) == 0
+    capsys.readouterr()
+    argv = [command[0], str(sim), *command[1:], "--json", "-"]
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    rows = json.loads(out)
+    assert rows and "|" in err  # the table went to standard error
