@@ -291,7 +291,8 @@ def test_os_error_during_the_work_one_line(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(T, "write", full)
     line = refused(capsys, ["simulate", "--rings", "50", "-o", tmp_path / "s.ecsv"],
-                   os.strerror(errno.ENOSPC), ".s.ecsv.")
+                   os.strerror(errno.ENOSPC), f"{tmp_path / 's.ecsv'}: ")
+    assert ".s.ecsv." not in line  # the output named, not its hidden temporary
     assert list(tmp_path.iterdir()) == []
     assert line.count(":") >= 2
 
