@@ -685,3 +685,18 @@ def test_erfa_s_dubious_years_are_one_line(capsys):
     assert len(err) == 1 and err[0].startswith("planck-bayes: warning:") and "leap-second" in err[0]
     assert main(["transits", "--start", "2010-01-01", "--rings", "200"]) == 0
     assert capsys.readouterr().err == ""  # within the table: nothing said
+
+
+@pytest.mark.parametrize("edit, needles", [
+    (lambda d: d["amplitude_k"].__setitem__(2, -0.5), ("amplitude_k", "rows 3 = -0.5", "positive")),
+    (lambda d: d["phase_err_arcsec"].__setitem__(4, 1e-300), ("phase_err_arcsec", "rows 5",
+                                                               "at least 1e-09")),
+    (lambda d: d["mjd_tdb"].__setitem__(3, d["mjd_tdb"][3] + 30.0), ("mjd_tdb", "rows 4",
+                                                                      "30 days from its ring")),
+])
+def test_detections_beyond_reason_named(sim, tmp_path, capsys, edit, needles):
+    """Accepted silently before (a negative amplitude, a detection's epoch
+    30 days off its ring), or ending in numpy's warnings and 'psi_ref0 not
+    constrained' (an error of 1e-300 arcsec): one line each."""
+    bad = variant(sim, tmp_path, "d", detections=edit)
+    refused(capsys, ["lsq", bad], *needles)

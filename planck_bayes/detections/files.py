@@ -26,6 +26,9 @@ REQUIRED_COLUMNS = {
     "snr": "float",
 }
 _POSITIVE = ("phase_err_arcsec", "amplitude_err_k")
+#: The smallest error a detection may carry [arcsec, K]: a nano-arcsec of
+#: phase is 1e4 times finer than any planet's crossing is measured.
+MIN_ERROR = 1e-9
 
 
 def read_detections(path) -> Table:
@@ -67,7 +70,8 @@ def _rows(mask, limit=10) -> str:
 def check_detections(table: Table, *, source: str = "detections", focal_plane=None) -> None:
     """Refuse a detection table with missing columns or bad values.
 
-    NaN or infinite numbers, non-positive errors, negative rings, unknown
+    NaN or infinite numbers, errors not positive or below
+    :data:`MIN_ERROR`, amplitudes not positive, negative rings, unknown
     planets and duplicated detections (one detector, ring and planet twice)
     are refused with the row numbers (1-based). With ``focal_plane`` (a
     :class:`~planck_bayes.mission.focalplane.FocalPlane`), so are unknown
@@ -97,6 +101,16 @@ def check_detections(table: Table, *, source: str = "detections", focal_plane=No
         if bad.any():
             raise InputError(f"{source}: column {col}, rows {_rows(bad)}", data[bad][0],
                              "errors must be positive")
+        bad = data < MIN_ERROR
+        if bad.any():
+            raise InputError(f"{source}: column {col}, rows {_rows(bad)}", data[bad][0],
+                             f"errors must be at least {MIN_ERROR:g} (in the column's unit): a "
+                             f"smaller one's weight overflows")
+    amp = np.asarray(table["amplitude_k"], dtype=float)
+    bad = amp <= 0
+    if bad.any():
+        raise InputError(f"{source}: column amplitude_k, rows {_rows(bad)}", amp[bad][0],
+                         "must be positive (a detection is a planet brighter than the sky)")
     ring = np.asarray(table["ring"])
     if (ring < 0).any():
         bad = ring < 0

@@ -21,7 +21,7 @@ from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
 from planck_bayes.mission.orbit import observer_of
-from planck_bayes.mission.rings import RingTable, mission_days
+from planck_bayes.mission.rings import MJD_TO_JD, RingTable, mission_days
 from planck_bayes.model.clock import MissionClock
 from planck_bayes.model.geometry import transit
 from planck_bayes.units import ARCSEC, DEG
@@ -52,6 +52,10 @@ def _check_planets_seen(spin, planet_vec, fp, det, boresight, planet_names, ring
                          f"{abs(eta[k]) / DEG:.1f} deg from detector {fp.names[det[k]]}'s scan "
                          "circle (a wrong planet, ring or detector?)")
 
+
+#: How far a detection's ``mjd_tdb`` may lie from its ring's epoch [days]:
+#: a pointing period lasts at most a few hours.
+MAX_EPOCH_OFFSET_DAYS = 1.0
 
 @dataclass(frozen=True)
 class Observations:
@@ -214,6 +218,16 @@ class Observations:
         planet = np.array([plookup[p] for p in planet_names], dtype=np.int64)
         ring = np.asarray(detections["ring"], dtype=np.int64)
         pos = table.index(ring)
+        if "mjd_tdb" in detections.colnames:  # a detection's epoch is its ring's
+            off = np.abs(np.asarray(detections["mjd_tdb"], dtype=float) - (table.jd_tdb[pos] - MJD_TO_JD))
+            bad = off > MAX_EPOCH_OFFSET_DAYS
+            if bad.any():
+                rows = ", ".join(str(r) for r in (np.nonzero(bad)[0] + 1)[:10])
+                raise InputError(f"detections: column mjd_tdb, rows {rows}",
+                                 float(np.asarray(detections["mjd_tdb"])[bad][0]),
+                                 f"{off[bad][0]:.3g} days from its ring's epoch in the ring table "
+                                 f"(at most {MAX_EPOCH_OFFSET_DAYS:g}): the detections and the ring "
+                                 f"table do not belong together")
         observer = observer_of(config)  # the [orbit] the simulator used
         phase = np.asarray(detections["phase_deg"], dtype=float) * DEG
         crossing = dict(phase=phase, spin_rpm=config.noise.spin_rpm) if config.noise.planet_at_crossing else {}
