@@ -153,7 +153,11 @@ def test_observations_take_the_ring_tables_epochs(irregular):
 
 
 def _fit(config, sim, rings):
-    obs = Observations.from_tables(sim.detections, rings, config)
+    detections = sim.detections
+    if rings is not sim.rings:  # other epochs: the detections' own would contradict them
+        detections = detections.copy()
+        detections.remove_column("mjd_tdb")
+    obs = Observations.from_tables(detections, rings, config)
     lsq = solve(obs, drifts=False, focal_plane=False)
     p = config.priors
     post = Posterior(obs, reference=lsq.calibration,
