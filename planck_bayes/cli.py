@@ -25,7 +25,7 @@ from planck_bayes._threads import fixed_blas_threads
 from planck_bayes.mission.config import Config, load_config
 from planck_bayes.errors import InputError, PlanckBayesError
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser"]
 
 
 def _add_mission_options(p: argparse.ArgumentParser) -> None:

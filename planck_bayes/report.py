@@ -30,7 +30,7 @@ from planck_bayes._io import atomic_path
 from planck_bayes.errors import InputError
 
 __all__ = ["ReportFigure", "ReproduceReport", "check_directory", "markdown_to_html",
-           "render_html", "render_markdown", "reproduce_figures", "write_report"]
+           "render_html", "render_markdown", "reproduce_figures", "write_report", "png_bytes"]
 
 HTML_NAME = "report.html"
 MARKDOWN_NAME = "report.md"
@@ -163,7 +163,7 @@ def _table_html(lines: list[str]) -> str:
             + "\n".join(rows) + "\n</tbody>\n</table>")
 
 
-def slug(text: str) -> str:
+def _slug(text: str) -> str:
     """An HTML id from a heading."""
     s = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
     return s or "section"
@@ -202,7 +202,7 @@ def markdown_to_html(text: str) -> str:
         if m:
             flush()
             level, title = len(m.group(1)), m.group(2)
-            out.append(f'<h{level} id="{slug(title)}">{_inline(title)}</h{level}>')
+            out.append(f'<h{level} id="{_slug(title)}">{_inline(title)}</h{level}>')
         elif stripped.startswith("|"):
             if para:
                 flush()
@@ -290,7 +290,7 @@ def render_html(markdown: str, figures, *, title: str | None = None) -> str:
     if title is None:
         m = re.search(r"^#{1,6}\s+(.*)$", markdown, flags=re.M)
         title = m.group(1).strip() if m else "planck-bayes report"
-    toc = [f'<li><a href="#{slug(h)}">{html.escape(h)}</a></li>'
+    toc = [f'<li><a href="#{_slug(h)}">{html.escape(h)}</a></li>'
            for h, _ in _sections(markdown) if h]
     body = []
     for kind, b in _blocks(markdown, figures):
@@ -299,7 +299,7 @@ def render_html(markdown: str, figures, *, title: str | None = None) -> str:
         else:
             data = base64.b64encode(b.png).decode("ascii")
             body.append(
-                f'<figure id="{slug(b.name[:-4])}">\n'
+                f'<figure id="{_slug(b.name[:-4])}">\n'
                 f'<img src="data:image/png;base64,{data}" alt="{html.escape(b.title, quote=True)}">\n'
                 f"<figcaption><b>{html.escape(b.title)}.</b> {html.escape(b.caption)}</figcaption>\n"
                 "</figure>")

@@ -65,7 +65,7 @@ from planck_bayes.errors import InputError
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.units import ARCSEC
 
-__all__ = ["Posterior", "GLOBAL_NAMES", "RingResponses", "noise_options"]
+__all__ = ["Posterior", "GLOBAL_NAMES", "RingResponses", "noise_options", "LogPosterior"]
 
 GLOBAL_NAMES = CalibrationParameters.NAMES
 #: Detection-evaluations per chunk of walkers in :meth:`Posterior.log_likelihood`.

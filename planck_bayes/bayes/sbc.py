@@ -27,7 +27,8 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["rank_of", "rank_histogram", "chi2_uniformity", "binomial_band", "ecdf_difference",
-           "ecdf_band", "z_tests", "coverage_pvalue", "chi2_total_pvalue", "default_bins"]
+           "ecdf_band", "z_tests", "coverage_pvalue", "chi2_total_pvalue", "default_bins",
+           "ecdf_inside"]
 
 
 def rank_of(truth, draws) -> np.ndarray:

@@ -35,7 +35,7 @@ from planck_bayes.bayes.validate import ValidationOptions, config_digest, realis
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
 
-__all__ = ["RecordFile", "RecordFileWarning", "run_validation", "RECORDS"]
+__all__ = ["RecordFile", "RecordFileWarning", "run_validation", "RECORDS", "summary_markdown"]
 
 RECORDS = "realisations.jsonl"
 

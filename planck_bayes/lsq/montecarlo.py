@@ -28,7 +28,7 @@ from planck_bayes.lsq.method import solve, solve_single_transit
 from planck_bayes.detections.observations import Observations
 from planck_bayes.simulation.simulator import prepare, simulate
 
-__all__ = ["MonteCarloResult", "run_monte_carlo", "realisation", "map_realisations"]
+__all__ = ["MonteCarloResult", "run_monte_carlo", "realisation", "map_realisations", "per_config"]
 
 NAMES = CalibrationParameters.NAMES
 SINGLE_NAMES = ("psi_ref0", "alpha_frp0", "rho0")

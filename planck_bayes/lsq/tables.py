@@ -45,6 +45,8 @@ __all__ = [
     "table3_cells",
     "table45_cells",
     "to_markdown",
+    "table_missions",
+    "run_tables",
 ]
 
 PLANET_ORDER = PLANETS  # the columns of the paper's Table 2 (its order is PLANETS')
@@ -231,13 +233,13 @@ TABLE2_START = "2008-01-01"
 TABLE2_RINGS = 6000
 
 
-def table2_config(config):
+def _table2_config(config):
     """The mission of Table 2: ``config`` from 2008-01-01, 6000 rings (the
     first transit of every planet, Mars's of March 2008 among them)."""
     return config.override(mission__start=TABLE2_START, mission__n_rings=TABLE2_RINGS)
 
 
-def mission_label(config, strategies=None) -> str:
+def _mission_label(config, strategies=None) -> str:
     """e.g. "8760 rings (365 d) from 2008-07-01, sinusoidal scanning"."""
     m = config.mission
     laws = " and ".join(strategies) if strategies else m.strategy
@@ -247,8 +249,8 @@ def mission_label(config, strategies=None) -> str:
 
 def table_missions(config) -> dict:
     """Per table number, the mission :func:`run_tables` computes it on."""
-    rest = mission_label(config, ("sinusoidal", "precessional"))
-    return {2: mission_label(table2_config(config)), 3: rest, 4: rest, 5: rest}
+    rest = _mission_label(config, ("sinusoidal", "precessional"))
+    return {2: _mission_label(_table2_config(config)), 3: rest, 4: rest, 5: rest}
 
 
 def run_tables(config, *, realisations: int = 500, executor=None, max_workers=None,
@@ -270,7 +272,7 @@ def run_tables(config, *, realisations: int = 500, executor=None, max_workers=No
 
     kw = dict(realisations=realisations, executor=executor, max_workers=max_workers,
               progress=progress)
-    early = table2_config(config)
+    early = _table2_config(config)
     mcs = {"table2": run_monte_carlo(early, single_transit=True,
                                      description="Table 2 (single transits)", **kw)}
     for strategy in ("sinusoidal", "precessional"):

@@ -39,7 +39,8 @@ from planck_bayes.errors import InputError
 from planck_bayes.mission.rings import RingTable, _rows
 from planck_bayes.units import DEG
 
-__all__ = ["AttitudeTable", "read_attitude", "write_attitude", "ATTITUDE_COLUMNS", "TIME_SCALES"]
+__all__ = ["AttitudeTable", "read_attitude", "write_attitude", "ATTITUDE_COLUMNS", "TIME_SCALES",
+           "attitude_from_table"]
 
 #: The attitude table's columns.
 ATTITUDE_COLUMNS = ("start", "end", "spin_lon_deg", "spin_lat_deg")

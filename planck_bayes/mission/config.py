@@ -161,6 +161,7 @@ __all__ = [
     "FocalPlaneConfig",
     "BrightnessConfig",
     "BeamsConfig",
+    "BeamPriorsConfig",
     "BEAM_MODELS",
     "DriftConfig",
     "PriorsConfig",
