@@ -1,17 +1,21 @@
 """The public API: the top-level names are what planck_bayes's docstring
 says they are (classes or functions, defined where ``_API`` says); every
 module's ``__all__`` names exist and declare every public function and
-class the module defines."""
+class the module defines; every ``planck_bayes.x.y`` and
+``planck_bayes/x.py`` the README and docs/ name exists."""
 
 import importlib
 import inspect
 import pkgutil
 import re
 from importlib.metadata import version
+from pathlib import Path
 
 import pytest
 
 import planck_bayes
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # what the package docstring lists, by kind: the classes; the rest are functions
 CLASSES = {"Config", "RingTable", "Observations", "Posterior", "ForwardExpansion", "RingNoise",
@@ -74,3 +78,45 @@ def test_every_module_declares_what_it_defines():
         assert [n for n in declared if not hasattr(mod, n)] == [], mod.__name__
         assert [n for n in declared if n.startswith("_") and n != "__version__"] == [], mod.__name__
         assert sorted(defined - set(declared)) == [], mod.__name__
+
+
+def _resolves(dotted):
+    """Whether ``planck_bayes.a.b.c`` is a module or an attribute of one."""
+    parts = dotted.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except ImportError:
+            continue
+        try:
+            for p in parts[k:]:
+                obj = getattr(obj, p)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def test_docs_name_what_exists():
+    """Every ``planck_bayes.x.y`` (module, class, function, constant, in an
+    import or in the text) and every ``planck_bayes/x.py`` path in
+    README.md and docs/*.md exists."""
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    assert len(files) > 10
+    missing, seen = [], 0
+    for f in files:
+        text = f.read_text()
+        for m in re.finditer(r"\bplanck_bayes(?:\.[A-Za-z_]\w*)+", text):
+            seen += 1
+            if not _resolves(m.group(0)):
+                missing.append((f.name, m.group(0)))
+        for m in re.finditer(r"from (planck_bayes[\w.]*) import ([\w, ]+)", text):
+            for name in m.group(2).split(","):
+                if not _resolves(f"{m.group(1)}.{name.strip()}"):
+                    missing.append((f.name, f"{m.group(1)}.{name.strip()}"))
+        for m in re.finditer(r"\bplanck_bayes/[\w/]+\.(?:py|ecsv)\b", text):
+            seen += 1
+            if not (ROOT / m.group(0)).is_file():
+                missing.append((f.name, m.group(0)))
+    assert seen > 50
+    assert missing == []
