@@ -117,7 +117,17 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
 
 def test_amplitude_floor_and_ring_gain(short_mission):
     """The floor enters once (not again on recentring), in quadrature; the
-    ring gain is one more ring nuisance, loosening the amplitudes' fit."""
+    ring gain is one more ring nuisance, loosening the amplitudes' fit: a
+    column per ring, the model amplitude of each of its detections, of
+    prior variance ``ring_gain**2``. Against the plain operator and the
+    Woodbury identity written here (the gain columns U of all rings,
+    jointly: the peak amplitudes tie the rings together),
+    ``quad_gain(r) = quad(r) - b^T (I / g^2 + U^T Pi U)^-1 b``,
+    ``b = U^T Pi r``, for random residuals and for the model's at 1 arcsec
+    of boresight; and a gain of 1 % in every ring, put into the data, costs
+    the gain model about one unit of chi-square per ring (its prior) and the
+    plain model far more. The peaks are the white-noise fit
+    (``amplitude_iterations=0``), the same in both posteriors."""
     _, obs, lsq = short_mission
     post = Posterior(obs, reference=lsq.calibration, amplitude_floor=0.01)
     order = np.argsort(obs.ring, kind="stable")
@@ -125,8 +135,38 @@ def test_amplitude_floor_and_ring_gain(short_mission):
     assert np.allclose(post.obs.amp_err, expect, rtol=1e-12)
     again = post.recentred(post.reference_params)
     assert np.allclose(again.obs.amp_err, expect, rtol=1e-12)
-    plain = Posterior(obs, reference=lsq.calibration)
-    gain = Posterior(obs, reference=lsq.calibration, ring_gain=0.01)
+    g = 0.01
+    plain = Posterior(obs, reference=lsq.calibration, amplitude_iterations=0)
+    gain = Posterior(obs, reference=lsq.calibration, amplitude_iterations=0, ring_gain=g)
     assert gain.noise._m == plain.noise._m + 1
+    assert np.array_equal(gain.peak_amplitudes, plain.peak_amplitudes)
+    # U: (rings, N) amplitude columns, zero in phase
+    n = len(plain.obs)
+    rings, r_of = np.unique(plain.obs.ring, return_inverse=True)
+    model_amp = plain.peak_amplitudes[plain.groups] * plain.expansion.s0
+    u_amp = np.zeros((len(rings), n))
+    u_amp[r_of, np.arange(n)] = model_amp
+    pu_psi, pu_amp = plain.apply_pi(np.zeros_like(u_amp), u_amp)
+    core = np.eye(len(rings)) / g**2 + u_amp @ pu_amp.T
+
+    def woodbury(r_psi, r_amp):
+        p_psi, p_amp = plain.apply_pi(r_psi, r_amp)
+        b = r_amp @ pu_amp.T + r_psi @ pu_psi.T  # U^T Pi r
+        quad = np.sum(r_psi * p_psi, 1) + np.sum(r_amp * p_amp, 1)
+        return quad - np.einsum("wi,wi->w", b, np.linalg.solve(core, b.T).T)
+
+    rng = np.random.default_rng(5)
+    r_psi = rng.standard_normal((3, n)) * plain.obs.phase_err
+    r_amp = rng.standard_normal((3, n)) * plain.obs.amp_err
+    assert np.allclose(gain.noise.quad(r_psi, r_amp), woodbury(r_psi, r_amp), rtol=1e-8)
     p = plain.reference_params[None] + np.array([[0, 0, 1.0, 0, 0, 0]])  # 1 arcsec of boresight
-    assert -gain.log_likelihood(p)[0] < -plain.log_likelihood(p)[0]
+    assert np.allclose(-2 * gain.log_likelihood(p), woodbury(*plain.residuals(p)), rtol=1e-8)
+    # a 1 % gain in every ring, in the data: the gain model absorbs it
+    gains = g * rng.choice([-1.0, 1.0], len(rings))
+    shifted = plain.residuals(plain.reference_params[None])
+    shifted = (shifted[0], shifted[1] + (gains[r_of] * model_amp)[None])
+    base = plain.residuals(plain.reference_params[None])
+    cost_gain = gain.noise.quad(*shifted)[0] - gain.noise.quad(*base)[0]
+    cost_plain = plain.noise.quad(*shifted)[0] - plain.noise.quad(*base)[0]
+    assert abs(cost_gain) < 2 * len(rings)
+    assert cost_plain > 10 * len(rings)
