@@ -126,7 +126,49 @@ def idata(laplace_draws, short_mission, tmp_path_factory):
     return post, x, load_netcdf(save_netcdf(data, tmp_path_factory.mktemp("idata") / "r.nc"))
 
 
+def _ring_derivatives(post, mode, cov):
+    """Each ring's log-likelihood gradient and Hessian at the mode, by
+    central differences of one posterior sd in each parameter, in units of
+    those sd: (rings, ndim) and (rings, ndim, ndim), and the posterior's
+    correlation matrix, the covariance in the same units."""
+    sd = np.sqrt(np.diag(cov))
+    n = len(sd)
+    step = np.eye(n) * sd
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    points = [mode] + [mode + s * step[i] for i in range(n) for s in (1, -1)]
+    points += [mode + si * step[i] + sj * step[j] for i, j in pairs
+               for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+    ll = post.ring_loglike(np.array(points))
+    grad = np.zeros((ll.shape[1], n))
+    hess = np.zeros((ll.shape[1], n, n))
+    for i in range(n):
+        up, down = ll[1 + 2 * i], ll[2 + 2 * i]
+        grad[:, i] = (up - down) / 2
+        hess[:, i, i] = up - 2 * ll[0] + down
+    for k, (i, j) in enumerate(pairs):
+        pp, pm, mp, mm = ll[1 + 2 * n + 4 * k:5 + 2 * n + 4 * k]
+        hess[:, i, j] = hess[:, j, i] = (pp - pm - mp + mm) / 4
+    return grad, hess, cov / np.outer(sd, sd)
+
+
 def test_loo_runs_on_the_output(idata):
+    """az.loo on the output, against what the rings' log-likelihoods
+    predict. With ``g_i``, ``H_i`` ring i's gradient and Hessian at the
+    mode and ``S`` the posterior covariance (the draws are Laplace draws):
+
+    * the rings' terms carry all the information: ``sum_i tr(-H_i S)`` is
+      the number of parameters (8), less the priors' share;
+    * ``p_loo`` is near it: over data sets, ``sum_i Var(ll_i)`` has the mean
+      ``tr(F S)`` and the variance ``2 sum_i tr((H_i S)^2)``, plus the
+      draws' Monte Carlo variance ``2 tr((G^T G S)^2) / (S_draws - 1)``
+      (G the rows ``g_i``); within 4 sd of both;
+    * for this data set, the draws' ``sum_i Var(ll_i)`` equals the
+      linearised ``sum_i (g_i^T S g_i + tr((H_i S)^2) / 2)`` within 4 of the
+      Monte Carlo sd;
+    * Pareto k is high only where leaving a ring out halves the information
+      in some direction (for a Gaussian, k is about the largest eigenvalue
+      of ``-H_i S``): every ring below 0.5 there has k < 0.7.
+    """
     post, x, data = idata
     ll = data.log_likelihood[LOG_LIKELIHOOD]
     assert ll.dims == ("chain", "draw", "ring")
@@ -138,10 +180,26 @@ def test_loo_runs_on_the_output(idata):
         loo = az.loo(data, pointwise=True)
     elpd = loo["elpd"] if ARVIZ_1 else loo["elpd_loo"]  # 1.x renamed it
     assert np.isfinite(elpd) and loo["n_data_points"] == len(post.rings)
-    # the predictive density of the data is below the in-sample fit
-    lppd = float(np.sum(np.log(np.mean(np.exp(np.asarray(ll) - np.asarray(ll).max()), axis=(0, 1)))
-                        + np.asarray(ll).max()))
-    assert elpd < lppd
+
+    mode, cov = post.mode()
+    grad, hess, corr = _ring_derivatives(post, mode, cov)
+    prior_share = np.sum(np.diag(cov)[:6]) / post.priors.global_sd_arcsec**2 + np.sum(
+        np.diag(cov)[6:]) / post.priors.offset_sd_arcsec**2
+    info = np.trace(-hess.sum(0) @ corr)
+    assert abs(info - (post.ndim - prior_share)) < 0.05 * post.ndim, info
+    n_draws = x.shape[0] * x.shape[1]
+    hs = np.einsum("rij,jk->rik", hess, corr)
+    second = np.einsum("rij,rji->", hs, hs)  # sum_i tr((H_i S)^2)
+    gg = grad.T @ grad @ corr
+    mc_var = 2 * np.trace(gg @ gg) / (n_draws - 1)
+    assert abs(loo["p_loo"] - info) < 4 * np.sqrt(2 * second + mc_var), (loo["p_loo"], info)
+    p_lin = np.einsum("ri,ij,rj->", grad, corr, grad) + 0.5 * second
+    p_var = float(np.sum(np.asarray(ll).reshape(n_draws, -1).var(axis=0, ddof=1)))
+    assert abs(p_var - p_lin) < 4 * np.sqrt(mc_var), (p_var, p_lin)
+    k = np.asarray(loo["pareto_k"])
+    lam = np.array([np.max(np.linalg.eigvals(-h).real) for h in hs])
+    assert np.all(k[lam < 0.5] < 0.7), (k[lam < 0.5].max(), np.sum(lam >= 0.5))
+    assert np.mean(k < 0.7) > 0.95
 
 
 def test_data_groups_coordinates_units_and_truth(idata):
