@@ -160,15 +160,61 @@ def _cli(args, capsys):
     return code, capsys.readouterr()
 
 
+def _png_shows_something(path):
+    """The file is a PNG of more than one colour."""
+    from matplotlib.image import imread
+
+    assert path.read_bytes()[:4] == b"\x89PNG"
+    image = imread(path)
+    assert image.shape[0] > 100 and image.shape[1] > 100
+    assert np.ptp(image[..., :3]) > 0.5, path.name
+
+
 def test_command_writes_tables_and_plots(tmp_path, capsys):
+    """8 realisations of the short mission, Laplace: the posterior as it is
+    passes (exit status 0), and its sd scaled by 0.7 fails (exit status 1):
+    the summed chi-square has 8 x 14 = 112 degrees of freedom, its ratio to
+    them an sd of sqrt(2/112) = 0.13 under the null against 1/0.7^2 - 1 =
+    +1.04. The files say what the records say."""
     out = tmp_path / "v"
     code, io = _cli(["--realisations", "8", "--workers", "1", "--output-dir", str(out)], capsys)
-    assert code in (0, 1)
-    assert "| psi_ref0 |" in io.out and "Verdict" in io.out
+    assert code == 0, io.out
+    assert "| psi_ref0 |" in io.out and "**Verdict: passed**" in io.out
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["realisations"] == 8 and len(summary["rows"]) == 14
+    assert summary["realisations"] == 8 and len(summary["rows"]) == 14 and summary["passed"]
+    lines = (out / RECORDS).read_text().splitlines()
+    assert len(lines) == 1 + 8 and "identity" in json.loads(lines[0])
+    records = [json.loads(line) for line in lines[1:]]
+    names = records[0]["names"]
+    assert [row["parameter"] for row in summary["rows"]] == names
+    z = np.array([r["z"] for r in records])  # (8, 14)
+    in68 = np.array([r["in68"] for r in records])
+    for j, row in enumerate(summary["rows"]):
+        assert row["coverage_68"] == pytest.approx(in68[:, j].mean())
+        assert row["mean_z"] == pytest.approx(z[:, j].mean())
+        assert row["rms_z"] == pytest.approx(np.sqrt(np.mean(z[:, j] ** 2)))
+    assert np.array(summary["counts"]).sum(axis=0).tolist() == [8] * 14  # every rank binned
+    joint = summary["joint"]
+    assert joint["dof"] == 112 and joint["chi2"] == pytest.approx(sum(r["chi2"] for r in records))
+    assert joint["p"] > 0.01
+    # the Markdown file is the table printed
+    table = (out / "summary.md").read_text()
+    assert "| psi_ref0 |" in table and table.strip() in io.out
     for png in ("rank_histograms.png", "ecdf.png"):
-        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+        _png_shows_something(out / png)
+
+    narrow = tmp_path / "narrow"
+    code, io = _cli(["--realisations", "8", "--workers", "1", "--inflate", "0.7",
+                     "--output-dir", str(narrow)], capsys)
+    assert code == 1, io.out
+    assert "**Verdict: FAILED**" in io.out
+    summary = json.loads((narrow / "summary.json").read_text())
+    assert not summary["passed"]
+    ratio = summary["joint"]["ratio"]
+    assert abs(ratio - 1 / 0.7**2) < 6 * np.sqrt(2 / 112) / 0.7**2 and summary["joint"]["p"] < 1e-6
+    z_narrow = np.array([json.loads(line)["z"] for line in
+                         (narrow / RECORDS).read_text().splitlines()[1:]])
+    assert np.allclose(z_narrow, z / 0.7, rtol=1e-6)  # the same fits, the sd scaled
 
 
 @pytest.mark.parametrize("args, field", [
