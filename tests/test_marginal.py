@@ -61,17 +61,12 @@ def test_marginal_sampler_matches_plain_emcee(short_mission):
         assert abs(sm / sp - 1) < 4 * err_ratio, name
 
 
-def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
-    """With true detector offsets of arcsec (every detector that saw a
-    planet, random 1 arcsec, on the short mission) the marginal of the
-    globals equals the full posterior at the offsets' conditional mode, up
-    to a constant, across draws of the globals' posterior: the spread of the
-    difference is below 0.1 with the default refinement (0.022 measured at
-    1 sd; it was 0.19 before build_posterior rebuilt the posterior at its
-    mode until the mode stood still), and at draws 2 sd out below 0.5 with
-    it (0.12) and above 1 without (1.7). The first version, expanded about
-    zero offsets, was wrong by a spread of hundreds and a gradient of 95 sd
-    in the boresight on the full mission."""
+@pytest.fixture(scope="module")
+def arcsec_offsets():
+    """The short mission with true detector offsets of arcsec (every
+    detector that saw a planet, random 1 arcsec), its posterior over all of
+    their offsets at its mode (build_posterior), the mode and the Laplace
+    covariance."""
     from planck_bayes.bayes.job import build_posterior
 
     config = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
@@ -79,18 +74,86 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets():
     sim = simulate(config)
     detectors = tuple(dict.fromkeys(np.asarray(sim.detections["detector"]).astype(str)))
     setup = build_posterior(sim, detectors=detectors)
-    post, center = setup.posterior, setup.start
-    mode, cov = post.mode(center)
+    post = setup.posterior
+    mode, cov = post.mode(setup.start)
+    return post, mode, cov
+
+
+def _draws(mode, cov, scale):
+    return np.random.default_rng(4).multivariate_normal(mode[:6], scale**2 * cov[:6, :6], 8)
+
+
+def test_refinement_converges_with_arcsec_offsets(arcsec_offsets):
+    """Self-consistency only (the class against itself; the independent
+    reference is the next test): the marginal of the globals, with the
+    default refinement, equals the full posterior at the class's own
+    8-refinement conditional mean up to a constant, across draws of the
+    globals' posterior: the spread of the difference below 0.1 at 1 sd
+    (0.022 measured), below 0.5 at 2 sd (0.12), and above 1 without the
+    refinement (1.7). The first version, expanded about zero offsets, was
+    wrong by a spread of hundreds and a gradient of 95 sd in the boresight
+    on the full mission."""
+    post, mode, cov = arcsec_offsets
     converged = MarginalOffsets(post, refine=8)
 
     def spread(marg, scale):
-        draws = np.random.default_rng(4).multivariate_normal(mode[:6], scale**2 * cov[:6, :6], 8)
-        gaps = []
-        for t in draws:
-            full = post(np.concatenate([t, converged.conditional_mean(t[None])[0]])[None])[0]
-            gaps.append(full - marg(t[None])[0])
-        return np.ptp(gaps)
+        t = _draws(mode, cov, scale)
+        full = post(np.concatenate([t, converged.conditional_mean(t)], axis=1))
+        return np.ptp(full - marg(t))
 
     assert spread(MarginalOffsets(post), 1) < 0.1
     assert spread(MarginalOffsets(post), 2) < 0.5
     assert spread(MarginalOffsets(post, refine=0), 2) > 1.0
+
+
+def _conditional_maximum(post, mode, cov, theta, h=1e-3, tol=1e-5):
+    """The full posterior maximised over the offsets at each row of
+    ``theta``, by brute force on ``post`` itself: Newton steps with the
+    offsets' conditional precision from the full posterior's Laplace
+    covariance (Posterior.mode) and gradients by central differences of
+    ``h`` arcsec (the log-posterior's third derivative in an offset reaches
+    2e4 per arcsec^3 where its curvature is 4e6: h = 0.05 gives gradient
+    errors of 9 and the steps diverge). Returns the offsets and the
+    log-posterior there; asserts that the last step's predicted gain is
+    below ``tol``."""
+    n = post.ndim - 6
+    hinv = np.linalg.inv(np.linalg.inv(cov)[6:, 6:])
+    delta = np.tile(mode[6:], (len(theta), 1))
+    steps = np.concatenate([np.eye(n), -np.eye(n)]) * h
+    for _ in range(12):
+        points = np.concatenate([np.hstack([np.tile(t, (2 * n, 1)), d + steps])
+                                 for t, d in zip(theta, delta)])
+        f = post(points).reshape(len(theta), 2, n)
+        grad = (f[:, 0] - f[:, 1]) / (2 * h)
+        step = grad @ hinv
+        delta = delta + step
+        if np.max(np.einsum("wi,wi->w", grad, step)) < tol:
+            break
+    assert np.max(np.einsum("wi,wi->w", grad, step)) < tol
+    return delta, post(np.hstack([theta, delta]))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "MarginalOffsets' conditional mode is not the full posterior's: at draws of the globals "
+    "1 sd out the full posterior at it is 0.06-0.30 below its maximum over the offsets (up to "
+    "1.0 at 2 sd; the worst offset, dy[545-2], 0.23 arcsec away), so the marginal's spread "
+    "against the full posterior's conditional maximum is 0.22 at 1 sd and 0.87 at 2 sd, not "
+    "the docstring's 0.022 and 0.12 (those are against its own conditional mean)"))
+def test_marginal_equals_the_full_posterior_with_arcsec_offsets(arcsec_offsets):
+    """The marginal of the globals equals the full posterior at the
+    offsets' conditional mode up to a constant, across draws of the
+    globals' posterior, against an independent reference: the conditional
+    mode found by brute force on the full Posterior alone
+    (:func:`_conditional_maximum`, no MarginalOffsets code). The claims are
+    test_refinement_converges_with_arcsec_offsets' (spread below 0.1 at 1 sd,
+    below 0.5 at 2 sd). The reference is a maximum: the full posterior at
+    the class's conditional mean is nowhere above it."""
+    post, mode, cov = arcsec_offsets
+    marg = MarginalOffsets(post)
+    for scale, bound in ((1, 0.1), (2, 0.5)):
+        t = _draws(mode, cov, scale)
+        _, best = _conditional_maximum(post, mode, cov, t)
+        at_class = post(np.concatenate([t, MarginalOffsets(post, refine=8).conditional_mean(t)], axis=1))
+        assert np.all(at_class <= best + 1e-4)
+        assert np.ptp(best - marg(t)) < bound, (scale, np.ptp(best - marg(t)), best - at_class)
