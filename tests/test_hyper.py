@@ -3,6 +3,8 @@ the quadrature against a brute-force integral over the width, the width
 recovered, and the posterior widened where the data's star tracker is
 worse than the nominal one."""
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.special import logsumexp
@@ -103,15 +105,61 @@ def test_noise_options_follow_the_configuration():
 
 @pytest.mark.slow
 def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
-    from planck_bayes.bayes.job import sample_posterior
+    """sample_posterior with the white star tracker's width marginalised and
+    the AR(1) star tracker, on data whose white star tracker is 2.0 arcsec
+    where the mission's [noise] says 1.0 (the prior's median):
 
-    config = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
-                               noise__star_tracker_corr_arcsec=0.7, priors__hyper_widths=["star_tracker"],
-                               priors__width_log_sd=1.0)
-    run = sample_posterior(simulate(config), run="hyper", chains_dir=tmp_path, max_steps=250,
-                           progress=False)
-    assert run.posterior.noise._segments is not None  # the AR(1) operator
-    assert run.idata.posterior.sizes["draw"] > 0
+    * the width (marginalised by quadrature, not sampled: its posterior is
+      the WidthMarginal's the sampler targets) lands within 4 of its
+      posterior log-sd of the truth, 2.0, and more than 4 away from the
+      prior's median, 1.0: the data, not the prior, put it there;
+    * the chain's log-probabilities are the AR(1) target's (up to a
+      constant, to rounding), and not those of the same target with a white
+      star tracker, which differ from draw to draw by more than 1;
+    * the sampled globals' sd are the target's Laplace sd within 4 of their
+      sampling error ``1 / sqrt(2 ESS)``, and their means within 4 sd of the
+      truth."""
+    from dataclasses import replace
+
+    from planck_bayes.bayes.inference import az
+    from planck_bayes.bayes.job import sample_posterior
+    from planck_bayes.bayes.sampling import ConvergenceWarning
+
+    nominal = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
+                                noise__star_tracker_corr_arcsec=0.7,
+                                priors__hyper_widths=["star_tracker"], priors__width_log_sd=1.0)
+    sim = simulate(nominal.override(noise__star_tracker_arcsec=2.0))
+    sim = replace(sim, config=nominal)  # the data's star tracker worse than documented
+    with warnings.catch_warnings():  # 250 steps, not converged: ESS about 600
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        run = sample_posterior(sim, run="hyper", chains_dir=tmp_path, max_steps=250,
+                               progress=False)
+    post, pr = run.posterior, nominal.priors
+    assert np.isclose(post.sigma_star_tracker, 1.0 * ARCSEC)
+    target = WidthMarginal(post, pr.hyper_widths, log_sd=pr.width_log_sd, nodes=pr.width_nodes)
+    median, log_sd = target.width_summary()["star_tracker"]
+    assert abs(np.log(median / 2.0)) < 4 * log_sd, (median, log_sd)
+    assert abs(np.log(median / 1.0)) > 4 * log_sd, (median, log_sd)
+
+    res = run.result
+    x = res.samples().reshape(-1, 6)
+    lp = res.log_prob[res.burn::res.thin].ravel()
+    assert np.ptp(lp - target(x)) < 1e-4
+    white = Posterior(post._obs_input, reference=post.reference,
+                      **{**post._options, "star_tracker_corr": None})
+    assert white.noise._segments is None and post.noise._segments is not None
+    white_target = WidthMarginal(white, pr.hyper_widths, log_sd=pr.width_log_sd,
+                                 nodes=pr.width_nodes)
+    assert np.ptp(lp - white_target(x)) > 1.0
+
+    _, cov = target.laplace()
+    sd = x.std(axis=0, ddof=1)
+    ess = az.ess(run.idata)
+    ess = np.array([float(ess[name]) for name in post.names])
+    assert np.all(np.abs(np.log(sd / np.sqrt(np.diag(cov)))) < 4 / np.sqrt(2 * ess)), (
+        sd / np.sqrt(np.diag(cov)), ess)
+    truth = np.array([run.truth[name] for name in post.names])
+    assert np.all(np.abs(x.mean(axis=0) - truth) < 4 * sd)
     assert '"hyper_widths"' in run.idata.attrs["identity"]
 
 
