@@ -138,14 +138,61 @@ def _within(sd_mc, sd_fc, realisations, n_sigma=3.5):
     return np.abs(np.log(sd_mc / sd_fc)) < n_sigma / np.sqrt(2 * (realisations - 1))
 
 
+def _joint_within(means, cov, n_sigma=3.5):
+    """The whitened deviations of the means from their average: chi^2 with
+    6 (R - 1) dof, its ratio to them within n_sigma of 1 (sd sqrt(2 / dof))."""
+    d = means - means.mean(axis=0)
+    dof = d.size - d.shape[1]
+    chi2 = np.einsum("ri,ij,rj->", d, np.linalg.inv(cov), d) / dof
+    return abs(chi2 - 1) < n_sigma * np.sqrt(2 / dof), chi2
+
+
 def test_forecast_matches_posterior_mean_dispersion(means):
+    """The forecast sd against the Monte Carlo sd of the posterior's means,
+    at R = 48: a weak check, not the documented 10 % (that is the slow
+    test below). Per parameter the band is 3.5 / sqrt(2 (R - 1)) = 0.36 in
+    log sd, a ratio between 0.70 and 1.43; the whole covariance (chi^2 with
+    6 (R - 1) = 282 dof, within 3.5 sd of its mean) catches a forecast sd
+    off by a common factor outside about 0.88-1.19, and does catch one off
+    by 25 % either way on these realisations."""
     fc = forecast_point(SHORT, lsq=False)
     sd_mc = means.std(axis=0, ddof=1)
     assert np.all(_within(sd_mc, fc.sd, R)), (sd_mc, fc.sd)
-    # the whole covariance: whitened deviations, chi2 with 6 (R - 1) dof
-    d = means - means.mean(axis=0)
-    chi2 = np.einsum("ri,ij,rj->", d, np.linalg.inv(fc.cov), d) / (6 * (R - 1))
-    assert abs(chi2 - 1) < 3.5 * np.sqrt(2 / (6 * (R - 1))), chi2
+    ok, chi2 = _joint_within(means, fc.cov)
+    assert ok, chi2
+    for k in (0.75, 1.25):  # the power claimed: a common 25 % error fails
+        assert not _joint_within(means, k**2 * fc.cov)[0], k
+
+
+@pytest.mark.slow
+def test_forecast_within_10_percent_in_scale_of_posterior_mean_dispersion():
+    """docs/forecast.md's 10 %, as far as a test can afford it: the number
+    of realisations is the one that makes the band of the whole-covariance
+    test (chi^2 of the whitened deviations, 6 (R - 1) dof, its ratio to
+    them within 3.5 sd = 3.5 sqrt(2 / dof) of 1) no wider than what a
+    forecast whose sd are all 10 % too large does to the ratio, 1 - 1/1.1^2
+    = 0.17: R = 137, 21 s on an idle machine. So an observed common
+    disagreement beyond 10 % fails; a true one of exactly 10 % only about
+    half the time. The power is checked on these realisations: the forecast
+    scaled by the factors that move the ratio by 5.5 sd (3.5 for the band,
+    2 for 98 % power), 1.17 and 0.887, must fail. Per parameter the band
+    at this R is 3.5 / sqrt(2 (R - 1)) = 0.21 in log sd, 24 %: checking
+    each of the six to 10 % takes R = 676 (passed once, 140 s with two
+    workers on a loaded 2-core machine; not kept for its cost), and the 18
+    ratios of the default missions to 10 % are
+    benchmarks/forecast_validation.py's, at R = 500."""
+    dof_needed = 2 * (3.5 / (1 - 1 / 1.1**2)) ** 2
+    r10 = int(np.ceil(1 + dof_needed / 6))
+    assert 3.5 * np.sqrt(2 / (6 * (r10 - 1))) <= 1 - 1 / 1.1**2
+    means = monte_carlo_means(SHORT, r10)
+    assert means.shape == (r10, 6)
+    fc = forecast_point(SHORT, lsq=False)
+    assert np.all(_within(means.std(axis=0, ddof=1), fc.sd, r10)), means.std(axis=0, ddof=1) / fc.sd
+    ok, chi2 = _joint_within(means, fc.cov)
+    assert ok, chi2
+    shift = 5.5 * np.sqrt(2 / (6 * (r10 - 1)))  # the band's 3.5 sd and 2 sd of power
+    for k in (1 / np.sqrt(1 - shift), 1 / np.sqrt(1 + shift)):  # 1.17 and 0.887
+        assert not _joint_within(means, k**2 * fc.cov)[0], (k, chi2)
 
 
 def test_negative_control_independent_detections_fail(means):
