@@ -3,6 +3,8 @@ the quadrature against a brute-force integral over the width, the width
 recovered, and the posterior widened where the data's star tracker is
 worse than the nominal one."""
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.special import logsumexp
@@ -103,21 +105,77 @@ def test_noise_options_follow_the_configuration():
 
 @pytest.mark.slow
 def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
-    from planck_bayes.bayes.job import sample_posterior
+    """sample_posterior with the white star tracker's width marginalised and
+    the AR(1) star tracker, on data whose white star tracker is 2.0 arcsec
+    where the mission's [noise] says 1.0 (the prior's median):
 
-    config = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
-                               noise__star_tracker_corr_arcsec=0.7, priors__hyper_widths=["star_tracker"],
-                               priors__width_log_sd=1.0)
-    run = sample_posterior(simulate(config), run="hyper", chains_dir=tmp_path, max_steps=250,
-                           progress=False)
-    assert run.posterior.noise._segments is not None  # the AR(1) operator
-    assert run.idata.posterior.sizes["draw"] > 0
+    * the width (marginalised by quadrature, not sampled: its posterior is
+      the WidthMarginal's the sampler targets) lands within 4 of its
+      posterior log-sd of the truth, 2.0, and more than 4 away from the
+      prior's median, 1.0: the data, not the prior, put it there;
+    * the chain's log-probabilities are the AR(1) target's (up to a
+      constant, to rounding), and not those of the same target with a white
+      star tracker, which differ from draw to draw by more than 1;
+    * the sampled globals' sd are the target's Laplace sd within 4 of their
+      sampling error ``1 / sqrt(2 ESS)``, and their means within 4 sd of the
+      truth."""
+    from dataclasses import replace
+
+    from planck_bayes.bayes.inference import az
+    from planck_bayes.bayes.job import sample_posterior
+    from planck_bayes.bayes.sampling import ConvergenceWarning
+
+    nominal = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
+                                noise__star_tracker_corr_arcsec=0.7,
+                                priors__hyper_widths=["star_tracker"], priors__width_log_sd=1.0)
+    sim = simulate(nominal.override(noise__star_tracker_arcsec=2.0))
+    sim = replace(sim, config=nominal)  # the data's star tracker worse than documented
+    with warnings.catch_warnings():  # 250 steps, not converged: ESS about 600
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        run = sample_posterior(sim, run="hyper", chains_dir=tmp_path, max_steps=250,
+                               progress=False)
+    post, pr = run.posterior, nominal.priors
+    assert np.isclose(post.sigma_star_tracker, 1.0 * ARCSEC)
+    target = WidthMarginal(post, pr.hyper_widths, log_sd=pr.width_log_sd, nodes=pr.width_nodes)
+    median, log_sd = target.width_summary()["star_tracker"]
+    assert abs(np.log(median / 2.0)) < 4 * log_sd, (median, log_sd)
+    assert abs(np.log(median / 1.0)) > 4 * log_sd, (median, log_sd)
+
+    res = run.result
+    x = res.samples().reshape(-1, 6)
+    lp = res.log_prob[res.burn::res.thin].ravel()
+    assert np.ptp(lp - target(x)) < 1e-4
+    white = Posterior(post._obs_input, reference=post.reference,
+                      **{**post._options, "star_tracker_corr": None})
+    assert white.noise._segments is None and post.noise._segments is not None
+    white_target = WidthMarginal(white, pr.hyper_widths, log_sd=pr.width_log_sd,
+                                 nodes=pr.width_nodes)
+    assert np.ptp(lp - white_target(x)) > 1.0
+
+    _, cov = target.laplace()
+    sd = x.std(axis=0, ddof=1)
+    ess = az.ess(run.idata)
+    ess = np.array([float(ess[name]) for name in post.names])
+    assert np.all(np.abs(np.log(sd / np.sqrt(np.diag(cov)))) < 4 / np.sqrt(2 * ess)), (
+        sd / np.sqrt(np.diag(cov)), ess)
+    truth = np.array([run.truth[name] for name in post.names])
+    assert np.all(np.abs(x.mean(axis=0) - truth) < 4 * sd)
     assert '"hyper_widths"' in run.idata.attrs["identity"]
 
 
 def test_amplitude_floor_and_ring_gain(short_mission):
     """The floor enters once (not again on recentring), in quadrature; the
-    ring gain is one more ring nuisance, loosening the amplitudes' fit."""
+    ring gain is one more ring nuisance, loosening the amplitudes' fit: a
+    column per ring, the model amplitude of each of its detections, of
+    prior variance ``ring_gain**2``. Against the plain operator and the
+    Woodbury identity written here (the gain columns U of all rings,
+    jointly: the peak amplitudes tie the rings together),
+    ``quad_gain(r) = quad(r) - b^T (I / g^2 + U^T Pi U)^-1 b``,
+    ``b = U^T Pi r``, for random residuals and for the model's at 1 arcsec
+    of boresight; and a gain of 1 % in every ring, put into the data, costs
+    the gain model about one unit of chi-square per ring (its prior) and the
+    plain model far more. The peaks are the white-noise fit
+    (``amplitude_iterations=0``), the same in both posteriors."""
     _, obs, lsq = short_mission
     post = Posterior(obs, reference=lsq.calibration, amplitude_floor=0.01)
     order = np.argsort(obs.ring, kind="stable")
@@ -125,8 +183,38 @@ def test_amplitude_floor_and_ring_gain(short_mission):
     assert np.allclose(post.obs.amp_err, expect, rtol=1e-12)
     again = post.recentred(post.reference_params)
     assert np.allclose(again.obs.amp_err, expect, rtol=1e-12)
-    plain = Posterior(obs, reference=lsq.calibration)
-    gain = Posterior(obs, reference=lsq.calibration, ring_gain=0.01)
+    g = 0.01
+    plain = Posterior(obs, reference=lsq.calibration, amplitude_iterations=0)
+    gain = Posterior(obs, reference=lsq.calibration, amplitude_iterations=0, ring_gain=g)
     assert gain.noise._m == plain.noise._m + 1
+    assert np.array_equal(gain.peak_amplitudes, plain.peak_amplitudes)
+    # U: (rings, N) amplitude columns, zero in phase
+    n = len(plain.obs)
+    rings, r_of = np.unique(plain.obs.ring, return_inverse=True)
+    model_amp = plain.peak_amplitudes[plain.groups] * plain.expansion.s0
+    u_amp = np.zeros((len(rings), n))
+    u_amp[r_of, np.arange(n)] = model_amp
+    pu_psi, pu_amp = plain.apply_pi(np.zeros_like(u_amp), u_amp)
+    core = np.eye(len(rings)) / g**2 + u_amp @ pu_amp.T
+
+    def woodbury(r_psi, r_amp):
+        p_psi, p_amp = plain.apply_pi(r_psi, r_amp)
+        b = r_amp @ pu_amp.T + r_psi @ pu_psi.T  # U^T Pi r
+        quad = np.sum(r_psi * p_psi, 1) + np.sum(r_amp * p_amp, 1)
+        return quad - np.einsum("wi,wi->w", b, np.linalg.solve(core, b.T).T)
+
+    rng = np.random.default_rng(5)
+    r_psi = rng.standard_normal((3, n)) * plain.obs.phase_err
+    r_amp = rng.standard_normal((3, n)) * plain.obs.amp_err
+    assert np.allclose(gain.noise.quad(r_psi, r_amp), woodbury(r_psi, r_amp), rtol=1e-8)
     p = plain.reference_params[None] + np.array([[0, 0, 1.0, 0, 0, 0]])  # 1 arcsec of boresight
-    assert -gain.log_likelihood(p)[0] < -plain.log_likelihood(p)[0]
+    assert np.allclose(-2 * gain.log_likelihood(p), woodbury(*plain.residuals(p)), rtol=1e-8)
+    # a 1 % gain in every ring, in the data: the gain model absorbs it
+    gains = g * rng.choice([-1.0, 1.0], len(rings))
+    shifted = plain.residuals(plain.reference_params[None])
+    shifted = (shifted[0], shifted[1] + (gains[r_of] * model_amp)[None])
+    base = plain.residuals(plain.reference_params[None])
+    cost_gain = gain.noise.quad(*shifted)[0] - gain.noise.quad(*base)[0]
+    cost_plain = plain.noise.quad(*shifted)[0] - plain.noise.quad(*base)[0]
+    assert abs(cost_gain) < 2 * len(rings)
+    assert cost_plain > 10 * len(rings)
