@@ -10,7 +10,28 @@ from contextlib import contextmanager
 
 from planck_bayes.errors import InputError
 
-__all__ = ["executor_workers", "open_executor"]
+__all__ = ["executor_workers", "open_executor", "process_pool"]
+
+
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes that end with their parent: on Linux
+    each asks the kernel for SIGTERM when its parent dies, so a parent
+    killed with SIGKILL leaves no worker computing on."""
+    return ProcessPoolExecutor(max_workers=workers, initializer=_end_with_parent,
+                               initargs=(os.getpid(),))
+
+
+def _end_with_parent(parent: int) -> None:
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the pool's own shutdown ends the workers
+        return
+    if os.getppid() != parent:  # the parent died before the request was made
+        os._exit(1)
 
 
 def executor_workers(executor: Executor | None, default: int | None = None) -> int:
@@ -61,7 +82,7 @@ def open_executor(*, workers: int | None = None, scheduler: str | None = None,
         finally:
             client.close()
         return
-    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
+    pool = process_pool(workers or os.cpu_count() or 1)
     try:
         yield pool
     finally:

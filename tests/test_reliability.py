@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -700,3 +701,46 @@ def test_detections_beyond_reason_named(sim, tmp_path, capsys, edit, needles):
     constrained' (an error of 1e-300 arcsec): one line each."""
     bad = variant(sim, tmp_path, "d", detections=edit)
     refused(capsys, ["lsq", bad], *needles)
+
+
+def _children(pid):
+    """The live processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_a_killed_validate_parent_leaves_no_worker(tmp_path):
+    """SIGKILL to `validate --workers 2` while its workers compute: they end
+    too (they kept computing, orphaned, before)."""
+    env = dict(os.environ, PYTHONPATH=ROOT, OPENBLAS_NUM_THREADS="1")
+    p = subprocess.Popen([sys.executable, "-m", "planck_bayes", "validate", "--start", "2008-09-15",
+                          "--rings", "1500", "--method", "laplace", "--realisations", "40",
+                          "--workers", "2", "--no-progress", "--output-dir", str(tmp_path / "v")],
+                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while len(_children(p.pid)) < 2 and p.poll() is None and time.time() < deadline:
+            time.sleep(0.1)
+        workers = _children(p.pid)
+        assert len(workers) >= 2 and p.poll() is None
+        p.kill()
+        p.wait()
+        deadline = time.time() + 60
+        alive = workers
+        while alive and time.time() < deadline:
+            time.sleep(0.1)
+            alive = [w for w in alive if Path(f"/proc/{w}").exists()
+                     and "Z" not in Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[:1]]
+        assert not alive
+    finally:
+        if p.poll() is None:
+            p.kill()

@@ -25,10 +25,10 @@ from __future__ import annotations
 import json
 import os
 import warnings
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from pathlib import Path
 
-from planck_bayes._executors import executor_workers
+from planck_bayes._executors import executor_workers, process_pool
 from planck_bayes._io import atomic_path
 from planck_bayes._threads import blas_threads, fixed_blas_threads
 from planck_bayes.bayes.validate import ValidationOptions, config_digest, realisation, summarise
@@ -223,7 +223,7 @@ def run_validation(config: Config, options: ValidationOptions, realisations: int
         chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
         own = executor is None
         if own:
-            executor = ProcessPoolExecutor(max_workers=workers)
+            executor = process_pool(workers)
         bar = _progress(len(todo)) if progress else None
         cfg = config.to_dict()
         try:

@@ -15,12 +15,12 @@ A process pool is the default; a ``dask.distributed`` client's
 from __future__ import annotations
 
 import json
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
 
-from planck_bayes._executors import executor_workers
+from planck_bayes._executors import executor_workers, process_pool
 from planck_bayes._threads import blas_threads, fixed_blas_threads
 from planck_bayes.mission.config import Config
 from planck_bayes.model.geometry import CalibrationParameters
@@ -118,7 +118,7 @@ def map_realisations(fn, config: Config, realisations: int, options: dict, *,
               for i in range(0, realisations, chunk_size)]
     own = executor is None
     if own:
-        executor = ProcessPoolExecutor(max_workers=workers)
+        executor = process_pool(workers)
     results: list = [None] * realisations
     cfg = config.to_dict()
     try:
