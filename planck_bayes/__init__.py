@@ -14,6 +14,7 @@ The public API, imported on first use::
     Posterior, build_posterior                the posterior (and its least-squares start)
     ForwardExpansion, RingNoise               its stand-in model and noise operator
     MarginalOffsets                           the whole focal plane, offsets marginalised
+    to_posterior_gauge                        a truth carried into the posterior's gauge
     sample, ChainFile                         emcee in memory; the resumable chain file
     sample_posterior                          the job: detections in, chains and arviz out
     corner_plot, trace_plot                   figures of a run
@@ -36,7 +37,7 @@ _API = {
     "build_posterior": "bayes.job", "ForwardExpansion": "bayes.surrogate",
     "RingNoise": "bayes.noise", "corner_plot": "bayes.plots", "trace_plot": "bayes.plots",
     "sample": "bayes.sampling", "ChainFile": "bayes.backend",
-    "sample_posterior": "bayes.job",
+    "sample_posterior": "bayes.job", "to_posterior_gauge": "bayes.gauge",
     "coverage": "bayes.coverage",
     "run_validation": "bayes.validation_run", "ValidationOptions": "bayes.validate",
     "forecast": "bayes.forecast", "Grid": "bayes.forecast",

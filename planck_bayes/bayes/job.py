@@ -95,17 +95,46 @@ class PosteriorRun:
         return summary(self.idata, truth=self.truth)
 
 
-def truth_arcsec(sim, names, drift=None) -> dict | None:
+def truth_arcsec(sim, names, drift=None, *, posterior=None) -> dict | None:
     """The simulation's truth for the parameters ``names`` [arcsec]; a
     non-linear drift's coefficients only when ``drift`` (the fitted
     :class:`~planck_bayes.model.drift.DriftModel`) is the simulation's
-    model (another model's coefficients are not comparable)."""
+    model (another model's coefficients are not comparable).
+
+    With ``posterior`` (the :class:`~planck_bayes.bayes.posterior.Posterior`
+    the truth is compared with) under the gauge prior (every detector
+    sampled: ``posterior.gauge`` not None), the truth is carried into its
+    gauge first (:func:`~planck_bayes.bayes.gauge.to_posterior_gauge`):
+    the sampled offsets' mean and rotation moved into the globals, as the
+    posterior's globals describe the mean focal plane. Without a gauge
+    prior (the detectors not sampled fix the gauge) the truth is as
+    simulated."""
     if sim.truth is None:
         return None
-    out = dict(zip(GLOBAL_NAMES, sim.truth.calibration.as_vector() / ARCSEC))
-    if drift is not None and drift == data_drift(sim) and sim.truth.drift.size:
-        out.update(zip(drift.names[6:], sim.truth.drift.ravel() / ARCSEC))
-    offsets = sim.truth.offsets_arcsec()
+    truth = sim.truth
+    calibration, extra = truth.calibration, truth.drift
+    offsets = truth.offsets_arcsec()
+    if posterior is not None and posterior.gauge is not None:
+        from planck_bayes.bayes.gauge import to_posterior_gauge
+
+        index = {str(n): k for k, n in enumerate(truth.detectors)}
+        k = [index.get(d) for d in posterior.detectors]
+        dx = np.array([0.0 if i is None else truth.dx[i] for i in k])
+        dy = np.array([0.0 if i is None else truth.dy[i] for i in k])
+        fp = posterior.obs.focal_plane
+        own = data_drift(sim)
+        gauged = to_posterior_gauge(calibration, dx, dy, x=fp.x[posterior.sampled],
+                                    y=fp.y[posterior.sampled], gauge=posterior.gauge,
+                                    boresight=posterior.obs.boresight,
+                                    drift=own if extra.size else None, extra=extra,
+                                    clock=posterior.obs.clock)
+        calibration, extra = gauged.calibration, gauged.drift
+        offsets = dict(offsets)
+        offsets.update({d: (a / ARCSEC, b / ARCSEC)
+                        for d, a, b in zip(posterior.detectors, gauged.dx, gauged.dy)})
+    out = dict(zip(GLOBAL_NAMES, calibration.as_vector() / ARCSEC))
+    if drift is not None and drift == data_drift(sim) and extra.size:
+        out.update(zip(drift.names[6:], extra.ravel() / ARCSEC))
     for name in names:
         if name.startswith(("dx[", "dy[")):
             det = name[3:-1]
@@ -616,7 +645,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
         offsets = target.draw_offsets(flat, rng).reshape(samples.shape[0], samples.shape[1], -1)
         samples = np.concatenate([samples, offsets], axis=2)
         tau = np.concatenate([tau, np.full(offsets.shape[2], np.nan)])
-    truth = truth_arcsec(sim, post.names, post.drift)
+    truth = truth_arcsec(sim, post.names, post.drift, posterior=post)  # in the posterior's gauge
     attrs = {
         "config": json.dumps(sim.config.to_dict()),
         "seed": int(seed),
