@@ -9,7 +9,10 @@ between the two pairs of Jupiter transits measurable?
    positions from the first pair of transits (``[truth] offsets_file``,
    format ``flown-j12``), the nominal focal plane the shipped pre-launch
    table. The 22 LFI offsets are free (prior sd 600 arcsec: the offsets
-   reach 150 arcsec), the HFI detectors stay nominal and fix the gauge.
+   reach 150 arcsec), the HFI detectors stay nominal and fix the gauge (no
+   gauge prior: the truth is compared as flown; ``truth_arcsec(...,
+   posterior=post)`` would carry it into the posterior's gauge,
+   planck_bayes/bayes/gauge.py, were every detector free).
    ``build_posterior`` (least squares, then the posterior rebuilt at its
    mode until it stops moving) and its Laplace covariance; then emcee on
    the six globals with the offsets marginalised (``MarginalOffsets``),
@@ -56,7 +59,7 @@ def recover(config, emcee_steps=0, rng=None):
     sim = simulate(config)
     post = build_posterior(sim, detectors=LFI).posterior
     mode, cov = post.mode()
-    truth = truth_arcsec(sim, post.names)
+    truth = truth_arcsec(sim, post.names, posterior=post)  # the identity here: HFI fix the gauge
     idx = [post.names.index(n) for n in OFFSET_NAMES]
     out = {"n_detections": len(sim.detections), "mode": mode[idx],
            "sd": np.sqrt(np.diag(cov))[idx], "cov": cov[np.ix_(idx, idx)],

@@ -93,7 +93,9 @@ def test_reference_file():
     assert 5 < np.median(change) < 20 and change.max() < 25  # "up to about 15 arcsec"
 
 
-def _recovery_z(**overrides):
+def _recovery_z(detectors=LFI, **overrides):
+    """Names, mode, Laplace sd, the truth in the posterior's gauge and as
+    flown [arcsec]."""
     from planck_bayes.bayes.job import build_posterior, truth_arcsec
     from planck_bayes.simulation.simulator import simulate
 
@@ -101,12 +103,16 @@ def _recovery_z(**overrides):
                             truth__offsets_file=str(FLOWN), truth__offsets_format="flown-j12",
                             **overrides)
     sim = simulate(cfg)
-    post = build_posterior(sim, detectors=LFI).posterior
+    if detectors == "all":
+        detectors = tuple(np.asarray(sim.truth.detectors).astype(str))
+    post = build_posterior(sim, detectors=detectors).posterior
     mode, cov = post.mode()
     sd = np.sqrt(np.diag(cov))
-    truth = truth_arcsec(sim, post.names)
-    t = np.array([truth[n] for n in post.names])
-    return post.names, mode, sd, t
+    truth, raw = truth_arcsec(sim, post.names, posterior=post), truth_arcsec(sim, post.names)
+    if post.gauge is None:  # the detectors held at nominal fix the gauge: the truth as it is
+        assert truth == raw
+    return (post.names, mode, sd, np.array([truth[n] for n in post.names]),
+            np.array([raw[n] for n in post.names]))
 
 
 @needs_data
@@ -114,12 +120,27 @@ def test_flown_offsets_recovered_lfi_and_217():
     """Fast: Jupiter's two transits of the nominal mission seen by the LFI
     and the 217 GHz bolometers alone (about 1000 detections, 1 s); the 217
     GHz detectors at nominal fix the gauge."""
-    names, mode, sd, t = _recovery_z(mission__channels=[30, 44, 70, 217])
+    names, mode, sd, t, _ = _recovery_z(mission__channels=[30, 44, 70, 217])
     z = (mode - t) / sd
     assert np.all(np.abs(t[6:]) > 20)
     assert np.max(np.abs(z)) < 4.5, names[int(np.argmax(np.abs(z)))]
     assert 17.0 < float(np.sum(z[6:] ** 2)) < 80.0  # chi2, 44 dof: 0.01 % .. 99.99 %
     assert np.min(np.abs(mode[6:]) / sd[6:]) > 20
+
+
+@needs_data
+def test_flown_offsets_all_free_compared_in_the_posterior_gauge():
+    """The same mission with every detector's offsets free (the gauge
+    prior on): the flown LFI offsets, a mean of tens of arcsec, carried
+    into the posterior's gauge (planck_bayes/bayes/gauge.py) are inside the
+    posterior; as flown, the globals miss by tens of sd."""
+    names, mode, sd, t, raw = _recovery_z(detectors="all", mission__channels=[30, 44, 70, 217])
+    z, z_raw = (mode - t) / sd, (mode - raw) / sd
+    print("flown LFI, all free: z globals mapped", np.round(z[:6], 2), "as flown",
+          np.round(z_raw[:6], 1), "; offsets max |z| mapped", round(float(np.abs(z[6:]).max()), 2),
+          "as flown", round(float(np.abs(z_raw[6:]).max()), 1))
+    assert np.max(np.abs(z)) < 4.5, names[int(np.argmax(np.abs(z)))]
+    assert np.max(np.abs(z_raw[:6])) > 20
 
 
 @pytest.mark.slow
@@ -130,7 +151,7 @@ def test_flown_offsets_recovered_on_a_short_mission():
     nominal positions (they fix the gauge): the flown offsets (20-150
     arcsec) are recovered within their posterior intervals, and the
     pre-launch table (zero offsets) is not."""
-    names, mode, sd, t = _recovery_z()
+    names, mode, sd, t, _ = _recovery_z()
     z = (mode - t) / sd
     off = slice(6, None)
     assert np.all(np.abs(t[off]) > 20)  # not a trivial truth

@@ -48,7 +48,7 @@ def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, m
     setup = build_posterior(sim, detectors=detectors, ring_errors=ring_errors,
                             model_diameter=model_diameter, focal_plane=prep.geometry.focal_plane)
     post, center, cov = setup.posterior, setup.start, setup.start_cov
-    t = truth_arcsec(sim, post.names)
+    t = truth_arcsec(sim, post.names, posterior=post)
     truth = np.array([t[n] for n in post.names])
     inside = {}
     if method == "laplace":
