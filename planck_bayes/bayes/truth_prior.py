@@ -9,7 +9,9 @@
   with the posterior's ``gauge_sd_arcsec``: the posterior that samples
   the whole focal plane holds the gauge by that prior, so the truth must
   be drawn with the same one (otherwise the mean focal plane's offset
-  would be counted twice, in the globals and in the offsets).
+  would be counted twice, in the globals and in the offsets). Such a
+  truth is in the posterior's gauge as drawn; a truth from outside is
+  carried into it by :func:`~planck_bayes.bayes.gauge.to_posterior_gauge`.
 
 * the ring-error widths the model takes as hyperparameters (``[priors]
   hyper_widths``), from their own prior: log-normal, median the

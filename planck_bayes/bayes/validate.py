@@ -25,7 +25,12 @@ does not depend on how many ran or where):
    free, emcee samples the globals with the offsets marginalised,
    :class:`~planck_bayes.bayes.marginal.MarginalOffsets`, and each draw of
    the globals gets a draw of the offsets from their conditional);
-5. recorded per checked parameter: the rank of the truth among
+5. recorded per checked parameter (the truth as drawn: with the focal
+   plane free its offsets' mean and rotation come from the posterior's
+   own gauge prior, so it is in the posterior's gauge, and
+   :func:`~planck_bayes.bayes.gauge.to_posterior_gauge` is not applied --
+   it would move the truth by its gauge draw, which the posterior shares;
+   tests/test_gauge.py): the rank of the truth among
    ``L = validation.n_draws`` posterior draws (:func:`thinned_draws` for
    emcee), ``z = (mean - truth) / sd``, and whether the central 68 % and
    95 % intervals hold the truth; per realisation the chi-square
