@@ -7,10 +7,11 @@ samples the six globals with the 148 offsets marginalised analytically and
 draws the offsets from their conditional (planck_bayes/highdim.py), in
 chunks of 250 steps until every parameter's bulk ESS reaches 200; prints
 the wall time, the smallest ESS of the globals and of the offsets, the
-offsets' pulls against the truth in the gauge (the gauge prior removes the
-truth's own mean and rotation), their chi-square in the Laplace covariance
-of all 154 parameters, and the largest distance of an emcee mean from the
-Laplace mode. Target (issue 4): under 15 minutes on this 2-core machine.
+offsets' pulls against the truth in the posterior's gauge (the summary's
+truth: its own mean and rotation moved into the globals,
+planck_bayes/bayes/gauge.py) and against the truth as simulated, their
+chi-square in the Laplace covariance of all 154 parameters, and the
+largest distance of an emcee mean from the Laplace mode. Target (issue 4): under 15 minutes on this 2-core machine.
 """
 
 import os
@@ -23,7 +24,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.bayes.job import sample_posterior  # noqa: E402
+from planck_bayes.bayes.job import sample_posterior, truth_arcsec  # noqa: E402
 from planck_bayes.mission.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
@@ -48,11 +49,13 @@ def main():
     wall = time.perf_counter() - t0
     mean = np.array([r["mean"] for r in rows[6:]])
     sd = np.array([r["sd"] for r in rows[6:]])
-    truth = np.array([r["truth"] for r in rows[6:]])
     # the gauge prior sets the offsets' mean and rotation to zero: the
-    # posterior estimates the truth without its own mean and rotation
-    g = run.posterior.gauge
-    gauged = truth - g.T @ np.linalg.solve(g @ g.T, g @ truth)
+    # summary's truth is already carried into that gauge (its mean and
+    # rotation moved into the globals: planck_bayes/bayes/gauge.py); the
+    # truth as simulated beside it
+    gauged = np.array([r["truth"] for r in rows[6:]])
+    raw = truth_arcsec(sim, run.posterior.names)
+    truth = np.array([raw[n] for n in run.posterior.names[6:]])
     pull = (mean - gauged) / sd
     # the offsets are strongly correlated (each row of detectors shares its
     # rings' errors and no ring with the other rows), so the pulls are not

@@ -39,8 +39,9 @@ boresight that does not drift the angles are constants, and the mapping
 is exact to rounding. With drifts (``alpha_frp1``, ``rho1``, a non-linear
 drift) ``O(t) Q^T`` is not quite of the model's form: the angles are
 fitted in the drift model's basis (least squares over the grid), and what
-is left, of order ``|Q| drift^2`` (1e-12 rad for a 20 arcsec shift and the
-default 30 arcsec drifts), is returned as ``residual``.
+is left, of order ``|Q| drift^2`` (1.6e-13 rad for a 20 arcsec shift, a
+7 arcmin rotation and the default drifts of 10 and 30 arcsec; 7e-9 rad
+had the slopes not been refitted), is returned as ``residual``.
 
 Radians in and out, as in the numerical core; :func:`~planck_bayes.bayes.job.truth_arcsec`
 converts at the edge.
