@@ -86,6 +86,8 @@ def test_mapped_truth_satisfies_the_gauge_and_moves_it_into_the_globals(outside)
     assert np.max(np.abs(again.calibration.as_vector() - m.calibration.as_vector())) < 1e-15
     same = to_posterior_gauge(truth.calibration, truth.dx, truth.dy, x=fp.x, y=fp.y, gauge=None)
     assert same.calibration == truth.calibration and np.array_equal(same.dx, truth.dx)
+    with pytest.raises(ValueError, match="gauge of shape"):
+        to_posterior_gauge(truth.calibration, truth.dx, truth.dy, x=fp.x, y=fp.y, gauge=g[:, :-2])
 
 
 def test_mapped_truth_predicts_the_same_detections(outside):
