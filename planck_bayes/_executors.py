@@ -22,6 +22,11 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
 
 
 def _end_with_parent(parent: int) -> None:
+    import signal
+
+    # a forked worker inherits the command line's handlers: SIGTERM and Ctrl-C
+    # end it as they end any process (the parent handles its own)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         import ctypes
         import signal

@@ -11,7 +11,9 @@ import argparse
 import json
 import os
 import re
+import signal
 import sys
+import threading
 import time
 import warnings
 from collections import Counter
@@ -1347,9 +1349,40 @@ def _leap_second_note():
                       "the leap seconds still to come, so may be a few seconds off", file=sys.stderr)
 
 
+_terminated = False
+_sigterm_before = None
+
+
+def _on_sigterm(signum, frame):
+    """SIGTERM taken as Ctrl-C (a run stops at its next saved checkpoint),
+    then reported as terminated, status 143."""
+    global _terminated
+    _terminated = True
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler):
+        handler(signal.SIGINT, frame)
+    else:
+        raise KeyboardInterrupt
+
+
+def _catch_sigterm() -> None:
+    global _terminated, _sigterm_before
+    _terminated = False
+    if threading.current_thread() is threading.main_thread():
+        _sigterm_before = signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def _restore_sigterm() -> None:
+    global _sigterm_before
+    if _sigterm_before is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _sigterm_before)
+    _sigterm_before = None
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _catch_sigterm()
     try:
         _check_arguments(args)
         with fixed_blas_threads(), _leap_second_note(), _json_alone(args):
@@ -1364,8 +1397,13 @@ def main(argv=None) -> int:
         print(f"planck-bayes: error: {_os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        if _terminated:
+            print("planck-bayes: terminated", file=sys.stderr)
+            return 143
         print("planck-bayes: interrupted", file=sys.stderr)
         return 130
+    finally:
+        _restore_sigterm()
 
 
 if __name__ == "__main__":

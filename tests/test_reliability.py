@@ -478,9 +478,10 @@ def test_every_help_says_reads_writes_example():
         assert f"planck-bayes {name}" in example, name
 
 
-def _interrupt(argv, ready, tmp_path):
+def _interrupt(argv, ready, tmp_path, sig=signal.SIGINT):
     """Run the command, wait until ``ready()`` (it is inside main), send
-    SIGINT to its process group (as a terminal's Ctrl-C); (status, stderr)."""
+    SIGINT to its process group (as a terminal's Ctrl-C; or ``sig``, as a
+    batch system's SIGTERM); (status, stderr)."""
     env = dict(os.environ, PYTHONPATH=ROOT, OPENBLAS_NUM_THREADS="1")
     p = subprocess.Popen([sys.executable, "-m", "planck_bayes", *map(str, argv)], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -491,7 +492,7 @@ def _interrupt(argv, ready, tmp_path):
             time.sleep(0.05)
         assert p.poll() is None, p.communicate()
         time.sleep(0.2)
-        os.killpg(p.pid, signal.SIGINT)
+        os.killpg(p.pid, sig)
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
@@ -744,3 +745,40 @@ def test_a_killed_validate_parent_leaves_no_worker(tmp_path):
     finally:
         if p.poll() is None:
             p.kill()
+
+
+def test_sigterm_one_line_status_143(tmp_path):
+    """SIGTERM (a batch system's stop) while the command waits on its input:
+    one line, status 143 (it printed nothing and died at once)."""
+    fifo = tmp_path / "c.toml"
+    os.mkfifo(fifo)
+    writer = []
+
+    def ready():
+        try:
+            writer.append(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+        except OSError:
+            return False
+        return True
+    try:
+        status, err = _interrupt(["transits", "--config", fifo], ready, tmp_path, signal.SIGTERM)
+    finally:
+        for fd in writer:
+            os.close(fd)
+    assert status == 143, err
+    assert err.strip().splitlines() == ["planck-bayes: terminated"]
+
+
+@pytest.mark.slow
+def test_sigterm_while_sampling_stops_at_a_checkpoint(tmp_path):
+    """SIGTERM while emcee runs: taken as Ctrl-C (the chain saved at its next
+    checkpoint), one line, status 143, the lock removed, and the run resumes."""
+    assert main(["simulate", "--start", "2008-09-15", "--rings", "1500", "-o",
+                 str(tmp_path / "m.ecsv")]) == 0
+    chains = tmp_path / "c"
+    status, err = _interrupt(["sample", tmp_path / "m.ecsv", "--chains-dir", chains,
+                              "--no-progress"], lambda: (chains / ".m.lock").exists(), tmp_path,
+                             signal.SIGTERM)
+    assert status == 143, err
+    assert err.strip().splitlines() == ["planck-bayes: terminated"]
+    assert not (chains / ".m.lock").exists() and (chains / "m.h5").exists()
