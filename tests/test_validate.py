@@ -249,7 +249,7 @@ def two_records(tmp_path_factory):
     out = tmp_path_factory.mktemp("records")
     code = main(["validate", "--start", "2008-09-15", "--rings", "1500", "--method", "laplace",
                  "--no-progress", "--realisations", "2", "--workers", "1", "--output-dir", str(out)])
-    assert code in (0, 1)
+    assert code in (0, 1)  # the verdict of two realisations is not what these tests check: the file is
     data = (out / RECORDS).read_bytes()
     assert data.count(b"\n") == 3 and data.endswith(b"\n")
     return data
