@@ -2,6 +2,6 @@
 
 import sys
 
-from planck_bayes.cli import main
+from planck_bayes._entry import main
 
 sys.exit(main())

@@ -782,3 +782,22 @@ def test_sigterm_while_sampling_stops_at_a_checkpoint(tmp_path):
     assert status == 143, err
     assert err.strip().splitlines() == ["planck-bayes: terminated"]
     assert not (chains / ".m.lock").exists() and (chains / "m.h5").exists()
+
+
+def test_ctrl_c_while_the_modules_load_is_one_line():
+    """A Ctrl-C that lands while numpy and astropy load (before main runs):
+    one line and status 130 (16 lines of import traceback before)."""
+    script = ("import builtins, sys\n"
+              "real = builtins.__import__\n"
+              "def slow(name, *a, **k):\n"
+              "    if name == 'numpy':\n"
+              "        raise KeyboardInterrupt\n"
+              "    return real(name, *a, **k)\n"
+              "builtins.__import__ = slow\n"
+              "from planck_bayes._entry import main\n"
+              "sys.exit(main(['transits']))\n")
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env,
+                         timeout=120)
+    assert res.returncode == 130
+    assert res.stderr.strip().splitlines() == ["planck-bayes: interrupted"]
