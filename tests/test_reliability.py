@@ -801,3 +801,16 @@ def test_ctrl_c_while_the_modules_load_is_one_line():
                          timeout=120)
     assert res.returncode == 130
     assert res.stderr.strip().splitlines() == ["planck-bayes: interrupted"]
+
+
+def test_metadata_of_fewer_rings_than_the_detections_refused(sim, tmp_path, capsys):
+    def fewer(d):
+        d.meta["config"]["mission"]["n_rings"] = 100  # of the fixture's 200
+
+    bad = variant(sim, tmp_path, "m", detections=fewer)
+    refused(capsys, ["lsq", bad], "column ring", "beyond the mission's 100 rings")
+
+
+def test_a_truth_file_cut_short_refused(sim, tmp_path, capsys):
+    bad = variant(sim, tmp_path, "t", truth=lambda t: t.remove_rows(slice(117, None)))  # of 200
+    refused(capsys, ["lsq", bad], "t.truth.ecsv", "rows = 117", "cut short")

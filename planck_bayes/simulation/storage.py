@@ -129,7 +129,7 @@ def read_simulation(path) -> Simulation:
         that disagrees with its detector
         (:func:`~planck_bayes.detections.files.check_detections`).
     """
-    from planck_bayes.detections.files import check_detections, read_ecsv
+    from planck_bayes.detections.files import _rows, check_detections, read_ecsv
     from planck_bayes.mission.focalplane import focal_plane_of
 
     det = read_ecsv(path, what="detections")
@@ -143,7 +143,18 @@ def read_simulation(path) -> Simulation:
     config = Config.from_dict(det.meta["config"], source=f"{path}: config")
     check_detections(det, source=str(path), focal_plane=focal_plane_of(config))
     rings = read_ecsv(ring_path, what="rings", required=RING_COLUMNS)
+    n_rings = config.mission.n_rings
+    beyond = np.asarray(det["ring"]) >= n_rings
+    if not config.attitude.file and beyond.any():
+        raise InputError(f"{path}: column ring, rows {_rows(beyond)}",
+                         int(np.asarray(det["ring"])[beyond][0]),
+                         f"beyond the mission's {n_rings} rings (metadata config mission.n_rings): "
+                         f"the detections and their metadata do not belong together")
     truth = _read_truth(truth_path) if truth_path.exists() else None
+    if truth is not None and len(truth.star_tracker) != len(rings):
+        raise InputError(f"{truth_path}: rows", len(truth.star_tracker),
+                         f"the truth has a row per ring, and the ring table {ring_path.name} has "
+                         f"{len(rings)}: the truth file is cut short, or of another simulation")
     return Simulation(detections=det, rings=rings, truth=truth, config=config)
 
 
