@@ -14,10 +14,16 @@ before a long computation starts; companion file names; one run per name.
   dead process is taken over; the lock is removed on exit.
 * :func:`remove_stale_temporaries` -- the temporaries :func:`atomic_path`
   leaves when a process is killed (SIGKILL), removed when the run resumes.
+* :func:`write_bytes_atomic` -- bytes built in memory (an HDF5 file's
+  image) written by plain file I/O: a full disk is an ``OSError`` naming
+  the file, never a failure inside a C library's write.
+* :func:`reserve` -- allocate room at a file's end before a library that
+  cannot survive a failed write (HDF5) grows it into that room.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from contextlib import contextmanager
@@ -26,7 +32,7 @@ from pathlib import Path
 from planck_bayes.errors import InputError
 
 __all__ = ["atomic_path", "check_writable", "companion", "run_lock", "remove_stale_temporaries",
-           "umask_mode"]
+           "umask_mode", "write_bytes_atomic", "reserve"]
 
 
 def _umask() -> int:
@@ -63,6 +69,63 @@ def atomic_path(path, suffix=".tmp"):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_bytes_atomic(path, data) -> Path:
+    """Write ``data`` to ``path`` by :func:`atomic_path`.
+
+    Raises
+    ------
+    OSError
+        The write failed (a full disk, a file size limit); its ``filename``
+        is ``path`` (a failed ``write()`` names no file of its own), and
+        nothing is left behind.
+    """
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+    return path
+
+
+_NO_FALLOCATE = {getattr(errno, name) for name in ("EOPNOTSUPP", "ENOTSUP", "EINVAL", "ENOSYS")
+                 if hasattr(errno, name)}
+
+
+def reserve(path, nbytes: int) -> None:
+    """Extend ``path`` by ``nbytes`` of allocated space (``posix_fallocate``,
+    or zeros written where it is missing), so that what is written there
+    next cannot fail for want of room.
+
+    Raises
+    ------
+    OSError
+        No room (``ENOSPC``, ``EDQUOT``) or beyond the process's file size
+        limit (``EFBIG``), named by ``path``; the file is left at its size.
+    """
+    fd = os.open(path, os.O_RDWR)
+    try:
+        size = os.fstat(fd).st_size
+        try:
+            try:
+                if not hasattr(os, "posix_fallocate"):
+                    raise OSError(errno.ENOSYS, "no posix_fallocate")
+                os.posix_fallocate(fd, size, nbytes)
+            except OSError as exc:
+                if exc.errno not in _NO_FALLOCATE:
+                    raise
+                os.lseek(fd, size, os.SEEK_SET)
+                left = nbytes
+                while left > 0:
+                    left -= os.write(fd, bytes(min(left, 1 << 20)))
+        except OSError as exc:
+            os.ftruncate(fd, size)  # a shrink: never refused for room
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+    finally:
+        os.close(fd)
 
 
 def _reason(exc: OSError) -> str:

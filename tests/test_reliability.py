@@ -368,6 +368,74 @@ def test_temporaries_of_a_killed_run_removed_on_resume(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [".r2.nc.aaaa.tmp", "r.nc"]
 
 
+# --- a full disk: one line, status 2, the chain kept at its last commit ---------------------
+
+def _limited(limit):
+    """A ``preexec_fn``: the child may write no file beyond ``limit`` bytes
+    (as ``ulimit -f``: a write there fails with EFBIG, Python ignoring SIGXFSZ)."""
+    import resource
+
+    return lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+def _one_error_line(p, *needles):
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, (p.returncode, p.stderr)
+    assert lines[0].startswith("planck-bayes: error: ")
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_FSIZE in a preexec_fn")
+def test_file_size_limit_while_sampling_keeps_the_chain(tmp_path, capsys):
+    """Under a file size limit (``ulimit -f``) the chain's append and, for a
+    finished run, RUN.nc fail in one line naming the file and the cause,
+    status 2, no lock or temporary left; the chain stays readable at its
+    last commit, is not touched by a rerun under the limit, and a rerun
+    without the limit resumes to the uninterrupted run's chain, bit for
+    bit. (It was six HDF5 tracebacks and a segmentation fault, leaving a
+    stale lock and a chain file no run could open.)"""
+    import emcee
+
+    sim = tmp_path / "s.ecsv"
+    assert main(["simulate", "--start", "2008-09-20", "--rings", "1200", "-o", str(sim)]) == 0
+    toml = tmp_path / "small.toml"
+    toml.write_text("[sampling]\ncheck_every = 10\n")
+    argv = ["sample", sim, "--config", toml, "--max-steps", "100", "--no-progress"]
+    whole, chains = tmp_path / "whole", tmp_path / "c"
+    assert main([str(a) for a in [*argv, "--chains-dir", whole]]) == 0
+    capsys.readouterr()
+    size = os.path.getsize(whole / "s.h5")
+    limit = size // 2  # room for some chunks, not all
+    p = run(*map(str, [*argv, "--chains-dir", chains]), preexec_fn=_limited(limit))
+    _one_error_line(p, str(chains / "s.h5"), "File too large", "kept at its last commit")
+    assert sorted(q.name for q in chains.iterdir()) == ["s.h5"]  # no lock, no temporary
+    kept = emcee.backends.HDFBackend(str(chains / "s.h5"), read_only=True)
+    assert 0 < kept.iteration < 100 and kept.iteration % 10 == 0
+    assert np.array_equal(kept.get_chain(),
+                          emcee.backends.HDFBackend(str(whole / "s.h5"), read_only=True)
+                          .get_chain()[:kept.iteration])
+    before = (chains / "s.h5").read_bytes()
+    p = run(*map(str, [*argv, "--chains-dir", chains]), preexec_fn=_limited(limit))  # resumed
+    _one_error_line(p, str(chains / "s.h5"), "File too large")
+    assert (chains / "s.h5").read_bytes() == before
+    assert sorted(q.name for q in chains.iterdir()) == ["s.h5"]
+    assert main([str(a) for a in [*argv, "--chains-dir", chains]]) == 0
+    capsys.readouterr()
+    with h5py.File(chains / "s.h5", "r") as a, h5py.File(whole / "s.h5", "r") as b:
+        for name in ("chain", "log_prob", "accepted", "tau_history"):
+            assert np.array_equal(a["mcmc"][name][()], b["mcmc"][name][()]), name
+    # a finished run under the limit: the chain is read, RUN.nc cannot be written
+    nc = (chains / "s.nc").read_bytes()
+    p = run(*map(str, [*argv, "--chains-dir", chains]),
+            preexec_fn=_limited(len(nc) // 2))
+    _one_error_line(p, str(chains / "s.nc"), "File too large")
+    assert (chains / "s.nc").read_bytes() == nc
+    assert sorted(q.name for q in chains.iterdir()) == ["s.h5", "s.nc"]
+
+
 # --- file modes, companions ------------------------------------------------------------------
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import planck_bayes
-from planck_bayes.bayes.backend import ChainFile
+from planck_bayes.bayes.backend import ChainFile, Checkpoint
 from planck_bayes.bayes.inference import load_netcdf, save_netcdf, summary
 from planck_bayes.bayes.sampling import ConvergenceWarning, sample
 from planck_bayes.errors import InputError
@@ -298,3 +298,35 @@ def test_chain_file_never_exists_half_created(tmp_path, monkeypatch, whole):
     monkeypatch.setattr(ChainFile, "_create", real)
     r = run(chain_file(path))  # a fresh start, the same chain
     assert np.array_equal(r.chain, whole.chain)
+
+
+@pytest.mark.parametrize("walkers, ndim, rows", [(4, 2, 1), (32, 6, 7), (300, 60, 40)])
+def test_room_reserved_bounds_every_append(tmp_path, monkeypatch, walkers, ndim, rows):
+    """The room allocated before an append (so that HDF5 never meets a full
+    disk) is at least what the append adds to the file: rows of one
+    step (a new HDF5 chunk and index entry each, the tables of checks
+    crossing 64 rows) and chunks of many HDF5 chunks."""
+    import planck_bayes._io as io_
+
+    path = tmp_path / "a.h5"
+    cf = ChainFile(path, {"x": 1})
+    cf.read({"check_every": rows})
+    reserved, real = [], io_.reserve
+    monkeypatch.setattr(io_, "reserve", lambda p, n: (reserved.append((os.path.getsize(p), n)),
+                                                      real(p, n)))
+    rng = np.random.default_rng(0)
+    steps, history = 0, []
+    for i in range(150 if rows == 1 else 6):
+        n = rows - (i % 2 and rows > 1)  # chunks of rows and rows - 1: not on HDF5's chunks
+        steps += n
+        history.append((steps, np.ones(ndim)))
+        state = ("MT19937", np.zeros(624, np.uint32), 0, 0, 0.0)
+        cf.append(rng.normal(size=(n, walkers, ndim)), rng.normal(size=(n, walkers)),
+                  Checkpoint(steps=steps, accepted=np.zeros(walkers), random_state=state,
+                             history=list(history)))
+        if i:
+            before, room = reserved[-1]
+            assert 0 < os.path.getsize(path) - before <= room, i
+    assert len(reserved) == i  # every append but the first (built in memory)
+    with h5py.File(path, "r") as f:
+        assert len(f["mcmc/chain"]) == steps

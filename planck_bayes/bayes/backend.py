@@ -39,10 +39,23 @@ and cut off at the next append, so a process killed while sampling
 (nearly all of its time) or while writing loses at most the running chunk;
 a kill between the commit and the mirror leaves emcee's reader one chunk
 behind until the next append. The file is created whole: its first chunk is
-written to a temporary file beside it, which is then renamed (a kill
-before leaves only the temporary, which the next run removes). HDF5 has no
-transactions: a kill inside the
-millisecond of a write can still, rarely, leave a file h5py cannot open.
+built in memory, written to a temporary file beside it, which is then
+renamed (a kill before leaves only the temporary, which the next run
+removes).
+
+A full disk (or a file size limit, ``ulimit -f``) costs the running chunk
+and nothing else: before HDF5 opens the file for an append, the room the
+append can take (its rows' new HDF5 chunks, those of the small tables, and
+64 KiB for the chunk indexes, eight times the most measured) is allocated at the
+file's end (``posix_fallocate``, or zeros written); if it cannot be,
+nothing is written and the append raises ``OSError`` naming the file, which
+stays readable at its last commit. HDF5 itself never meets a failed write:
+after one it leaves a file it cannot open (its superblock counting bytes
+never written) or crashes the process. It cuts the unused room off when it
+closes the file. The first chunk, in memory, fails in a plain write of its
+temporary, which is removed. HDF5 has no transactions: a kill inside the
+millisecond of a write, or an I/O error other than a want of room (a failing
+disk), can still, rarely, leave a file h5py cannot open.
 
 A file written for another identity is refused, naming the first
 difference (a key ending in ``_sha256`` is the digest of the input the
@@ -52,6 +65,7 @@ is an HDF5 file that is not such a chain (:class:`InputError`).
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -241,22 +255,59 @@ class ChainFile:
             The state after the new rows: ``checkpoint.steps`` is the
             number of committed rows afterwards; its history may have
             grown by the checks of these rows.
+
+        Raises
+        ------
+        OSError
+            No room for the rows (a full disk, a file size limit), named by
+            the file; nothing of them is committed and the file is left
+            readable at its last commit.
         """
-        import emcee
         import h5py
 
         if self._bound is None:
             raise RuntimeError("ChainFile.read(run_identity) must come before append")
-        n_new, nwalkers, ndim = chain.shape
         if not self.path.exists():
-            # the file's first chunk: written beside it and renamed, so that
-            # RUN.h5 never exists half created
-            from planck_bayes._io import atomic_path
+            # the file's first chunk: built in memory, then written beside
+            # RUN.h5 and renamed, so that RUN.h5 never exists half created
+            # and a full disk fails in a plain write, not inside HDF5
+            from planck_bayes._io import write_bytes_atomic
 
-            with atomic_path(self.path) as tmp:
-                self._append(h5py.File(tmp, "w"), chain, log_prob, checkpoint)
+            image = io.BytesIO()
+            self._append(h5py.File(image, "w"), chain, log_prob, checkpoint)
+            try:
+                write_bytes_atomic(self.path, image.getbuffer())
+            except OSError as exc:
+                raise OSError(exc.errno, f"{exc.strerror}; no step is kept (the chain's first "
+                              f"{len(chain)}): make room and rerun", str(self.path)) from None
             return
+        from planck_bayes._io import reserve
+
+        try:  # room for all HDF5 will write, or nothing is written
+            reserve(self.path, self._growth(chain, checkpoint))
+        except OSError as exc:
+            raise OSError(exc.errno, f"{exc.strerror}; the chain is kept at its last commit "
+                          f"(step {checkpoint.steps - len(chain)}): make room and rerun to "
+                          "resume", str(self.path)) from None
+        # HDF5 cuts the file back to its end of data when it closes
         self._append(h5py.File(self.path, "a"), chain, log_prob, checkpoint)
+
+    def _growth(self, chain, checkpoint) -> int:
+        """An upper bound of what an append of ``chain`` adds to the file:
+        its rows' new HDF5 chunks (chain and log_prob), the new checks',
+        and room for the chunk indexes' nodes."""
+        import h5py
+
+        n_new, nwalkers, ndim = chain.shape
+        with h5py.File(self.path, "r") as f:
+            g = f[self.group]
+            slot = int(g.attrs["planck_bayes_commit"])
+            done, checks = (0, 0) if slot < 0 else (int(v) for v in g["resume_scalars"][slot, :2])
+            rows = g["chain"].chunks[0]
+        fresh = -(-(done + n_new) // rows) - done // rows
+        new_checks = max(len(checkpoint.history) - checks, 0)
+        small = 64 * (ndim * 8 + 8)  # a chunk of each table of 64 rows
+        return fresh * rows * nwalkers * (ndim + 1) * 8 + (1 + new_checks // 64) * small + (64 << 10)
 
     def _append(self, handle, chain, log_prob, checkpoint) -> None:
         n_new, nwalkers, ndim = chain.shape

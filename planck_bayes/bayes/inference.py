@@ -28,7 +28,7 @@ with warnings.catch_warnings():
     import arviz as az
 
 from planck_bayes import __version__
-from planck_bayes._io import atomic_path
+from planck_bayes._io import write_bytes_atomic
 
 ARVIZ_1 = int(az.__version__.split(".")[0]) >= 1
 _TAIL = (0.05, 0.95)  # quantiles of the tail ESS
@@ -192,10 +192,40 @@ def _groups(idata):
 
 
 def save_netcdf(idata, path) -> Path:
-    """Write atomically (temporary file, then rename)."""
-    with atomic_path(path, ".tmp") as tmp:
-        idata.to_netcdf(str(tmp))
-    return Path(path)
+    """Write atomically (temporary file, then rename), as arviz's
+    ``to_netcdf`` writes (its attributes, then each group, numbers
+    compressed), but into memory first: the file's bytes are then written
+    by plain file I/O, so that a full disk or a file size limit is an
+    ``OSError`` naming ``path`` (HDF5 failing a write of its own ends in a
+    traceback and a crash at exit). Memory: one copy of the file.
+
+    Raises
+    ------
+    OSError
+        The file could not be written (nothing is left behind).
+    """
+    import io
+
+    import xarray as xr
+
+    buf, mode = io.BytesIO(), "w"
+    if idata.attrs:
+        xr.Dataset(attrs=idata.attrs).to_netcdf(buf, mode=mode, engine="h5netcdf", group="/")
+        mode = "a"
+    for group in idata.groups():
+        data = idata[group]
+        encoding = {name: {"zlib": True} for name, v in data.variables.items()
+                    if _compressible(v.dtype)}
+        data.to_netcdf(buf, mode=mode, engine="h5netcdf", group=f"/{group}", encoding=encoding)
+        mode = "a"
+    return write_bytes_atomic(path, buf.getbuffer())
+
+
+def _compressible(dtype) -> bool:
+    """What arviz compresses: numbers, booleans, bytes (and records of them)."""
+    if dtype.kind == "V":
+        return all(_compressible(item) for item, _ in dtype.fields.values())
+    return dtype.kind in "biufcS"
 
 
 def load_netcdf(path, *, require=()):
