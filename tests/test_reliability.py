@@ -184,6 +184,47 @@ def test_unrelated_hdf5_as_chain_file(sim, tmp_path, capsys, no_sampling):
             "not a readable HDF5 file")
 
 
+def _toy_chain(path, chunks=3, rows=10):
+    """A chain file of ``chunks`` committed chunks of ``rows`` steps (4 walkers, 2 parameters)."""
+    from planck_bayes.bayes.backend import ChainFile, Checkpoint
+
+    cf = ChainFile(path, {"x": 1})
+    cf.read({"check_every": rows})
+    state = np.random.RandomState(0).get_state()
+    rng = np.random.default_rng(0)
+    for i in range(1, chunks + 1):
+        cf.append(rng.normal(size=(rows, 4, 2)), rng.normal(size=(rows, 4)),
+                  Checkpoint(steps=i * rows, accepted=np.zeros(4), random_state=state))
+
+
+def test_corrupted_or_older_chain_refused_before_sampling(sim, tmp_path, capsys, no_sampling):
+    """A flipped byte in the chain's rows (as a bad disk leaves), a NaN in
+    its last row, a chain of the layout before checksums: one line naming
+    the file, status 2, before the posterior is built (emcee resumed from
+    the corrupted rows; the NaN ended in its traceback)."""
+    argv = ["sample", sim, "--chains-dir", tmp_path]
+    h5 = tmp_path / "s.h5"
+    _toy_chain(h5)
+    with h5py.File(h5, "r") as f:
+        info = f["mcmc/chain"].id.get_chunk_info_by_coord((10, 0, 0))
+    with open(h5, "r+b") as fh:  # a byte of row 12, flipped
+        fh.seek(info.byte_offset + 2 * 4 * 2 * 8 + 5)
+        b = fh.read(1)
+        fh.seek(-1, os.SEEK_CUR)
+        fh.write(bytes([b[0] ^ 0x10]))
+    refused(capsys, argv, "chain file", str(h5), "corrupted: rows 10-19 of its chain do not "
+            "match their checksum")
+    _toy_chain(h5.with_name("n.h5"))
+    with h5py.File(h5.with_name("n.h5"), "r+") as f:
+        f["mcmc/chain"][29, 1, 0] = np.nan
+    h5.with_name("n.h5").replace(h5)
+    refused(capsys, argv, str(h5), "rows 20-29 of its chain do not match their checksum")
+    with h5py.File(h5, "r+") as f:
+        f["mcmc"].attrs["planck_bayes_layout"] = 1
+    refused(capsys, argv, str(h5), "a chain written by an older version of planck_bayes "
+            "(layout 1")
+
+
 # --- corner and compare on files that are not runs ---------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -330,3 +330,110 @@ def test_room_reserved_bounds_every_append(tmp_path, monkeypatch, walkers, ndim,
     assert len(reserved) == i  # every append but the first (built in memory)
     with h5py.File(path, "r") as f:
         assert len(f["mcmc/chain"]) == steps
+
+
+# --- checksums: corrupted rows refused, untouched files resumed ---------------------------
+
+def _stopped_run(path):
+    """Four committed chunks of 50 steps (rows 0-199)."""
+    with pytest.warns(ConvergenceWarning):
+        return run(chain_file(path), max_steps=200)
+
+
+def _flip(path, row, dataset="chain"):
+    """Invert one byte of ``row`` of ``dataset`` in the file itself, where
+    HDF5 stored it (no HDF5 call writes it: as a bad disk would)."""
+    with h5py.File(path, "r") as f:
+        d = f["mcmc"][dataset]
+        per_row = int(np.prod(d.shape[1:])) * d.dtype.itemsize
+        if d.chunks is None:
+            offset = d.id.get_offset() + row * per_row
+        else:
+            info = d.id.get_chunk_info_by_coord((row // d.chunks[0] * d.chunks[0],)
+                                                + (0,) * (d.ndim - 1))
+            offset = info.byte_offset + (row % d.chunks[0]) * per_row
+    with open(path, "r+b") as fh:
+        fh.seek(offset + per_row // 2)
+        byte = fh.read(1)
+        fh.seek(-1, os.SEEK_CUR)
+        fh.write(bytes([byte[0] ^ 0xFF]))
+
+
+@pytest.mark.parametrize("dataset, row, rows", [("chain", 120, "rows 100-149"),
+                                                ("log_prob", 0, "rows 0-49"),
+                                                ("chain", 199, "rows 150-199")])
+def test_flipped_bytes_refused_naming_the_rows(tmp_path, whole, dataset, row, rows):
+    path = tmp_path / "a.h5"
+    _stopped_run(path)
+    pristine = path.read_bytes()
+    _flip(path, row, dataset)
+    assert path.read_bytes() != pristine
+    with pytest.raises(InputError, match=f"a.h5.*corrupted: {rows} of its chain do not match "
+                                         "their checksum"):
+        run(chain_file(path))
+    path.write_bytes(pristine)  # the untouched file resumes to the uninterrupted run
+    resumed = run(chain_file(path))
+    assert resumed.steps == whole.steps and np.array_equal(resumed.chain, whole.chain)
+    assert np.array_equal(resumed.log_prob, whole.log_prob)
+
+
+def test_flipped_resume_state_refused(tmp_path):
+    path = tmp_path / "a.h5"
+    _stopped_run(path)
+    with h5py.File(path, "r") as f:
+        slot = int(f["mcmc"].attrs["planck_bayes_commit"])
+    _flip(path, slot, "resume_random_keys")
+    with pytest.raises(InputError, match=f"its resume state .slot {slot}. does not match"):
+        run(chain_file(path))
+
+
+def _rewrite(path, dataset, row, value):
+    """Write ``value`` into ``row`` of ``dataset`` and the checksums after it,
+    as a sampler that wrote a NaN itself would have: only the values are wrong."""
+    from planck_bayes.bayes.backend import _rows_crc32, _state_crc32
+
+    with h5py.File(path, "r+") as f:
+        g = f["mcmc"]
+        g[dataset][row] = value
+        ends = g["chunk_ends"][()]
+        i = int(np.searchsorted(ends, row, side="right"))
+        start = 0 if i == 0 else int(ends[i - 1])
+        g["chunk_crc32"][i] = _rows_crc32(g["chain"][start:ends[i]], g["log_prob"][start:ends[i]])
+        slot = int(g.attrs["planck_bayes_commit"])
+        scalars = g["resume_scalars"][slot]
+        k, m = int(scalars[1]), int(scalars[6])
+        g["resume_crc32"][slot] = _state_crc32(
+            scalars, g["resume_random_keys"][slot], g["resume_accepted"][slot],
+            g["tau_history"][:k], g["tau_history_steps"][:k], g["chunk_ends"][:m],
+            g["chunk_crc32"][:m])
+
+
+@pytest.mark.parametrize("dataset, value, kind", [("chain", np.nan, "NaN"),
+                                                  ("log_prob", -np.inf, "an infinite value")])
+def test_nan_or_inf_in_the_last_row_refused(tmp_path, dataset, value, kind):
+    path = tmp_path / "a.h5"
+    _stopped_run(path)
+    with h5py.File(path, "r+") as f:
+        f["mcmc"][dataset][199, 3] = value  # and its checksum left: a mismatch first
+    with pytest.raises(InputError, match="rows 150-199 of its chain do not match"):
+        run(chain_file(path))
+    with h5py.File(path, "r") as f:
+        last = f["mcmc"][dataset][199]
+    _rewrite(path, dataset, 199, last)  # checksums that agree with the NaN
+    with pytest.raises(InputError, match=f"row 199 of its {dataset} holds {kind} .1 such rows "
+                                         "of 200."):
+        run(chain_file(path))
+
+
+def test_older_layout_refused_as_such(tmp_path):
+    from planck_bayes.bayes.backend import check_chain_file
+
+    path = tmp_path / "a.h5"
+    _stopped_run(path)
+    with h5py.File(path, "r+") as f:
+        f["mcmc"].attrs["planck_bayes_layout"] = 1
+    for refuse in (lambda: run(chain_file(path)), lambda: check_chain_file(path)):
+        with pytest.raises(InputError, match="a chain written by an older version of "
+                                             r"planck_bayes \(layout 1, this version reads "
+                                             "layout 2, whose rows carry checksums\\)"):
+            refuse()

@@ -13,16 +13,23 @@ Layout: one group, ``mcmc`` (W walkers, ndim parameters)::
     log_prob                float64 (steps, W), resizable
     tau_history             float64 (checks, ndim), resizable: tau at each check
     tau_history_steps       int64 (checks,): the step count of each check
-    resume_scalars          float64 (2, 6): per slot, steps, checks, converged,
-                            and emcee's random state's pos, has_gauss, cached_gaussian
+    chunk_ends              int64 (chunks,), resizable: the step count after each append
+    chunk_crc32             uint32 (chunks,), resizable: CRC-32 of each append's rows
+                            (the chain's bytes, then log_prob's, little-endian)
+    resume_scalars          float64 (2, 7): per slot, steps, checks, converged,
+                            emcee's random state's pos, has_gauss, cached_gaussian,
+                            and chunks
     resume_random_keys      uint32 (2, 624): per slot, the Mersenne Twister keys
     resume_accepted         float64 (2, W): per slot, accepted proposals per walker
+    resume_crc32            uint32 (2,): per slot, CRC-32 of the slot and of the
+                            committed rows of tau_history, tau_history_steps,
+                            chunk_ends and chunk_crc32
     attrs:
     planck_bayes_commit     int: the slot in use (-1: none yet); the commit, written last
     planck_bayes_identity   JSON, sorted keys: what defines the run (digests of the
                             inputs, model switches, priors, names, walkers, seed, the
                             sampling settings but max_steps)
-    planck_bayes_layout     1, the version of this layout
+    planck_bayes_layout     2, the version of this layout (1: without checksums)
     emcee's own (HDFBackend): dataset accepted, attrs iteration, random_state_0..4,
     nwalkers, ndim, has_blobs, version: a mirror of the slot in use
 
@@ -31,10 +38,11 @@ of ``chain`` and ``log_prob``. Everything after the creation is
 written in place (fixed-size datasets, numeric attributes), so the file
 stays about the size of its data.
 
-Interruption: a chunk is appended in one opening of the file: the new rows
-and checks beyond the committed ones, then the state in the slot not in
-use, flushed to disk; then the commit, one integer; then emcee's mirror.
-What lies beyond the committed ``steps`` and ``checks`` is ignored when read
+Interruption: a chunk is appended in one opening of the file: the new rows,
+their checksum and the new checks beyond the committed ones, then the state
+and its checksum in the slot not in use, flushed to disk; then the commit,
+one integer; then emcee's mirror. What lies beyond the committed ``steps``,
+``checks`` and ``chunks`` is ignored when read
 and cut off at the next append, so a process killed while sampling
 (nearly all of its time) or while writing loses at most the running chunk;
 a kill between the commit and the mirror leaves emcee's reader one chunk
@@ -57,16 +65,25 @@ temporary, which is removed. HDF5 has no transactions: a kill inside the
 millisecond of a write, or an I/O error other than a want of room (a failing
 disk), can still, rarely, leave a file h5py cannot open.
 
+Reading (a resume, or a finished run read back) checks the slot's CRC-32,
+every committed chunk's, and that every committed value is finite: a
+flipped byte is refused naming the chunk's rows, a NaN or an infinite value
+naming its row (:class:`InputError`), where emcee would go on from them. The
+checksums are written with the rows and the state, before the commit, so a
+kill or a full disk costs them nothing more.
+
 A file written for another identity is refused, naming the first
 difference (a key ending in ``_sha256`` is the digest of the input the
 rest of its name names: ``ring_table_sha256``, "another ring table"); so
-is an HDF5 file that is not such a chain (:class:`InputError`).
+is an HDF5 file that is not such a chain, and a chain of another layout
+(an older version's, without checksums) as such (:class:`InputError`).
 """
 
 from __future__ import annotations
 
 import io
 import json
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -76,7 +93,7 @@ from planck_bayes.errors import InputError
 
 __all__ = ["ChainFile", "Checkpoint", "identity_difference", "check_chain_file"]
 
-LAYOUT = 1
+LAYOUT = 2  # 2: checksums of the rows and of the state
 _MAX_CHUNK_BYTES = 1 << 20  # HDF5 chunks of at most 1 MiB (h5py's advice: 10 KiB - 1 MiB)
 
 
@@ -123,11 +140,66 @@ def _difference_text(stored: dict, current: dict, key, old, new) -> str:
     return f"written for another configuration: {key} was {old!r}, now {new!r}"
 
 
-def _not_a_chain(path) -> InputError:
+def _not_a_chain(path, f=None, group="mcmc") -> InputError:
+    import h5py
+
+    g = None if f is None else f.get(group)
+    layout = g.attrs.get("planck_bayes_layout") if isinstance(g, h5py.Group) else None
+    if layout is not None and layout != LAYOUT:
+        age = "an older" if layout < LAYOUT else "a newer"
+        return InputError("chain file", str(path),
+                          f"a chain written by {age} version of planck_bayes (layout {layout}, "
+                          f"this version reads layout {LAYOUT}, whose rows carry checksums); "
+                          "use another --run name, or delete the file")
     return InputError("chain file", str(path),
                       f"an HDF5 file that is not a planck_bayes chain of layout {LAYOUT} "
                       "(another file, or a chain of an older version); "
                       "use another --run name, or delete the file")
+
+
+def _le(a, dtype) -> bytes:
+    """The bytes of ``a`` as ``dtype`` little-endian, C order: what a checksum covers."""
+    return np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("<")).tobytes()
+
+
+def _rows_crc32(chain, log_prob) -> int:
+    """CRC-32 of a chunk's rows: its chain's bytes, then its log_prob's."""
+    return zlib.crc32(_le(log_prob, "f8"), zlib.crc32(_le(chain, "f8")))
+
+
+def _state_crc32(scalars, keys, accepted, taus, tau_steps, ends, crcs) -> int:
+    """CRC-32 of a slot's state and of the committed tables it counts."""
+    crc = 0
+    for a, dtype in ((scalars, "f8"), (keys, "u4"), (accepted, "f8"), (taus, "f8"),
+                     (tau_steps, "i8"), (ends, "i8"), (crcs, "u4")):
+        crc = zlib.crc32(_le(a, dtype), crc)
+    return crc
+
+
+def _corrupted(path, what) -> InputError:
+    return InputError("chain file", str(path),
+                      f"corrupted: {what}; delete the file (or use another --run name) to "
+                      "sample again")
+
+
+def _verify(path, chain, log_prob, ends, crcs) -> None:
+    """Refuse committed rows whose checksum does not match, or that are not finite."""
+    start = 0
+    for end, crc in zip(ends, crcs):
+        end = int(end)
+        if _rows_crc32(chain[start:end], log_prob[start:end]) != int(crc):
+            raise _corrupted(path, f"rows {start}-{end - 1} of its chain do not match their "
+                                   "checksum")
+        start = end
+    if start != len(chain):
+        raise _corrupted(path, f"rows {start}-{len(chain) - 1} of its chain have no checksum")
+    for name, rows in (("chain", chain), ("log_prob", log_prob)):
+        bad = ~np.isfinite(rows.reshape(len(rows), -1)).all(axis=1)
+        if bad.any():
+            first = int(np.argmax(bad))
+            kind = "NaN" if np.isnan(rows[first]).any() else "an infinite value"
+            raise _corrupted(path, f"row {first} of its {name} holds {kind} "
+                                   f"({int(bad.sum())} such rows of {len(rows)})")
 
 
 def _open(path):
@@ -149,19 +221,58 @@ def _is_chain(f, group) -> bool:
 
 def check_chain_file(path, *, group: str = "mcmc") -> None:
     """Refuse, before any sampling, an existing ``path`` that is not a
-    chain file of this layout (absent is fine: it will be created).
+    chain file of this layout, or whose committed rows or state do not
+    match their checksums or hold NaN or infinite values (absent is fine:
+    it will be created).
 
     Raises
     ------
     InputError
-        Not an HDF5 file, or an HDF5 file that is not such a chain.
+        Not an HDF5 file, an HDF5 file that is not such a chain, a chain
+        of another layout, a corrupted chain (naming the rows).
     """
     path = Path(path)
     if not path.exists():
         return
     with _open(path) as f:
         if not _is_chain(f, group):
-            raise _not_a_chain(path)
+            raise _not_a_chain(path, f, group)
+        _committed(path, f[group])
+
+
+def _committed(path, g):
+    """What the group ``g`` of the chain file ``path`` holds, verified:
+    None (never committed), or (chain, log_prob, :class:`Checkpoint`)."""
+    try:
+        return _read_committed(path, g)
+    except InputError:
+        raise
+    except (OSError, RuntimeError, KeyError, ValueError, IndexError) as exc:  # HDF5's structure
+        reason = str(exc).split("\n")[0] or type(exc).__name__
+        raise _corrupted(path, f"unreadable ({reason})") from None
+
+
+def _read_committed(path, g):
+    slot = int(g.attrs["planck_bayes_commit"])
+    if slot < 0:  # created, never committed
+        return None
+    scalars = g["resume_scalars"][slot]
+    steps, checks, converged, pos, has_gauss, cached, chunks = scalars
+    n, k, m = int(steps), int(checks), int(chunks)
+    keys = g["resume_random_keys"][slot]
+    accepted = g["resume_accepted"][slot]
+    taus = g["tau_history"][:k]
+    at = g["tau_history_steps"][:k]
+    ends, crcs = g["chunk_ends"][:m], g["chunk_crc32"][:m]
+    if _state_crc32(scalars, keys, accepted, taus, at, ends, crcs) != int(g["resume_crc32"][slot]):
+        raise _corrupted(path, f"its resume state (slot {slot}) does not match its checksum")
+    chain = g["chain"][:n]
+    log_prob = g["log_prob"][:n]
+    _verify(path, chain, log_prob, ends, crcs)
+    history = [(int(s), t) for s, t in zip(at, taus)]
+    random_state = ("MT19937", keys, int(pos), int(has_gauss), float(cached))
+    return chain, log_prob, Checkpoint(steps=n, accepted=accepted, random_state=random_state,
+                                       history=history, converged=bool(converged))
 
 
 def _plain(obj):
@@ -212,7 +323,9 @@ class ChainFile:
         ------
         InputError
             The file is not an HDF5 file, not a chain of this layout, or a
-            chain written for another identity.
+            chain written for another identity; committed rows or state
+            that do not match their checksum (naming the rows), or rows
+            holding NaN or infinite values.
         """
         ident = _plain({**self.identity, **run_identity})
         self._bound = ident
@@ -220,7 +333,7 @@ class ChainFile:
             return None
         with _open(self.path) as f:
             if not _is_chain(f, self.group):
-                raise _not_a_chain(self.path)
+                raise _not_a_chain(self.path, f, self.group)
             g = f[self.group]
             stored = json.loads(g.attrs["planck_bayes_identity"])
             diff = identity_difference(stored, ident)
@@ -228,21 +341,7 @@ class ChainFile:
                 raise InputError("chain file", str(self.path),
                                  f"{_difference_text(stored, ident, *diff)} "
                                  "(use another --run name, or delete the file)")
-            slot = int(g.attrs["planck_bayes_commit"])
-            if slot < 0:  # created, never committed
-                return None
-            steps, checks, converged, pos, has_gauss, cached = g["resume_scalars"][slot]
-            n, k = int(steps), int(checks)
-            keys = g["resume_random_keys"][slot]
-            accepted = g["resume_accepted"][slot]
-            chain = g["chain"][:n]
-            log_prob = g["log_prob"][:n]
-            taus = g["tau_history"][:k]
-            at = g["tau_history_steps"][:k]
-        history = [(int(s), t) for s, t in zip(at, taus)]
-        random_state = ("MT19937", keys, int(pos), int(has_gauss), float(cached))
-        return chain, log_prob, Checkpoint(steps=n, accepted=accepted, random_state=random_state,
-                                           history=history, converged=bool(converged))
+            return _committed(self.path, g)
 
     def append(self, chain: np.ndarray, log_prob: np.ndarray, checkpoint: Checkpoint) -> None:
         """Append rows and commit ``checkpoint`` (which counts them).
@@ -294,34 +393,42 @@ class ChainFile:
 
     def _growth(self, chain, checkpoint) -> int:
         """An upper bound of what an append of ``chain`` adds to the file:
-        its rows' new HDF5 chunks (chain and log_prob), the new checks',
-        and room for the chunk indexes' nodes."""
+        its rows' new HDF5 chunks (chain and log_prob), the new checks' and
+        the checksum table's, and room for the chunk indexes' nodes."""
         import h5py
 
         n_new, nwalkers, ndim = chain.shape
         with h5py.File(self.path, "r") as f:
             g = f[self.group]
             slot = int(g.attrs["planck_bayes_commit"])
-            done, checks = (0, 0) if slot < 0 else (int(v) for v in g["resume_scalars"][slot, :2])
+            done, checks, chunks = ((0, 0, 0) if slot < 0 else
+                                    (int(v) for v in g["resume_scalars"][slot, [0, 1, 6]]))
             rows = g["chain"].chunks[0]
         fresh = -(-(done + n_new) // rows) - done // rows
         new_checks = max(len(checkpoint.history) - checks, 0)
-        small = 64 * (ndim * 8 + 8)  # a chunk of each table of 64 rows
-        return fresh * rows * nwalkers * (ndim + 1) * 8 + (1 + new_checks // 64) * small + (64 << 10)
+        small = 64 * (ndim * 8 + 8) + 64 * (8 + 4)  # a chunk of each table of 64 rows
+        return (fresh * rows * nwalkers * (ndim + 1) * 8
+                + (1 + new_checks // 64) * small + (1 + chunks // 64) * small + (64 << 10))
 
     def _append(self, handle, chain, log_prob, checkpoint) -> None:
         n_new, nwalkers, ndim = chain.shape
         with handle as f:
             g = f[self.group] if self.group in f else self._create(f, nwalkers, ndim)
             slot = int(g.attrs["planck_bayes_commit"])
-            done, checks = (0, 0) if slot < 0 else (int(v) for v in g["resume_scalars"][slot, :2])
+            done, checks, chunks = ((0, 0, 0) if slot < 0 else
+                                    (int(v) for v in g["resume_scalars"][slot, [0, 1, 6]]))
             if done + n_new != checkpoint.steps:
                 raise RuntimeError(f"append of {n_new} rows to {done} committed, "
                                    f"but the checkpoint counts {checkpoint.steps}")
-            # 1. the rows beyond the commit (cutting off any leftover of a kill)
+            # 1. the rows beyond the commit (cutting off any leftover of a
+            # kill), their checksum, the new checks
             for name, rows in (("chain", chain), ("log_prob", log_prob)):
                 g[name].resize(done + n_new, axis=0)
                 g[name][done:] = rows
+            for name in ("chunk_ends", "chunk_crc32"):
+                g[name].resize(chunks + 1, axis=0)
+            g["chunk_ends"][chunks] = checkpoint.steps
+            g["chunk_crc32"][chunks] = _rows_crc32(chain, log_prob)
             new = checkpoint.history[checks:]
             k = checks + len(new)
             for name in ("tau_history", "tau_history_steps"):
@@ -329,20 +436,26 @@ class ChainFile:
             if new:
                 g["tau_history"][checks:] = np.array([t for _, t in new], dtype=float)
                 g["tau_history_steps"][checks:] = np.array([s for s, _ in new], dtype=np.int64)
-            # 2. the state, in the slot not in use
+            # 2. the state, in the slot not in use, with its checksum
             slot = 1 if slot == 0 else 0
             name, keys, pos, has_gauss, cached = checkpoint.random_state
-            g["resume_random_keys"][slot] = np.asarray(keys, dtype=np.uint32)
-            g["resume_accepted"][slot] = checkpoint.accepted
-            g["resume_scalars"][slot] = [checkpoint.steps, k, checkpoint.converged, pos,
-                                         has_gauss, cached]
+            keys = np.asarray(keys, dtype=np.uint32)
+            accepted = np.asarray(checkpoint.accepted, dtype=float)
+            scalars = np.array([checkpoint.steps, k, checkpoint.converged, pos, has_gauss, cached,
+                                chunks + 1], dtype=float)
+            g["resume_random_keys"][slot] = keys
+            g["resume_accepted"][slot] = accepted
+            g["resume_scalars"][slot] = scalars
+            g["resume_crc32"][slot] = _state_crc32(
+                scalars, keys, accepted, g["tau_history"][:k], g["tau_history_steps"][:k],
+                g["chunk_ends"][:chunks + 1], g["chunk_crc32"][:chunks + 1])
             f.flush()
             # 3. the commit: one integer, in place
             g.attrs.modify("planck_bayes_commit", np.int64(slot))
             f.flush()
             # 4. emcee's mirror (in place too: no space lost per append)
             g["accepted"][:] = checkpoint.accepted
-            g.attrs.modify("random_state_1", np.asarray(keys, dtype=np.uint32))
+            g.attrs.modify("random_state_1", keys)
             g.attrs.modify("random_state_2", np.int64(pos))
             g.attrs.modify("random_state_3", np.int64(has_gauss))
             g.attrs.modify("random_state_4", np.float64(cached))
@@ -375,7 +488,10 @@ class ChainFile:
         g.create_dataset("tau_history", (0, ndim), maxshape=(None, ndim), dtype="f8",
                          chunks=(64, ndim))
         g.create_dataset("tau_history_steps", (0,), maxshape=(None,), dtype="i8", chunks=(64,))
+        g.create_dataset("chunk_ends", (0,), maxshape=(None,), dtype="i8", chunks=(64,))
+        g.create_dataset("chunk_crc32", (0,), maxshape=(None,), dtype="u4", chunks=(64,))
         g.create_dataset("resume_random_keys", data=np.zeros((2, 624), dtype=np.uint32))
         g.create_dataset("resume_accepted", data=np.zeros((2, nwalkers)))
-        g.create_dataset("resume_scalars", data=np.zeros((2, 6)))
+        g.create_dataset("resume_scalars", data=np.zeros((2, 7)))
+        g.create_dataset("resume_crc32", data=np.zeros(2, dtype=np.uint32))
         return g
