@@ -377,8 +377,8 @@ class ChainFile:
             try:
                 write_bytes_atomic(self.path, image.getbuffer())
             except OSError as exc:
-                raise OSError(exc.errno, f"{exc.strerror}; no step is kept (the chain's first "
-                              f"{len(chain)}): make room and rerun", str(self.path)) from None
+                raise OSError(exc.errno, f"{exc.strerror}; none of the first {len(chain)} steps "
+                              "is kept: make room and rerun", str(self.path)) from None
             return
         from planck_bayes._io import reserve
 
