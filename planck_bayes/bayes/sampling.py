@@ -4,9 +4,10 @@
 and checks convergence after each chunk. With a
 :class:`~planck_bayes.bayes.backend.ChainFile` every chunk is then appended
 to an HDF5 file with the state a resume needs (emcee's random state, the
-convergence checks), so a run stopped by ``max_steps`` or killed resumes
-where it was and ends at the same step with the same chain as an
-uninterrupted run; a finished run is read back without touching the file.
+convergence checks), so a run stopped by ``max_steps``, killed, or stopped
+by a full disk resumes where it was and ends at the same step with the same
+chain as an uninterrupted run; a finished run is read back without touching
+the file (its checksums verified: planck_bayes/bayes/backend.py).
 Without a backend nothing touches the disk.
 
 Convergence, checked when the step count ``N`` is a multiple of
