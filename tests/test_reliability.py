@@ -590,7 +590,7 @@ def test_every_help_says_reads_writes_example():
         assert f"planck-bayes {name}" in example, name
 
 
-def _interrupt(argv, ready, tmp_path, sig=signal.SIGINT):
+def _interrupt(argv, ready, tmp_path, sig=signal.SIGINT, twice=False):
     """Run the command, wait until ``ready()`` (it is inside main), send
     SIGINT to its process group (as a terminal's Ctrl-C; or ``sig``, as a
     batch system's SIGTERM); (status, stderr)."""
@@ -605,6 +605,9 @@ def _interrupt(argv, ready, tmp_path, sig=signal.SIGINT):
         assert p.poll() is None, p.communicate()
         time.sleep(0.2)
         os.killpg(p.pid, sig)
+        if twice:  # a second Ctrl-C, as an impatient user's
+            time.sleep(0.3)
+            os.killpg(p.pid, sig)
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
@@ -926,3 +929,19 @@ def test_metadata_of_fewer_rings_than_the_detections_refused(sim, tmp_path, caps
 def test_a_truth_file_cut_short_refused(sim, tmp_path, capsys):
     bad = variant(sim, tmp_path, "t", truth=lambda t: t.remove_rows(slice(117, None)))  # of 200
     refused(capsys, ["lsq", bad], "t.truth.ecsv", "rows = 117", "cut short")
+
+
+@pytest.mark.slow
+def test_a_second_ctrl_c_while_sampling_stops_at_once_in_one_line(tmp_path):
+    """Two SIGINTs while emcee runs: the second stops at once (the running
+    chunk lost), in one line, status 130, the lock removed (it printed
+    emcee's traceback of the likelihood call)."""
+    assert main(["simulate", "--start", "2008-09-15", "--rings", "1500", "-o",
+                 str(tmp_path / "m.ecsv")]) == 0
+    chains = tmp_path / "c"
+    status, err = _interrupt(["sample", tmp_path / "m.ecsv", "--chains-dir", chains,
+                              "--no-progress"], lambda: (chains / ".m.lock").exists(), tmp_path,
+                             twice=True)
+    assert status == 130, err
+    assert err.strip().splitlines() == ["planck-bayes: interrupted"]
+    assert not (chains / ".m.lock").exists()

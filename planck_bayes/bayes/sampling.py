@@ -269,6 +269,12 @@ def sample(log_prob, start, cov, *, names=None, settings: SamplingConfig | None 
     stored = backend.read(run_identity) if backend is not None else None
     sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True,
                                     moves=_moves(settings.move))
+    # emcee wraps the log-probability to pickle its args (there are none here)
+    # and prints a traceback for anything it raises, a second Ctrl-C's
+    # KeyboardInterrupt included: called directly, the interrupt is one line
+    if getattr(sampler.log_prob_fn, "f", None) is log_prob and not (
+            getattr(sampler.log_prob_fn, "args", None) or getattr(sampler.log_prob_fn, "kwargs", None)):
+        sampler.log_prob_fn = log_prob
     if stored is None:
         rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
         emcee_seed = int(rng.integers(2**32 - 1))
