@@ -473,17 +473,21 @@ def _sample(sim, args, run, config=None):
 def _run_lock(chains_dir, run):
     """One run name, one run: the lock of ``chains_dir/RUN`` (refused while
     another live process holds it), and the temporaries a killed run left
-    removed."""
-    from contextlib import contextmanager, redirect_stdout
-
+    removed; the directory, when this run made it and leaves it empty
+    (it failed before writing), removed too."""
     from planck_bayes._io import remove_stale_temporaries, run_lock
 
     @contextmanager
     def held():
-        with run_lock(chains_dir, run):
-            for suffix in (".nc", ".h5"):
-                remove_stale_temporaries(Path(chains_dir) / f"{run}{suffix}")
-            yield
+        made = not Path(chains_dir).exists()
+        try:
+            with run_lock(chains_dir, run):
+                for suffix in (".nc", ".h5"):
+                    remove_stale_temporaries(Path(chains_dir) / f"{run}{suffix}")
+                yield
+        finally:  # a run that failed before writing leaves no empty directory it made
+            if made and Path(chains_dir).is_dir() and not any(Path(chains_dir).iterdir()):
+                Path(chains_dir).rmdir()
 
     return held()
 

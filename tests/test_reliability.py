@@ -398,7 +398,7 @@ def test_lock_removed_when_the_run_fails(sim, tmp_path, capsys):
     bad = variant(sim, tmp_path, "f", detections=saturn)
     chains = tmp_path / "c"
     refused(capsys, ["sample", bad, "--chains-dir", chains], "no transit there")
-    assert list(chains.iterdir()) == []
+    assert not chains.exists()  # no lock left, nor the empty directory the run made
 
 
 def test_temporaries_of_a_killed_run_removed_on_resume(tmp_path):
@@ -945,3 +945,24 @@ def test_a_second_ctrl_c_while_sampling_stops_at_once_in_one_line(tmp_path):
     assert status == 130, err
     assert err.strip().splitlines() == ["planck-bayes: interrupted"]
     assert not (chains / ".m.lock").exists()
+
+
+def test_a_failed_run_leaves_no_empty_chains_directory(tmp_path, capsys):
+    """A run refused after its lock was taken (the fit refused: circular
+    beams on real ones) leaves no chains directory it made (an empty one
+    was left)."""
+    from pathlib import Path as P
+
+    toml = P(ROOT) / "examples" / "realistic_beams.toml"
+    sim = tmp_path / "real.ecsv"
+    assert main(["simulate", "--config", str(toml), "--start", "2008-09-15", "--rings", "1500",
+                 "-o", str(sim)]) == 0
+    chains = tmp_path / "fresh" / "chains"
+    capsys.readouterr()
+    refused(capsys, ["sample", sim, "--beams", "circular", "--chains-dir", chains,
+                     "--max-steps", "40", "--no-progress"], "does not describe the detections")
+    assert not chains.exists()
+    (tmp_path / "kept").mkdir()  # a directory the user made is kept, empty or not
+    refused(capsys, ["sample", sim, "--beams", "circular", "--chains-dir", tmp_path / "kept",
+                     "--max-steps", "40", "--no-progress"], "does not describe the detections")
+    assert (tmp_path / "kept").is_dir()
