@@ -947,6 +947,7 @@ def test_a_second_ctrl_c_while_sampling_stops_at_once_in_one_line(tmp_path):
     assert not (chains / ".m.lock").exists()
 
 
+@pytest.mark.slow
 def test_a_failed_run_leaves_no_empty_chains_directory(tmp_path, capsys):
     """A run refused after its lock was taken (the fit refused: circular
     beams on real ones) leaves no chains directory it made (an empty one
