@@ -88,11 +88,11 @@ def test_refinement_converges_with_arcsec_offsets(arcsec_offsets):
     reference is the next test): the marginal of the globals, with the
     default refinement, equals the full posterior at the class's own
     8-refinement conditional mean up to a constant, across draws of the
-    globals' posterior: the spread of the difference below 0.1 at 1 sd
-    (0.022 measured), below 0.5 at 2 sd (0.12), and above 1 without the
-    refinement (1.7). The first version, expanded about zero offsets, was
-    wrong by a spread of hundreds and a gradient of 95 sd in the boresight
-    on the full mission."""
+    globals' posterior: the spread of the difference below 0.01 at 1 sd
+    (1.1e-3 measured), below 0.05 at 2 sd (1.3e-2), and above 0.1 without
+    the refinement (0.32). The first version, expanded about zero offsets,
+    was wrong by a spread of hundreds and a gradient of 95 sd in the
+    boresight on the full mission."""
     post, mode, cov = arcsec_offsets
     converged = MarginalOffsets(post, refine=8)
 
@@ -101,9 +101,9 @@ def test_refinement_converges_with_arcsec_offsets(arcsec_offsets):
         full = post(np.concatenate([t, converged.conditional_mean(t)], axis=1))
         return np.ptp(full - marg(t))
 
-    assert spread(MarginalOffsets(post), 1) < 0.1
-    assert spread(MarginalOffsets(post), 2) < 0.5
-    assert spread(MarginalOffsets(post, refine=0), 2) > 1.0
+    assert spread(MarginalOffsets(post), 1) < 0.01
+    assert spread(MarginalOffsets(post), 2) < 0.05
+    assert spread(MarginalOffsets(post, refine=0), 2) > 0.1
 
 
 def _conditional_maximum(post, mode, cov, theta, h=1e-3, tol=1e-5):
@@ -134,26 +134,33 @@ def _conditional_maximum(post, mode, cov, theta, h=1e-3, tol=1e-5):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "MarginalOffsets' conditional mode is not the full posterior's: at draws of the globals "
-    "1 sd out the full posterior at it is 0.06-0.30 below its maximum over the offsets (up to "
-    "1.0 at 2 sd; the worst offset, dy[545-2], 0.23 arcsec away), so the marginal's spread "
-    "against the full posterior's conditional maximum is 0.22 at 1 sd and 0.87 at 2 sd, not "
-    "the docstring's 0.022 and 0.12 (those are against its own conditional mean)"))
 def test_marginal_equals_the_full_posterior_with_arcsec_offsets(arcsec_offsets):
     """The marginal of the globals equals the full posterior at the
-    offsets' conditional mode up to a constant, across draws of the
+    offsets' conditional maximum up to a constant, across draws of the
     globals' posterior, against an independent reference: the conditional
-    mode found by brute force on the full Posterior alone
-    (:func:`_conditional_maximum`, no MarginalOffsets code). The claims are
-    test_refinement_converges_with_arcsec_offsets' (spread below 0.1 at 1 sd,
-    below 0.5 at 2 sd). The reference is a maximum: the full posterior at
-    the class's conditional mean is nowhere above it."""
+    maximum found by brute force on the full Posterior alone
+    (:func:`_conditional_maximum`, no MarginalOffsets code; its last
+    step's gradient norm 0.002-0.14 against 30-55 at the old class's
+    point). Measured: a spread of 1.1e-3 at 1 sd and 1.3e-2 at 2 sd
+    (bounds 0.01 and 0.05), the 8-refinement conditional mean within
+    1.4e-3 arcsec of the reference's (bound 0.01 arcsec). The class with
+    the Jacobian fixed at the reference failed every one: a spread of 0.22
+    and 0.87, 0.23 arcsec off (dy[545-2]), 0.06-1.0 below the maximum.
+
+    What this does not compare: the Laplace marginal has ``-log det
+    H(theta) / 2`` more, the class's ``H`` is constant, and ``H`` at the
+    conditional point spreads that term by 0.042 at 1 sd and 0.105 at 2 sd
+    (the module's notes): equality up to a constant holds for the maximum
+    over the offsets, not for the integral."""
     post, mode, cov = arcsec_offsets
     marg = MarginalOffsets(post)
-    for scale, bound in ((1, 0.1), (2, 0.5)):
+    converged = MarginalOffsets(post, refine=8)
+    for scale, bound in ((1, 0.01), (2, 0.05)):
         t = _draws(mode, cov, scale)
-        _, best = _conditional_maximum(post, mode, cov, t)
-        at_class = post(np.concatenate([t, MarginalOffsets(post, refine=8).conditional_mean(t)], axis=1))
-        assert np.all(at_class <= best + 1e-4)
-        assert np.ptp(best - marg(t)) < bound, (scale, np.ptp(best - marg(t)), best - at_class)
+        delta, best = _conditional_maximum(post, mode, cov, t)
+        mean = converged.conditional_mean(t)
+        at_class = post(np.concatenate([t, mean], axis=1))
+        assert np.all(at_class <= best + 1e-4), best - at_class
+        assert np.max(best - at_class) < 1e-3, best - at_class
+        assert np.abs(mean - delta).max() < 0.01, np.abs(mean - delta).max()
+        assert np.ptp(best - marg(t)) < bound, (scale, np.ptp(best - marg(t)))

@@ -1,25 +1,44 @@
 """The whole focal plane: sample the globals with the detector offsets
 marginalised analytically, then draw the offsets from their conditional.
 
-The model is linear in the detector offsets: a detector moved by
-(dx, dy) arcsec changes its phase lead and opening angle linearly to
-1e-10 rad (the second-order terms are products of arcsec offsets). With
-the residuals ``r(theta, delta) = r0(theta) - A delta``, ``A`` built once at
-the reference point (the posterior's mode), and the Gaussian prior
+A detector moved by (dx, dy) arcsec changes its phase lead and opening
+angle linearly to 1e-10 rad. Were the residuals linear in the offsets,
+``r(theta, delta) = r0(theta) - A delta``, with the Gaussian prior
 ``Lambda`` on the offsets (with the gauge prior when every detector is
-sampled), the offsets integrate out exactly::
+sampled) the offsets would integrate out exactly::
 
     log p(theta) = log p0(theta) - r0.Pi r0 / 2 + b.H^-1 b / 2
     b = A^T Pi r0,   H = A^T Pi A + Lambda     (constant)
 
-and ``delta | theta ~ N(H^-1 b, H^-1)``. The expansion is about the
-reference offsets (the posterior's mode), and ``b`` is re-evaluated at the
-first step's offsets (:meth:`MarginalOffsets._conditional`): the amplitudes
-are not linear in the ordinate. emcee then samples six
-parameters instead of 154; every retained sample of the globals gets one
-conditional draw of the offsets. The approximation is that ``A`` is taken
-at the reference point (its change within the posterior is a relative
-1e-5); `tests/test_marginal.py` validates the result against plain emcee over
+and ``delta | theta ~ N(H^-1 b, H^-1)``. The phases are linear in the
+offsets; the amplitudes are not (Jupiter's move by ``S'' dy^2 / 2`` for an
+offset ``dy``), so the conditional mode is found by Gauss-Newton from the
+reference offsets (:meth:`MarginalOffsets._conditional`) with ``b``, the
+log-posterior's gradient, taken with the Jacobian at each step's own
+point (two columns a detection: a detection depends on its own detector's
+offsets only), and the constant ``H`` as the step's metric. A Jacobian
+fixed at the reference (the first version, by 1 arcsec forward
+differences) stopped short of the mode: on the short mission with 1 arcsec
+random offsets (tests/test_marginal.py's ``arcsec_offsets``), 1 sd out in
+the globals, the amplitudes' Jacobian there differs from the reference's by
+a relative 1.6e-3 and the forward difference's by 7.5e-3; its fixed point
+was up to 0.23 arcsec (dy[545-2]) from the conditional maximum and 0.06-0.30
+below it in log p (1.0 at 2 sd). emcee samples six parameters instead of
+154; every retained sample of the globals gets one conditional draw.
+
+What is left, on that fixture against the full posterior maximised over
+the offsets by brute force (``test_marginal_equals_the_full_posterior_with_arcsec_offsets``):
+the marginal's spread across 8 draws of the globals is 1.1e-3 at 1 sd and
+1.3e-2 at 2 sd with the default ``refine=2`` (1.8e-6 and 1.9e-5 with
+``refine=8``; 0.12 and 0.32 with ``refine=0``), and the conditional mean is
+within 1.4e-3 arcsec of the brute-force maximum. The approximation is the
+constant ``H``: the Laplace marginal has ``-log det H(theta) / 2`` more, and
+``H`` at the conditional point changes with ``theta`` (through the
+amplitudes' slopes): that term spreads by 0.042 across the 1 sd draws and
+0.105 across the 2 sd draws, and is left out. The cost: five evaluations of
+the residuals a Gauss-Newton step (0.4 s for 64 walkers of the short
+mission at ``refine=2``, against 0.04 s with the fixed Jacobian).
+`tests/test_marginal.py` also validates the result against plain emcee over
 all parameters on a reduced focal plane.
 """
 
@@ -30,6 +49,9 @@ import numpy as np
 from planck_bayes.bayes.posterior import Posterior
 
 __all__ = ["MarginalOffsets"]
+
+#: Central-difference step of the offsets' Jacobian [arcsec].
+STEP_ARCSEC = 1e-3
 
 
 class MarginalOffsets:
@@ -56,13 +78,15 @@ class MarginalOffsets:
         if d2 == 0:
             raise ValueError("the posterior has no detector offsets to marginalise")
         ref = post.reference_params
-        h = 1.0  # arcsec: the model is linear in the offsets to 1e-10 rad
-        cols = np.tile(ref, (d2, 1))
-        cols[:, 6:] += h * np.eye(d2)
-        base_psi, base_amp = post.residuals(ref[None])
-        r_psi, r_amp = post.residuals(cols)
-        self._a_psi = -(r_psi - base_psi) / h  # (2D, N): d model / d offset
-        self._a_amp = None if r_amp is None else -(r_amp - base_amp) / h
+        # each detection depends on its own detector's offsets only: the
+        # Jacobian is two columns a detection (d/d dx, d/d dy of its detector)
+        slot = np.full(len(post.obs.focal_plane), -1)
+        slot[post.sampled] = np.arange(len(post.sampled))
+        own = slot[post.obs.det]
+        self._onehot = (own[:, None] == np.arange(len(post.sampled))).astype(float)  # (N, D)
+        j_psi, j_amp = self._slopes(ref[None])
+        self._a_psi = self._dense(j_psi[0])  # (2D, N): d model / d offset at the reference
+        self._a_amp = None if j_amp is None else self._dense(j_amp[0])
         p_psi, p_amp = post.apply_pi(self._a_psi, self._a_amp)
         big_h = self._a_psi @ p_psi.T
         if p_amp is not None:
@@ -77,16 +101,49 @@ class MarginalOffsets:
         self._chol = np.linalg.cholesky(self._h)
         self._hinv = np.linalg.inv(self._h)
 
+    def _slopes(self, params):
+        """d model / d (dx, dy) of each detection's own detector at each
+        row of ``params`` [arcsec], by central differences of
+        :data:`STEP_ARCSEC`: (W, 2, N) for the phases and the amplitudes
+        (None without them)."""
+        h = STEP_ARCSEC
+        w, n = len(params), self.post.ndim - 6
+        kick = np.zeros((4, self.post.ndim))
+        kick[0, 6::2] = kick[2, 7::2] = h
+        kick[1, 6::2] = kick[3, 7::2] = -h
+        r_psi, r_amp = self.post.residuals((params[:, None, :] + kick).reshape(4 * w, -1))
+
+        def slope(r):
+            r = r.reshape(w, 2, 2, -1)  # (walker, dx|dy, +|-, N)
+            return -(r[:, :, 0] - r[:, :, 1]) / (2 * h)
+
+        return slope(r_psi), None if r_amp is None else slope(r_amp)
+
+    def _dense(self, j):
+        """The (2D, N) matrix of one row's slopes (2, N): detection ``i``'s
+        in its own detector's two rows, zero elsewhere."""
+        out = np.zeros((2, self._onehot.shape[1], j.shape[-1]))
+        out[:] = self._onehot.T[None] * j[:, None, :]
+        return out.transpose(1, 0, 2).reshape(-1, j.shape[-1])
+
+    def _grad(self, p, j):
+        """``A(theta, delta)^T p`` for weighted residuals ``p`` (W, N) and
+        slopes ``j`` (W, 2, N), shape (W, 2 D) in (dx, dy) pairs."""
+        return ((p[:, None, :] * j) @ self._onehot).transpose(0, 2, 1).reshape(len(p), -1)
+
     def _b(self, theta, offsets):
-        """``b = A^T Pi r - Lambda delta`` and ``r.Pi r + delta.Lambda delta``,
-        with ``r`` the residuals at ``(theta, delta = offsets)``."""
-        r_psi, r_amp = self.post.residuals(np.concatenate([theta, offsets], axis=1))
+        """The log-posterior's gradient in the offsets at ``(theta, delta =
+        offsets)``, ``b = A(theta, delta)^T Pi r - Lambda delta`` with the
+        Jacobian ``A`` taken there, and ``r.Pi r + delta.Lambda delta``."""
+        params = np.concatenate([theta, offsets], axis=1)
+        r_psi, r_amp = self.post.residuals(params)
         p_psi, p_amp = self.post.apply_pi(r_psi, r_amp)
+        j_psi, j_amp = self._slopes(params)
         lam_d = offsets @ self._lam
-        b = p_psi @ self._a_psi.T - lam_d
+        b = self._grad(p_psi, j_psi) - lam_d
         chi2 = np.sum(r_psi * p_psi, 1) + np.sum(offsets * lam_d, 1)
         if p_amp is not None:
-            b = b + p_amp @ self._a_amp.T
+            b = b + self._grad(p_amp, j_amp)
             chi2 = chi2 + np.sum(r_amp * p_amp, 1)
         return b, chi2
 
@@ -94,12 +151,12 @@ class MarginalOffsets:
         """The offsets' conditional mode given ``theta``, and ``b`` and the
         chi-square there.
 
-        Gauss-Newton with the constant ``H``, from the reference offsets
-        (the posterior's mode): the model is linear in the offsets, but the
-        amplitudes are not linear in the ordinate, so the first step from
-        the reference is refined by ``refine`` more. An arcsec offset moves
-        Jupiter's amplitudes by ``S'' dy^2 / 2``, several times their noise
-        at 217 GHz (tests/test_marginal.py measures what is left).
+        Gauss-Newton from the reference offsets (the posterior's mode),
+        ``1 + refine`` steps of ``H^-1 b`` with ``b`` the exact gradient at
+        each step's point (:meth:`_b`) and ``H`` the constant metric: the
+        fixed point is the conditional maximum whatever ``H``; ``H``'s
+        error (the amplitudes' slopes change with the ordinate) only slows
+        the convergence (see the module's notes for what is left).
         """
         delta = np.tile(self._ref_offsets, (len(theta), 1))
         for _ in range(1 + self.refine):
