@@ -43,6 +43,22 @@ def test_unchanged_inputs_resume_bit_identically(sim, tmp_path):
     assert resumed.idata.attrs["identity"] == whole.idata.attrs["identity"]
 
 
+def test_draws_are_the_steps_kept(sim, tmp_path):
+    """RUN.nc's ``draw`` is the step of each kept draw (burn-in, then
+    thinning), and each draw is the chain's at that step."""
+    from planck_bayes.bayes.inference import load_netcdf
+
+    run = sampled(sim, tmp_path, 60)
+    r = run.result
+    data = load_netcdf(run.nc_path)
+    steps = np.asarray(data.posterior["draw"])
+    assert r.thin > 1 and r.burn > 0  # else the test could not tell
+    assert np.array_equal(steps, np.arange(r.steps)[r.burn::r.thin])
+    k = run.posterior.names.index("rho0")
+    for s in (steps[0], steps[-1]):
+        assert np.array_equal(data.posterior["rho0"].sel(draw=s), r.chain[s, :, k])
+
+
 def test_changed_ring_table_refused(sim, tmp_path):
     sampled(sim, tmp_path, 10)
     rings = sim.rings.copy()

@@ -228,6 +228,21 @@ def test_data_groups_coordinates_units_and_truth(idata):
     assert "lsq_sd" not in cd.data_vars
 
 
+def test_draws_numbered_by_their_step():
+    """``draw`` is the emcee step of each kept draw, in every group."""
+    rng = np.random.default_rng(0)
+    steps = np.arange(100)[26::5]
+    n = len(steps)
+    data = to_inference_data(rng.normal(size=(n, 4, 2)), rng.normal(size=(n, 4)), np.ones(4),
+                             ["rho0", "rho1"], steps=steps,
+                             log_likelihood=rng.normal(size=(n, 4, 3)), rings=np.arange(3))
+    for group in ("posterior", "sample_stats", "log_likelihood"):
+        assert np.array_equal(data[group]["draw"], steps), group
+    with pytest.raises(ValueError, match="steps for"):
+        to_inference_data(rng.normal(size=(n, 4, 2)), rng.normal(size=(n, 4)), np.ones(4),
+                          ["rho0", "rho1"], steps=steps[1:])
+
+
 def test_summary_through_arviz_with_tau_and_truth(idata):
     post, x, data = idata
     df = summary_frame(data)

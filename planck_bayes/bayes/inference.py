@@ -70,11 +70,12 @@ def _per_variable(samples, names):
 
 def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, attrs=None,
                       tau=None, log_likelihood=None, rings=None, constant=None,
-                      detection_coords=None, parameter_data=None, units=None):
+                      detection_coords=None, parameter_data=None, units=None, steps=None):
     """Posterior samples (draws, walkers, ndim) [arcsec] -> InferenceData.
 
     Globals become scalar variables; detector offsets the variables ``dx``
-    and ``dy`` with a ``detector`` dimension. Walkers are arviz chains.
+    and ``dy`` with a ``detector`` dimension. Walkers are arviz chains;
+    ``draw`` is numbered by ``steps``.
 
     Parameters
     ----------
@@ -104,6 +105,10 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         variables are in arcsec).
     tau : ndarray, shape (ndim,), optional
         emcee's integrated autocorrelation time per parameter [steps].
+    steps : ndarray of int, shape (draws,), optional
+        The emcee step of each draw (after burn-in and thinning:
+        ``range(burn, n_steps, thin)``), the ``draw`` coordinate. Default
+        0 .. draws - 1.
     """
     samples = np.asarray(samples)
     post, detectors = _per_variable(samples, list(names))
@@ -111,6 +116,11 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
     if detectors:
         dims.update(dx=["detector"], dy=["detector"])
         coords["detector"] = detectors
+    if steps is not None:
+        steps = np.asarray(steps, dtype=np.int64)
+        if steps.shape != (samples.shape[0],):
+            raise ValueError(f"{steps.shape} steps for {samples.shape[0]} draws")
+        coords["draw"] = steps
     stats = {
         "lp": np.asarray(log_prob).T,
         "acceptance_rate": np.broadcast_to(np.asarray(acceptance)[:, None],

@@ -668,6 +668,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     idata = to_inference_data(samples, result.log_prob[result.burn::result.thin],
                               result.acceptance, post.names, attrs=attrs, tau=tau,
                               log_likelihood=loglike, rings=post.rings,
+                              steps=np.arange(len(result.chain))[result.burn::result.thin],
                               parameter_data={"truth": truth,
                                               "lsq_estimate": dict(zip(post.names, center)),
                                               "lsq_sd": lsq_sd},

@@ -113,6 +113,7 @@ class SamplerResult:
         from planck_bayes.bayes.inference import to_inference_data
 
         extra.setdefault("tau", self.tau)
+        extra.setdefault("steps", np.arange(len(self.chain))[self.burn::self.thin])
         return to_inference_data(self.samples(), self.log_prob[self.burn::self.thin],
                                  self.acceptance, self.names, **extra)
 
