@@ -217,15 +217,39 @@ def test_data_groups_coordinates_units_and_truth(idata):
     units = {"phase": "deg", "amplitude": "K"}
     for var, unit in units.items():
         assert od[var].attrs["units"] == unit
-    for var, unit in {"phase_err": "arcsec", "amplitude_err": "K", "truth": "arcsec"}.items():
+    for var, unit in {"phase_err": "arcsec", "amplitude_err": "K"}.items():
         assert cd[var].attrs["units"] == unit
-    for var in data.posterior.data_vars:
-        assert data.posterior[var].attrs["units"] == "arcsec"
+    for group in ("posterior", "truth", "lsq_estimate"):
+        for var in data[group].data_vars:
+            assert data[group][var].attrs["units"] == "arcsec", (group, var)
     assert data.log_likelihood[LOG_LIKELIHOOD].attrs["units"] == "nat"
-    # the truth, by parameter, as simulated (offsets: 217-1's, zero by default)
-    truth = dict(zip(np.asarray(cd["parameter"]).astype(str), np.asarray(cd["truth"])))
-    assert truth["rho0"] == 60.0 and truth["psi_ref1"] == 5.0 and "dx[217-1]" in truth
-    assert "lsq_sd" not in cd.data_vars
+    assert "parameter" not in cd.dims and "truth" not in cd.data_vars
+
+
+def test_truth_and_lsq_in_the_posteriors_variables(idata):
+    """The truth and the least-squares estimate are groups with the
+    posterior's variables and dimensions (but chain and draw), so that
+    they line up with it: ``posterior - truth`` keeps the posterior's
+    dimensions."""
+    post, x, data = idata
+    for group in ("truth", "lsq_estimate"):
+        ds = data[group]
+        assert set(ds.data_vars) == set(data.posterior.data_vars), group
+        for var in ds.data_vars:
+            assert ds[var].dims == data.posterior[var].dims[2:], (group, var)
+        assert list(np.asarray(ds["detector"])) == list(np.asarray(data.posterior["detector"]))
+    truth, lsq = data["truth"], data["lsq_estimate"]
+    # the truth as simulated (offsets: 217-1's, zero by default)
+    assert float(truth["rho0"]) == 60.0 and float(truth["psi_ref1"]) == 5.0
+    assert np.isfinite(float(truth["dx"].sel(detector="217-1")))
+    for k, name in enumerate(post.names):
+        var, _, det = name.rstrip("]").partition("[")
+        value = lsq[var].sel(detector=det) if det else lsq[var]
+        assert float(value) == post.reference_params[k], name
+    diff = data.posterior - truth
+    assert diff["dx"].dims == data.posterior["dx"].dims
+    assert np.allclose(diff["rho0"], x[:, :, post.names.index("rho0")].T - 60.0)
+    assert "lsq_sd" not in data.groups()  # given as None: no group
 
 
 def test_draws_numbered_by_their_step():

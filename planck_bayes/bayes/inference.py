@@ -4,8 +4,9 @@ The groups (docs/bayes.md has the table): posterior and sample_stats;
 log_likelihood, the log-likelihood per ring (``az.loo``, ``az.compare``:
 :func:`compare_loo`); observed_data (phase, amplitude) and constant_data
 (their errors) on a ``detection`` dimension with ring, detector, planet
-and transit coordinates; constant_data's truth, least-squares estimate
-and sd on a ``parameter`` dimension. Every variable has ``attrs["units"]``.
+and transit coordinates; truth, lsq_estimate and lsq_sd, the truth, the
+least-squares estimate and its sd in the posterior's variables and
+dimensions. Every variable has ``attrs["units"]``.
 
 Works with the arviz that installs on Python 3.11 (0.2x, InferenceData)
 and with arviz 1.x (DataTree): the two differ in ``from_dict`` (groups as
@@ -92,9 +93,10 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         Coordinates along ``detection`` of both groups (ring, detector,
         planet).
     parameter_data : dict of str -> dict(name -> value), optional
-        Per-parameter data (the truth, the least-squares estimate and its
-        sd [arcsec]), in ``constant_data`` on the ``parameter`` dimension,
-        NaN where a parameter has no value.
+        Per-parameter values (the truth, the least-squares estimate and its
+        sd [arcsec]): each a group of that name with the posterior's
+        variables and dimensions but ``chain`` and ``draw`` (``truth.rho0``,
+        ``truth.dx`` on ``detector``), NaN where a parameter has no value.
     log_likelihood : ndarray, shape (draws, walkers, R), optional
         Pointwise log-likelihood per ring [nat] (group ``log_likelihood``,
         variable :data:`LOG_LIKELIHOOD`, dimension ``ring``).
@@ -138,7 +140,8 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         groups["log_likelihood"] = {LOG_LIKELIHOOD: np.swapaxes(np.asarray(log_likelihood), 0, 1)}
         dims[LOG_LIKELIHOOD] = ["ring"]
         coords["ring"] = np.asarray(rings)
-    data = _data_groups(observed, constant, detection_coords, parameter_data, list(names))
+    data = _data_groups(observed, constant, detection_coords)
+    data.update(_parameter_groups(parameter_data, list(names)))
     if ARVIZ_1:
         # the posterior's attributes are where readers look for them
         idata = az.from_dict(groups, coords=coords, dims=dims,
@@ -149,15 +152,17 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         idata = az.from_dict(**groups, coords=coords, dims=dims, attrs=attrs)
         idata.posterior.attrs.update(attrs)
         if data:
-            idata.add_groups(data)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # truth, lsq_*: not arviz's names
+                idata.add_groups(data)
     _set_units(idata, units or {})
     return idata
 
 
-def _data_groups(observed, constant, detection_coords, parameter_data, names):
+def _data_groups(observed, constant, detection_coords):
     """The data groups as xarray Datasets: ``observed_data`` and
     ``constant_data`` on the ``detection`` dimension (with its
-    coordinates), ``constant_data`` also on ``parameter``."""
+    coordinates)."""
     import xarray as xr
 
     out = {}
@@ -173,26 +178,38 @@ def _data_groups(observed, constant, detection_coords, parameter_data, names):
         if det_coords["detection"] is None:
             det_coords = {"detection": np.arange(len(next(iter(values.values()))))}
         out[group] = xr.Dataset(variables, coords=det_coords)
-    if parameter_data:
-        table = xr.Dataset(
-            {k: ("parameter", np.array([float(v.get(n, np.nan)) for n in names]))
-             for k, v in parameter_data.items() if v is not None},
-            coords={"parameter": np.asarray(names, dtype=str)})
-        out["constant_data"] = table if "constant_data" not in out else xr.merge(
-            [out["constant_data"], table])
+    return out
+
+
+def _parameter_groups(parameter_data, names):
+    """One Dataset per entry of ``parameter_data`` (name -> value, or
+    None: no group), with the posterior's variables and dimensions but
+    ``chain`` and ``draw``; NaN where a parameter has no value."""
+    import xarray as xr
+
+    out = {}
+    for group, values in (parameter_data or {}).items():
+        if values is None:
+            continue
+        flat = np.array([float(values.get(n, np.nan)) for n in names])
+        post, detectors = _per_variable(flat[None, None, :], names)
+        variables = {var: (("detector",) if var in ("dx", "dy") and detectors else (), x[0, 0])
+                     for var, x in post.items()}
+        out[group] = xr.Dataset(variables, coords={"detector": detectors} if detectors else None)
     return out
 
 
 def _set_units(idata, units):
-    """``attrs["units"]`` of every variable: the posterior's in arcsec, the
-    log-likelihood in nat, the data groups' as ``units`` says."""
-    for group in ("posterior", "observed_data", "constant_data", "log_likelihood"):
-        if group not in _groups(idata):
+    """``attrs["units"]`` of every variable: the posterior's and the
+    parameter groups' in arcsec, the log-likelihood in nat, the data
+    groups' as ``units`` says."""
+    for group in _groups(idata):
+        if group == "sample_stats":
             continue
         ds = idata[group]
         for var in ds.data_vars:
-            unit = ("arcsec" if group == "posterior" else "nat" if group == "log_likelihood"
-                    else units.get(var))
+            unit = ("nat" if group == "log_likelihood" else units.get(var)
+                    if group in ("observed_data", "constant_data") else "arcsec")
             if unit is not None:
                 ds[var].attrs["units"] = unit
 
@@ -279,16 +296,30 @@ def parameter_names_from(idata) -> list:
     return json.loads(idata.posterior.attrs["parameter_names"])
 
 
-def _draws(idata, name):
+def _values(ds, name):
+    """Parameter ``name`` ('dx[217-1]') of a Dataset in the posterior's
+    variables (the posterior, the truth group...)."""
     var, det = _split_name(name)
-    da = idata.posterior[var]
+    if var not in ds.data_vars:
+        return np.nan
+    da = ds[var]
     if det is not None:
         da = da.sel(detector=det)
-    return np.asarray(da)  # (chain, draw)
+    return np.asarray(da)
+
+
+def _draws(idata, name):
+    return _values(idata.posterior, name)  # (chain, draw)
 
 
 def _truth_from(idata):
-    """The truth stored in ``constant_data`` (NaN: unknown), or None."""
+    """The truth stored in the ``truth`` group (NaN: unknown; or, in a
+    RUN.nc written before that group, ``constant_data``'s ``truth`` on
+    ``parameter``), or None."""
+    if "truth" in _groups(idata):
+        ds = idata["truth"]
+        values = {n: float(_values(ds, n)) for n in parameter_names_from(idata)}
+        return {n: v for n, v in values.items() if np.isfinite(v)}
     if "constant_data" not in _groups(idata) or "truth" not in idata["constant_data"].data_vars:
         return None
     ds = idata["constant_data"]

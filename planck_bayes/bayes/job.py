@@ -466,8 +466,7 @@ def detection_data(obs) -> dict:
         detection_coords={"ring": np.asarray(obs.ring), "detector": fp_names[obs.det],
                           "planet": np.asarray(obs.planets).astype(str)[obs.planet],
                           "transit": np.asarray(obs.transit)},
-        units={"phase": "deg", "amplitude": "K", "phase_err": "arcsec", "amplitude_err": "K",
-               "truth": "arcsec", "lsq_estimate": "arcsec", "lsq_sd": "arcsec"})
+        units={"phase": "deg", "amplitude": "K", "phase_err": "arcsec", "amplitude_err": "K"})
 
 
 def _canonical(value) -> bytes:
