@@ -252,6 +252,21 @@ def test_truth_and_lsq_in_the_posteriors_variables(idata):
     assert "lsq_sd" not in data.groups()  # given as None: no group
 
 
+def test_library_and_package_attributes(idata):
+    """arviz's ``inference_library`` and its version, and the package's
+    version, on every group."""
+    import emcee
+
+    from planck_bayes import __version__
+
+    _, _, data = idata
+    for group in data.groups():
+        attrs = data[group].attrs
+        assert attrs["inference_library"] == "emcee", group
+        assert attrs["inference_library_version"] == emcee.__version__, group
+        assert attrs["planck_bayes_version"] == __version__, group
+
+
 def test_draws_numbered_by_their_step():
     """``draw`` is the emcee step of each kept draw, in every group."""
     rng = np.random.default_rng(0)

@@ -18,6 +18,7 @@ keywords, or one dict of groups), in the name of the HDI's probability
 from __future__ import annotations
 
 import json
+from importlib.metadata import version
 from pathlib import Path
 
 import warnings
@@ -32,6 +33,9 @@ from planck_bayes import __version__
 from planck_bayes._io import write_bytes_atomic
 
 ARVIZ_1 = int(az.__version__.split(".")[0]) >= 1
+_LIBRARY = {"inference_library": "emcee", "inference_library_version": version("emcee"),
+            "package": "planck_bayes", "planck_bayes_version": __version__}
+"""arviz's attributes of the library that sampled, and the package's."""
 _TAIL = (0.05, 0.95)  # quantiles of the tail ESS
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
@@ -128,9 +132,7 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         "acceptance_rate": np.broadcast_to(np.asarray(acceptance)[:, None],
                                            (samples.shape[1], samples.shape[0])).copy(),
     }
-    attrs = dict(attrs or {})
-    attrs.setdefault("package", "planck_bayes")
-    attrs.setdefault("version", __version__)
+    attrs = {**_LIBRARY, **(attrs or {})}
     attrs["parameter_names"] = json.dumps(list(names))
     attrs["units"] = "arcsec"
     if tau is not None:
@@ -156,6 +158,8 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
                 warnings.simplefilter("ignore", UserWarning)  # truth, lsq_*: not arviz's names
                 idata.add_groups(data)
     _set_units(idata, units or {})
+    for group in _groups(idata):
+        idata[group].attrs.update(_LIBRARY)
     return idata
 
 
