@@ -174,7 +174,8 @@ def test_loo_runs_on_the_output(idata):
     assert ll.dims == ("chain", "draw", "ring")
     assert list(np.asarray(ll["ring"])) == list(np.unique(post.obs.ring))
     total = post.log_likelihood(x[3, 5][None]) + post.log_likelihood_constant()
-    assert np.isclose(float(ll.sel(chain=5, draw=3).sum()), total[0], rtol=1e-8)
+    stored = np.asarray(ll.sel(chain=5, draw=3), dtype=float)  # float32: 2^-24 of each value
+    assert abs(stored.sum() - total[0]) < 1e-8 * abs(total[0]) + np.abs(stored).sum() * 2.0**-24
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         loo = az.loo(data, pointwise=True)
@@ -200,6 +201,40 @@ def test_loo_runs_on_the_output(idata):
     lam = np.array([np.max(np.linalg.eigvals(-h).real) for h in hs])
     assert np.all(k[lam < 0.5] < 0.7), (k[lam < 0.5].max(), np.sum(lam >= 0.5))
     assert np.mean(k < 0.7) > 0.95
+
+
+def test_log_likelihood_float32_and_its_loo_the_float64_one(idata):
+    """The group is float32, and az.loo's elpd on it is the float64 one's.
+
+    Storage: rounding moves each value by at most 2^-24 of it, so each
+    ring's elpd by at most its largest such move (twice that, for the
+    Pareto smoothing's refit), summed over the rings. arviz then computes
+    in float32: each ring's log-sum-exp over the S draws adds at most S
+    roundings of the sum (naive summation's bound) and one of the largest
+    value, 2 (S + max |ll|) 2^-24 with the same margin."""
+    post, x, data = idata
+    ll = data.log_likelihood[LOG_LIKELIHOOD]
+    assert ll.dtype == np.float32
+    exact = np.swapaxes(ring_loglike_draws(post, x, chunk=100), 0, 1)  # (chain, draw, ring)
+
+    def loo(values):
+        groups = {"posterior": {"rho0": values[..., 0]}, "log_likelihood": {LOG_LIKELIHOOD: values}}
+        dims = {LOG_LIKELIHOOD: ["ring"]}
+        ref = az.from_dict(groups, dims=dims) if ARVIZ_1 else az.from_dict(**groups, dims=dims)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return az.loo(ref)
+
+    key = "elpd" if ARVIZ_1 else "elpd_loo"
+    largest = np.abs(exact).max(axis=(0, 1))
+    stored = loo(np.asarray(ll, dtype=float))  # the file's values, float64 arithmetic
+    in32 = loo(np.asarray(ll))  # what az.loo(RUN.nc) computes
+    reference = loo(exact)
+    storage = 2 * np.sum(largest) * 2.0**-24
+    arithmetic = 2 * np.sum(exact.shape[0] * exact.shape[1] + largest) * 2.0**-24
+    assert abs(stored[key] - reference[key]) < storage, (stored[key], reference[key], storage)
+    assert abs(in32[key] - reference[key]) < storage + arithmetic, (in32[key], reference[key])
+    assert abs(in32["p_loo"] - reference["p_loo"]) < storage + arithmetic
 
 
 def test_data_groups_coordinates_units_and_truth(idata):

@@ -103,7 +103,9 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         ``truth.dx`` on ``detector``), NaN where a parameter has no value.
     log_likelihood : ndarray, shape (draws, walkers, R), optional
         Pointwise log-likelihood per ring [nat] (group ``log_likelihood``,
-        variable :data:`LOG_LIKELIHOOD`, dimension ``ring``).
+        variable :data:`LOG_LIKELIHOOD`, dimension ``ring``), stored as
+        float32 (its rounding, 6e-8 of each value, is far below the
+        draw-to-draw spread PSIS-LOO works from).
     rings : ndarray, shape (R,)
         The ring numbers of its last axis.
     units : dict of str -> str, optional
@@ -139,7 +141,8 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         attrs["tau"] = json.dumps([float(t) if np.isfinite(t) else None for t in tau])
     groups = {"posterior": post, "sample_stats": stats}
     if log_likelihood is not None:
-        groups["log_likelihood"] = {LOG_LIKELIHOOD: np.swapaxes(np.asarray(log_likelihood), 0, 1)}
+        groups["log_likelihood"] = {LOG_LIKELIHOOD: np.swapaxes(
+            np.asarray(log_likelihood, dtype=np.float32), 0, 1)}
         dims[LOG_LIKELIHOOD] = ["ring"]
         coords["ring"] = np.asarray(rings)
     data = _data_groups(observed, constant, detection_coords)
