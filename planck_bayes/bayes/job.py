@@ -28,7 +28,7 @@ from planck_bayes.lsq.method import LSQResult, solve
 from planck_bayes.detections.observations import Observations
 from planck_bayes.bayes.backend import ChainFile
 from planck_bayes.bayes.sampling import SamplerResult, sample
-from planck_bayes.units import ARCSEC, DEG
+from planck_bayes.units import ARCSEC
 
 __all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "find_mode", "ModeSearch",
            "chi2_limit", "fit_chi2",
@@ -455,18 +455,19 @@ def ring_loglike_draws(post, samples, *, chunk: int = 128) -> np.ndarray:
 
 def detection_data(obs) -> dict:
     """The likelihood's detections as arviz data: ``observed`` (phase
-    [deg], amplitude [K]), ``constant`` (their errors [arcsec], [K]),
+    [arcsec], the unit of every angle in RUN.nc; amplitude [K]),
+    ``constant`` (their errors [arcsec], [K]),
     ``detection_coords`` (ring, detector, planet, transit of each) and the
     ``units`` (keywords of :func:`~planck_bayes.bayes.inference.to_inference_data`)."""
     fp_names = np.asarray(obs.focal_plane.names).astype(str)
     return dict(
-        observed={"phase": obs.phase / DEG, "amplitude": np.asarray(obs.amp, dtype=float)},
+        observed={"phase": obs.phase / ARCSEC, "amplitude": np.asarray(obs.amp, dtype=float)},
         constant={"phase_err": obs.phase_err / ARCSEC,
                   "amplitude_err": np.asarray(obs.amp_err, dtype=float)},
         detection_coords={"ring": np.asarray(obs.ring), "detector": fp_names[obs.det],
                           "planet": np.asarray(obs.planets).astype(str)[obs.planet],
                           "transit": np.asarray(obs.transit)},
-        units={"phase": "deg", "amplitude": "K", "phase_err": "arcsec", "amplitude_err": "K"})
+        units={"phase": "arcsec", "amplitude": "K", "phase_err": "arcsec", "amplitude_err": "K"})
 
 
 def _canonical(value) -> bytes:
