@@ -174,7 +174,8 @@ def test_loo_runs_on_the_output(idata):
     assert ll.dims == ("chain", "draw", "ring")
     assert list(np.asarray(ll["ring"])) == list(np.unique(post.obs.ring))
     total = post.log_likelihood(x[3, 5][None]) + post.log_likelihood_constant()
-    assert np.isclose(float(ll.sel(chain=5, draw=3).sum()), total[0], rtol=1e-8)
+    stored = np.asarray(ll.sel(chain=5, draw=3), dtype=float)  # float32: 2^-24 of each value
+    assert abs(stored.sum() - total[0]) < 1e-8 * abs(total[0]) + np.abs(stored).sum() * 2.0**-24
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         loo = az.loo(data, pointwise=True)
@@ -202,6 +203,40 @@ def test_loo_runs_on_the_output(idata):
     assert np.mean(k < 0.7) > 0.95
 
 
+def test_log_likelihood_float32_and_its_loo_the_float64_one(idata):
+    """The group is float32, and az.loo's elpd on it is the float64 one's.
+
+    Storage: rounding moves each value by at most 2^-24 of it, so each
+    ring's elpd by at most its largest such move (twice that, for the
+    Pareto smoothing's refit), summed over the rings. arviz then computes
+    in float32: each ring's log-sum-exp over the S draws adds at most S
+    roundings of the sum (naive summation's bound) and one of the largest
+    value, 2 (S + max |ll|) 2^-24 with the same margin."""
+    post, x, data = idata
+    ll = data.log_likelihood[LOG_LIKELIHOOD]
+    assert ll.dtype == np.float32
+    exact = np.swapaxes(ring_loglike_draws(post, x, chunk=100), 0, 1)  # (chain, draw, ring)
+
+    def loo(values):
+        groups = {"posterior": {"rho0": values[..., 0]}, "log_likelihood": {LOG_LIKELIHOOD: values}}
+        dims = {LOG_LIKELIHOOD: ["ring"]}
+        ref = az.from_dict(groups, dims=dims) if ARVIZ_1 else az.from_dict(**groups, dims=dims)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return az.loo(ref)
+
+    key = "elpd" if ARVIZ_1 else "elpd_loo"
+    largest = np.abs(exact).max(axis=(0, 1))
+    stored = loo(np.asarray(ll, dtype=float))  # the file's values, float64 arithmetic
+    in32 = loo(np.asarray(ll))  # what az.loo(RUN.nc) computes
+    reference = loo(exact)
+    storage = 2 * np.sum(largest) * 2.0**-24
+    arithmetic = 2 * np.sum(exact.shape[0] * exact.shape[1] + largest) * 2.0**-24
+    assert abs(stored[key] - reference[key]) < storage, (stored[key], reference[key], storage)
+    assert abs(in32[key] - reference[key]) < storage + arithmetic, (in32[key], reference[key])
+    assert abs(in32["p_loo"] - reference["p_loo"]) < storage + arithmetic
+
+
 def test_data_groups_coordinates_units_and_truth(idata):
     post, _, data = idata
     obs = post.obs
@@ -211,21 +246,76 @@ def test_data_groups_coordinates_units_and_truth(idata):
     names = np.asarray(obs.focal_plane.names).astype(str)
     assert list(np.asarray(od["detector"])) == list(names[obs.det])
     assert set(np.asarray(od["planet"]).astype(str)) <= set(obs.planets)
-    assert np.allclose(np.asarray(od["phase"]), np.degrees(obs.phase))
+    # every angle in arcsec, the phase too (it was in deg beside its error in arcsec)
+    assert np.allclose(np.asarray(od["phase"]) / 3600, np.degrees(obs.phase), rtol=1e-14)
     assert np.allclose(np.asarray(cd["phase_err"]) / 3600, np.degrees(obs.phase_err))
     assert np.allclose(np.asarray(cd["amplitude_err"]), obs.amp_err)
-    units = {"phase": "deg", "amplitude": "K"}
+    units = {"phase": "arcsec", "amplitude": "K"}
     for var, unit in units.items():
         assert od[var].attrs["units"] == unit
-    for var, unit in {"phase_err": "arcsec", "amplitude_err": "K", "truth": "arcsec"}.items():
+    for var, unit in {"phase_err": "arcsec", "amplitude_err": "K"}.items():
         assert cd[var].attrs["units"] == unit
-    for var in data.posterior.data_vars:
-        assert data.posterior[var].attrs["units"] == "arcsec"
+    for group in ("posterior", "truth", "lsq_estimate"):
+        for var in data[group].data_vars:
+            assert data[group][var].attrs["units"] == "arcsec", (group, var)
     assert data.log_likelihood[LOG_LIKELIHOOD].attrs["units"] == "nat"
-    # the truth, by parameter, as simulated (offsets: 217-1's, zero by default)
-    truth = dict(zip(np.asarray(cd["parameter"]).astype(str), np.asarray(cd["truth"])))
-    assert truth["rho0"] == 60.0 and truth["psi_ref1"] == 5.0 and "dx[217-1]" in truth
-    assert "lsq_sd" not in cd.data_vars
+    assert "parameter" not in cd.dims and "truth" not in cd.data_vars
+
+
+def test_truth_and_lsq_in_the_posteriors_variables(idata):
+    """The truth and the least-squares estimate are groups with the
+    posterior's variables and dimensions (but chain and draw), so that
+    they line up with it: ``posterior - truth`` keeps the posterior's
+    dimensions."""
+    post, x, data = idata
+    for group in ("truth", "lsq_estimate"):
+        ds = data[group]
+        assert set(ds.data_vars) == set(data.posterior.data_vars), group
+        for var in ds.data_vars:
+            assert ds[var].dims == data.posterior[var].dims[2:], (group, var)
+        assert list(np.asarray(ds["detector"])) == list(np.asarray(data.posterior["detector"]))
+    truth, lsq = data["truth"], data["lsq_estimate"]
+    # the truth as simulated (offsets: 217-1's, zero by default)
+    assert float(truth["rho0"]) == 60.0 and float(truth["psi_ref1"]) == 5.0
+    assert np.isfinite(float(truth["dx"].sel(detector="217-1")))
+    for k, name in enumerate(post.names):
+        var, _, det = name.rstrip("]").partition("[")
+        value = lsq[var].sel(detector=det) if det else lsq[var]
+        assert float(value) == post.reference_params[k], name
+    diff = data.posterior - truth
+    assert diff["dx"].dims == data.posterior["dx"].dims
+    assert np.allclose(diff["rho0"], x[:, :, post.names.index("rho0")].T - 60.0)
+    assert "lsq_sd" not in data.groups()  # given as None: no group
+
+
+def test_library_and_package_attributes(idata):
+    """arviz's ``inference_library`` and its version, and the package's
+    version, on every group."""
+    import emcee
+
+    from planck_bayes import __version__
+
+    _, _, data = idata
+    for group in data.groups():
+        attrs = data[group].attrs
+        assert attrs["inference_library"] == "emcee", group
+        assert attrs["inference_library_version"] == emcee.__version__, group
+        assert attrs["planck_bayes_version"] == __version__, group
+
+
+def test_draws_numbered_by_their_step():
+    """``draw`` is the emcee step of each kept draw, in every group."""
+    rng = np.random.default_rng(0)
+    steps = np.arange(100)[26::5]
+    n = len(steps)
+    data = to_inference_data(rng.normal(size=(n, 4, 2)), rng.normal(size=(n, 4)), np.ones(4),
+                             ["rho0", "rho1"], steps=steps,
+                             log_likelihood=rng.normal(size=(n, 4, 3)), rings=np.arange(3))
+    for group in ("posterior", "sample_stats", "log_likelihood"):
+        assert np.array_equal(data[group]["draw"], steps), group
+    with pytest.raises(ValueError, match="steps for"):
+        to_inference_data(rng.normal(size=(n, 4, 2)), rng.normal(size=(n, 4)), np.ones(4),
+                          ["rho0", "rho1"], steps=steps[1:])
 
 
 def test_summary_through_arviz_with_tau_and_truth(idata):

@@ -4,8 +4,9 @@ The groups (docs/bayes.md has the table): posterior and sample_stats;
 log_likelihood, the log-likelihood per ring (``az.loo``, ``az.compare``:
 :func:`compare_loo`); observed_data (phase, amplitude) and constant_data
 (their errors) on a ``detection`` dimension with ring, detector, planet
-and transit coordinates; constant_data's truth, least-squares estimate
-and sd on a ``parameter`` dimension. Every variable has ``attrs["units"]``.
+and transit coordinates; truth, lsq_estimate and lsq_sd, the truth, the
+least-squares estimate and its sd in the posterior's variables and
+dimensions. Every variable has ``attrs["units"]``.
 
 Works with the arviz that installs on Python 3.11 (0.2x, InferenceData)
 and with arviz 1.x (DataTree): the two differ in ``from_dict`` (groups as
@@ -17,6 +18,7 @@ keywords, or one dict of groups), in the name of the HDI's probability
 from __future__ import annotations
 
 import json
+from importlib.metadata import version
 from pathlib import Path
 
 import warnings
@@ -31,6 +33,9 @@ from planck_bayes import __version__
 from planck_bayes._io import write_bytes_atomic
 
 ARVIZ_1 = int(az.__version__.split(".")[0]) >= 1
+_LIBRARY = {"inference_library": "emcee", "inference_library_version": version("emcee"),
+            "package": "planck_bayes", "planck_bayes_version": __version__}
+"""arviz's attributes of the library that sampled, and the package's."""
 _TAIL = (0.05, 0.95)  # quantiles of the tail ESS
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
@@ -70,11 +75,12 @@ def _per_variable(samples, names):
 
 def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, attrs=None,
                       tau=None, log_likelihood=None, rings=None, constant=None,
-                      detection_coords=None, parameter_data=None, units=None):
+                      detection_coords=None, parameter_data=None, units=None, steps=None):
     """Posterior samples (draws, walkers, ndim) [arcsec] -> InferenceData.
 
     Globals become scalar variables; detector offsets the variables ``dx``
-    and ``dy`` with a ``detector`` dimension. Walkers are arviz chains.
+    and ``dy`` with a ``detector`` dimension. Walkers are arviz chains;
+    ``draw`` is numbered by ``steps``.
 
     Parameters
     ----------
@@ -91,12 +97,15 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         Coordinates along ``detection`` of both groups (ring, detector,
         planet).
     parameter_data : dict of str -> dict(name -> value), optional
-        Per-parameter data (the truth, the least-squares estimate and its
-        sd [arcsec]), in ``constant_data`` on the ``parameter`` dimension,
-        NaN where a parameter has no value.
+        Per-parameter values (the truth, the least-squares estimate and its
+        sd [arcsec]): each a group of that name with the posterior's
+        variables and dimensions but ``chain`` and ``draw`` (``truth.rho0``,
+        ``truth.dx`` on ``detector``), NaN where a parameter has no value.
     log_likelihood : ndarray, shape (draws, walkers, R), optional
         Pointwise log-likelihood per ring [nat] (group ``log_likelihood``,
-        variable :data:`LOG_LIKELIHOOD`, dimension ``ring``).
+        variable :data:`LOG_LIKELIHOOD`, dimension ``ring``), stored as
+        float32 (its rounding, 6e-8 of each value, is far below the
+        draw-to-draw spread PSIS-LOO works from).
     rings : ndarray, shape (R,)
         The ring numbers of its last axis.
     units : dict of str -> str, optional
@@ -104,6 +113,10 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         variables are in arcsec).
     tau : ndarray, shape (ndim,), optional
         emcee's integrated autocorrelation time per parameter [steps].
+    steps : ndarray of int, shape (draws,), optional
+        The emcee step of each draw (after burn-in and thinning:
+        ``range(burn, n_steps, thin)``), the ``draw`` coordinate. Default
+        0 .. draws - 1.
     """
     samples = np.asarray(samples)
     post, detectors = _per_variable(samples, list(names))
@@ -111,24 +124,29 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
     if detectors:
         dims.update(dx=["detector"], dy=["detector"])
         coords["detector"] = detectors
+    if steps is not None:
+        steps = np.asarray(steps, dtype=np.int64)
+        if steps.shape != (samples.shape[0],):
+            raise ValueError(f"{steps.shape} steps for {samples.shape[0]} draws")
+        coords["draw"] = steps
     stats = {
         "lp": np.asarray(log_prob).T,
         "acceptance_rate": np.broadcast_to(np.asarray(acceptance)[:, None],
                                            (samples.shape[1], samples.shape[0])).copy(),
     }
-    attrs = dict(attrs or {})
-    attrs.setdefault("package", "planck_bayes")
-    attrs.setdefault("version", __version__)
+    attrs = {**_LIBRARY, **(attrs or {})}
     attrs["parameter_names"] = json.dumps(list(names))
     attrs["units"] = "arcsec"
     if tau is not None:
         attrs["tau"] = json.dumps([float(t) if np.isfinite(t) else None for t in tau])
     groups = {"posterior": post, "sample_stats": stats}
     if log_likelihood is not None:
-        groups["log_likelihood"] = {LOG_LIKELIHOOD: np.swapaxes(np.asarray(log_likelihood), 0, 1)}
+        groups["log_likelihood"] = {LOG_LIKELIHOOD: np.swapaxes(
+            np.asarray(log_likelihood, dtype=np.float32), 0, 1)}
         dims[LOG_LIKELIHOOD] = ["ring"]
         coords["ring"] = np.asarray(rings)
-    data = _data_groups(observed, constant, detection_coords, parameter_data, list(names))
+    data = _data_groups(observed, constant, detection_coords)
+    data.update(_parameter_groups(parameter_data, list(names)))
     if ARVIZ_1:
         # the posterior's attributes are where readers look for them
         idata = az.from_dict(groups, coords=coords, dims=dims,
@@ -139,15 +157,19 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         idata = az.from_dict(**groups, coords=coords, dims=dims, attrs=attrs)
         idata.posterior.attrs.update(attrs)
         if data:
-            idata.add_groups(data)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # truth, lsq_*: not arviz's names
+                idata.add_groups(data)
     _set_units(idata, units or {})
+    for group in _groups(idata):
+        idata[group].attrs.update(_LIBRARY)
     return idata
 
 
-def _data_groups(observed, constant, detection_coords, parameter_data, names):
+def _data_groups(observed, constant, detection_coords):
     """The data groups as xarray Datasets: ``observed_data`` and
     ``constant_data`` on the ``detection`` dimension (with its
-    coordinates), ``constant_data`` also on ``parameter``."""
+    coordinates)."""
     import xarray as xr
 
     out = {}
@@ -163,26 +185,38 @@ def _data_groups(observed, constant, detection_coords, parameter_data, names):
         if det_coords["detection"] is None:
             det_coords = {"detection": np.arange(len(next(iter(values.values()))))}
         out[group] = xr.Dataset(variables, coords=det_coords)
-    if parameter_data:
-        table = xr.Dataset(
-            {k: ("parameter", np.array([float(v.get(n, np.nan)) for n in names]))
-             for k, v in parameter_data.items() if v is not None},
-            coords={"parameter": np.asarray(names, dtype=str)})
-        out["constant_data"] = table if "constant_data" not in out else xr.merge(
-            [out["constant_data"], table])
+    return out
+
+
+def _parameter_groups(parameter_data, names):
+    """One Dataset per entry of ``parameter_data`` (name -> value, or
+    None: no group), with the posterior's variables and dimensions but
+    ``chain`` and ``draw``; NaN where a parameter has no value."""
+    import xarray as xr
+
+    out = {}
+    for group, values in (parameter_data or {}).items():
+        if values is None:
+            continue
+        flat = np.array([float(values.get(n, np.nan)) for n in names])
+        post, detectors = _per_variable(flat[None, None, :], names)
+        variables = {var: (("detector",) if var in ("dx", "dy") and detectors else (), x[0, 0])
+                     for var, x in post.items()}
+        out[group] = xr.Dataset(variables, coords={"detector": detectors} if detectors else None)
     return out
 
 
 def _set_units(idata, units):
-    """``attrs["units"]`` of every variable: the posterior's in arcsec, the
-    log-likelihood in nat, the data groups' as ``units`` says."""
-    for group in ("posterior", "observed_data", "constant_data", "log_likelihood"):
-        if group not in _groups(idata):
+    """``attrs["units"]`` of every variable: the posterior's and the
+    parameter groups' in arcsec, the log-likelihood in nat, the data
+    groups' as ``units`` says."""
+    for group in _groups(idata):
+        if group == "sample_stats":
             continue
         ds = idata[group]
         for var in ds.data_vars:
-            unit = ("arcsec" if group == "posterior" else "nat" if group == "log_likelihood"
-                    else units.get(var))
+            unit = ("nat" if group == "log_likelihood" else units.get(var)
+                    if group in ("observed_data", "constant_data") else "arcsec")
             if unit is not None:
                 ds[var].attrs["units"] = unit
 
@@ -269,16 +303,30 @@ def parameter_names_from(idata) -> list:
     return json.loads(idata.posterior.attrs["parameter_names"])
 
 
-def _draws(idata, name):
+def _values(ds, name):
+    """Parameter ``name`` ('dx[217-1]') of a Dataset in the posterior's
+    variables (the posterior, the truth group...)."""
     var, det = _split_name(name)
-    da = idata.posterior[var]
+    if var not in ds.data_vars:
+        return np.nan
+    da = ds[var]
     if det is not None:
         da = da.sel(detector=det)
-    return np.asarray(da)  # (chain, draw)
+    return np.asarray(da)
+
+
+def _draws(idata, name):
+    return _values(idata.posterior, name)  # (chain, draw)
 
 
 def _truth_from(idata):
-    """The truth stored in ``constant_data`` (NaN: unknown), or None."""
+    """The truth stored in the ``truth`` group (NaN: unknown; or, in a
+    RUN.nc written before that group, ``constant_data``'s ``truth`` on
+    ``parameter``), or None."""
+    if "truth" in _groups(idata):
+        ds = idata["truth"]
+        values = {n: float(_values(ds, n)) for n in parameter_names_from(idata)}
+        return {n: v for n, v in values.items() if np.isfinite(v)}
     if "constant_data" not in _groups(idata) or "truth" not in idata["constant_data"].data_vars:
         return None
     ds = idata["constant_data"]
