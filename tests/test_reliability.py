@@ -453,7 +453,7 @@ def test_file_size_limit_while_sampling_keeps_the_chain(tmp_path, capsys):
     size = os.path.getsize(whole / "s.h5")
     p = run(*map(str, [*argv, "--chains-dir", chains]), preexec_fn=_limited(20000))
     _one_error_line(p, str(chains / "s.h5"), "File too large", "none of the first 10 steps")
-    assert list(chains.iterdir()) == []  # the first chunk's temporary removed
+    assert not chains.exists()  # the first chunk's temporary removed, and the empty directory
     limit = size // 2  # room for some chunks, not all
     p = run(*map(str, [*argv, "--chains-dir", chains]), preexec_fn=_limited(limit))
     _one_error_line(p, str(chains / "s.h5"), "File too large", "kept at its last commit")

@@ -395,6 +395,17 @@ def summary(idata, *, truth=None) -> list[dict]:
     return rows
 
 
+def _log_likelihood_float64(idata):
+    """``idata`` with its log_likelihood group in float64 (a copy; the rest shared)."""
+    if not ARVIZ_1:
+        return idata.map(lambda ds: ds.astype("float64"), groups="log_likelihood")
+    import xarray as xr
+
+    out = idata.copy()
+    out["log_likelihood"] = xr.DataTree(idata["log_likelihood"].to_dataset().astype("float64"))
+    return out
+
+
 def compare_loo(models: dict):
     """``az.compare`` of named InferenceData by PSIS-LOO over rings.
 
@@ -414,6 +425,10 @@ def compare_loo(models: dict):
     """
     import pandas as pd
 
+    # the per-ring log-likelihood is stored as float32, and arviz computes in
+    # the stored type: a far-off model's PSIS weights (log-likelihoods of -1e4
+    # per ring) then come out NaN, so the comparison runs in float64
+    models = {name: _log_likelihood_float64(m) for name, m in models.items()}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Pareto k: reported in the table
         warnings.simplefilter("ignore", RuntimeWarning)  # exp overflow of far-off models' weights
