@@ -615,8 +615,9 @@ def _interrupt(argv, ready, tmp_path, sig=signal.SIGINT, twice=False):
     return p.returncode, err
 
 
-def test_ctrl_c_one_line_status_130(tmp_path):
-    """Ctrl-C while the command waits on its input (a FIFO as --config)."""
+def _interrupt_reading_its_config(tmp_path, sig=signal.SIGINT):
+    """:func:`_interrupt` of `transits` while it waits on its input (a FIFO
+    as --config, opened by the command inside main, never written)."""
     fifo = tmp_path / "c.toml"
     os.mkfifo(fifo)
     writer = []
@@ -628,10 +629,15 @@ def test_ctrl_c_one_line_status_130(tmp_path):
             return False
         return True  # the write end stays open: the command waits to read
     try:
-        status, err = _interrupt(["transits", "--config", fifo], ready, tmp_path)
+        return _interrupt(["transits", "--config", fifo], ready, tmp_path, sig)
     finally:
         for fd in writer:
             os.close(fd)
+
+
+def test_ctrl_c_one_line_status_130(tmp_path):
+    """Ctrl-C while the command waits on its input."""
+    status, err = _interrupt_reading_its_config(tmp_path)
     assert status == 130, err
     assert err.strip().splitlines() == ["planck-bayes: interrupted"]
 
@@ -865,21 +871,7 @@ def test_a_killed_validate_parent_leaves_no_worker(tmp_path):
 def test_sigterm_one_line_status_143(tmp_path):
     """SIGTERM (a batch system's stop) while the command waits on its input:
     one line, status 143 (it printed nothing and died at once)."""
-    fifo = tmp_path / "c.toml"
-    os.mkfifo(fifo)
-    writer = []
-
-    def ready():
-        try:
-            writer.append(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
-        except OSError:
-            return False
-        return True
-    try:
-        status, err = _interrupt(["transits", "--config", fifo], ready, tmp_path, signal.SIGTERM)
-    finally:
-        for fd in writer:
-            os.close(fd)
+    status, err = _interrupt_reading_its_config(tmp_path, signal.SIGTERM)
     assert status == 143, err
     assert err.strip().splitlines() == ["planck-bayes: terminated"]
 
@@ -887,7 +879,7 @@ def test_sigterm_one_line_status_143(tmp_path):
 @pytest.mark.slow
 def test_sigterm_while_sampling_stops_at_a_checkpoint(tmp_path):
     """SIGTERM while emcee runs: taken as Ctrl-C (the chain saved at its next
-    checkpoint), one line, status 143, the lock removed, and the run resumes."""
+    checkpoint), one line, status 143, the lock removed, the chain file kept."""
     assert main(["simulate", "--start", "2008-09-15", "--rings", "1500", "-o",
                  str(tmp_path / "m.ecsv")]) == 0
     chains = tmp_path / "c"
