@@ -4,7 +4,9 @@ command itself, one line and status 130, instead of an import traceback."""
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 
 __all__ = ["main"]
 
@@ -15,4 +17,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("planck-bayes: interrupted", file=sys.stderr)
         return 130
-    return command(argv)
+    try:
+        return command(argv)
+    finally:
+        # the status is decided: a Ctrl-C or SIGTERM that lands while the
+        # interpreter shuts down (a second Ctrl-C just after the first ended
+        # the run) must not turn it into death by signal
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
