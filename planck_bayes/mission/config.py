@@ -129,6 +129,19 @@ The TOML layout (every key optional)::
     max_steps = 20000
     check_every = 250
 
+    [tod]                         # simulate --tod and detect (planck_bayes/tod/, docs/tod.md)
+    rate_hz = 0.0                 # sampling rate [Hz]; 0 = each detector's f_samp_hz of the table
+    window_fwhm = 5.0             # half-width of a window about each crossing [beam FWHM along the scan]
+    white_noise = true            # white noise of sd NET * sqrt(rate) per sample
+    knee_hz = 0.0                 # 1/f noise knee frequency [Hz] (0: no 1/f noise)
+    slope = 1.0                   # 1/f noise spectral slope: PSD ~ (knee / f)^slope; > 0
+    baseline_k = 0.0              # slow baseline: sd of its per-ring level and change [K_RJ] (0: none)
+    flagged_fraction = 0.0        # fraction of samples flagged (flags = 1), in [0, 1)
+    glitch_rate_hz = 0.0          # glitches (one-sample spikes, not flagged) per second
+    glitch_sigma = 30.0           # their amplitude [white-noise sd]; > 0
+    attitude_step_s = 10.0        # spacing of the attitude quaternions written [s]; > 0
+    time_scale = "tdb"            # the scale of TOD time stamps when a file does not state it
+
     [validation]                  # planck-bayes validate (planck_bayes/bayes/validate.py)
     global_halfwidth_arcsec = 60.0
     offset_sd_arcsec = 1.0
@@ -167,6 +180,7 @@ __all__ = [
     "PriorsConfig",
     "SamplingConfig",
     "ValidationConfig",
+    "TodConfig",
     "AttitudeConfig",
     "OrbitConfig",
     "Config",
@@ -555,6 +569,53 @@ class OrbitConfig:
     phase_z_deg: float = 0.0
 
 
+@dataclass(frozen=True)
+class TodConfig:
+    """Time-ordered data (``[tod]``): what ``planck-bayes simulate --tod``
+    writes (planck_bayes/tod/simulate.py) and the time scale ``detect``
+    assumes for files that do not state one (docs/tod.md).
+
+    * ``rate_hz``: the sampling rate [Hz], one for every detector; 0
+      (default) = each detector's ``f_samp_hz`` of the focal-plane table
+      (32.5, 45 and 76.8 Hz for LFI's 30, 44 and 70 GHz, 200 Hz for HFI).
+    * ``window_fwhm``: samples are written in a window of +- this many
+      beam FWHM (along the scan, on the sky) about each predicted crossing
+      of each circle; >= 1.
+    * ``white_noise``: white noise of per-sample sd NET * sqrt(rate)
+      (the table's ``net_k_sqrt_s``); false = noise-free signal.
+    * ``knee_hz``, ``slope``: 1/f noise of power spectral density
+      ``sigma^2 / rate * (knee_hz / f)^slope`` beside the white noise
+      (``knee_hz = 0``: none); ``slope > 0``.
+    * ``baseline_k``: a slow baseline, per ring a level and a linear change
+      over the ring each drawn with this sd [K_RJ] (0: none).
+    * ``flagged_fraction``: the fraction of samples flagged (flags = 1,
+      their signal replaced by a large spurious value), in [0, 1).
+    * ``glitch_rate_hz``, ``glitch_sigma``: one-sample spikes (not
+      flagged) at this mean rate [1/s], of ``glitch_sigma`` white-noise sd.
+    * ``attitude_step_s``: spacing of the quaternions of the attitude
+      stream [s] (slerp between them reproduces the reconstructed attitude:
+      docs/tod.md gives the error measured); > 0.
+    * ``time_scale``: ``"tdb"`` (default), ``"tt"``, ``"utc"`` or
+      ``"tai"``; the scale of time stamps in files that do not carry one
+      (litebird_sim's); the package's own files state theirs.
+    """
+
+    rate_hz: float = 0.0
+    window_fwhm: float = 5.0
+    white_noise: bool = True
+    knee_hz: float = 0.0
+    slope: float = 1.0
+    baseline_k: float = 0.0
+    flagged_fraction: float = 0.0
+    glitch_rate_hz: float = 0.0
+    glitch_sigma: float = 30.0
+    attitude_step_s: float = 10.0
+    time_scale: str = "tdb"
+
+
+TOD_TIME_SCALES = ("tdb", "tt", "utc", "tai")
+
+
 _SECTIONS = {
     "mission": MissionConfig,
     "scanning": ScanningConfig,
@@ -569,8 +630,9 @@ _SECTIONS = {
     "validation": ValidationConfig,
     "attitude": AttitudeConfig,
     "orbit": OrbitConfig,
+    "tod": TodConfig,
 }
-_OPTIONAL_SECTIONS = ("attitude", "orbit")  # written only when not the defaults
+_OPTIONAL_SECTIONS = ("attitude", "orbit", "tod")  # written only when not the defaults
 
 
 #: Keys written by :meth:`Config.to_dict` only when not at their defaults.
@@ -607,6 +669,7 @@ class Config:
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     attitude: AttitudeConfig = field(default_factory=AttitudeConfig)
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
+    tod: TodConfig = field(default_factory=TodConfig)
 
     @classmethod
     def from_dict(cls, data: dict, *, source: str = "configuration") -> "Config":
@@ -777,6 +840,7 @@ class Config:
             raise InputError(f"{source}: sampling.move", sp.move, 'must be "de" or "stretch"')
         _validate_validation(self.validation, source)
         _validate_inputs(self.attitude, self.orbit, source)
+        _validate_tod(self.tod, source)
         if t.offsets_format not in OFFSETS_FORMATS:
             raise InputError(f"{source}: truth.offsets_format", t.offsets_format,
                              f"must be one of {', '.join(OFFSETS_FORMATS)}")
@@ -869,6 +933,23 @@ def _validate_noise_model(config: Config, source: str) -> None:
         if not value > 0:
             raise InputError(f"{source}: noise.{w}_arcsec", value,
                              "must be positive when its width is a hyperparameter (priors.hyper_widths)")
+
+
+def _validate_tod(d: TodConfig, source: str) -> None:
+    for name in ("rate_hz", "knee_hz", "baseline_k", "glitch_rate_hz"):
+        if not getattr(d, name) >= 0:
+            raise InputError(f"{source}: tod.{name}", getattr(d, name), "must be >= 0")
+    for name in ("slope", "glitch_sigma", "attitude_step_s"):
+        if not getattr(d, name) > 0:
+            raise InputError(f"{source}: tod.{name}", getattr(d, name), "must be positive")
+    if not d.window_fwhm >= 1:
+        raise InputError(f"{source}: tod.window_fwhm", d.window_fwhm,
+                         "must be at least 1 (beam FWHM on each side of the crossing)")
+    if not 0 <= d.flagged_fraction < 1:
+        raise InputError(f"{source}: tod.flagged_fraction", d.flagged_fraction, "must be in [0, 1)")
+    if d.time_scale not in TOD_TIME_SCALES:
+        raise InputError(f"{source}: tod.time_scale", d.time_scale,
+                         f"must be one of {', '.join(TOD_TIME_SCALES)}")
 
 
 def _validate_validation(v: ValidationConfig, source: str) -> None:
