@@ -1,0 +1,653 @@
+"""The detection step: time-ordered data in, the detection list out.
+
+What a Level-2 pipeline does with the time streams (the paper's Sections
+2-3; docs/detect.md for every choice and its reason):
+
+1. Pointing periods (:mod:`planck_bayes.tod.periods`): each ring's start
+   and stop, its reported spin axis (the mean of the attitude's) and its
+   mid epoch.
+2. Prediction: each planet at the ring's mid epoch (the ephemeris, as the
+   estimators place it) and each detector at its nominal focal-plane
+   position give the crossing's on-board phase and ordinate
+   (:func:`~planck_bayes.model.geometry.transit`, nominal boresight,
+   ``psi_ref = 0``, no roll); candidates are the (ring, detector, planet)
+   with ``|eta|`` within :data:`CANDIDATE_FWHM` beams.
+3. Windows: on each circle of the ring, ``+- window_fwhm`` beam FWHM
+   (along the scan, on the sky) about the predicted phase; only those
+   samples are used (:class:`~planck_bayes.tod.streams.TodSource` reads by
+   windows of time).
+4. Each sample's on-board FRP phase from the attitude: the phase at the
+   attitude's knots (about each knot's own spin axis), unwrapped, and
+   interpolated linearly in time -- exactly slerp's phase when the axis
+   is still between knots (tests/test_detect.py measures it with a
+   moving axis).
+5. The numerical core, :func:`fit_crossing`: a straight baseline per
+   circle fitted off the source (sigma-clipped), the noise measured there
+   (median absolute deviation), the circles binned in phase, and the
+   forward model's along-scan profile (the table's circular Gaussian beam
+   convolved with the planet's disc,
+   :func:`~planck_bayes.model.photometry.disc_beam_response`) fitted for
+   the crossing's phase and its peak amplitude; samples more than
+   :data:`CLIP_SIGMA` noise sd from the model (glitches) are dropped and
+   the fit repeated. Errors: the fit's covariance plus the baseline's,
+   propagated.
+
+Only :func:`fit_crossing` and :func:`along_scan_profile` are numerics; the
+driver :func:`detect` reads sources and returns tables.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from astropy.table import Table
+
+from planck_bayes.errors import InputError
+from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
+from planck_bayes.mission.orbit import observer_of
+from planck_bayes.mission.rings import MJD_TO_JD, RingTable, planet_geometry
+from planck_bayes.model.geometry import transit, vector_to_lonlat
+from planck_bayes.model.photometry import disc_beam_response
+from planck_bayes.tod.periods import PointingPeriods, period_axis, pointing_periods
+from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
+
+__all__ = ["CrossingFit", "along_scan_profile", "fit_crossing", "detect", "Detections",
+           "write_detections", "DETECT_COLUMNS", "CANDIDATE_FWHM", "ON_SOURCE_FWHM",
+           "BIN_FWHM", "CLIP_SIGMA"]
+
+#: A (ring, detector, planet) is a candidate when the predicted |eta| is
+#: within this many beam FWHM (at 3 FWHM a point source's peak is 2e-11
+#: of its on-axis value).
+CANDIDATE_FWHM = 3.0
+#: Samples within this many FWHM (on the sky, along the scan) of the
+#: predicted crossing are on the source; the rest of the window fits the
+#: baseline and measures the noise.
+ON_SOURCE_FWHM = 3.0
+#: Width of a phase bin [beam FWHM along the scan].
+BIN_FWHM = 1.0 / 8.0
+#: Samples this many noise sd from the baseline (off source) or the model
+#: (on source) are glitches, dropped.
+CLIP_SIGMA = 5.0
+#: Least samples off the source on each side of a circle for its baseline.
+_MIN_SIDE = 3
+_MAD_TO_SD = 1.482602218505602
+_PROFILE_POINTS = 4096
+
+#: The detection list's columns: the simulator's
+#: (:data:`planck_bayes.simulation.storage.DETECTION_COLUMNS`), then the
+#: fit's quality.
+DETECT_COLUMNS = (
+    "ring", "mjd_tdb", "detector", "channel_ghz", "planet",
+    "phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k", "snr",
+    "chi2_red", "n_samples", "n_circles", "flagged_fraction", "noise_k",
+)
+
+
+@dataclass(frozen=True)
+class CrossingFit:
+    """The fit of one ring's profile.
+
+    Attributes
+    ----------
+    delta : float
+        Phase of the crossing minus the predicted phase [rad].
+    amplitude : float
+        Peak of the profile [signal units].
+    cov : ndarray, shape (2, 2)
+        Covariance of ``(amplitude, delta)``, the baselines' errors included.
+    chi2_red : float
+        Reduced chi-square of the binned profile fit.
+    n_samples : int
+        Samples in the fit (on the source, unflagged, not clipped).
+    n_circles : int
+        Circles used (each with a baseline on both sides).
+    flagged_fraction : float
+        Fraction of the window's samples flagged (or not finite).
+    n_clipped : int
+        Samples dropped as glitches.
+    noise : float
+        Per-sample noise sd measured off the source.
+    converged : bool
+    """
+
+    delta: float
+    amplitude: float
+    cov: np.ndarray
+    chi2_red: float
+    n_samples: int
+    n_circles: int
+    flagged_fraction: float
+    n_clipped: int
+    noise: float
+    converged: bool
+
+    @property
+    def delta_err(self) -> float:
+        return float(np.sqrt(self.cov[1, 1]))
+
+    @property
+    def amplitude_err(self) -> float:
+        return float(np.sqrt(self.cov[0, 0]))
+
+
+def along_scan_profile(eta, radius, sigma_beam, scale, halfwidth, *, points=_PROFILE_POINTS):
+    """The forward model's profile of a ring along the scan, in phase.
+
+    The planet's disc convolved with the circular Gaussian beam
+    (:func:`~planck_bayes.model.photometry.disc_beam_response`) at the
+    sky distance ``d = sqrt(scale^2 dpsi^2 + eta^2)`` of a detector
+    ``dpsi`` of phase from the crossing (``scale = sqrt(sin(alpha_d)
+    sin(alpha_p))``: the detector's and the planet's angles from the spin
+    axis; exact to ``dpsi^2``), divided by its peak.
+
+    Parameters
+    ----------
+    eta, radius, sigma_beam : float [rad]
+        Ordinate, disc radius, beam sigma.
+    scale : float
+        Sky angle per phase angle along the scan.
+    halfwidth : float
+        Largest ``|dpsi|`` tabulated [rad].
+
+    Returns
+    -------
+    grid : ndarray, shape (points,)
+        ``|dpsi|`` from 0 to ``halfwidth`` [rad], uniform.
+    g, g1, g2 : ndarray, shape (points,)
+        Profile (1 at 0) and its first and second derivatives in ``dpsi``.
+    """
+    grid = np.linspace(0.0, halfwidth, points)
+    d = np.sqrt((scale * grid) ** 2 + eta * eta)
+    s = disc_beam_response(d, radius, sigma_beam, 1.0)
+    g = s / s[0]
+    h = grid[1] - grid[0]
+    # derivatives from the even extension (g'(0) = 0)
+    ext = np.concatenate([g[2:0:-1], g, [2 * g[-1] - g[-2]]])
+    g1 = (ext[3:] - ext[1:-2]) / (2 * h)
+    g2 = (ext[3:] - 2 * ext[2:-1] + ext[1:-2]) / (h * h)
+    return grid, g, g1, g2
+
+
+def _eval(grid, table, x, odd=False):
+    v = np.interp(np.abs(x), grid, table)
+    return np.where(x < 0, -v, v) if odd else v
+
+
+def _robust_sd(r):
+    return _MAD_TO_SD * float(np.median(np.abs(r))) if len(r) else np.nan
+
+
+def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
+                 max_shift, clip=CLIP_SIGMA, rounds=2) -> CrossingFit | None:
+    """Fit one ring's crossing: baselines, noise, binning, profile.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n,)
+        Each sample's on-board phase minus the predicted crossing phase on
+        its circle [rad], within the window.
+    circle : ndarray of int, shape (n,)
+        Circle of each sample, 0 ... n_c - 1.
+    signal : ndarray, shape (n,)
+    good : ndarray of bool, shape (n,)
+        False where flagged.
+    profile : tuple
+        ``(grid, g, g1, g2)`` of :func:`along_scan_profile`.
+    on_halfwidth : float
+        ``|u|`` below which a sample is on the source [rad].
+    bin_width : float
+        Phase bin [rad].
+    max_shift : float
+        The fit's phase is refused (not converged) beyond this of the
+        prediction [rad].
+    clip : float
+        Glitch threshold [noise sd].
+    rounds : int
+        Profile fits, each after clipping on the previous model.
+
+    Returns
+    -------
+    CrossingFit, or None when no circle has a baseline on both sides or
+    nothing is on the source.
+    """
+    grid, g, g1, g2 = profile
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(signal, dtype=float)
+    circle = np.asarray(circle, dtype=np.int64)
+    n_total = len(u)
+    if n_total == 0:
+        return None
+    ok = np.asarray(good, dtype=bool) & np.isfinite(y)
+    flagged = 1.0 - np.count_nonzero(ok) / n_total
+    n_c = int(circle.max()) + 1
+    off = ok & (np.abs(u) > on_halfwidth)
+    left = np.bincount(circle[off & (u < 0)], minlength=n_c)
+    right = np.bincount(circle[off & (u > 0)], minlength=n_c)
+    use = (left >= _MIN_SIDE) & (right >= _MIN_SIDE)
+    if not use.any():
+        return None
+    off &= use[circle]
+
+    # baselines: a straight line per circle off the source, clipped
+    keep = off.copy()
+    sigma = np.nan
+    for _ in range(3):
+        a, b, m = _lines(u[keep], y[keep], circle[keep], n_c)
+        r_off = y[off] - a[circle[off]] - b[circle[off]] * u[off]
+        n_fit = np.count_nonzero(keep)
+        dof = n_fit - 2 * np.count_nonzero(m[:, 0, 0] > 0)
+        if dof <= 0:
+            return None
+        sigma = _robust_sd(r_off) * np.sqrt(n_fit / dof)
+        new = off.copy()
+        new[off] = np.abs(r_off) < clip * sigma
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    if not sigma > 0:
+        return None
+    m_inv = np.linalg.inv(np.where(m[:, :1, :1] > 0, m, np.eye(2)))
+
+    on = ok & ~(np.abs(u) > on_halfwidth) & use[circle]
+    if not on.any():
+        return None
+    uo, co = u[on], circle[on]
+    zo = y[on] - a[co] - b[co] * uo
+    n_bins = int(np.ceil(2 * on_halfwidth / bin_width))
+    bo = np.clip(((uo + on_halfwidth) / bin_width).astype(np.int64), 0, n_bins - 1)
+
+    sel = np.ones(len(uo), dtype=bool)
+    amp, delta = 0.0, 0.0
+    converged = False
+    for _ in range(rounds):
+        nb = np.bincount(bo[sel], minlength=n_bins).astype(float)
+        filled = nb > 0
+        su = np.bincount(bo[sel], uo[sel], n_bins)[filled]
+        suu = np.bincount(bo[sel], uo[sel] ** 2, n_bins)[filled]
+        sz = np.bincount(bo[sel], zo[sel], n_bins)[filled]
+        n_b = nb[filled]
+        ub = su / n_b
+        vb = np.maximum(suu / n_b - ub * ub, 0.0)
+        zb = sz / n_b
+        amp, delta, converged, jac = _profile_fit(ub, vb, zb, n_b, grid, g, g1, g2,
+                                                  delta, max_shift)
+        model = amp * _eval(grid, g, uo - delta)
+        new = np.abs(zo - model) < clip * sigma
+        if np.array_equal(new, sel):
+            break
+        sel = new
+    # the final binned model, chi-square and covariance
+    x = ub - delta
+    mb = amp * (_eval(grid, g, x) + 0.5 * _eval(grid, g2, x) * vb)
+    w = n_b / sigma**2
+    chi2 = float(np.sum(w * (zb - mb) ** 2))
+    h = (jac.T * w) @ jac
+    h_inv = np.linalg.inv(h)
+    # the baselines' errors, propagated: each circle's line (a, b) moves
+    # the fit by -H^-1 / sigma^2 G_c (a, b), G_c = sum over the circle's
+    # samples of J_bin(i) (1, u_i)
+    filled_idx = np.flatnonzero(filled)
+    pos = np.full(n_bins, -1)
+    pos[filled_idx] = np.arange(len(filled_idx))
+    ji = jac[pos[bo[sel]]]
+    cs, us = co[sel], uo[sel]
+    gmat = np.zeros((n_c, 2, 2))
+    for p in range(2):
+        gmat[:, p, 0] = np.bincount(cs, ji[:, p], n_c)
+        gmat[:, p, 1] = np.bincount(cs, ji[:, p] * us, n_c)
+    inner = np.einsum("cij,cjk,clk->il", gmat, m_inv * use[:, None, None], gmat) / sigma**2
+    cov = h_inv + h_inv @ inner @ h_inv
+    n_used = int(np.count_nonzero(sel))
+    return CrossingFit(delta=float(delta), amplitude=float(amp), cov=cov,
+                       chi2_red=chi2 / max(len(n_b) - 2, 1), n_samples=n_used,
+                       n_circles=int(np.count_nonzero(use)), flagged_fraction=float(flagged),
+                       n_clipped=int(len(sel) - n_used + np.count_nonzero(off & ~keep)),
+                       noise=float(sigma), converged=bool(converged))
+
+
+def _lines(u, y, c, n_c):
+    """Least-squares lines ``a + b u`` per circle; their normal matrices."""
+    s0 = np.bincount(c, minlength=n_c).astype(float)
+    su = np.bincount(c, u, n_c)
+    suu = np.bincount(c, u * u, n_c)
+    sy = np.bincount(c, y, n_c)
+    suy = np.bincount(c, u * y, n_c)
+    det = s0 * suu - su * su
+    ok = det > 0
+    safe = np.where(ok, det, 1.0)
+    a = np.where(ok, (suu * sy - su * suy) / safe, 0.0)
+    b = np.where(ok, (s0 * suy - su * sy) / safe, 0.0)
+    m = np.stack([np.stack([s0, su], -1), np.stack([su, suu], -1)], -2)
+    m[~ok] = 0.0
+    return a, b, m
+
+
+def _profile_fit(ub, vb, zb, n_b, grid, g, g1, g2, delta, max_shift, iterations=30):
+    """Gauss-Newton for (amplitude, delta) on the binned profile.
+
+    Each bin's model is the profile averaged over its samples, to second
+    order: ``A [g(u_b - delta) + g''(u_b - delta) v_b / 2]`` with ``u_b``
+    and ``v_b`` the mean and variance of the bin's phases.
+    """
+    converged = False
+    amp = 0.0
+    jac = None
+    for _ in range(iterations):
+        x = ub - delta
+        shape = _eval(grid, g, x) + 0.5 * _eval(grid, g2, x) * vb
+        amp = float(np.sum(n_b * shape * zb) / np.sum(n_b * shape * shape))
+        jac = np.stack([shape, -amp * _eval(grid, g1, x, odd=True)], axis=1)
+        r = zb - amp * shape
+        h = (jac.T * n_b) @ jac
+        try:
+            step = np.linalg.solve(h, (jac.T * n_b) @ r)
+        except np.linalg.LinAlgError:
+            return amp, delta, False, jac
+        d = float(np.clip(step[1], -0.25 * max_shift, 0.25 * max_shift))
+        delta += d
+        if abs(delta) > max_shift:
+            return amp, delta, False, jac
+        if abs(d) < 1e-7 * max_shift:
+            converged = True
+            break
+    x = ub - delta
+    shape = _eval(grid, g, x) + 0.5 * _eval(grid, g2, x) * vb
+    amp = float(np.sum(n_b * shape * zb) / np.sum(n_b * shape * shape))
+    jac = np.stack([shape, -amp * _eval(grid, g1, x, odd=True)], axis=1)
+    return amp, delta, converged, jac
+
+
+# ---------------------------------------------------------------------------
+# The driver: sources in, tables out.
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class Detections:
+    """What :func:`detect` found.
+
+    Attributes
+    ----------
+    detections : astropy.table.Table
+        Columns :data:`DETECT_COLUMNS`, sorted by ring, detector, planet.
+    rings : astropy.table.Table
+        The ring table (:data:`~planck_bayes.mission.rings.RING_COLUMNS`):
+        every pointing period of the data, its mid epoch and mean spin axis.
+    config : Config
+    counts : dict
+        Candidates examined, and those dropped: ``empty`` (no sample in
+        the windows), ``no_baseline`` (no circle with a baseline on both
+        sides), ``not_converged`` and ``below_snr`` (``noise.snr_min``).
+    """
+
+    detections: Table
+    rings: Table
+    config: object
+    counts: dict
+
+
+def _check_detectors(source, fp: FocalPlane) -> np.ndarray:
+    names = [str(n) for n in source.detectors]
+    unknown = [n for n in names if n not in fp]
+    if unknown:
+        raise InputError(f"{_name(source)}: detector", unknown[0],
+                         "unknown to the focal plane (the mission's [focal_plane])")
+    return np.array([fp.index(n) for n in names], dtype=np.int64)
+
+
+def _name(source) -> str:
+    return str(getattr(source, "path", "TOD"))
+
+
+def _mid_jd(source, t):
+    """Two-part TDB JD of ``t`` [s from the source's epoch]."""
+    tt = source.epoch.time(np.asarray(t, dtype=float)).tdb
+    return np.asarray(tt.jd1, dtype=float), np.asarray(tt.jd2, dtype=float)
+
+
+class _Reader:
+    """Reads a detector's windows: one read spanning a ring's windows
+    (ideal when the file holds only windows), or, once a span turned out
+    mostly outside the windows (a full stream), one read per window."""
+
+    def __init__(self, source):
+        self.source = source
+        self.per_window = set()
+
+    def read(self, det: str, t_lo, t_hi):
+        src = self.source
+        if det in self.per_window:
+            parts = [src.window(det, float(a), float(b)) for a, b in zip(t_lo, t_hi)]
+            t = np.concatenate([p.t for p in parts]) if parts else np.zeros(0)
+            y = np.concatenate([p.signal for p in parts]) if parts else np.zeros(0)
+            ok = np.concatenate([p.good for p in parts]) if parts else np.zeros(0, bool)
+            return t, y, ok
+        w = src.window(det, float(np.min(t_lo)), float(np.max(t_hi)))
+        return np.asarray(w.t, float), np.asarray(w.signal, float), np.asarray(w.good, bool)
+
+    def note(self, det: str, n_read: int, n_used: int) -> None:
+        if n_read > 20 * n_used + 1000:
+            self.per_window.add(det)
+
+
+def _windows(t_knots, phi_knots, t0, t1, psi_c, half):
+    """Circles whose window ``psi_c + 2 pi n +- half`` lies in ``[t0, t1]``:
+    their ``n`` and their windows' times."""
+    phi0, phi1 = np.interp([t0, t1], t_knots, phi_knots)
+    n_lo = int(np.ceil((phi0 - psi_c + half) / (2 * np.pi)))
+    n_hi = int(np.floor((phi1 - psi_c - half) / (2 * np.pi)))
+    n = np.arange(n_lo, n_hi + 1)
+    centre = psi_c + 2 * np.pi * n
+    return n, np.interp(centre - half, phi_knots, t_knots), np.interp(centre + half, phi_knots, t_knots)
+
+
+def _select(t, t_lo, t_hi):
+    """Indices of ``t`` inside each window, and each one's window."""
+    lo = np.searchsorted(t, t_lo, side="left")
+    hi = np.searchsorted(t, t_hi, side="right")
+    lens = np.maximum(hi - lo, 0)
+    total = int(lens.sum())
+    which = np.repeat(np.arange(len(lo)), lens)
+    start = np.repeat(lo - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
+    return start + np.arange(total), which
+
+
+def detect(sources, config, *, focal_plane: FocalPlane | None = None, progress=None) -> Detections:
+    """The detection list of time-ordered data.
+
+    Parameters
+    ----------
+    sources : sequence of TodSource
+        Readers of the data (:mod:`planck_bayes.tod.streams`), any number
+        of files; their pointing periods must not repeat a ring.
+    config : Config
+        The mission: focal plane, boresight angle, planets, observer,
+        spin rate, ``noise.snr_min``, ``[tod] window_fwhm``, an
+        ``[attitude]`` table when the files carry no pointing periods.
+    focal_plane : FocalPlane, optional
+        Default the configuration's.
+    progress : callable, optional
+        ``progress(iterable, total=, desc=)`` wrapping the loop over
+        periods (e.g. tqdm).
+
+    Returns
+    -------
+    Detections
+
+    Raises
+    ------
+    InputError
+        A detector unknown to the focal plane; pointing that does not
+        cover the data; no pointing period in the data; a continuous scan
+        without periods; every candidate's windows empty; a ring repeated
+        between sources.
+    """
+    fp = focal_plane_of(config) if focal_plane is None else focal_plane
+    boresight = config.mission.boresight_deg * DEG
+    window_fwhm = float(config.tod.window_fwhm)
+    if window_fwhm < ON_SOURCE_FWHM + 1.0:
+        raise InputError("tod.window_fwhm", window_fwhm,
+                         f"detect needs windows of at least {ON_SOURCE_FWHM + 1:g} FWHM on each side "
+                         f"of a crossing ({ON_SOURCE_FWHM:g} on the source, the rest for its baseline)")
+    rows, ring_parts = [], []
+    counts = dict(candidates=0, empty=0, no_baseline=0, not_converged=0, below_snr=0)
+    for source in sources:
+        r, rt = _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
+        rows.extend(r)
+        ring_parts.append(rt)
+    if counts["candidates"] and counts["empty"] == counts["candidates"]:
+        raise InputError("TOD windows", f"{counts['candidates']} predicted crossings",
+                         "every window is empty: no sample of the crossing's detector near any "
+                         "predicted crossing (the data and the pointing do not belong together?)")
+    ring = np.concatenate([p[0] for p in ring_parts])
+    order = np.argsort(ring, kind="stable")
+    ring = ring[order]
+    if (np.diff(ring) == 0).any():
+        raise InputError("pointing periods: ring", int(ring[np.flatnonzero(np.diff(ring) == 0)[0]]),
+                         "appears in two sources")
+    jd = np.concatenate([p[1] for p in ring_parts])[order]
+    lon = np.concatenate([p[2] for p in ring_parts])[order]
+    lat = np.concatenate([p[3] for p in ring_parts])[order]
+    rings = RingTable(ring, jd, lon, lat)
+    rings.validate(source="detect: ring table")
+    return Detections(_table(rows), rings.to_table(), config, counts)
+
+
+def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress):
+    name = _name(source)
+    det_idx = _check_detectors(source, fp)
+    periods = pointing_periods(source, config, boresight=boresight)
+    n_p = len(periods)
+    # pass 1: each period's reported axis
+    axes = np.empty((n_p, 3))
+    for k in range(n_p):
+        att = source.attitude(float(periods.t_start[k]), float(periods.t_stop[k]))
+        axes[k] = period_axis(att, periods.t_start[k], periods.t_stop[k], boresight=boresight)[0]
+    jd1, jd2 = _mid_jd(source, periods.t_mid)
+    jd_mid = jd1 + jd2
+    planets = tuple(str(p).lower() for p in config.mission.planets)
+    geo = planet_geometry(planets, jd_mid, aberration=config.mission.aberration,
+                          observer=observer_of(config))
+    # the candidates, vectorised over (period, detector, planet)
+    P, D, Q = np.meshgrid(np.arange(n_p), np.arange(len(det_idx)), np.arange(len(planets)),
+                          indexing="ij")
+    P, D, Q = P.ravel(), D.ravel(), Q.ravel()
+    j = det_idx[D]
+    psi_c, eta = transit(axes[P], geo.vectors[Q, P], fp.x[j], fp.y[j], boresight=boresight)
+    keep = np.abs(eta) < CANDIDATE_FWHM * fp.fwhm[j]
+    P, D, Q, psi_c, eta = P[keep], D[keep], Q[keep], psi_c[keep], eta[keep]
+    counts["candidates"] += len(P)
+    reader = _Reader(source)
+    rows = []
+    by_period = np.split(np.arange(len(P)), np.flatnonzero(np.diff(P)) + 1) if len(P) else []
+    loop = by_period if progress is None else progress(by_period, total=len(by_period),
+                                                          desc=f"detect {Path(name).name}")
+    for cand in loop:
+        k = int(P[cand[0]])
+        t0, t1 = float(periods.t_start[k]), float(periods.t_stop[k])
+        att = source.attitude(t0, t1)
+        _, t_knots, phi_knots, _ = period_axis(att, t0, t1, boresight=boresight)
+        for d in np.unique(D[cand]):
+            mine = cand[D[cand] == d]
+            det = str(source.detectors[d])
+            jj = int(det_idx[d])
+            fwhm = float(fp.fwhm[jj])
+            plan = []
+            for c in mine:
+                q = geo.vectors[Q[c], k]
+                alpha_p = float(np.arccos(np.clip(np.dot(q, axes[k]), -1.0, 1.0)))
+                alpha_d = alpha_p - float(eta[c])
+                scale = float(np.sqrt(np.sin(alpha_d) * np.sin(alpha_p)))
+                half = window_fwhm * fwhm / scale
+                n, lo, hi = _windows(t_knots, phi_knots, t0, t1, float(psi_c[c]), half)
+                plan.append((c, scale, half, n, lo, hi))
+            plan = [p for p in plan if len(p[3])]
+            counts["empty"] += len(mine) - len(plan)
+            if not plan:
+                continue
+            t, y, ok = reader.read(det, np.concatenate([p[4] for p in plan]),
+                                   np.concatenate([p[5] for p in plan]))
+            n_used = 0
+            for c, scale, half, n, lo, hi in plan:
+                idx, which = _select(t, lo, hi)
+                n_used += len(idx)
+                if not len(idx):
+                    counts["empty"] += 1
+                    continue
+                ts = t[idx]
+                u = np.interp(ts, t_knots, phi_knots) - float(psi_c[c]) - 2 * np.pi * n[which]
+                shift = fwhm / scale
+                profile = along_scan_profile(float(eta[c]), float(geo.radius[Q[c], k]),
+                                             fwhm * FWHM_TO_SIGMA, scale, half + 2 * shift)
+                fit = fit_crossing(u, which, y[idx], ok[idx], profile=profile,
+                                   on_halfwidth=ON_SOURCE_FWHM * fwhm / scale,
+                                   bin_width=BIN_FWHM * fwhm / scale, max_shift=shift)
+                if fit is None:
+                    counts["no_baseline"] += 1
+                    continue
+                if not fit.converged or not np.all(np.isfinite(fit.cov)) or fit.cov[0, 0] <= 0:
+                    counts["not_converged"] += 1
+                    continue
+                snr = fit.amplitude / fit.amplitude_err
+                if not snr >= config.noise.snr_min:
+                    counts["below_snr"] += 1
+                    continue
+                rows.append((int(periods.ring[k]), float(jd_mid[k] - MJD_TO_JD), det,
+                             int(fp.channel_ghz[jj]), planets[Q[c]],
+                             float(np.mod(psi_c[c] + fit.delta, 2 * np.pi) / DEG),
+                             fit.delta_err / ARCSEC, fit.amplitude, fit.amplitude_err, float(snr),
+                             fit.chi2_red, fit.n_samples, fit.n_circles, fit.flagged_fraction,
+                             fit.noise))
+            reader.note(det, len(t), n_used)
+    lon, lat = vector_to_lonlat(axes)
+    return rows, (periods.ring, jd_mid, lon, lat)
+
+
+_UNITS = {"mjd_tdb": "d", "phase_deg": "deg", "phase_err_arcsec": "arcsec", "amplitude_k": "K",
+          "amplitude_err_k": "K", "noise_k": "K"}
+_DTYPES = (np.int32, float, str, np.int32, str, float, float, float, float, float, float,
+           np.int64, np.int32, float, float)
+
+
+def _table(rows) -> Table:
+    cols = list(zip(*rows)) if rows else [[] for _ in DETECT_COLUMNS]
+    t = Table()
+    for name, dtype, col in zip(DETECT_COLUMNS, _DTYPES, cols):
+        t[name] = np.asarray(col, dtype=dtype if dtype is not str else "U16")
+        if name in _UNITS:
+            t[name].unit = _UNITS[name]
+    if len(t):
+        t.sort(["ring", "detector", "planet"])
+    return t
+
+
+def write_detections(result: Detections, path, *, meta: dict | None = None) -> list[Path]:
+    """Write the detection list (ECSV, or CSV when ``path`` ends ``.csv``)
+    and the ring table ``STEM.rings.ecsv`` beside it, atomically, as
+    ``planck-bayes lsq`` and ``sample`` read them; the ECSV's metadata
+    holds the configuration (as the simulator's does). Returns the paths."""
+    from planck_bayes import __version__
+    from planck_bayes._io import atomic_path, companion
+    from planck_bayes.detections.csv import write_detections_csv
+
+    path = Path(path)
+    det_path = path if path.suffix else path.with_name(path.name + ".ecsv")
+    ring_path = companion(det_path, "rings", ".ecsv")
+    common = {"package": "planck_bayes", "version": __version__, "seed": int(result.config.seed),
+              "config": json.loads(json.dumps(result.config.to_dict()))}
+    rings = result.rings.copy(copy_data=False)
+    rings.meta = dict(common, kind="rings")
+    det = result.detections.copy(copy_data=False)
+    det.meta = dict(common, kind="detections", rings_file=ring_path.name,
+                    detect=dict(meta or {}, counts=result.counts))
+    if det_path.suffix.lower() == ".csv":
+        write_detections_csv(det, det_path)
+    else:
+        with atomic_path(det_path, ".tmp") as tmp:
+            det.write(tmp, format="ascii.ecsv", overwrite=True)
+    with atomic_path(ring_path, ".tmp") as tmp:
+        rings.write(tmp, format="ascii.ecsv", overwrite=True)
+    return [det_path, ring_path]

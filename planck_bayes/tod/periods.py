@@ -1,0 +1,269 @@
+"""Pointing periods of time-ordered data: where each ring starts and stops,
+its reported spin axis and its mid epoch.
+
+The periods come, in order of preference,
+
+1. from the source itself (``source.pointing_periods``: the
+   ``/pointing_periods`` group of the package's HDF5 layout),
+2. from the mission's attitude table (``[attitude] file``,
+   :mod:`planck_bayes.mission.attitude`), its epochs turned into seconds
+   from the source's epoch,
+3. from the attitude stream: the spin axis (the attitude's, with the
+   nominal boresight angle, :func:`~planck_bayes.model.quaternions.spin_and_phase`)
+   held still between repointings; a knot-to-knot rate of the axis above
+   :data:`REPOINT_RATE_ARCSEC_S` marks a repointing. A stream whose axis
+   moves continuously (no still periods: a continuous scan) is refused.
+
+A period's reported spin axis is the mean of the attitude's spin axis
+over its knots (normalised); its epoch the middle of ``[t_start,
+t_stop]``, kept in seconds from the source's epoch until it is written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planck_bayes.errors import InputError
+from planck_bayes.model.quaternions import spin_and_phase
+from planck_bayes.units import ARCSEC
+
+__all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_axis",
+           "REPOINT_RATE_ARCSEC_S", "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S"]
+
+#: A spin axis moving faster than this between two attitude knots is
+#: being repointed [arcsec/s] (Planck: 2 arcmin in a few minutes,
+#: 0.4 arcsec/s; a pointing period's own drift: arcsec per hour).
+REPOINT_RATE_ARCSEC_S = 0.05
+#: Within a segmented period, the axis must stay within this of its mean
+#: [arcsec]; more is a continuous scan, refused.
+MAX_SPREAD_ARCSEC = 60.0
+#: Segmented stretches shorter than this are manoeuvres, not periods [s].
+MIN_PERIOD_S = 300.0
+# The attitude stream is read this many seconds at a time when segmenting.
+_CHUNK_S = 86400.0
+
+
+@dataclass(frozen=True)
+class PointingPeriods:
+    """Pointing periods (rings).
+
+    Attributes
+    ----------
+    ring : ndarray of int, shape (n,)
+        Ring numbers, increasing.
+    t_start, t_stop : ndarray, shape (n,)
+        [s from the source's epoch].
+    source : str
+        Where they came from: ``"file"``, ``"attitude table"`` or
+        ``"attitude stream"``.
+    """
+
+    ring: np.ndarray
+    t_start: np.ndarray
+    t_stop: np.ndarray
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.ring)
+
+    @property
+    def t_mid(self) -> np.ndarray:
+        return 0.5 * (self.t_start + self.t_stop)
+
+    def covering(self, t0: float, t1: float) -> "PointingPeriods":
+        """The periods that overlap ``[t0, t1]``."""
+        keep = (self.t_stop >= t0) & (self.t_start <= t1)
+        return PointingPeriods(self.ring[keep], self.t_start[keep], self.t_stop[keep], self.source)
+
+
+def pointing_periods(source, config, *, boresight: float) -> PointingPeriods:
+    """The pointing periods of ``source``: the file's, the attitude table's
+    or segmented from the attitude stream (module notes).
+
+    Parameters
+    ----------
+    source : TodSource
+    config : Config
+    boresight : float
+        Nominal boresight angle the attitude assumes [rad].
+
+    Raises
+    ------
+    InputError
+        Periods that do not increase; no period overlapping the data; a
+        continuous scan (segmentation finds no still spin axis).
+    """
+    given = getattr(source, "pointing_periods", None)
+    if given is not None:
+        ring, t0, t1 = (np.asarray(a) for a in given)
+        periods = PointingPeriods(ring.astype(np.int64), t0.astype(float), t1.astype(float), "file")
+    elif config.attitude.file:
+        periods = _from_attitude_table(source, config)
+    else:
+        periods = segment_attitude(source, config, boresight=boresight)
+    _check(periods)
+    inside = periods.covering(source.t_start, source.t_stop)
+    if not len(inside):
+        raise InputError(f"pointing periods ({periods.source})",
+                         f"[{periods.t_start[0]:.3f}, {periods.t_stop[-1]:.3f}] s",
+                         f"none overlaps the data's times [{source.t_start:.3f}, "
+                         f"{source.t_stop:.3f}] s from the epoch")
+    return inside
+
+
+def _check(p: PointingPeriods) -> None:
+    if not len(p):
+        raise InputError(f"pointing periods ({p.source})", 0, "there is none")
+    if (np.diff(p.ring) <= 0).any():
+        k = int(np.flatnonzero(np.diff(p.ring) <= 0)[0])
+        raise InputError(f"pointing periods ({p.source}): ring", int(p.ring[k + 1]),
+                         f"ring numbers must increase (follows ring {int(p.ring[k])})")
+    if not (np.all(np.isfinite(p.t_start)) and np.all(np.isfinite(p.t_stop))
+            and np.all(p.t_stop > p.t_start)):
+        raise InputError(f"pointing periods ({p.source})", "t_start, t_stop",
+                         "must be finite, with t_stop > t_start")
+    if (p.t_start[1:] < p.t_stop[:-1]).any():
+        k = int(np.flatnonzero(p.t_start[1:] < p.t_stop[:-1])[0])
+        raise InputError(f"pointing periods ({p.source}): ring", int(p.ring[k + 1]),
+                         f"starts before ring {int(p.ring[k])} stops (periods must not overlap)")
+
+
+def _from_attitude_table(source, config) -> PointingPeriods:
+    from astropy.time import Time
+
+    from planck_bayes.mission.attitude import read_attitude
+
+    table = read_attitude(config.attitude.file, time_scale=config.attitude.time_scale)
+    origin = source.epoch.time().tdb
+
+    def seconds(jd):
+        t = Time(np.asarray(jd, dtype=float), format="jd", scale="tdb")
+        if source.epoch.scale != "tdb":
+            t = getattr(t, source.epoch.scale)
+            o = getattr(origin, source.epoch.scale)
+        else:
+            o = origin
+        return ((t.jd1 - o.jd1) + (t.jd2 - o.jd2)) * 86400.0
+
+    n = len(table)
+    return PointingPeriods(np.arange(n, dtype=np.int64), seconds(table.start_jd_tdb),
+                           seconds(table.end_jd_tdb), "attitude table")
+
+
+def _angle(a, b):
+    """Angle between unit vectors (rows) [rad], accurate at small angles."""
+    return 2.0 * np.arcsin(np.clip(0.5 * np.linalg.norm(a - b, axis=-1), 0.0, 1.0))
+
+
+def segment_attitude(source, config, *, boresight: float) -> PointingPeriods:
+    """Pointing periods from the attitude stream's still spin axis.
+
+    Knots where the axis moves faster than :data:`REPOINT_RATE_ARCSEC_S`
+    are repointings; the stretches between them that last at least
+    :data:`MIN_PERIOD_S` are the periods, numbered as the mission's rings
+    of ``mission.ring_hours`` from ``mission.start`` (the ring whose hour
+    holds the period's middle; ring numbers must then increase).
+
+    Raises
+    ------
+    InputError
+        A stretch whose axis wanders beyond :data:`MAX_SPREAD_ARCSEC` of
+        its mean without a repointing: a continuous scan, which this step
+        does not handle yet (it bins circles of one spin axis).
+    """
+    t_all, s_all = [], []
+    t = source.t_start
+    while t < source.t_stop:
+        t1 = min(t + _CHUNK_S, source.t_stop)
+        att = source.attitude(t, t1)
+        keep = (att.t >= t) & ((att.t < t1) | (t1 >= source.t_stop))
+        s, _ = spin_and_phase(att.quat[keep], boresight=boresight)
+        t_all.append(att.t[keep])
+        s_all.append(s)
+        t = t1
+    tk = np.concatenate(t_all)
+    sk = np.concatenate(s_all)
+    tk, first = np.unique(tk, return_index=True)
+    sk = sk[first]
+    if len(tk) < 2:
+        raise InputError("attitude", len(tk), "too few quaternions to find pointing periods")
+    rate = _angle(sk[1:], sk[:-1]) / np.diff(tk) / ARCSEC
+    moving = rate > REPOINT_RATE_ARCSEC_S
+    # stretches of still steps: step k joins knots k and k + 1
+    edges = np.flatnonzero(np.diff(np.concatenate([[1], moving.astype(np.int8), [1]])))
+    starts, stops = edges[::2], edges[1::2]  # still steps [starts, stops)
+    t0s, t1s = [], []
+    for a, b in zip(starts, stops):
+        if tk[b] - tk[a] < MIN_PERIOD_S:
+            continue
+        s = sk[a:b + 1]
+        mean = s.mean(axis=0)
+        mean /= np.linalg.norm(mean)
+        spread = _angle(s, mean).max() / ARCSEC
+        if spread > MAX_SPREAD_ARCSEC:
+            raise InputError("attitude", f"spin axis moving {spread:.0f} arcsec within "
+                             f"[{tk[a]:.1f}, {tk[b]:.1f}] s without a repointing",
+                             "a continuous scan: detect bins the circles of one spin axis "
+                             "(pointing periods) and cannot segment this stream; give the "
+                             "periods in the file or an [attitude] table")
+        t0s.append(tk[a])
+        t1s.append(tk[b])
+    if not t0s:
+        raise InputError("attitude", f"{len(tk)} quaternions",
+                         f"no still spin axis for {MIN_PERIOD_S:g} s: no pointing period found")
+    t0s, t1s = np.array(t0s), np.array(t1s)
+    m = config.mission
+    hours = (source.epoch.time(0.5 * (t0s + t1s)).tdb - config.start_time.tdb).to_value("hour")
+    ring = np.floor(np.asarray(hours) / m.ring_hours).astype(np.int64)
+    if (ring < 0).any():
+        raise InputError("attitude", f"a period {-float(np.min(hours)):.1f} h before mission.start",
+                         "segmented periods are numbered from mission.start; set it before the data")
+    return PointingPeriods(ring, t0s, t1s, "attitude stream")
+
+
+def period_axis(attitude, t0: float, t1: float, *, boresight: float):
+    """The reported spin axis of one period and its knots' phases.
+
+    Parameters
+    ----------
+    attitude : AttitudeStream
+        Covering ``[t0, t1]``.
+    t0, t1 : float
+        The period [s].
+    boresight : float
+        Nominal boresight angle [rad].
+
+    Returns
+    -------
+    axis : ndarray, shape (3,)
+        Mean of the knots' spin axes within ``[t0, t1]``, normalised.
+    t_knots : ndarray, shape (n_q,)
+    phase_knots : ndarray, shape (n_q,)
+        The on-board FRP phase at each knot about the knot's own spin
+        axis [rad], unwrapped (increasing).
+    spread : float
+        Largest angle of a knot's axis from the mean [rad].
+
+    Raises
+    ------
+    InputError
+        Knots so far apart that the attitude's interpolation is ambiguous
+        (half a turn or more between knots), or a spin that runs
+        backwards.
+    """
+    s, phase = spin_and_phase(attitude.quat, boresight=boresight)
+    inside = (attitude.t >= t0) & (attitude.t <= t1)
+    sel = s[inside] if inside.any() else s
+    axis = sel.mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    step = np.mod(np.diff(phase), 2.0 * np.pi)
+    if len(step) and (step >= np.pi * 0.95).any():
+        k = int(np.flatnonzero(step >= np.pi * 0.95)[0])
+        raise InputError("attitude", f"{np.degrees(step[k]):.1f} deg of phase between the "
+                         f"quaternions at {attitude.t[k]:.3f} and {attitude.t[k + 1]:.3f} s",
+                         "too coarse (or a spin running backwards): interpolation needs less than "
+                         "half a turn between quaternions")
+    unwrapped = phase[0] + np.concatenate([[0.0], np.cumsum(step)])
+    return axis, np.asarray(attitude.t, dtype=float), unwrapped, float(_angle(sel, axis).max())
