@@ -15,7 +15,8 @@ from planck_bayes.model.beams import nominal_beams
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.units import ARCSEC, DEG
 
-__all__ = ["Truth", "TrueBeams", "make_truth", "seeds", "beam_stream", "noise_streams", "true_beams",
+__all__ = ["Truth", "TrueBeams", "make_truth", "seeds", "beam_stream", "noise_streams", "tod_stream",
+           "true_beams",
            "offsets_from_file", "true_drift"]
 
 
@@ -127,6 +128,19 @@ def noise_streams(seed) -> tuple[np.random.Generator, np.random.Generator]:
     five are those of :func:`seeds` and :func:`beam_stream`, unchanged)."""
     children = _fresh(seed).spawn(7)
     return np.random.default_rng(children[5]), np.random.default_rng(children[6])
+
+
+def tod_stream(seed) -> np.random.SeedSequence:
+    """The eighth child of ``seed``: the time-ordered data's noise
+    (:mod:`planck_bayes.tod.simulate`), ``SeedSequence.spawn(8)[7]``.
+
+    A SeedSequence, not a Generator: the TOD simulator spawns one child per
+    ring from it, so a ring's samples do not depend on which other rings
+    are simulated. The first seven children are those of :func:`seeds`,
+    :func:`beam_stream` and :func:`noise_streams`, unchanged, so the
+    detection list ``simulate`` writes is unchanged too.
+    """
+    return _fresh(seed).spawn(8)[7]
 
 
 def true_beams(config: Config, focal_plane: FocalPlane, rng: np.random.Generator) -> TrueBeams:
