@@ -122,6 +122,63 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+
+def _stated_time_scale(args):
+    """The time scale for files that do not state theirs: --time-scale, else
+    [tod] time_scale when the configuration file sets it; None when neither
+    does (the default is never taken as stated)."""
+    if args.time_scale:
+        return args.time_scale
+    if args.config:
+        import tomllib
+
+        try:
+            with open(args.config, "rb") as fh:
+                data = tomllib.load(fh)
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+            return None  # load_config has already read it, or will say what is wrong
+        tod = data.get("tod")
+        if isinstance(tod, dict) and "time_scale" in tod:
+            return str(tod["time_scale"])
+    return None
+
+
+def _cmd_detect(args) -> int:
+    from contextlib import ExitStack
+
+    from planck_bayes.tod.detect import detect, write_detections
+    from planck_bayes.tod.sources import kind_of, open_source
+
+    config = _config_from(args)
+    scale = _stated_time_scale(args)
+    t0 = time.perf_counter()
+    with ExitStack() as stack:
+        sources = []
+        for path in args.tod:
+            given = args.time_scale if kind_of(path) == "planck_bayes" else scale
+            sources.append(stack.enter_context(open_source(path, time_scale=given)))
+        progress = None
+        if not args.no_progress and sys.stderr.isatty():
+            from tqdm.auto import tqdm
+
+            def progress(iterable, total, desc):
+                return tqdm(iterable, total=total, desc=desc, unit="ring", leave=False)
+
+        result = detect(sources, config, progress=progress, mission_clock=not args.data_clock)
+        paths = write_detections(result, args.output,
+                                 meta={"sources": [Path(p).name for p in args.tod],
+                                       "time_scale": [s.epoch.scale for s in sources]})
+    c = result.counts
+    print(f"detected {len(result.detections)} crossings of {c['candidates']} predicted on "
+          f"{len(set(result.detections['ring']))} rings in {time.perf_counter() - t0:.2f} s "
+          f"(dropped: {c['empty']} with no samples, {c['no_baseline']} without a baseline, "
+          f"{c['not_converged']} not converged, {c['below_snr']} below SNR "
+          f"{config.noise.snr_min:g})", file=sys.stderr)
+    for p in paths:
+        print(f"wrote {p}", file=sys.stderr)
+    return 0
+
+
 def _cmd_transits(args) -> int:
     from planck_bayes.detections.transits import find_transits
     from planck_bayes.simulation.simulator import simulate
@@ -908,6 +965,19 @@ writes:
   (-o out.txt: out.txt, out.rings.ecsv, out.truth.ecsv).
 example:
   planck-bayes simulate --start 2008-09-15 --rings 1500 -o chains/autumn.ecsv""",
+    "detect": f"""\
+reads:
+  TOD files (the package's HDF5 layout, each stating its time scale; or
+  litebird_sim's, whose time scale comes from --time-scale or [tod]
+  time_scale); the mission of --config (focal plane, boresight, planets,
+  noise.snr_min, [tod] window_fwhm, [attitude] when the files hold no
+  pointing periods), then --start, --rings, --strategy and --seed over it.
+writes:
+  -o FILE (default chains/detections.ecsv; CSV when FILE ends .csv) and
+  beside it FILE's stem + .rings.ecsv, which `lsq` and `sample` read; a
+  summary line on standard error.
+example:
+  planck-bayes detect chains/tod/tod_*.h5 --config mission.toml -o detections.ecsv""",
     "transits": f"""\
 reads:
 {_MISSION_READS}.
@@ -1052,6 +1122,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="detection list to write (default chains/simulation.ecsv); the ring "
                         "table and the truth go beside it as FILE.rings.ecsv and FILE.truth.ecsv")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("detect", help="the detection list of time-ordered data (HDF5)")
+    p.add_argument("tod", nargs="+", metavar="TOD", help="time-ordered data files: the package's "
+                   "HDF5 layout (docs/tod.md) or litebird_sim's")
+    _add_mission_options(p)
+    p.add_argument("-o", "--output", default="chains/detections.ecsv", metavar="FILE",
+                   help="detection list to write: ECSV, or CSV when FILE ends .csv (default "
+                        "chains/detections.ecsv); the ring table goes beside it as FILE's stem "
+                        "+ .rings.ecsv")
+    p.add_argument("--time-scale", choices=("tdb", "tt", "utc", "tai"),
+                   help="time scale of files that do not state theirs (litebird_sim's); "
+                        "default [tod] time_scale of --config, which must then set it")
+    p.add_argument("--data-clock", action="store_true",
+                   help="the ring table holds the data's pointing periods only (default: also the "
+                        "configured mission's first and last rings, so that the drifts' mission "
+                        "time is the mission's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_detect)
 
     p = sub.add_parser("transits", help="list the planetary transits of the focal plane")
     _add_mission_options(p)
@@ -1272,6 +1360,11 @@ def _check_outputs(args) -> None:
         path = getattr(args, attr, None)
         if path:
             check_writable(path, option, directory=directory)
+    if args.command == "detect":
+        out = Path(args.output)
+        out = out if out.suffix else out.with_name(out.name + ".ecsv")
+        for path in (out, companion(out, "rings", ".ecsv")):
+            check_writable(path, "-o")
     if args.command == "simulate":
         from planck_bayes.simulation.storage import simulation_paths
 

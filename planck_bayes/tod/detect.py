@@ -51,10 +51,10 @@ from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import MJD_TO_JD, RingTable, planet_geometry
 from planck_bayes.model.geometry import transit, vector_to_lonlat
 from planck_bayes.model.photometry import disc_beam_response
-from planck_bayes.tod.periods import PointingPeriods, period_axis, pointing_periods
+from planck_bayes.tod.periods import EDGE_S, period_attitude, period_axis, pointing_periods
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
-__all__ = ["CrossingFit", "along_scan_profile", "fit_crossing", "detect", "Detections",
+__all__ = ["CrossingFit", "along_scan_profile", "fit_crossing", "detect", "Detections", "mission_ends",
            "write_detections", "DETECT_COLUMNS", "CANDIDATE_FWHM", "ON_SOURCE_FWHM",
            "BIN_FWHM", "CLIP_SIGMA"]
 
@@ -380,7 +380,8 @@ class Detections:
     counts : dict
         Candidates examined, and those dropped: ``empty`` (no sample in
         the windows), ``no_baseline`` (no circle with a baseline on both
-        sides), ``not_converged`` and ``below_snr`` (``noise.snr_min``).
+        sides), ``not_converged`` and ``below_snr`` (``noise.snr_min``);
+        ``clock_rings``: the rings :func:`mission_ends` added.
     """
 
     detections: Table
@@ -455,7 +456,37 @@ def _select(t, t_lo, t_hi):
     return start + np.arange(total), which
 
 
-def detect(sources, config, *, focal_plane: FocalPlane | None = None, progress=None) -> Detections:
+def mission_ends(config) -> RingTable:
+    """The configured mission's first and last rings (0 and
+    ``mission.n_rings - 1``): their mid epochs and spin axes from the
+    ``[attitude]`` table, else from ``mission.start``, ``ring_hours`` and
+    the scanning law (:mod:`planck_bayes.mission.scanning`, as the
+    simulator's nominal axes). They set the mission time ``t`` of eq. (1)
+    (:class:`~planck_bayes.model.clock.MissionClock`: the ring table's
+    first and last epochs)."""
+    import astropy.units as u
+
+    from planck_bayes.mission import ephemeris as _eph
+    from planck_bayes.mission.attitude import read_attitude
+    from planck_bayes.mission.scanning import get_law
+
+    m = config.mission
+    ends = np.array([0, m.n_rings - 1], dtype=np.int64)
+    if config.attitude.file:
+        att = read_attitude(config.attitude.file, time_scale=config.attitude.time_scale).head(m.n_rings)
+        table = att.ring_table()
+        return RingTable(ends, table.jd_tdb[ends], table.spin_lon[ends], table.spin_lat[ends])
+    jd = _eph.to_jd_tdb(config.start_time + (ends + 0.5) * m.ring_hours * u.hour)
+    lambda0 = (float(_eph.sun_longitude(config.start_time, observer=observer_of(config))) + 180.0) * DEG
+    sc = config.scanning
+    law = get_law(m.strategy, theta_arcmin=sc.theta_arcmin, amplitude_deg=sc.amplitude_deg,
+                  n_s=sc.n_s, n_p=sc.n_p)
+    lon, lat = law.spin_axis(ends, lambda0)
+    return RingTable(ends, np.asarray(jd, dtype=float), np.asarray(lon, float), np.asarray(lat, float))
+
+
+def detect(sources, config, *, focal_plane: FocalPlane | None = None, progress=None,
+           mission_clock: bool = True) -> Detections:
     """The detection list of time-ordered data.
 
     Parameters
@@ -472,6 +503,13 @@ def detect(sources, config, *, focal_plane: FocalPlane | None = None, progress=N
     progress : callable, optional
         ``progress(iterable, total=, desc=)`` wrapping the loop over
         periods (e.g. tqdm).
+    mission_clock : bool
+        Add the configured mission's first and last rings
+        (:func:`mission_ends`) to the ring table when the data do not
+        hold them, so that the mission time of eq. (1) -- the drifts'
+        ``t`` -- is the mission's, as ``simulate``'s ring table makes it;
+        False: the ring table holds the data's periods only (``t`` then
+        spans the data).
 
     Returns
     -------
@@ -511,6 +549,20 @@ def detect(sources, config, *, focal_plane: FocalPlane | None = None, progress=N
     jd = np.concatenate([p[1] for p in ring_parts])[order]
     lon = np.concatenate([p[2] for p in ring_parts])[order]
     lat = np.concatenate([p[3] for p in ring_parts])[order]
+    counts["clock_rings"] = []
+    if mission_clock:
+        ends = mission_ends(config)
+        for k in range(2):
+            r, e = int(ends.ring[k]), float(ends.jd_tdb[k])
+            before = r < ring[0] and e < jd[0]
+            after = r > ring[-1] and e > jd[-1]
+            if before or after:
+                at = 0 if before else len(ring)
+                ring = np.insert(ring, at, r)
+                jd = np.insert(jd, at, e)
+                lon = np.insert(lon, at, ends.spin_lon[k])
+                lat = np.insert(lat, at, ends.spin_lat[k])
+                counts["clock_rings"].append(r)
     rings = RingTable(ring, jd, lon, lat)
     rings.validate(source="detect: ring table")
     return Detections(_table(rows), rings.to_table(), config, counts)
@@ -524,7 +576,7 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     # pass 1: each period's reported axis
     axes = np.empty((n_p, 3))
     for k in range(n_p):
-        att = source.attitude(float(periods.t_start[k]), float(periods.t_stop[k]))
+        att = period_attitude(source, float(periods.t_start[k]), float(periods.t_stop[k]))
         axes[k] = period_axis(att, periods.t_start[k], periods.t_stop[k], boresight=boresight)[0]
     jd1, jd2 = _mid_jd(source, periods.t_mid)
     jd_mid = jd1 + jd2
@@ -548,7 +600,7 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     for cand in loop:
         k = int(P[cand[0]])
         t0, t1 = float(periods.t_start[k]), float(periods.t_stop[k])
-        att = source.attitude(t0, t1)
+        att = period_attitude(source, t0, t1)
         _, t_knots, phi_knots, _ = period_axis(att, t0, t1, boresight=boresight)
         for d in np.unique(D[cand]):
             mine = cand[D[cand] == d]
@@ -562,7 +614,8 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                 alpha_d = alpha_p - float(eta[c])
                 scale = float(np.sqrt(np.sin(alpha_d) * np.sin(alpha_p)))
                 half = window_fwhm * fwhm / scale
-                n, lo, hi = _windows(t_knots, phi_knots, t0, t1, float(psi_c[c]), half)
+                n, lo, hi = _windows(t_knots, phi_knots, t0 + EDGE_S, t1 - EDGE_S,
+                                     float(psi_c[c]), half)
                 plan.append((c, scale, half, n, lo, hi))
             plan = [p for p in plan if len(p[3])]
             counts["empty"] += len(mine) - len(plan)

@@ -29,7 +29,7 @@ from planck_bayes.errors import InputError
 from planck_bayes.model.quaternions import spin_and_phase
 from planck_bayes.units import ARCSEC
 
-__all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_axis",
+__all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_axis", "period_attitude", "EDGE_S",
            "REPOINT_RATE_ARCSEC_S", "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S"]
 
 #: A spin axis moving faster than this between two attitude knots is
@@ -41,6 +41,10 @@ REPOINT_RATE_ARCSEC_S = 0.05
 MAX_SPREAD_ARCSEC = 60.0
 #: Segmented stretches shorter than this are manoeuvres, not periods [s].
 MIN_PERIOD_S = 300.0
+#: A period's first and last seconds not used [s].
+EDGE_S = 0.01
+# Consecutive periods that meet may overlap by this rounding [s].
+_TOUCH_S = 1e-3
 # The attitude stream is read this many seconds at a time when segmenting.
 _CHUNK_S = 86400.0
 
@@ -124,8 +128,9 @@ def _check(p: PointingPeriods) -> None:
             and np.all(p.t_stop > p.t_start)):
         raise InputError(f"pointing periods ({p.source})", "t_start, t_stop",
                          "must be finite, with t_stop > t_start")
-    if (p.t_start[1:] < p.t_stop[:-1]).any():
-        k = int(np.flatnonzero(p.t_start[1:] < p.t_stop[:-1])[0])
+    overlap = p.t_start[1:] < p.t_stop[:-1] - _TOUCH_S
+    if overlap.any():
+        k = int(np.flatnonzero(overlap)[0])
         raise InputError(f"pointing periods ({p.source}): ring", int(p.ring[k + 1]),
                          f"starts before ring {int(p.ring[k])} stops (periods must not overlap)")
 
@@ -223,23 +228,34 @@ def segment_attitude(source, config, *, boresight: float) -> PointingPeriods:
     return PointingPeriods(ring, t0s, t1s, "attitude stream")
 
 
+def period_attitude(source, t0: float, t1: float):
+    """The attitude stream over the period ``[t0, t1)``, read from ``source``
+    over ``[t0 + EDGE_S, t1 - EDGE_S]`` (a period's first and last
+    :data:`EDGE_S` are not used: a file's attitude may stop just short of
+    the repointing)."""
+    return source.attitude(t0 + EDGE_S, t1 - EDGE_S)
+
+
 def period_axis(attitude, t0: float, t1: float, *, boresight: float):
     """The reported spin axis of one period and its knots' phases.
 
     Parameters
     ----------
     attitude : AttitudeStream
-        Covering ``[t0, t1]``.
+        Covering ``[t0 + EDGE_S, t1 - EDGE_S]`` (:func:`period_attitude`).
     t0, t1 : float
-        The period [s].
+        The period ``[t0, t1)`` [s].
     boresight : float
         Nominal boresight angle [rad].
 
     Returns
     -------
     axis : ndarray, shape (3,)
-        Mean of the knots' spin axes within ``[t0, t1]``, normalised.
+        Mean of the spin axes of the knots in ``[t0, t1)``, normalised.
     t_knots : ndarray, shape (n_q,)
+        The knots in ``[t0, t1)``, and the one beyond an end only where
+        it is needed to cover ``[t0 + EDGE_S, t1 - EDGE_S]`` (a knot
+        beyond may belong to the next period, another axis).
     phase_knots : ndarray, shape (n_q,)
         The on-board FRP phase at each knot about the knot's own spin
         axis [rad], unwrapped (increasing).
@@ -253,17 +269,28 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
         (half a turn or more between knots), or a spin that runs
         backwards.
     """
-    s, phase = spin_and_phase(attitude.quat, boresight=boresight)
-    inside = (attitude.t >= t0) & (attitude.t <= t1)
-    sel = s[inside] if inside.any() else s
+    t = np.asarray(attitude.t, dtype=float)
+    inside = (t >= t0) & (t < t1)
+    use = inside.copy()
+    if inside.any():
+        first, last = np.flatnonzero(inside)[[0, -1]]
+        if t[first] > t0 + EDGE_S and first > 0:
+            use[first - 1] = True
+        if t[last] < t1 - EDGE_S and last + 1 < len(t):
+            use[last + 1] = True
+    else:
+        use[:] = True
+    t = t[use]
+    s, phase = spin_and_phase(attitude.quat[use], boresight=boresight)
+    sel = s[inside[use]] if inside.any() else s
     axis = sel.mean(axis=0)
     axis /= np.linalg.norm(axis)
     step = np.mod(np.diff(phase), 2.0 * np.pi)
     if len(step) and (step >= np.pi * 0.95).any():
         k = int(np.flatnonzero(step >= np.pi * 0.95)[0])
         raise InputError("attitude", f"{np.degrees(step[k]):.1f} deg of phase between the "
-                         f"quaternions at {attitude.t[k]:.3f} and {attitude.t[k + 1]:.3f} s",
+                         f"quaternions at {t[k]:.3f} and {t[k + 1]:.3f} s",
                          "too coarse (or a spin running backwards): interpolation needs less than "
                          "half a turn between quaternions")
     unwrapped = phase[0] + np.concatenate([[0.0], np.cumsum(step)])
-    return axis, np.asarray(attitude.t, dtype=float), unwrapped, float(_angle(sel, axis).max())
+    return axis, t, unwrapped, float(_angle(sel, axis).max())
