@@ -32,7 +32,7 @@ What a Level-2 pipeline does with the time streams (the paper's Sections
    the fit repeated. Errors: the fit's covariance plus the baseline's,
    propagated.
 
-Only :func:`fit_crossing` and :func:`along_scan_profile` are numerics; the
+Only :func:`fit_crossing` and :class:`Profile` are numerics; the
 driver :func:`detect` reads sources and returns tables.
 """
 
@@ -54,7 +54,7 @@ from planck_bayes.model.photometry import disc_beam_response
 from planck_bayes.tod.periods import EDGE_S, period_attitude, period_axis, pointing_periods
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
-__all__ = ["CrossingFit", "along_scan_profile", "fit_crossing", "detect", "Detections", "mission_ends",
+__all__ = ["CrossingFit", "Profile", "fit_crossing", "detect", "Detections", "mission_ends",
            "write_detections", "DETECT_COLUMNS", "CANDIDATE_FWHM", "ON_SOURCE_FWHM",
            "BIN_FWHM", "CLIP_SIGMA"]
 
@@ -74,7 +74,9 @@ CLIP_SIGMA = 5.0
 #: Least samples off the source on each side of a circle for its baseline.
 _MIN_SIDE = 3
 _MAD_TO_SD = 1.482602218505602
-_PROFILE_POINTS = 4096
+_PROFILE_POINTS = 1024
+#: Samples held in memory by the reader, over all detectors.
+_READ_BUDGET = 4_000_000
 
 #: The detection list's columns: the simulator's
 #: (:data:`planck_bayes.simulation.storage.DETECTION_COLUMNS`), then the
@@ -133,15 +135,24 @@ class CrossingFit:
         return float(np.sqrt(self.cov[0, 0]))
 
 
-def along_scan_profile(eta, radius, sigma_beam, scale, halfwidth, *, points=_PROFILE_POINTS):
+class Profile:
     """The forward model's profile of a ring along the scan, in phase.
 
     The planet's disc convolved with the circular Gaussian beam
     (:func:`~planck_bayes.model.photometry.disc_beam_response`) at the
-    sky distance ``d = sqrt(scale^2 dpsi^2 + eta^2)`` of a detector
-    ``dpsi`` of phase from the crossing (``scale = sqrt(sin(alpha_d)
-    sin(alpha_p))``: the detector's and the planet's angles from the spin
-    axis; exact to ``dpsi^2``), divided by its peak.
+    sky distance ``d = sqrt(scale^2 x^2 + eta^2)`` of a detector ``x`` of
+    phase from the crossing (``scale = sqrt(sin(alpha_d) sin(alpha_p))``,
+    the detector's and the planet's angles from the spin axis; exact to
+    ``x^2``), divided by its peak::
+
+        g(x) = exp(-scale^2 x^2 / 2 sigma^2) c(x),
+
+    the Gaussian of a point source times the disc's correction ``c``
+    (1 at 0, within ``(R / sigma)^2`` of 1 everywhere). ``c`` is nearly
+    linear in ``x^2`` (to order ``(R / sigma)^4``), so it is tabulated on
+    :data:`_PROFILE_POINTS` points uniform in ``x^2`` and interpolated
+    linearly there (error below 1e-8 of the peak for the planets in
+    Planck's beams: tests/test_detect.py).
 
     Parameters
     ----------
@@ -150,30 +161,40 @@ def along_scan_profile(eta, radius, sigma_beam, scale, halfwidth, *, points=_PRO
     scale : float
         Sky angle per phase angle along the scan.
     halfwidth : float
-        Largest ``|dpsi|`` tabulated [rad].
-
-    Returns
-    -------
-    grid : ndarray, shape (points,)
-        ``|dpsi|`` from 0 to ``halfwidth`` [rad], uniform.
-    g, g1, g2 : ndarray, shape (points,)
-        Profile (1 at 0) and its first and second derivatives in ``dpsi``.
+        Largest ``|x|`` tabulated [rad] (beyond: ``c`` extrapolated linearly).
     """
-    grid = np.linspace(0.0, halfwidth, points)
-    d = np.sqrt((scale * grid) ** 2 + eta * eta)
-    s = disc_beam_response(d, radius, sigma_beam, 1.0)
-    g = s / s[0]
-    h = grid[1] - grid[0]
-    # derivatives from the even extension (g'(0) = 0)
-    ext = np.concatenate([g[2:0:-1], g, [2 * g[-1] - g[-2]]])
-    g1 = (ext[3:] - ext[1:-2]) / (2 * h)
-    g2 = (ext[3:] - 2 * ext[2:-1] + ext[1:-2]) / (h * h)
-    return grid, g, g1, g2
 
+    def __init__(self, eta, radius, sigma_beam, scale, halfwidth, *, points=_PROFILE_POINTS):
+        self.a = 0.5 * (scale / sigma_beam) ** 2  # g = exp(-a x^2) c(x^2)
+        self.w = np.linspace(0.0, float(halfwidth) ** 2, points)
+        d = np.sqrt(scale * scale * self.w + eta * eta)
+        s = disc_beam_response(d, radius, sigma_beam, 1.0)
+        c = s / s[0] * np.exp(self.a * self.w)
+        self.c = c
+        self.cw = np.gradient(c, self.w, edge_order=2)  # dc / d(x^2)
+        self.cww = np.gradient(self.cw, self.w, edge_order=2)
 
-def _eval(grid, table, x, odd=False):
-    v = np.interp(np.abs(x), grid, table)
-    return np.where(x < 0, -v, v) if odd else v
+    def value(self, x):
+        """``g(x)``."""
+        x = np.asarray(x, dtype=float)
+        w = x * x
+        return np.exp(-self.a * w) * np.interp(w, self.w, self.c)
+
+    def derivatives(self, x):
+        """``g, g', g''`` at ``x``."""
+        x = np.asarray(x, dtype=float)
+        w = x * x
+        e = np.exp(-self.a * w)
+        c = np.interp(w, self.w, self.c)
+        cw = np.interp(w, self.w, self.cw)
+        cww = np.interp(w, self.w, self.cww)
+        c1 = 2.0 * x * cw  # dc/dx
+        c2 = 2.0 * cw + 4.0 * w * cww
+        q = -2.0 * self.a * x  # (exp)' / exp
+        g = e * c
+        g1 = e * (q * c + c1)
+        g2 = e * ((q * q - 2.0 * self.a) * c + 2.0 * q * c1 + c2)
+        return g, g1, g2
 
 
 def _robust_sd(r):
@@ -194,8 +215,8 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
     signal : ndarray, shape (n,)
     good : ndarray of bool, shape (n,)
         False where flagged.
-    profile : tuple
-        ``(grid, g, g1, g2)`` of :func:`along_scan_profile`.
+    profile : Profile
+        The along-scan profile of the crossing.
     on_halfwidth : float
         ``|u|`` below which a sample is on the source [rad].
     bin_width : float
@@ -213,7 +234,6 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
     CrossingFit, or None when no circle has a baseline on both sides or
     nothing is on the source.
     """
-    grid, g, g1, g2 = profile
     u = np.asarray(u, dtype=float)
     y = np.asarray(signal, dtype=float)
     circle = np.asarray(circle, dtype=np.int64)
@@ -272,16 +292,16 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
         ub = su / n_b
         vb = np.maximum(suu / n_b - ub * ub, 0.0)
         zb = sz / n_b
-        amp, delta, converged, jac = _profile_fit(ub, vb, zb, n_b, grid, g, g1, g2,
-                                                  delta, max_shift)
-        model = amp * _eval(grid, g, uo - delta)
+        amp, delta, converged, jac = _profile_fit(ub, vb, zb, n_b, profile, delta, max_shift)
+        model = amp * profile.value(uo - delta)
         new = np.abs(zo - model) < clip * sigma
         if np.array_equal(new, sel):
             break
         sel = new
     # the final binned model, chi-square and covariance
     x = ub - delta
-    mb = amp * (_eval(grid, g, x) + 0.5 * _eval(grid, g2, x) * vb)
+    g, _, g2 = profile.derivatives(x)
+    mb = amp * (g + 0.5 * g2 * vb)
     w = n_b / sigma**2
     chi2 = float(np.sum(w * (zb - mb) ** 2))
     h = (jac.T * w) @ jac
@@ -325,22 +345,25 @@ def _lines(u, y, c, n_c):
     return a, b, m
 
 
-def _profile_fit(ub, vb, zb, n_b, grid, g, g1, g2, delta, max_shift, iterations=30):
+def _profile_fit(ub, vb, zb, n_b, profile, delta, max_shift, iterations=30):
     """Gauss-Newton for (amplitude, delta) on the binned profile.
 
     Each bin's model is the profile averaged over its samples, to second
     order: ``A [g(u_b - delta) + g''(u_b - delta) v_b / 2]`` with ``u_b``
-    and ``v_b`` the mean and variance of the bin's phases.
+    and ``v_b`` the mean and variance of the bin's phases. The amplitude
+    is solved exactly at each step (the model is linear in it).
     """
     converged = False
-    amp = 0.0
-    jac = None
-    for _ in range(iterations):
-        x = ub - delta
-        shape = _eval(grid, g, x) + 0.5 * _eval(grid, g2, x) * vb
+
+    def at(delta):
+        g, g1, g2 = profile.derivatives(ub - delta)
+        shape = g + 0.5 * g2 * vb
         amp = float(np.sum(n_b * shape * zb) / np.sum(n_b * shape * shape))
-        jac = np.stack([shape, -amp * _eval(grid, g1, x, odd=True)], axis=1)
-        r = zb - amp * shape
+        return amp, np.stack([shape, -amp * g1], axis=1)
+
+    for _ in range(iterations):
+        amp, jac = at(delta)
+        r = zb - amp * jac[:, 0]
         h = (jac.T * n_b) @ jac
         try:
             step = np.linalg.solve(h, (jac.T * n_b) @ r)
@@ -353,10 +376,7 @@ def _profile_fit(ub, vb, zb, n_b, grid, g, g1, g2, delta, max_shift, iterations=
         if abs(d) < 1e-7 * max_shift:
             converged = True
             break
-    x = ub - delta
-    shape = _eval(grid, g, x) + 0.5 * _eval(grid, g2, x) * vb
-    amp = float(np.sum(n_b * shape * zb) / np.sum(n_b * shape * shape))
-    jac = np.stack([shape, -amp * _eval(grid, g1, x, odd=True)], axis=1)
+    amp, jac = at(delta)
     return amp, delta, converged, jac
 
 
@@ -410,28 +430,59 @@ def _mid_jd(source, t):
 
 
 class _Reader:
-    """Reads a detector's windows: one read spanning a ring's windows
-    (ideal when the file holds only windows), or, once a span turned out
-    mostly outside the windows (a full stream), one read per window."""
+    """Reads a detector's windows with few calls, in memory bounded by
+    :data:`_READ_BUDGET` samples over all detectors.
+
+    The first read of a detector spans one ring's windows. When most of
+    what it returned lies in the windows (a file holding only windows),
+    later reads span as many rings as the detector's share of the budget
+    holds, kept until a window falls beyond them; when little of it does
+    (a full stream), every later window is read by itself."""
 
     def __init__(self, source):
         self.source = source
+        self.cap = max(_READ_BUDGET // max(len(source.detectors), 1), 20000)
         self.per_window = set()
+        self.density = {}
+        self.cache = {}
 
     def read(self, det: str, t_lo, t_hi):
         src = self.source
+        a, b = float(np.min(t_lo)), float(np.max(t_hi))
         if det in self.per_window:
-            parts = [src.window(det, float(a), float(b)) for a, b in zip(t_lo, t_hi)]
-            t = np.concatenate([p.t for p in parts]) if parts else np.zeros(0)
-            y = np.concatenate([p.signal for p in parts]) if parts else np.zeros(0)
-            ok = np.concatenate([p.good for p in parts]) if parts else np.zeros(0, bool)
-            return t, y, ok
-        w = src.window(det, float(np.min(t_lo)), float(np.max(t_hi)))
-        return np.asarray(w.t, float), np.asarray(w.signal, float), np.asarray(w.good, bool)
+            parts = [src.window(det, float(x), float(y)) for x, y in zip(t_lo, t_hi)]
+            t = np.concatenate([p.t for p in parts])
+            y = np.concatenate([p.signal for p in parts])
+            ok = np.concatenate([p.good for p in parts])
+            return _checked(det, t, y, ok)
+        held = self.cache.get(det)
+        if held is not None and held[0] <= a and b <= held[1]:
+            return held[2:]
+        dens = self.density.get(det)
+        end = b if dens is None else max(b, min(a + self.cap / max(dens, 1e-12), src.t_stop))
+        w = src.window(det, a, end)
+        got = _checked(det, w.t, w.signal, w.good)
+        self.cache[det] = (a, end) + got
+        if dens is None:
+            self.density[det] = len(got[0]) / max(end - a, 1e-9)
+        return got
 
-    def note(self, det: str, n_read: int, n_used: int) -> None:
-        if n_read > 20 * n_used + 1000:
+    def first_use(self, det: str, n_read: int, n_used: int) -> None:
+        """After a detector's first read: a full stream goes window by window."""
+        if det not in self.per_window and n_read > 20 * n_used + 1000:
             self.per_window.add(det)
+            self.cache.pop(det, None)
+
+
+def _checked(det, t, y, ok):
+    t = np.asarray(t, dtype=float) if t is not None else None
+    if t is None or t.ndim != 1 or len(t) != len(y) or len(ok) != len(y):
+        raise InputError(f"detector {det}: time stamps", None if t is None else f"{len(t)} of them",
+                         f"a stream needs one time stamp per sample ({len(y)} samples)")
+    if len(t) and not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        raise InputError(f"detector {det}: time stamps", "not finite or not increasing",
+                         "must increase strictly")
+    return t, np.asarray(y, dtype=float), np.asarray(ok, dtype=bool)
 
 
 def _windows(t_knots, phi_knots, t0, t1, psi_c, half):
@@ -593,6 +644,7 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     P, D, Q, psi_c, eta = P[keep], D[keep], Q[keep], psi_c[keep], eta[keep]
     counts["candidates"] += len(P)
     reader = _Reader(source)
+    first_done = set()
     rows = []
     by_period = np.split(np.arange(len(P)), np.flatnonzero(np.diff(P)) + 1) if len(P) else []
     loop = by_period if progress is None else progress(by_period, total=len(by_period),
@@ -633,8 +685,8 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                 ts = t[idx]
                 u = np.interp(ts, t_knots, phi_knots) - float(psi_c[c]) - 2 * np.pi * n[which]
                 shift = fwhm / scale
-                profile = along_scan_profile(float(eta[c]), float(geo.radius[Q[c], k]),
-                                             fwhm * FWHM_TO_SIGMA, scale, half + 2 * shift)
+                profile = Profile(float(eta[c]), float(geo.radius[Q[c], k]),
+                                  fwhm * FWHM_TO_SIGMA, scale, (ON_SOURCE_FWHM + 2.0) * shift)
                 fit = fit_crossing(u, which, y[idx], ok[idx], profile=profile,
                                    on_halfwidth=ON_SOURCE_FWHM * fwhm / scale,
                                    bin_width=BIN_FWHM * fwhm / scale, max_shift=shift)
@@ -654,7 +706,9 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                              fit.delta_err / ARCSEC, fit.amplitude, fit.amplitude_err, float(snr),
                              fit.chi2_red, fit.n_samples, fit.n_circles, fit.flagged_fraction,
                              fit.noise))
-            reader.note(det, len(t), n_used)
+            if det not in first_done:
+                reader.first_use(det, len(t), n_used)
+                first_done.add(det)
     lon, lat = vector_to_lonlat(axes)
     return rows, (periods.ring, jd_mid, lon, lat)
 
