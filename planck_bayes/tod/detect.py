@@ -51,7 +51,8 @@ from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import MJD_TO_JD, RingTable, planet_geometry
 from planck_bayes.model.geometry import transit, vector_to_lonlat
 from planck_bayes.model.photometry import disc_beam_response
-from planck_bayes.tod.periods import EDGE_S, period_attitude, period_axis, pointing_periods
+from planck_bayes.tod.periods import (EDGE_S, period_attitude, period_axis, pointing_periods,
+                                      sample_phase)
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
 __all__ = ["CrossingFit", "Profile", "fit_crossing", "detect", "Detections", "mission_ends",
@@ -80,11 +81,14 @@ _READ_BUDGET = 4_000_000
 
 #: The detection list's columns: the simulator's
 #: (:data:`planck_bayes.simulation.storage.DETECTION_COLUMNS`), then the
-#: fit's quality.
+#: fit's own phase error and its quality. ``phase_err_arcsec`` is the
+#: paper's eq. (9): the fit's error and ``noise.sigma_nu_arcsec`` in
+#: quadrature (the floor the simulator's list carries too, which the
+#: least squares weights by); ``phase_fit_err_arcsec`` the fit's alone.
 DETECT_COLUMNS = (
     "ring", "mjd_tdb", "detector", "channel_ghz", "planet",
     "phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k", "snr",
-    "chi2_red", "n_samples", "n_circles", "flagged_fraction", "noise_k",
+    "phase_fit_err_arcsec", "chi2_red", "n_samples", "n_circles", "flagged_fraction", "noise_k",
 )
 
 
@@ -643,6 +647,7 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     keep = np.abs(eta) < CANDIDATE_FWHM * fp.fwhm[j]
     P, D, Q, psi_c, eta = P[keep], D[keep], Q[keep], psi_c[keep], eta[keep]
     counts["candidates"] += len(P)
+    sigma_nu = float(config.noise.sigma_nu_arcsec)  # eq. (9)'s floor [arcsec]
     reader = _Reader(source)
     first_done = set()
     rows = []
@@ -683,7 +688,8 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                     counts["empty"] += 1
                     continue
                 ts = t[idx]
-                u = np.interp(ts, t_knots, phi_knots) - float(psi_c[c]) - 2 * np.pi * n[which]
+                phi = sample_phase(att, t_knots, phi_knots, ts, boresight=boresight)
+                u = phi - float(psi_c[c]) - 2 * np.pi * n[which]
                 shift = fwhm / scale
                 profile = Profile(float(eta[c]), float(geo.radius[Q[c], k]),
                                   fwhm * FWHM_TO_SIGMA, scale, (ON_SOURCE_FWHM + 2.0) * shift)
@@ -700,11 +706,12 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                 if not snr >= config.noise.snr_min:
                     counts["below_snr"] += 1
                     continue
+                fit_err = fit.delta_err / ARCSEC
                 rows.append((int(periods.ring[k]), float(jd_mid[k] - MJD_TO_JD), det,
                              int(fp.channel_ghz[jj]), planets[Q[c]],
                              float(np.mod(psi_c[c] + fit.delta, 2 * np.pi) / DEG),
-                             fit.delta_err / ARCSEC, fit.amplitude, fit.amplitude_err, float(snr),
-                             fit.chi2_red, fit.n_samples, fit.n_circles, fit.flagged_fraction,
+                             float(np.hypot(fit_err, sigma_nu)), fit.amplitude, fit.amplitude_err,
+                             float(snr), fit_err, fit.chi2_red, fit.n_samples, fit.n_circles, fit.flagged_fraction,
                              fit.noise))
             if det not in first_done:
                 reader.first_use(det, len(t), n_used)
@@ -713,9 +720,10 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     return rows, (periods.ring, jd_mid, lon, lat)
 
 
-_UNITS = {"mjd_tdb": "d", "phase_deg": "deg", "phase_err_arcsec": "arcsec", "amplitude_k": "K",
+_UNITS = {"mjd_tdb": "d", "phase_deg": "deg", "phase_err_arcsec": "arcsec",
+          "phase_fit_err_arcsec": "arcsec", "amplitude_k": "K",
           "amplitude_err_k": "K", "noise_k": "K"}
-_DTYPES = (np.int32, float, str, np.int32, str, float, float, float, float, float, float,
+_DTYPES = (np.int32, float, str, np.int32, str, float, float, float, float, float, float, float,
            np.int64, np.int32, float, float)
 
 

@@ -29,7 +29,7 @@ from planck_bayes.errors import InputError
 from planck_bayes.model.quaternions import spin_and_phase
 from planck_bayes.units import ARCSEC
 
-__all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_axis", "period_attitude", "EDGE_S",
+__all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_axis", "period_attitude", "sample_phase", "STILL_STEP_ARCSEC", "EDGE_S",
            "REPOINT_RATE_ARCSEC_S", "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S"]
 
 #: A spin axis moving faster than this between two attitude knots is
@@ -225,6 +225,12 @@ def segment_attitude(source, config, *, boresight: float) -> PointingPeriods:
     if (ring < 0).any():
         raise InputError("attitude", f"a period {-float(np.min(hours)):.1f} h before mission.start",
                          "segmented periods are numbered from mission.start; set it before the data")
+    if (np.diff(ring) <= 0).any():
+        k = int(np.flatnonzero(np.diff(ring) <= 0)[0])
+        raise InputError("attitude", f"two pointing periods in ring {int(ring[k])} "
+                         f"(mission.ring_hours = {m.ring_hours:g} h from mission.start)",
+                         "segmented periods are numbered by the mission's ring hours; give the "
+                         "ring numbers (the file's pointing periods, or an [attitude] table)")
     return PointingPeriods(ring, t0s, t1s, "attitude stream")
 
 
@@ -294,3 +300,33 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
                          "half a turn between quaternions")
     unwrapped = phase[0] + np.concatenate([[0.0], np.cumsum(step)])
     return axis, t, unwrapped, float(_angle(sel, axis).max())
+
+
+#: Largest turn of the spin axis between two knots [arcsec] for which
+#: the phase is interpolated linearly between the knots' phases (error
+#: about 2e-3 of the turn: below 1e-3 arcsec; tests/test_detect.py);
+#: beyond it every sample's phase comes from the slerped attitude.
+STILL_STEP_ARCSEC = 0.5
+
+
+def sample_phase(attitude, t_knots, phase_knots, t, *, boresight: float) -> np.ndarray:
+    """The on-board FRP phase of samples at ``t`` [rad], unwrapped as
+    ``phase_knots`` (:func:`period_axis`).
+
+    Where the spin axis turns less than :data:`STILL_STEP_ARCSEC` between
+    knots, the knots' phases interpolated linearly in time: slerp between
+    two attitudes of one spin axis is a constant rotation about it, so
+    this is exact there. Otherwise the phase of the slerped attitude
+    itself at each sample (``spin_and_phase(slerp(...))``, about 1
+    microsecond a sample).
+    """
+    t = np.asarray(t, dtype=float)
+    approx = np.interp(t, t_knots, phase_knots)
+    keep = np.isin(attitude.t, t_knots)
+    s, _ = spin_and_phase(attitude.quat[keep], boresight=boresight)
+    if len(s) < 2 or _angle(s[1:], s[:-1]).max() < STILL_STEP_ARCSEC * ARCSEC:
+        return approx
+    from planck_bayes.model.quaternions import slerp
+
+    _, exact = spin_and_phase(slerp(attitude.t[keep], attitude.quat[keep], t), boresight=boresight)
+    return approx + (np.mod(exact - approx + np.pi, 2.0 * np.pi) - np.pi)

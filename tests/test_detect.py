@@ -1,0 +1,353 @@
+"""planck_bayes/tod/detect.py: time streams in, the detection list out.
+
+The streams are those of tests/_tod_fake.py (the package's forward model,
+a known crossing) and, marked slow, those of ``simulate --tod``
+(planck_bayes/tod/simulate.py). The statistical tests draw the noise from
+seeded generators: the same numbers every run; their bands come from the
+sampling noise of an rms over N values (sd 1/sqrt(2N)).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _tod_fake import make_fake  # noqa: E402
+
+from planck_bayes.cli import main  # noqa: E402
+from planck_bayes.errors import InputError  # noqa: E402
+from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.model.photometry import disc_beam_response  # noqa: E402
+from planck_bayes.model.quaternions import boresight_attitude, slerp, spin_and_phase  # noqa: E402
+from planck_bayes.tod.detect import DETECT_COLUMNS, Profile, detect, write_detections  # noqa: E402
+from planck_bayes.tod.periods import period_axis, sample_phase  # noqa: E402
+from planck_bayes.tod.streams import AttitudeStream, Window  # noqa: E402
+from planck_bayes.units import ARCMIN, ARCSEC, DEG, FWHM_TO_SIGMA  # noqa: E402
+
+#: The z-score band: rms z within 1 +- 0.15 (over N >= 200 values the rms
+#: has sd 1/sqrt(2N) <= 0.05, so the band is 3 sd or more wide).
+BAND = 0.15
+LOW_SNR = Config().override(noise__snr_min=5.0)
+
+
+def _z(fake, result):
+    d = result.detections
+    k = np.searchsorted(fake.truth["ring"], np.asarray(d["ring"]))
+    dphase = np.mod(np.asarray(d["phase_deg"]) * DEG - fake.truth["phase"][k] + np.pi,
+                    2 * np.pi) - np.pi
+    zp = dphase / ARCSEC / np.asarray(d["phase_fit_err_arcsec"])
+    za = (np.asarray(d["amplitude_k"]) - fake.truth["amplitude"][k]) / np.asarray(d["amplitude_err_k"])
+    return zp, za
+
+
+def _draws(fake, n, *, noise, seed, config=LOW_SNR, **kw):
+    rng = np.random.default_rng(seed)
+    zp, za, n_det = [], [], 0
+    for _ in range(n):
+        src = fake.draw(rng, sigma=noise * fake.truth["sigma_white"], **kw)
+        res = detect([src], config)
+        p, a = _z(fake, res)
+        zp.append(p)
+        za.append(a)
+        n_det += len(res.detections)
+    return np.concatenate(zp), np.concatenate(za), n_det
+
+
+def _rms(z):
+    return float(np.sqrt(np.mean(np.square(z))))
+
+
+def _in_band(z):
+    return abs(_rms(z) - 1.0) < BAND
+
+
+# -- the numerical pieces ------------------------------------------------------
+
+
+@pytest.mark.parametrize("fwhm_arcmin, radius_arcsec, eta_arcmin", [
+    (4.4, 20.0, 0.5), (7.0, 23.0, 3.0), (33.0, 23.0, 20.0), (4.4, 28.0, 5.0)])
+def test_profile_is_the_disc_in_the_beam_to_1e_7_of_its_peak(fwhm_arcmin, radius_arcsec, eta_arcmin):
+    sigma = fwhm_arcmin * ARCMIN * FWHM_TO_SIGMA
+    scale = 0.99
+    half = 5 * fwhm_arcmin * ARCMIN / scale
+    eta, radius = eta_arcmin * ARCMIN, radius_arcsec * ARCSEC
+    p = Profile(eta, radius, sigma, scale, half)
+    x = np.random.default_rng(1).uniform(-half, half, 5000)
+    exact = (disc_beam_response(np.hypot(scale * x, eta), radius, sigma, 1.0)
+             / disc_beam_response(eta, radius, sigma, 1.0))
+    g, g1, g2 = p.derivatives(x)
+    assert np.abs(g - exact).max() < 1e-7
+
+    def f(x):
+        return (disc_beam_response(np.hypot(scale * x, eta), radius, sigma, 1.0)
+                / disc_beam_response(eta, radius, sigma, 1.0))
+
+    h = 0.01 * sigma / scale
+    num1 = (f(x + h) - f(x - h)) / (2 * h)
+    num2 = (f(x + h) - 2 * f(x) + f(x - h)) / h**2
+    assert np.abs(g1 - num1).max() < 1e-4 * np.abs(num1).max()
+    assert np.abs(g2 - num2).max() < 1e-3 * np.abs(num2).max()
+
+
+@pytest.mark.parametrize("drift, wobble, tolerance", [
+    (0.0, 0.0, 1e-6), (60.0, 0.0, 1e-3), (600.0, 0.0, 1e-6), (0.0, 2.0, 1e-6)])
+def test_sample_phase_is_slerps(drift, wobble, tolerance):
+    """Each sample's phase against spin_and_phase of the slerped attitude
+    (knots 10 s apart): a still axis and one drifting 60 arcsec/h take the
+    interpolation of the knots' phases (< 1e-3 arcsec); an axis drifting
+    600 arcsec/h or wobbling 2 arcsec with the spin, the slerp itself."""
+    boresight = 85 * DEG
+    t = np.arange(0.0, 3600.0 + 1e-9, 10.0)
+    ts = np.sort(np.random.default_rng(3).uniform(t[0], t[-1], 20000))
+    lon = 0.7 + drift * ARCSEC / 3600 * t + wobble * ARCSEC * np.cos(2 * np.pi * t / 60 + 0.3)
+    lat = 0.2 + wobble * ARCSEC * np.sin(2 * np.pi * t / 60 + 0.3)
+    s = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], -1)
+    q = boresight_attitude(s, 2 * np.pi / 60 * t + 1.0, boresight=boresight)
+    att = AttitudeStream(t, q)
+    _, tk, phik, _ = period_axis(att, t[0], t[-1] + 1e-6, boresight=boresight)
+    got = sample_phase(att, tk, phik, ts, boresight=boresight)
+    _, exact = spin_and_phase(slerp(t, q, ts), boresight=boresight)
+    diff = np.abs(np.mod(got - exact + np.pi, 2 * np.pi) - np.pi) / ARCSEC
+    assert diff.max() < tolerance, diff.max()
+    linear = np.interp(ts, tk, phik)  # the fast path alone, where it is not taken, is worse
+    if tolerance < 1e-3 and (drift or wobble):
+        assert np.abs(np.mod(linear - exact + np.pi, 2 * np.pi) - np.pi).max() / ARCSEC > 1e-3
+
+
+# -- statistics on known crossings ---------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fake():
+    return make_fake(n_periods=2)
+
+
+@pytest.fixture(scope="module")
+def moderate(fake):
+    """200 noise draws of two rings at SNR ~ 70."""
+    return _draws(fake, 200, noise=200.0, seed=11)
+
+
+def test_phase_and_amplitude_errors_are_the_scatter(moderate):
+    zp, za, n = moderate
+    assert n == 400 and len(zp) == 400
+    for z in (zp, za):
+        assert _in_band(z), _rms(z)
+        assert abs(np.mean(z)) < 3 / np.sqrt(len(z))
+
+
+def test_the_band_rejects_errors_twice_too_small_or_too_large(moderate):
+    """Negative control: the same detections with their errors halved or
+    doubled fail the band."""
+    zp, za, _ = moderate
+    for z in (zp, za):
+        assert not _in_band(2.0 * z) and not _in_band(0.5 * z)
+
+
+def test_high_snr_crossings_are_unbiased(fake):
+    """SNR ~ 1.4e4 (Jupiter at 143 GHz, the table's noise): errors of
+    0.016 arcsec and 1e-4 K still describe the scatter."""
+    zp, za, n = _draws(fake, 120, noise=1.0, seed=12, config=Config())
+    assert n == 240
+    for z in (zp, za):
+        assert _in_band(z), _rms(z)
+        assert abs(np.mean(z)) < 3 / np.sqrt(len(z))
+
+
+def _one_over_f(rng, sigma):
+    """A slow drift: random sinusoids of periods 5-300 s, 10 white sd each."""
+    periods = rng.uniform(5.0, 300.0, 8)
+    phases = rng.uniform(0, 2 * np.pi, 8)
+    amp = 10.0 * sigma * rng.standard_normal(8)
+
+    def baseline(t):
+        return np.sum(amp[:, None] * np.sin(2 * np.pi * t[None, :] / periods[:, None]
+                                            + phases[:, None]), axis=0)
+    return baseline
+
+
+def test_flags_gaps_glitches_and_a_slow_drift_do_not_bias(fake):
+    rng = np.random.default_rng(13)
+    sigma = 200.0 * fake.truth["sigma_white"]
+    t0 = fake.data["143-1a"][0][0]
+    zp, za, flagged = [], [], []
+    for _ in range(200):
+        src = fake.draw(rng, sigma=sigma, flagged_fraction=0.1, glitch_rate=0.01,
+                        baseline=_one_over_f(rng, sigma),
+                        gaps=[(t0 + 100.0, t0 + 400.0), (t0 + 900.0, t0 + 900.1)])
+        res = detect([src], LOW_SNR)
+        p, a = _z(fake, res)
+        zp.append(p)
+        za.append(a)
+        flagged.append(np.asarray(res.detections["flagged_fraction"]))
+    zp, za = np.concatenate(zp), np.concatenate(za)
+    assert len(zp) == 400
+    assert abs(np.mean(np.concatenate(flagged)) - 0.1) < 0.01
+    for z in (zp, za):
+        assert _in_band(z), _rms(z)
+        assert abs(np.mean(z)) < 3 / np.sqrt(len(z))
+
+
+def test_glitches_are_clipped_and_counted(fake):
+    rng = np.random.default_rng(14)
+    src = fake.draw(rng, sigma=200.0 * fake.truth["sigma_white"], glitch_rate=0.02, glitch_sigma=50.0)
+    clean = fake.draw(np.random.default_rng(14), sigma=200.0 * fake.truth["sigma_white"])
+    a, b = detect([src], LOW_SNR).detections, detect([clean], LOW_SNR).detections
+    assert np.all(a["n_samples"] < b["n_samples"])  # the glitches on the source are gone
+    zp, _ = _z(fake, detect([src], LOW_SNR))
+    assert np.all(np.abs(zp) < 4)
+
+
+def test_a_moving_spin_axis_measures_the_phase_about_the_mean_axis():
+    """The axis drifts 60 arcsec over the hour's ring: the phase measured
+    (each circle about its own axis) is the crossing's about the mean
+    axis, the ring table's, within its error."""
+    fake = make_fake(n_periods=2, period_s=3600.0, axis_drift_arcsec_per_hour=60.0)
+    zp, za, n = _draws(fake, 100, noise=200.0, seed=15)
+    assert n == 200
+    assert abs(_rms(zp) - 1.0) < 0.2 and abs(np.mean(zp)) < 3 / np.sqrt(len(zp))
+    res = detect([fake.draw(np.random.default_rng(1), sigma=fake.truth["sigma_white"])], LOW_SNR)
+    axis = np.stack(fake.truth["spin_axis"])
+    rings = res.rings
+    lon, lat = np.radians(rings["spin_lon_deg"]), np.radians(rings["spin_lat_deg"])
+    got = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], -1)
+    mine = np.isin(rings["ring"], fake.truth["ring"])
+    sep = np.arccos(np.clip(np.sum(got[mine] * axis, axis=1), -1, 1)) / ARCSEC
+    assert np.all(sep < 0.5)  # the mean of a linear drift is its middle (knots 10 s apart)
+
+
+# -- pointing periods ----------------------------------------------------------
+
+
+def test_periods_segmented_from_the_attitude_give_the_same_detections():
+    """Periods of 58 min, one an hour: segmented from the attitude's
+    repointings, numbered by the mission's hours."""
+    fake = make_fake(n_periods=2, period_s=3480.0)
+    src = fake.draw(np.random.default_rng(16), sigma=200.0 * fake.truth["sigma_white"])
+    given = detect([src], LOW_SNR).detections
+    bare = make_fake(n_periods=2, period_s=3480.0, with_periods=False)
+    bare.data, bare.noisy = src.data, src.noisy
+    seg = detect([bare], LOW_SNR)
+    found = seg.detections
+    assert len(found) == len(given) == 2
+    assert np.all(np.diff(found["ring"]) > 0)
+    dphi = (np.asarray(found["phase_deg"]) - np.asarray(given["phase_deg"])) * 3600
+    assert np.all(np.abs(dphi) < 0.3 * np.asarray(given["phase_fit_err_arcsec"]))
+    # rings numbered as the mission's hours from mission.start
+    hours = (src.epoch.time(0.5 * (src.pointing_periods[1] + src.pointing_periods[2])).tdb
+             - Config().start_time.tdb).to_value("hour")
+    assert np.array_equal(np.asarray(found["ring"]), np.floor(hours).astype(int))
+
+
+def test_two_segmented_periods_in_one_ring_hour_are_refused():
+    bare = make_fake(n_periods=2, period_s=1500.0, with_periods=False)
+    with pytest.raises(InputError, match="two pointing periods in ring"):
+        detect([bare], LOW_SNR)
+
+
+@pytest.mark.parametrize("drift", [162.0, 600.0])
+def test_a_continuous_scan_is_refused(drift):
+    """An axis that never stands still (600 arcsec/h: faster than a
+    repointing's threshold throughout), or drifts slower than the
+    threshold but 80 arcsec from its mean within the stretch (162/h)."""
+    bare = make_fake(n_periods=1, period_s=3600.0, with_periods=False,
+                     axis_drift_arcsec_per_hour=drift)
+    with pytest.raises(InputError, match="continuous scan|no still spin axis"):
+        detect([bare], LOW_SNR)
+
+
+# -- bad input -----------------------------------------------------------------
+
+
+class _NoTimes:
+    def __init__(self, fake):
+        self.f = fake
+        for k in ("epoch", "detectors", "units", "t_start", "t_stop", "pointing_periods"):
+            setattr(self, k, getattr(fake, k))
+
+    def attitude(self, t0, t1):
+        return self.f.attitude(t0, t1)
+
+    def window(self, det, t0, t1):
+        w = self.f.window(det, t0, t1)
+        return Window(det, None, w.signal, w.good)
+
+
+def test_a_stream_without_time_stamps_is_refused(fake):
+    with pytest.raises(InputError, match="time stamps"):
+        detect([_NoTimes(fake.draw(np.random.default_rng(1), sigma=1e-3))], LOW_SNR)
+
+
+def test_pointing_that_does_not_cover_the_data_is_refused(fake):
+    src = fake.draw(np.random.default_rng(1), sigma=1e-3)
+    src.att_t, src.att_q = fake.att_t[:-200], fake.att_q[:-200]
+    with pytest.raises(InputError, match="does not cover"):
+        detect([src], LOW_SNR)
+
+
+def test_a_detector_unknown_to_the_focal_plane_is_refused(fake):
+    src = fake.draw(np.random.default_rng(1), sigma=1e-3)
+    src.data = {"not-a-detector": src.data["143-1a"]}
+    src.noisy = {"not-a-detector": src.noisy["143-1a"]}
+    src.detectors = ("not-a-detector",)
+    with pytest.raises(InputError, match="unknown to the focal plane"):
+        detect([src], LOW_SNR)
+
+
+def test_empty_windows_are_refused(fake):
+    """The samples half a turn away from every crossing."""
+    src = fake.draw(np.random.default_rng(1), sigma=1e-3)
+    t, clean = src.data["143-1a"]
+    src.data = {"143-1a": (t + 30.0, clean)}
+    with pytest.raises(InputError, match="every window is empty"):
+        detect([src], LOW_SNR)
+
+
+def test_cli_refuses_a_litebird_file_without_a_time_scale(tmp_path, capsys):
+    path = tmp_path / "obs.h5"
+    with h5py.File(path, "w") as h5:
+        h5.attrs["det_idx"] = [0]
+        h5["tod"] = np.zeros((1, 10))
+    assert main(["detect", str(path), "-o", str(tmp_path / "d.ecsv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "time scale" in err and "--time-scale" in err
+
+
+def test_cli_refuses_a_file_of_neither_layout(tmp_path, capsys):
+    path = tmp_path / "other.h5"
+    with h5py.File(path, "w") as h5:
+        h5.attrs["format"] = "something else"
+    assert main(["detect", str(path), "-o", str(tmp_path / "d.ecsv")]) == 2
+    assert "neither the package's TOD layout" in capsys.readouterr().err
+
+
+# -- outputs -------------------------------------------------------------------
+
+
+def test_columns_start_with_the_simulators():
+    from planck_bayes.simulation.storage import DETECTION_COLUMNS
+
+    assert DETECT_COLUMNS[:len(DETECTION_COLUMNS)] == DETECTION_COLUMNS
+
+
+def test_written_lists_read_back_as_lsq_and_sample_read_them(fake, tmp_path):
+    from planck_bayes.detections.csv import read_detections_csv
+    from planck_bayes.simulation.storage import read_simulation
+
+    config = Config().override(mission__n_rings=20000, noise__snr_min=5.0)
+    res = detect([fake.draw(np.random.default_rng(2), sigma=fake.truth["sigma_white"])], config)
+    assert res.counts["clock_rings"] == [0, 19999]
+    det_path, ring_path = write_detections(res, tmp_path / "d.ecsv")
+    assert ring_path.name == "d.rings.ecsv"
+    sim = read_simulation(det_path)
+    assert sim.truth is None and list(sim.detections.colnames) == list(DETECT_COLUMNS)
+    assert np.array_equal(sim.detections["phase_deg"], res.detections["phase_deg"])
+    assert list(sim.rings["ring"]) == [0, 100, 101, 19999]
+    csv_path, _ = write_detections(res, tmp_path / "d.csv")
+    back = read_detections_csv(csv_path, rings=sim.rings)
+    assert np.array_equal(np.asarray(back["phase_deg"]), np.asarray(res.detections["phase_deg"]))
