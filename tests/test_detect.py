@@ -351,3 +351,91 @@ def test_written_lists_read_back_as_lsq_and_sample_read_them(fake, tmp_path):
     csv_path, _ = write_detections(res, tmp_path / "d.csv")
     back = read_detections_csv(csv_path, rings=sim.rings)
     assert np.array_equal(np.asarray(back["phase_deg"]), np.asarray(res.detections["phase_deg"]))
+
+
+# -- on simulate --tod's streams (planck_bayes/tod/simulate.py) ---------------
+
+#: Jupiter (rings 2049-2237) and Neptune (2998-3067) of the default mission.
+TOD_RINGS = 3100
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    """simulate's direct list and its streams, then detect through the CLI."""
+    import json
+
+    from planck_bayes.simulation.simulator import simulate
+    from planck_bayes.simulation.storage import read_simulation
+    from planck_bayes.tod.simulate import simulate_tod
+
+    out = tmp_path_factory.mktemp("tod")
+    config = Config().override(mission__n_rings=TOD_RINGS)
+    sim = simulate(config)
+    sim.write(out / "direct.ecsv")
+    files = simulate_tod(config, out, simulation=sim)
+    assert len(files) == 2
+    det = out / "detected.ecsv"
+    assert main(["detect", *map(str, files), "--rings", str(TOD_RINGS), "-o", str(det),
+                 "--no-progress"]) == 0
+    assert main(["lsq", str(det), "--json", str(out / "lsq.json")]) == 0
+    return (read_simulation(out / "direct.ecsv"), read_simulation(det),
+            json.loads((out / "lsq.json").read_text()))
+
+
+def _matched(direct, detected):
+    key = {(int(r), str(d), str(p)): i for i, (r, d, p) in
+           enumerate(zip(direct["ring"], direct["detector"], direct["planet"]))}
+    idx = np.array([key.get((int(r), str(d), str(p)), -1) for r, d, p in
+                    zip(detected["ring"], detected["detector"], detected["planet"])])
+    assert np.all(idx >= 0)  # every detection is one the simulator made
+    return direct[idx], detected
+
+
+@pytest.mark.slow
+def test_detect_on_simulated_streams_agrees_with_the_direct_list(simulated):
+    """Phases within the two lists' errors (the direct list's phase carries
+    eq. 9's draw, sigma_nu included; detect's the streams' noise alone);
+    amplitudes below SNR 1000 likewise. Above it (errors below 1e-3 of the
+    peak) the two models part -- the streams' planet moves over the ring,
+    the direct list's is held at mid-ring (measured: 2-8e-4 of the peak
+    beyond the errors; on a fixed planet detect is unbiased at SNR 1.4e4,
+    test_high_snr_crossings_are_unbiased) -- and the excess is held
+    below 1e-3 of the peak."""
+    direct, detected = _matched(simulated[0].detections, simulated[1].detections)
+    assert len(detected) > 0.9 * len(direct)
+    dphase = np.mod((np.asarray(detected["phase_deg"]) - np.asarray(direct["phase_deg"])) * DEG
+                    + np.pi, 2 * np.pi) - np.pi
+    zp = dphase / ARCSEC / np.hypot(direct["phase_err_arcsec"], detected["phase_fit_err_arcsec"])
+    assert _in_band(zp) and abs(np.mean(zp)) < 3 / np.sqrt(len(zp)), (_rms(zp), np.mean(zp))
+    da = np.asarray(detected["amplitude_k"]) - np.asarray(direct["amplitude_k"])
+    za = da / np.hypot(direct["amplitude_err_k"], detected["amplitude_err_k"])
+    low = np.asarray(detected["snr"]) < 1000
+    assert low.sum() > 300
+    assert _in_band(za[low]) and abs(np.mean(za[low])) < 3 / np.sqrt(low.sum()), _rms(za[low])
+    e2 = np.square(direct["amplitude_err_k"]) + np.square(detected["amplitude_err_k"])
+    excess = np.mean((da**2 - e2)[~low] / np.square(direct["amplitude_k"])[~low])
+    assert np.sqrt(max(excess, 0.0)) < 1e-3
+    assert abs(np.median(detected["chi2_red"]) - 1.0) < 0.15
+
+
+@pytest.mark.slow
+def test_lsq_on_detects_list_recovers_the_truth(simulated):
+    truth = simulated[0].truth.calibration.as_arcsec()
+    for row in simulated[2]:
+        pull = (row["estimate_arcsec"] - truth[row["parameter"] + "_arcsec"]) / row["formal_error_arcsec"]
+        assert abs(pull) < 3, (row, truth)
+
+
+@pytest.mark.slow
+def test_the_ring_table_is_the_direct_lists(simulated):
+    """Mid epochs to the microsecond and the reported axes to 1e-6 arcsec
+    on the data's rings; the mission's first and last rings added."""
+    direct, detected = simulated[0].rings, simulated[1].rings
+    assert detected["ring"][0] == 0 and detected["ring"][-1] == TOD_RINGS - 1
+    j = np.searchsorted(direct["ring"], detected["ring"])
+    assert np.all(direct["ring"][j] == detected["ring"])
+    inner = slice(1, -1)
+    assert np.abs(direct["mjd_tdb"][j] - detected["mjd_tdb"])[inner].max() * 86400 < 1e-6
+    for col in ("spin_lon_deg", "spin_lat_deg"):
+        assert np.abs(direct[col][j] - detected[col])[inner].max() * 3600 < 1e-6
+    assert np.abs(direct["mjd_tdb"][j] - detected["mjd_tdb"]).max() * 86400 < 1e-6
