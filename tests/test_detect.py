@@ -71,7 +71,7 @@ def _in_band(z):
 
 @pytest.mark.parametrize("fwhm_arcmin, radius_arcsec, eta_arcmin", [
     (4.4, 20.0, 0.5), (7.0, 23.0, 3.0), (33.0, 23.0, 20.0), (4.4, 28.0, 5.0)])
-def test_profile_is_the_disc_in_the_beam_to_1e_7_of_its_peak(fwhm_arcmin, radius_arcsec, eta_arcmin):
+def test_profile_is_the_disc_in_the_beam_to_1e_8_of_its_peak(fwhm_arcmin, radius_arcsec, eta_arcmin):
     sigma = fwhm_arcmin * ARCMIN * FWHM_TO_SIGMA
     scale = 0.99
     half = 5 * fwhm_arcmin * ARCMIN / scale
@@ -81,7 +81,7 @@ def test_profile_is_the_disc_in_the_beam_to_1e_7_of_its_peak(fwhm_arcmin, radius
     exact = (disc_beam_response(np.hypot(scale * x, eta), radius, sigma, 1.0)
              / disc_beam_response(eta, radius, sigma, 1.0))
     g, g1, g2 = p.derivatives(x)
-    assert np.abs(g - exact).max() < 1e-7
+    assert np.abs(g - exact).max() < 1e-8
 
     def f(x):
         return (disc_beam_response(np.hypot(scale * x, eta), radius, sigma, 1.0)
@@ -109,7 +109,7 @@ def test_sample_phase_is_slerps(drift, wobble, tolerance):
     s = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], -1)
     q = boresight_attitude(s, 2 * np.pi / 60 * t + 1.0, boresight=boresight)
     att = AttitudeStream(t, q)
-    _, tk, phik, _ = period_axis(att, t[0], t[-1] + 1e-6, boresight=boresight)
+    _, tk, phik, _, _ = period_axis(att, t[0], t[-1] + 1e-6, boresight=boresight)
     got = sample_phase(att, tk, phik, ts, boresight=boresight)
     _, exact = spin_and_phase(slerp(t, q, ts), boresight=boresight)
     diff = np.abs(np.mod(got - exact + np.pi, 2 * np.pi) - np.pi) / ARCSEC

@@ -75,7 +75,10 @@ CLIP_SIGMA = 5.0
 #: Least samples off the source on each side of a circle for its baseline.
 _MIN_SIDE = 3
 _MAD_TO_SD = 1.482602218505602
-_PROFILE_POINTS = 1024
+#: Chebyshev nodes of the disc's correction to the profile.
+_PROFILE_NODES = 16
+#: Points of its table, uniform in x^2.
+_PROFILE_TABLE = 4096
 #: Samples held in memory by the reader, over all detectors.
 _READ_BUDGET = 4_000_000
 
@@ -152,11 +155,14 @@ class Profile:
         g(x) = exp(-scale^2 x^2 / 2 sigma^2) c(x),
 
     the Gaussian of a point source times the disc's correction ``c``
-    (1 at 0, within ``(R / sigma)^2`` of 1 everywhere). ``c`` is nearly
-    linear in ``x^2`` (to order ``(R / sigma)^4``), so it is tabulated on
-    :data:`_PROFILE_POINTS` points uniform in ``x^2`` and interpolated
-    linearly there (error below 1e-8 of the peak for the planets in
-    Planck's beams: tests/test_detect.py).
+    (1 at 0, within ``(R / sigma)^2`` of 1 everywhere). ``c`` is a smooth
+    (analytic) function of ``w = x^2``: a Chebyshev series in ``w`` over
+    ``[0, halfwidth^2]`` fitted on :data:`_PROFILE_NODES` nodes (the disc
+    computed at 17 distances), tabulated with its derivatives on
+    :data:`_PROFILE_TABLE` points uniform in ``w`` and interpolated
+    linearly there (error below 1e-8 of the peak for a disc up to a
+    quarter of the beam's sigma: tests/test_detect.py); beyond
+    ``halfwidth`` ``c`` is held at its last value.
 
     Parameters
     ----------
@@ -165,18 +171,27 @@ class Profile:
     scale : float
         Sky angle per phase angle along the scan.
     halfwidth : float
-        Largest ``|x|`` tabulated [rad] (beyond: ``c`` extrapolated linearly).
+        Largest ``|x|`` of the series [rad].
     """
 
-    def __init__(self, eta, radius, sigma_beam, scale, halfwidth, *, points=_PROFILE_POINTS):
+    def __init__(self, eta, radius, sigma_beam, scale, halfwidth):
+        from numpy.polynomial import chebyshev
+
+        n = _PROFILE_NODES
         self.a = 0.5 * (scale / sigma_beam) ** 2  # g = exp(-a x^2) c(x^2)
-        self.w = np.linspace(0.0, float(halfwidth) ** 2, points)
-        d = np.sqrt(scale * scale * self.w + eta * eta)
+        w_max = float(halfwidth) ** 2
+        xn = np.cos(np.pi * (np.arange(n) + 0.5) / n)  # Chebyshev nodes on [-1, 1]
+        w = 0.5 * (xn + 1.0) * w_max
+        d = np.sqrt(scale * scale * np.concatenate([[0.0], w]) + eta * eta)
         s = disc_beam_response(d, radius, sigma_beam, 1.0)
-        c = s / s[0] * np.exp(self.a * self.w)
-        self.c = c
-        self.cw = np.gradient(c, self.w, edge_order=2)  # dc / d(x^2)
-        self.cww = np.gradient(self.cw, self.w, edge_order=2)
+        coef = chebyshev.chebfit(xn, s[1:] / s[0] * np.exp(self.a * w), n - 1)
+        k = 2.0 / w_max  # d(xn) / dw
+        xt = np.linspace(-1.0, 1.0, _PROFILE_TABLE)
+        self.w = 0.5 * (xt + 1.0) * w_max
+        self.c = chebyshev.chebval(xt, coef)
+        self.cw = chebyshev.chebval(xt, chebyshev.chebder(coef)) * k
+        self.cww = chebyshev.chebval(xt, chebyshev.chebder(coef, 2)) * k * k
+        self.cw[-1] = self.cww[-1] = 0.0  # beyond the table: c held
 
     def value(self, x):
         """``g(x)``."""
@@ -405,7 +420,8 @@ class Detections:
         Candidates examined, and those dropped: ``empty`` (no sample in
         the windows), ``no_baseline`` (no circle with a baseline on both
         sides), ``not_converged`` and ``below_snr`` (``noise.snr_min``);
-        ``clock_rings``: the rings :func:`mission_ends` added.
+        ``samples``: the samples in the windows; ``clock_rings``: the rings
+        :func:`mission_ends` added.
     """
 
     detections: Table
@@ -586,7 +602,7 @@ def detect(sources, config, *, focal_plane: FocalPlane | None = None, progress=N
                          f"detect needs windows of at least {ON_SOURCE_FWHM + 1:g} FWHM on each side "
                          f"of a crossing ({ON_SOURCE_FWHM:g} on the source, the rest for its baseline)")
     rows, ring_parts = [], []
-    counts = dict(candidates=0, empty=0, no_baseline=0, not_converged=0, below_snr=0)
+    counts = dict(candidates=0, empty=0, no_baseline=0, not_converged=0, below_snr=0, samples=0)
     for source in sources:
         r, rt = _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
         rows.extend(r)
@@ -658,7 +674,7 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
         k = int(P[cand[0]])
         t0, t1 = float(periods.t_start[k]), float(periods.t_stop[k])
         att = period_attitude(source, t0, t1)
-        _, t_knots, phi_knots, _ = period_axis(att, t0, t1, boresight=boresight)
+        _, t_knots, phi_knots, _, still = period_axis(att, t0, t1, boresight=boresight)
         for d in np.unique(D[cand]):
             mine = cand[D[cand] == d]
             det = str(source.detectors[d])
@@ -684,11 +700,12 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
             for c, scale, half, n, lo, hi in plan:
                 idx, which = _select(t, lo, hi)
                 n_used += len(idx)
+                counts["samples"] += len(idx)
                 if not len(idx):
                     counts["empty"] += 1
                     continue
                 ts = t[idx]
-                phi = sample_phase(att, t_knots, phi_knots, ts, boresight=boresight)
+                phi = sample_phase(att, t_knots, phi_knots, ts, boresight=boresight, still=still)
                 u = phi - float(psi_c[c]) - 2 * np.pi * n[which]
                 shift = fwhm / scale
                 profile = Profile(float(eta[c]), float(geo.radius[Q[c], k]),

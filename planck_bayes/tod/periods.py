@@ -267,6 +267,9 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
         axis [rad], unwrapped (increasing).
     spread : float
         Largest angle of a knot's axis from the mean [rad].
+    still : bool
+        The axis turns less than :data:`STILL_STEP_ARCSEC` between
+        consecutive knots (:func:`sample_phase`).
 
     Raises
     ------
@@ -299,7 +302,8 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
                          "too coarse (or a spin running backwards): interpolation needs less than "
                          "half a turn between quaternions")
     unwrapped = phase[0] + np.concatenate([[0.0], np.cumsum(step)])
-    return axis, t, unwrapped, float(_angle(sel, axis).max())
+    still = len(s) < 2 or bool(_angle(s[1:], s[:-1]).max() < STILL_STEP_ARCSEC * ARCSEC)
+    return axis, t, unwrapped, float(_angle(sel, axis).max()), still
 
 
 #: Largest turn of the spin axis between two knots [arcsec] for which
@@ -309,7 +313,7 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
 STILL_STEP_ARCSEC = 0.5
 
 
-def sample_phase(attitude, t_knots, phase_knots, t, *, boresight: float) -> np.ndarray:
+def sample_phase(attitude, t_knots, phase_knots, t, *, boresight: float, still=None) -> np.ndarray:
     """The on-board FRP phase of samples at ``t`` [rad], unwrapped as
     ``phase_knots`` (:func:`period_axis`).
 
@@ -318,13 +322,16 @@ def sample_phase(attitude, t_knots, phase_knots, t, *, boresight: float) -> np.n
     two attitudes of one spin axis is a constant rotation about it, so
     this is exact there. Otherwise the phase of the slerped attitude
     itself at each sample (``spin_and_phase(slerp(...))``, about 1
-    microsecond a sample).
+    microsecond a sample). ``still``: :func:`period_axis`'s verdict, if
+    known.
     """
     t = np.asarray(t, dtype=float)
     approx = np.interp(t, t_knots, phase_knots)
     keep = np.isin(attitude.t, t_knots)
-    s, _ = spin_and_phase(attitude.quat[keep], boresight=boresight)
-    if len(s) < 2 or _angle(s[1:], s[:-1]).max() < STILL_STEP_ARCSEC * ARCSEC:
+    if still is None:
+        s, _ = spin_and_phase(attitude.quat[keep], boresight=boresight)
+        still = len(s) < 2 or _angle(s[1:], s[:-1]).max() < STILL_STEP_ARCSEC * ARCSEC
+    if still:
         return approx
     from planck_bayes.model.quaternions import slerp
 
