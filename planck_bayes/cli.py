@@ -105,21 +105,74 @@ def _markdown_transits(transits) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _simulate_output(args) -> str:
+    """``-o``, or with ``--tod DIR`` and no ``-o``, ``DIR/simulation.ecsv``."""
+    if args.output is not None:
+        return args.output
+    if getattr(args, "tod", None):
+        return str(Path(args.tod) / "simulation.ecsv")
+    return "chains/simulation.ecsv"
+
+
+def _check_tod_directory(directory) -> None:
+    """``--tod DIR`` must not hold the files of an earlier run: detect would read them too."""
+    old = sorted(Path(directory).glob("tod_*.h5")) if Path(directory).is_dir() else []
+    if old:
+        raise InputError("--tod", str(directory),
+                         f"already holds {len(old)} TOD file(s) ({old[0].name} ...) of an earlier run: "
+                         f"remove them or give another directory")
+
+
 def _cmd_simulate(args) -> int:
-    from planck_bayes.simulation.simulator import simulate
+    from planck_bayes.simulation.simulator import prepare, simulate
 
     config = _config_from(args)
+    if args.tod:
+        from planck_bayes.tod.simulate import check_tod_config
+
+        check_tod_config(config)  # before any work or file
+        _check_tod_directory(args.tod)
     t0 = time.perf_counter()
-    sim = simulate(config)
-    paths = sim.write(args.output)
+    prepared = prepare(config)
+    sim = simulate(config, prepared=prepared)
+    paths = sim.write(_simulate_output(args))
     print(
         f"simulated {len(sim.detections)} detections on {len(set(sim.detections['ring']))} rings "
         f"in {time.perf_counter() - t0:.2f} s (seed {config.seed})",
         file=sys.stderr,
     )
+    if args.tod:
+        paths += _simulate_tod(config, prepared, sim, args)
     for p in paths:
         print(f"wrote {p}", file=sys.stderr)
     return 0
+
+
+def _simulate_tod(config, prepared, sim, args) -> list:
+    """``simulate --tod DIR``: the time streams of the mission, one file per transit."""
+    from planck_bayes.tod.simulate import plan_tod, stretches, write_stretch
+
+    t0 = time.perf_counter()
+    plan = plan_tod(config, prepared=prepared, simulation=sim)
+    groups = stretches(plan)
+    bar = None
+    if not args.no_progress and groups:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=sum(len(g) for g in groups), desc="simulate --tod", unit="ring", leave=False)
+    try:
+        paths = [write_stretch(plan, rings, Path(args.tod) / f"tod_{k:04d}.h5",
+                               progress=None if bar is None else bar.update)
+                 for k, rings in enumerate(groups)]
+    finally:
+        if bar is not None:
+            bar.close()
+    print(f"simulated the time streams of {sum(len(g) for g in groups)} rings in {len(paths)} "
+          f"file(s) in {time.perf_counter() - t0:.2f} s", file=sys.stderr)
+    if not paths:
+        print("no planet crosses the focal plane during this mission: no TOD file written",
+              file=sys.stderr)
+    return paths
 
 
 def _cmd_transits(args) -> int:
@@ -906,8 +959,12 @@ writes:
   -o FILE (default chains/simulation.ecsv; .ecsv added if FILE has no suffix)
   and beside it its companions FILE's stem + .rings.ecsv and .truth.ecsv
   (-o out.txt: out.txt, out.rings.ecsv, out.truth.ecsv).
+  With --tod DIR also the time streams DIR/tod_0000.h5, tod_0001.h5 ... (one
+  file per transit of the focal plane; the layout and model: docs/tod.md),
+  and, without -o, the detection list DIR/simulation.ecsv beside them.
 example:
-  planck-bayes simulate --start 2008-09-15 --rings 1500 -o chains/autumn.ecsv""",
+  planck-bayes simulate --start 2008-09-15 --rings 1500 -o chains/autumn.ecsv
+  planck-bayes simulate --start 2008-09-20 --rings 300 --tod chains/tod""",
     "transits": f"""\
 reads:
 {_MISSION_READS}.
@@ -1048,9 +1105,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="simulate a detection list (ECSV)")
     _add_mission_options(p)
-    p.add_argument("-o", "--output", default="chains/simulation.ecsv", metavar="FILE",
-                   help="detection list to write (default chains/simulation.ecsv); the ring "
+    p.add_argument("-o", "--output", default=None, metavar="FILE",
+                   help="detection list to write (default chains/simulation.ecsv, or "
+                        "DIR/simulation.ecsv with --tod DIR); the ring "
                         "table and the truth go beside it as FILE.rings.ecsv and FILE.truth.ecsv")
+    p.add_argument("--tod", metavar="DIR",
+                   help="also write the mission's time streams, DIR/tod_NNNN.h5, one file per "
+                        "transit of the focal plane (docs/tod.md; the [tod] section of --config)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (with --tod)")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("transits", help="list the planetary transits of the focal plane")
@@ -1275,8 +1337,10 @@ def _check_outputs(args) -> None:
     if args.command == "simulate":
         from planck_bayes.simulation.storage import simulation_paths
 
-        for path in simulation_paths(args.output):
+        for path in simulation_paths(_simulate_output(args)):
             check_writable(path, "-o")
+        if args.tod:
+            check_writable(args.tod, "--tod", directory=True)
     if args.command == "sample":
         run = args.run or Path(args.detections).stem
         for suffix in (".h5", ".nc"):
