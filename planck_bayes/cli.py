@@ -1337,10 +1337,10 @@ def _check_outputs(args) -> None:
     if args.command == "simulate":
         from planck_bayes.simulation.storage import simulation_paths
 
-        for path in simulation_paths(_simulate_output(args)):
-            check_writable(path, "-o")
         if args.tod:
             check_writable(args.tod, "--tod", directory=True)
+        for path in simulation_paths(_simulate_output(args)):
+            check_writable(path, "-o")
     if args.command == "sample":
         run = args.run or Path(args.detections).stem
         for suffix in (".h5", ".nc"):

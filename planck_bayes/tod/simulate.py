@@ -207,8 +207,14 @@ def plan_tod(config: Config, *, prepared: PreparedMission | None = None,
 
     jd0, jd1 = _ring_bounds(config, geo.jd_tdb)
     t_start, t_stop, t_mid = seconds(jd0), seconds(jd1), seconds(geo.jd_tdb)
+    # rings that touch (within the 40 us of a float JD) share their boundary exactly
+    touch = np.abs(t_start[1:] - t_stop[:-1]) < 1e-3
+    shared = 0.5 * (t_start[1:] + t_stop[:-1])
+    t_start[1:] = np.where(touch, shared, t_start[1:])
+    t_stop[:-1] = np.where(touch, shared, t_stop[:-1])
     f = config.noise.spin_rpm / 60.0
-    n_circles = np.maximum(np.floor((t_stop - t_start) * f + 1e-9).astype(np.int64), 1)
+    # a ring within 1 ms of n circles holds n (its boundaries move by microseconds)
+    n_circles = np.maximum(np.floor((t_stop - t_start) * f + 1e-3 * f).astype(np.int64), 1)
     reported = lonlat_to_vector(np.asarray(sim.rings["spin_lon_deg"]) * DEG,
                                 np.asarray(sim.rings["spin_lat_deg"]) * DEG)
     truth = prep.truth
