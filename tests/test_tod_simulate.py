@@ -411,3 +411,44 @@ def test_refused(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     assert main(["simulate", "--rings", "300", "--tod", str(tmp_path / "afile")]) == 2
     assert "--tod" in capsys.readouterr().err
+
+
+def test_irregular_pointing_periods(tmp_path):
+    """Periods of 40-55 min with gaps (an attitude table): each holds
+    floor(duration x spin rate) circles centred on its middle, every sample
+    lies in its period, and the ring's mean crossing is the direct list's."""
+    from planck_bayes.mission.attitude import AttitudeTable, write_attitude
+    from planck_bayes.simulation.simulator import mission_geometry
+
+    geo = mission_geometry(CLEAN)
+    rng = np.random.default_rng(4)
+    half = rng.uniform(20.0, 27.5, len(geo.jd_tdb)) / 1440.0  # [d]
+    lon, lat = (np.arctan2(geo.spin_axis[:, 1], geo.spin_axis[:, 0]) % (2 * np.pi),
+                np.arcsin(geo.spin_axis[:, 2]))
+    path = write_attitude(AttitudeTable(geo.jd_tdb - half, geo.jd_tdb + half, lon, lat),
+                          tmp_path / "att.ecsv", time_scale="tdb")
+    cfg = CLEAN.override(attitude__file=str(path), attitude__time_scale="tdb")
+    prep = prepare(cfg)
+    sim = simulate(cfg, prepared=prep, noise_free=True)
+    paths = simulate_tod(cfg, tmp_path / "tod", prepared=prep, simulation=sim)
+    plan = plan_tod(cfg, prepared=prep, simulation=sim)
+    assert np.array_equal(plan.n_circles, np.floor(2 * half * 1440.0 * CLEAN.noise.spin_rpm).astype(int))
+    # (the table keeps its epochs to the millisecond)
+    assert np.allclose(plan.t_stop - plan.t_start, 2 * half * 86400.0, rtol=0, atol=2e-3)
+    det = sim.detections
+    for r in np.linspace(0, len(det) - 1, 6).astype(int):
+        ring, name = int(det[r]["ring"]), str(det[r]["detector"])
+        with open_tod(_ring_file(paths, ring)) as tod:
+            rings, t0s, t1s = tod.pointing_periods
+            assert np.all(t0s[1:] > t1s[:-1])  # the gaps are kept
+            k = int(np.flatnonzero(rings == ring)[0])
+            w = tod.window(name, t0s[k] - 200.0, t1s[k] + 200.0)  # nothing outside the period
+            assert w.t.min() >= t0s[k] and w.t.max() < t1s[k]
+            circles = [(tw, sw) for tw, sw in _circles(w.t, w.signal)
+                       if max(sw[0], sw[-1]) < 1e-9 * sw.max()]
+            assert len(circles) == plan.n_circles[ring]
+            times = [np.sum(tw * sw) / np.sum(sw) for tw, sw in circles]
+            _, ph = spin_and_phase(np.concatenate([tod.attitude(t, t).at([t]) for t in times]),
+                                   boresight=tod.boresight_deg * DEG)
+        d = (np.mod(np.mean(np.unwrap(ph)) - det[r]["phase_deg"] * DEG + np.pi, 2 * np.pi) - np.pi)
+        assert abs(d) / ARCSEC < 0.01, (name, ring, d / ARCSEC)

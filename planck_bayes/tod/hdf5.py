@@ -38,7 +38,8 @@ from planck_bayes._io import umask_mode
 from planck_bayes.errors import InputError
 from planck_bayes.tod.streams import AttitudeStream, Epoch, Window
 
-__all__ = ["FORMAT", "VERSION", "DEFAULT_CHUNK", "TodWriter", "write_tod", "open_tod", "HDF5Tod"]
+__all__ = ["FORMAT", "VERSION", "DEFAULT_CHUNK", "NORM_TOLERANCE", "TodWriter", "write_tod", "open_tod",
+           "HDF5Tod"]
 
 FORMAT = "planck_bayes.tod"
 VERSION = 1

@@ -78,8 +78,9 @@ from planck_bayes.tod.hdf5 import TodWriter
 from planck_bayes.tod.streams import Epoch
 from planck_bayes.units import ARCSEC, DEG
 
-__all__ = ["TodPlan", "plan_tod", "ring_samples", "ring_attitude", "stretches", "write_stretch",
-           "simulate_tod", "FLAG_SPIKE_SIGMA", "PLANET_NODES", "UNITS"]
+__all__ = ["TodPlan", "check_tod_config", "plan_tod", "ring_samples", "ring_attitude", "planet_at",
+           "stretches", "write_stretch", "simulate_tod", "FLAG_SPIKE_SIGMA", "PLANET_NODES",
+           "RING_GUARD_S", "FILE_GAP_RINGS", "CHUNK", "UNITS"]
 
 UNITS = "K_RJ"
 #: Flagged samples are pushed up by this many white-noise sd (a reader that
