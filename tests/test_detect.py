@@ -379,7 +379,7 @@ def simulated(tmp_path_factory):
                  "--no-progress"]) == 0
     assert main(["lsq", str(det), "--json", str(out / "lsq.json")]) == 0
     return (read_simulation(out / "direct.ecsv"), read_simulation(det),
-            json.loads((out / "lsq.json").read_text()))
+            json.loads((out / "lsq.json").read_text()), files)
 
 
 def _matched(direct, detected):
@@ -439,3 +439,71 @@ def test_the_ring_table_is_the_direct_lists(simulated):
     for col in ("spin_lon_deg", "spin_lat_deg"):
         assert np.abs(direct[col][j] - detected[col])[inner].max() * 3600 < 1e-6
     assert np.abs(direct["mjd_tdb"][j] - detected["mjd_tdb"]).max() * 86400 < 1e-6
+
+
+def test_a_full_stream_is_read_window_by_window_and_detects_the_same():
+    """The same crossings in a file holding every sample of the rings (as
+    litebird_sim writes): the reader turns to window-by-window reads after
+    the first span, and the detections equal the windows-only file's."""
+    from planck_bayes.tod import detect as module
+
+    windows = make_fake(n_periods=2, period_s=600.0)
+    full = make_fake(n_periods=2, period_s=600.0, window_fwhm=1e4)
+    assert len(full.data["143-1a"][0]) > 50 * len(windows.data["143-1a"][0])
+    seen = []
+    original = module._Reader.first_use
+
+    def spy(self, det, n_read, n_used):
+        original(self, det, n_read, n_used)
+        seen.append(det in self.per_window)
+
+    module._Reader.first_use = spy
+    try:
+        a = detect([windows], Config()).detections
+        b = detect([full], Config()).detections
+    finally:
+        module._Reader.first_use = original
+    assert seen == [False, True]
+    assert len(a) == len(b) == 2
+    for col in ("phase_deg", "amplitude_k", "n_samples"):
+        assert np.allclose(a[col], b[col], rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("eta_arcmin", [0.0, 1.0, 4.0, 8.0])
+def test_noise_free_crossings_are_exact(eta_arcmin):
+    """No noise: the phase to 1e-6 arcsec, the peak to 1e-5 of itself
+    (measured 2e-8 arcsec and 2.5e-6: the binning's second-order model and
+    the profile's distance, exact to dpsi^2)."""
+    fake = make_fake(n_periods=2, period_s=600.0, eta_arcmin=eta_arcmin)
+    d = detect([fake], Config().override(noise__snr_min=1e-9)).detections
+    assert len(d) == 2
+    dphase = (np.asarray(d["phase_deg"]) * DEG - fake.truth["phase"]) / ARCSEC
+    assert np.abs(dphase).max() < 1e-6
+    assert np.abs(np.asarray(d["amplitude_k"]) / fake.truth["amplitude"] - 1).max() < 1e-5
+
+
+@pytest.mark.slow
+def test_memory_is_bounded_by_the_reader_not_the_files(simulated, monkeypatch):
+    """detect on the 43 MiB of streams with the reader's budget cut to
+    2e5 samples allocates at its peak less than a third of the files."""
+    import tracemalloc
+
+    from planck_bayes.tod import detect as module
+    from planck_bayes.tod.hdf5 import open_tod
+
+    files = simulated[3]
+    size = sum(Path(f).stat().st_size for f in files)
+    monkeypatch.setattr(module, "_READ_BUDGET", 200_000)
+    config = Config().override(mission__n_rings=TOD_RINGS)
+    sources = [open_tod(f) for f in files]
+    try:
+        detect(sources[:1], config)  # warm-up: ephemeris, focal plane
+        tracemalloc.start()
+        result = detect(sources, config)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    finally:
+        for s in sources:
+            s.close()
+    assert len(result.detections) == len(simulated[1].detections)
+    assert peak < size / 3, (peak / 2**20, size / 2**20)

@@ -72,6 +72,13 @@ BIN_FWHM = 1.0 / 8.0
 #: Samples this many noise sd from the baseline (off source) or the model
 #: (on source) are glitches, dropped.
 CLIP_SIGMA = 5.0
+#: On the source a sample is a glitch only if it is also this fraction of
+#: the peak from the model (what the forward model may miss: a beam's
+#: shape, the planet's motion), whatever the noise.
+MODEL_FLOOR = 1e-3
+# Added to the coarse band about the FRP's circle (the roll and the
+# boresight's offset move a detector by arcmin at most) [rad].
+_COARSE_MARGIN = 0.5 * DEG
 #: Least samples off the source on each side of a circle for its baseline.
 _MIN_SIDE = 3
 _MAD_TO_SD = 1.482602218505602
@@ -313,7 +320,9 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
         zb = sz / n_b
         amp, delta, converged, jac = _profile_fit(ub, vb, zb, n_b, profile, delta, max_shift)
         model = amp * profile.value(uo - delta)
-        new = np.abs(zo - model) < clip * sigma
+        # the profile is no better than the forward model: a residual
+        # below MODEL_FLOOR of the peak is never a glitch
+        new = np.abs(zo - model) < max(clip * sigma, MODEL_FLOOR * abs(amp))
         if np.array_equal(new, sel):
             break
         sel = new
@@ -461,7 +470,7 @@ class _Reader:
 
     def __init__(self, source):
         self.source = source
-        self.cap = max(_READ_BUDGET // max(len(source.detectors), 1), 20000)
+        self.cap = _READ_BUDGET // max(len(source.detectors), 1)
         self.per_window = set()
         self.density = {}
         self.cache = {}
@@ -479,11 +488,11 @@ class _Reader:
         if held is not None and held[0] <= a and b <= held[1]:
             return held[2:]
         dens = self.density.get(det)
-        end = b if dens is None else max(b, min(a + self.cap / max(dens, 1e-12), src.t_stop))
+        end = b if dens is None else max(b, min(a + self.cap / dens, src.t_stop))
         w = src.window(det, a, end)
         got = _checked(det, w.t, w.signal, w.good)
         self.cache[det] = (a, end) + got
-        if dens is None:
+        if dens is None and len(got[0]):  # an empty first read says nothing of the density
             self.density[det] = len(got[0]) / max(end - a, 1e-9)
         return got
 
@@ -654,10 +663,18 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     planets = tuple(str(p).lower() for p in config.mission.planets)
     geo = planet_geometry(planets, jd_mid, aberration=config.mission.aberration,
                           observer=observer_of(config))
-    # the candidates, vectorised over (period, detector, planet)
-    P, D, Q = np.meshgrid(np.arange(n_p), np.arange(len(det_idx)), np.arange(len(planets)),
-                          indexing="ij")
-    P, D, Q = P.ravel(), D.ravel(), Q.ravel()
+    # the candidates: first the (period, planet) pairs whose planet is near
+    # the FRP's circle (the focal plane's extent plus the beams), then
+    # every detector of those, vectorised
+    cos_a = np.einsum("prk,rk->pr", geo.vectors, axes)
+    alpha_p = np.arccos(np.clip(cos_a, -1.0, 1.0))
+    reach = np.hypot(fp.x[det_idx], fp.y[det_idx]).max() + CANDIDATE_FWHM * fp.fwhm[det_idx].max()
+    Q, P = np.nonzero(np.abs(alpha_p - boresight) < reach + _COARSE_MARGIN)
+    order = np.argsort(P, kind="stable")
+    P, Q = P[order], Q[order]
+    n_d = len(det_idx)
+    P, Q = np.repeat(P, n_d), np.repeat(Q, n_d)
+    D = np.tile(np.arange(n_d), len(P) // max(n_d, 1))
     j = det_idx[D]
     psi_c, eta = transit(axes[P], geo.vectors[Q, P], fp.x[j], fp.y[j], boresight=boresight)
     keep = np.abs(eta) < CANDIDATE_FWHM * fp.fwhm[j]
@@ -730,7 +747,7 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                              float(np.hypot(fit_err, sigma_nu)), fit.amplitude, fit.amplitude_err,
                              float(snr), fit_err, fit.chi2_red, fit.n_samples, fit.n_circles, fit.flagged_fraction,
                              fit.noise))
-            if det not in first_done:
+            if det not in first_done and len(t):
                 reader.first_use(det, len(t), n_used)
                 first_done.add(det)
     lon, lat = vector_to_lonlat(axes)
