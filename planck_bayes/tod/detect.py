@@ -182,22 +182,18 @@ class Profile:
     """
 
     def __init__(self, eta, radius, sigma_beam, scale, halfwidth):
-        from numpy.polynomial import chebyshev
-
-        n = _PROFILE_NODES
+        xn, to_table = _chebyshev_tables()
         self.a = 0.5 * (scale / sigma_beam) ** 2  # g = exp(-a x^2) c(x^2)
         w_max = float(halfwidth) ** 2
-        xn = np.cos(np.pi * (np.arange(n) + 0.5) / n)  # Chebyshev nodes on [-1, 1]
         w = 0.5 * (xn + 1.0) * w_max
         d = np.sqrt(scale * scale * np.concatenate([[0.0], w]) + eta * eta)
         s = disc_beam_response(d, radius, sigma_beam, 1.0)
-        coef = chebyshev.chebfit(xn, s[1:] / s[0] * np.exp(self.a * w), n - 1)
+        # the series' values and derivatives (in xn) on the table, from its
+        # values at the nodes: one matrix (interpolation, then evaluation)
+        c, c_x, c_xx = to_table @ (s[1:] / s[0] * np.exp(self.a * w))
         k = 2.0 / w_max  # d(xn) / dw
-        xt = np.linspace(-1.0, 1.0, _PROFILE_TABLE)
-        self.w = 0.5 * (xt + 1.0) * w_max
-        self.c = chebyshev.chebval(xt, coef)
-        self.cw = chebyshev.chebval(xt, chebyshev.chebder(coef)) * k
-        self.cww = chebyshev.chebval(xt, chebyshev.chebder(coef, 2)) * k * k
+        self.w = 0.5 * (np.linspace(-1.0, 1.0, _PROFILE_TABLE) + 1.0) * w_max
+        self.c, self.cw, self.cww = c, c_x * k, c_xx * k * k
         self.cw[-1] = self.cww[-1] = 0.0  # beyond the table: c held
 
     def value(self, x):
@@ -221,6 +217,30 @@ class Profile:
         g1 = e * (q * c + c1)
         g2 = e * ((q * q - 2.0 * self.a) * c + 2.0 * q * c1 + c2)
         return g, g1, g2
+
+
+_TABLES = []
+
+
+def _chebyshev_tables():
+    """The Chebyshev nodes on [-1, 1] and the matrix (3, table, nodes) that
+    takes a function's values at the nodes to its interpolating series'
+    values, first and second derivatives on the table's points (computed
+    once)."""
+    if not _TABLES:
+        from numpy.polynomial import chebyshev
+
+        n = _PROFILE_NODES
+        xn = np.cos(np.pi * (np.arange(n) + 0.5) / n)
+        fit = np.linalg.inv(chebyshev.chebvander(xn, n - 1))  # values -> coefficients
+        xt = np.linspace(-1.0, 1.0, _PROFILE_TABLE)
+        eye = np.eye(n)
+        ev = [chebyshev.chebvander(xt, n - 1)]
+        for order in (1, 2):
+            ev.append(np.stack([chebyshev.chebval(xt, chebyshev.chebder(eye[i], order))
+                                for i in range(n)], axis=1))
+        _TABLES.append((xn, np.stack([e @ fit for e in ev])))
+    return _TABLES[0]
 
 
 def _robust_sd(r):
