@@ -171,6 +171,7 @@ def _one_over_f(rng, sigma):
     return baseline
 
 
+@pytest.mark.slow
 def test_flags_gaps_glitches_and_a_slow_drift_do_not_bias(fake):
     rng = np.random.default_rng(13)
     sigma = 200.0 * fake.truth["sigma_white"]
@@ -203,6 +204,7 @@ def test_glitches_are_clipped_and_counted(fake):
     assert np.all(np.abs(zp) < 4)
 
 
+@pytest.mark.slow
 def test_a_moving_spin_axis_measures_the_phase_about_the_mean_axis():
     """The axis drifts 60 arcsec over the hour's ring: the phase measured
     (each circle about its own axis) is the crossing's about the mean
