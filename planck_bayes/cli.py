@@ -223,7 +223,8 @@ def _cmd_detect(args) -> int:
     c = result.counts
     print(f"detected {len(result.detections)} crossings of {c['candidates']} predicted on "
           f"{len(set(result.detections['ring']))} rings in {time.perf_counter() - t0:.2f} s "
-          f"(dropped: {c['empty']} with no samples, {c['no_baseline']} without a baseline, "
+          f"(dropped: {c['confused']} confused with a brighter planet, "
+          f"{c['empty']} with no samples, {c['no_baseline']} without a baseline, "
           f"{c['not_converged']} not converged, {c['below_snr']} below SNR "
           f"{config.noise.snr_min:g})", file=sys.stderr)
     for p in paths:

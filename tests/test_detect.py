@@ -509,3 +509,28 @@ def test_memory_is_bounded_by_the_reader_not_the_files(simulated, monkeypatch):
             s.close()
     assert len(result.detections) == len(simulated[1].detections)
     assert peak < size / 3, (peak / 2**20, size / 2**20)
+
+
+@pytest.mark.parametrize("apart_deg, kept", [(0.3, ["jupiter"]), (30.0, ["jupiter", "neptune"])])
+def test_a_fainter_planet_in_a_brighter_ones_window_is_not_fitted(apart_deg, kept):
+    """Jupiter and Neptune crossing one detector on one ring (May 2009):
+    Neptune's window would hold Jupiter's signal; it is dropped as
+    confused, unless the crossings are far apart on the circle. A planet
+    the table's noise cannot detect (Neptune 1.4 deg from the circle) is
+    not a candidate."""
+    from types import SimpleNamespace
+
+    from planck_bayes.mission.focalplane import default_focal_plane
+    from planck_bayes.tod.detect import _detectable
+
+    fp = default_focal_plane()
+    det_idx = np.array([fp.index("857-1"), fp.index("LFI-27M")])
+    planets = ("jupiter", "neptune")
+    geo = SimpleNamespace(radius=np.array([[20.0 * ARCSEC], [1.1 * ARCSEC]]))
+    counts = {}
+    P, D, Q = np.zeros(3, int), np.array([0, 0, 1]), np.array([0, 1, 1])
+    psi = np.radians([100.0, 100.0 + apart_deg, 50.0])
+    eta = np.array([0.5, 0.2, 84.0]) * ARCMIN
+    out = _detectable(P, D, Q, psi, eta, det_idx, fp, geo, planets, Config(), 85 * DEG, 5.0, counts)
+    assert [planets[q] for q in out[2]] == kept
+    assert counts["undetectable"] == 1 and counts["confused"] == 2 - len(kept)

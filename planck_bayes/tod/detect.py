@@ -450,7 +450,9 @@ class Detections:
         the windows), ``no_baseline`` (no circle with a baseline on both
         sides), ``not_converged`` and ``below_snr`` (``noise.snr_min``);
         ``samples``: the samples in the windows; ``clock_rings``: the rings
-        :func:`mission_ends` added.
+        :func:`mission_ends` added; before the candidates were counted:
+        ``undetectable`` (the table's noise says so) and ``confused`` (a
+        brighter planet's crossing within the window).
     """
 
     detections: Table
@@ -631,7 +633,8 @@ def detect(sources, config, *, focal_plane: FocalPlane | None = None, progress=N
                          f"detect needs windows of at least {ON_SOURCE_FWHM + 1:g} FWHM on each side "
                          f"of a crossing ({ON_SOURCE_FWHM:g} on the source, the rest for its baseline)")
     rows, ring_parts = [], []
-    counts = dict(candidates=0, empty=0, no_baseline=0, not_converged=0, below_snr=0, samples=0)
+    counts = dict(candidates=0, empty=0, no_baseline=0, not_converged=0, below_snr=0, samples=0,
+                  undetectable=0, confused=0)
     for source in sources:
         r, rt = _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
         rows.extend(r)
@@ -699,6 +702,8 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     psi_c, eta = transit(axes[P], geo.vectors[Q, P], fp.x[j], fp.y[j], boresight=boresight)
     keep = np.abs(eta) < CANDIDATE_FWHM * fp.fwhm[j]
     P, D, Q, psi_c, eta = P[keep], D[keep], Q[keep], psi_c[keep], eta[keep]
+    P, D, Q, psi_c, eta = _detectable(P, D, Q, psi_c, eta, det_idx, fp, geo, planets, config,
+                                      boresight, window_fwhm, counts)
     counts["candidates"] += len(P)
     sigma_nu = float(config.noise.sigma_nu_arcsec)  # eq. (9)'s floor [arcsec]
     reader = _Reader(source)
@@ -772,6 +777,53 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                 first_done.add(det)
     lon, lat = vector_to_lonlat(axes)
     return rows, (periods.ring, jd_mid, lon, lat)
+
+
+def _detectable(P, D, Q, psi_c, eta, det_idx, fp, geo, planets, config, boresight, window_fwhm,
+                counts):
+    """The candidates a ring could detect, and not confused with another planet.
+
+    Detectable: the predicted peak (the disc in the beam at ``|eta|`` less
+    a quarter beam, for the calibration's offsets) over the table's ring
+    noise (:func:`~planck_bayes.model.photometry.ring_noise`, the
+    simulator's) at least ``noise.snr_min / 3``. Confused: another
+    planet's predicted crossing on the same ring and detector within the
+    window plus the source's half-width, and brighter -- its signal would
+    be fitted as this one's (counted in ``counts["confused"]``).
+    """
+    from planck_bayes.model.photometry import brightness_temperature, ring_noise
+
+    if not len(P):
+        return P, D, Q, psi_c, eta
+    j = det_idx[D]
+    t_b = np.zeros(len(P))
+    table = config.brightness_table()
+    for k, planet in enumerate(planets):
+        sel = Q == k
+        if sel.any():
+            t_b[sel] = brightness_temperature(planet, fp.channel_ghz[j[sel]], table)
+    sigma_b = fp.sigma_beam[j]
+    near = np.maximum(np.abs(eta) - 0.25 * fp.fwhm[j], 0.0)
+    peak = disc_beam_response(near, geo.radius[Q, P], sigma_b, t_b)
+    noise = ring_noise(fp.net_k_sqrt_s[j], fp.fwhm[j], boresight + fp.y[j],
+                       n_circles=config.noise.n_circles, spin_rpm=config.noise.spin_rpm)
+    keep = peak / noise >= config.noise.snr_min / 3.0
+    counts["undetectable"] = counts.get("undetectable", 0) + int(np.count_nonzero(~keep))
+    P, D, Q, psi_c, eta, peak, j = (a[keep] for a in (P, D, Q, psi_c, eta, peak, j))
+    # confusion: pairs on one (period, detector) -- few; sort to find them
+    key = P.astype(np.int64) * (len(det_idx) + 1) + D
+    order = np.argsort(key, kind="stable")
+    confused = np.zeros(len(P), dtype=bool)
+    same = np.flatnonzero(np.diff(key[order]) == 0)
+    reach = (window_fwhm + ON_SOURCE_FWHM) * fp.fwhm[j]  # on the sky; phase ~ sky / sin(85 deg)
+    for i in same:
+        a, b = order[i], order[i + 1]
+        dpsi = abs(np.mod(psi_c[a] - psi_c[b] + np.pi, 2 * np.pi) - np.pi) * np.sin(boresight)
+        if Q[a] != Q[b] and dpsi < reach[a]:
+            confused[a if peak[a] < peak[b] else b] = True
+    counts["confused"] = counts.get("confused", 0) + int(np.count_nonzero(confused))
+    ok = ~confused
+    return P[ok], D[ok], Q[ok], psi_c[ok], eta[ok]
 
 
 _UNITS = {"mjd_tdb": "d", "phase_deg": "deg", "phase_err_arcsec": "arcsec",
