@@ -273,7 +273,8 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
     clip : float
         Glitch threshold [noise sd].
     rounds : int
-        Profile fits, each after clipping on the previous model.
+        Clipping rounds at most, each on the previous fit's model (then a
+        last fit).
 
     Returns
     -------
@@ -328,7 +329,7 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
     sel = np.ones(len(uo), dtype=bool)
     amp, delta = 0.0, 0.0
     converged = False
-    for _ in range(rounds):
+    for round_ in range(rounds + 1):  # the last fit is always on the final selection
         nb = np.bincount(bo[sel], minlength=n_bins).astype(float)
         filled = nb > 0
         su = np.bincount(bo[sel], uo[sel], n_bins)[filled]
@@ -339,6 +340,8 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
         vb = np.maximum(suu / n_b - ub * ub, 0.0)
         zb = sz / n_b
         amp, delta, converged, jac = _profile_fit(ub, vb, zb, n_b, profile, delta, max_shift)
+        if round_ == rounds:
+            break
         model = amp * profile.value(uo - delta)
         # the profile is no better than the forward model: a residual
         # below MODEL_FLOOR of the peak is never a glitch
