@@ -25,7 +25,7 @@ from astropy.time import Time
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import default_focal_plane
 from planck_bayes.mission.rings import planet_geometry
-from planck_bayes.model.geometry import detector_direction, spin_frame, transit
+from planck_bayes.model.geometry import detector_direction, transit
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response
 from planck_bayes.model.quaternions import boresight_attitude
 from planck_bayes.tod.streams import AttitudeStream, Epoch, Window

@@ -773,7 +773,8 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                              int(fp.channel_ghz[jj]), planets[Q[c]],
                              float(np.mod(psi_c[c] + fit.delta, 2 * np.pi) / DEG),
                              float(np.hypot(fit_err, sigma_nu)), fit.amplitude, fit.amplitude_err,
-                             float(snr), fit_err, fit.chi2_red, fit.n_samples, fit.n_circles, fit.flagged_fraction,
+                             float(snr), fit_err, fit.chi2_red, fit.n_samples, fit.n_circles,
+                             fit.flagged_fraction,
                              fit.noise))
             if det not in first_done and len(t):
                 reader.first_use(det, len(t), n_used)

@@ -29,8 +29,9 @@ from planck_bayes.errors import InputError
 from planck_bayes.model.quaternions import spin_and_phase
 from planck_bayes.units import ARCSEC
 
-__all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_axis", "period_attitude", "sample_phase", "STILL_STEP_ARCSEC", "EDGE_S",
-           "REPOINT_RATE_ARCSEC_S", "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S"]
+__all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_attitude",
+           "period_axis", "sample_phase", "STILL_STEP_ARCSEC", "EDGE_S", "REPOINT_RATE_ARCSEC_S",
+           "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S"]
 
 #: A spin axis moving faster than this between two attitude knots is
 #: being repointed [arcsec/s] (Planck: 2 arcmin in a few minutes,
