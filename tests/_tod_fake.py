@@ -6,8 +6,9 @@ attitude is :func:`~planck_bayes.model.quaternions.boresight_attitude`
 the true line of sight :func:`~planck_bayes.model.geometry.detector_direction`
 (with the calibration's boresight offset, roll and the detector's offset),
 the signal :func:`~planck_bayes.model.photometry.disc_beam_response` of
-the planet (the ephemeris at the ring's mid epoch, held fixed over the
-ring) at the sample's distance from it. The spin axis of each ring is
+the planet (the ephemeris at the ring's start, middle and end, interpolated
+quadratically to each sample's time: it moves arcsec over a ring) at the
+sample's distance from it. The truth is the crossing at the ring's middle. The spin axis of each ring is
 placed so that the planet crosses the chosen detector at a chosen
 ordinate.
 
@@ -36,6 +37,17 @@ def _rotate_about(v, axis, angle):
     axis = axis / np.linalg.norm(axis)
     return (v * np.cos(angle) + np.cross(axis, v) * np.sin(angle)
             + axis * np.dot(axis, v) * (1 - np.cos(angle)))
+
+
+def _planet_over(planet, t0, t1, epoch, config, t):
+    """The planet's direction at times ``t`` of a ring ``[t0, t1]`` [s]:
+    the ephemeris at the start, middle and end, quadratic in time."""
+    nodes = np.array([t0, 0.5 * (t0 + t1), t1])
+    v = planet_geometry([planet], epoch.jd_tdb(nodes), aberration=config.mission.aberration).vectors[0]
+    coef = np.polyfit(nodes - nodes[1], v, 2)  # (3, 3): powers by components
+    tt = np.asarray(t) - nodes[1]
+    q = coef[0] * tt[:, None] ** 2 + coef[1] * tt[:, None] + coef[2]
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 @dataclass
@@ -178,7 +190,8 @@ def make_fake(*, detector="143-1a", planet="jupiter", start="2009-10-01T00:00:00
         ts = ts[np.abs(u) < window_fwhm * fwhm / scale]
         los = detector_direction(axis(ts), x, y, boresight=boresight, roll=rho,
                                  frp_phase=geo_phase(ts))
-        d = 2 * np.arcsin(np.clip(0.5 * np.linalg.norm(los - q, axis=1), 0, 1))
+        q_t = _planet_over(planet, starts[k], stops[k], epoch, config, ts)
+        d = 2 * np.arcsin(np.clip(0.5 * np.linalg.norm(los - q_t, axis=1), 0, 1))
         det_t.append(ts)
         det_y.append(disc_beam_response(d, radius, sigma_b, t_b))
     att_t = np.concatenate(att_t)

@@ -397,12 +397,10 @@ def _matched(direct, detected):
 def test_detect_on_simulated_streams_agrees_with_the_direct_list(simulated):
     """Phases within the two lists' errors (the direct list's phase carries
     eq. 9's draw, sigma_nu included; detect's the streams' noise alone);
-    amplitudes below SNR 1000 likewise. Above it (errors below 1e-3 of the
-    peak) the two models part -- the streams' planet moves over the ring,
-    the direct list's is held at mid-ring (measured: 2-8e-4 of the peak
-    beyond the errors; on a fixed planet detect is unbiased at SNR 1.4e4,
-    test_high_snr_crossings_are_unbiased) -- and the excess is held
-    below 1e-3 of the peak."""
+    amplitudes below SNR 1e4 likewise. Above it (errors below 1e-4 of the
+    peak) the two models part by 4e-5 of the peak (measured; detect aligns
+    the circles by the planet's motion over the ring, the direct list holds
+    the planet at mid-ring), and the excess is held below 1e-4."""
     direct, detected = _matched(simulated[0].detections, simulated[1].detections)
     assert len(detected) > 0.9 * len(direct)
     dphase = np.mod((np.asarray(detected["phase_deg"]) - np.asarray(direct["phase_deg"])) * DEG
@@ -411,12 +409,12 @@ def test_detect_on_simulated_streams_agrees_with_the_direct_list(simulated):
     assert _in_band(zp) and abs(np.mean(zp)) < 3 / np.sqrt(len(zp)), (_rms(zp), np.mean(zp))
     da = np.asarray(detected["amplitude_k"]) - np.asarray(direct["amplitude_k"])
     za = da / np.hypot(direct["amplitude_err_k"], detected["amplitude_err_k"])
-    low = np.asarray(detected["snr"]) < 1000
-    assert low.sum() > 300
+    low = np.asarray(detected["snr"]) < 1e4
+    assert low.sum() > 600
     assert _in_band(za[low]) and abs(np.mean(za[low])) < 3 / np.sqrt(low.sum()), _rms(za[low])
     e2 = np.square(direct["amplitude_err_k"]) + np.square(detected["amplitude_err_k"])
     excess = np.mean((da**2 - e2)[~low] / np.square(direct["amplitude_k"])[~low])
-    assert np.sqrt(max(excess, 0.0)) < 1e-3
+    assert np.sqrt(max(excess, 0.0)) < 1e-4
     assert abs(np.median(detected["chi2_red"]) - 1.0) < 0.15
 
 
@@ -473,15 +471,16 @@ def test_a_full_stream_is_read_window_by_window_and_detects_the_same():
 
 @pytest.mark.parametrize("eta_arcmin", [0.0, 1.0, 4.0, 8.0])
 def test_noise_free_crossings_are_exact(eta_arcmin):
-    """No noise: the phase to 1e-6 arcsec, the peak to 1e-5 of itself
-    (measured 2e-8 arcsec and 2.5e-6: the binning's second-order model and
-    the profile's distance, exact to dpsi^2)."""
+    """No noise: the phase to 1e-4 arcsec, the peak to 3e-5 of itself
+    (measured 6e-5 arcsec and 1.1e-5: the planet's motion over the ring,
+    from five ephemeris epochs, and each circle's gain from the nominal
+    ordinate; with the planet held fixed, 2e-8 arcsec and 2.5e-6)."""
     fake = make_fake(n_periods=2, period_s=600.0, eta_arcmin=eta_arcmin)
     d = detect([fake], Config().override(noise__snr_min=1e-9)).detections
     assert len(d) == 2
     dphase = (np.asarray(d["phase_deg"]) * DEG - fake.truth["phase"]) / ARCSEC
-    assert np.abs(dphase).max() < 1e-6
-    assert np.abs(np.asarray(d["amplitude_k"]) / fake.truth["amplitude"] - 1).max() < 1e-5
+    assert np.abs(dphase).max() < 1e-4
+    assert np.abs(np.asarray(d["amplitude_k"]) / fake.truth["amplitude"] - 1).max() < 3e-5
 
 
 @pytest.mark.slow

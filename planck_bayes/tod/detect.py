@@ -73,8 +73,8 @@ BIN_FWHM = 1.0 / 8.0
 #: (on source) are glitches, dropped.
 CLIP_SIGMA = 5.0
 #: On the source a sample is a glitch only if it is also this fraction of
-#: the peak from the model (what the forward model may miss: a beam's
-#: shape, the planet's motion), whatever the noise.
+#: the peak from its circle's profile (what the forward model may miss: a
+#: beam's shape), whatever the noise (:func:`_circle_residuals`).
 MODEL_FLOOR = 1e-3
 # Added to the coarse band about the FRP's circle (the roll and the
 # boresight's offset move a detector by arcmin at most) [rad].
@@ -84,6 +84,8 @@ _MIN_SIDE = 3
 _MAD_TO_SD = 1.482602218505602
 #: Chebyshev nodes of the disc's correction to the profile.
 _PROFILE_NODES = 16
+#: Ephemeris epochs per pointing period for the planets' motion over it.
+_MOTION_NODES = 5
 #: Points of its table, uniform in x^2.
 _PROFILE_TABLE = 4096
 #: Samples held in memory by the reader, over all detectors.
@@ -248,7 +250,7 @@ def _robust_sd(r):
 
 
 def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
-                 max_shift, clip=CLIP_SIGMA, rounds=2) -> CrossingFit | None:
+                 max_shift, clip=CLIP_SIGMA, rounds=2, gain=None) -> CrossingFit | None:
     """Fit one ring's crossing: baselines, noise, binning, profile.
 
     Parameters
@@ -275,6 +277,10 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
     rounds : int
         Clipping rounds at most, each on the previous fit's model (then a
         last fit).
+    gain : ndarray, shape (n,), optional
+        Each sample's circle's peak relative to the ring's reference (the
+        planet's distance from the circle changes over the ring): the
+        samples, baselines removed, are divided by it.
 
     Returns
     -------
@@ -323,6 +329,8 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
         return None
     uo, co = u[on], circle[on]
     zo = y[on] - a[co] - b[co] * uo
+    if gain is not None:
+        zo = zo / np.asarray(gain, dtype=float)[on]
     n_bins = int(np.ceil(2 * on_halfwidth / bin_width))
     bo = np.clip(((uo + on_halfwidth) / bin_width).astype(np.int64), 0, n_bins - 1)
 
@@ -342,10 +350,8 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
         amp, delta, converged, jac = _profile_fit(ub, vb, zb, n_b, profile, delta, max_shift)
         if round_ == rounds:
             break
-        model = amp * profile.value(uo - delta)
-        # the profile is no better than the forward model: a residual
-        # below MODEL_FLOOR of the peak is never a glitch
-        new = np.abs(zo - model) < max(clip * sigma, MODEL_FLOOR * abs(amp))
+        r = _circle_residuals(zo, uo - delta, co, n_c, amp, profile, sel)
+        new = np.abs(r) < clip * max(sigma, MODEL_FLOOR * abs(amp))
         if np.array_equal(new, sel):
             break
         sel = new
@@ -377,6 +383,29 @@ def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
                        n_circles=int(np.count_nonzero(use)), flagged_fraction=float(flagged),
                        n_clipped=int(len(sel) - n_used + np.count_nonzero(off & ~keep)),
                        noise=float(sigma), converged=bool(converged))
+
+
+def _circle_residuals(z, x, c, n_c, amp, profile, sel):
+    """Residuals of each sample from its own circle's profile: the ring's
+    model ``A g(x)`` plus, per circle, a least-squares ``a_c g(x) + b_c
+    g'(x)`` (fitted on the samples ``sel``): a circle's crossing differs
+    from the ring's mean by the planet's motion over the ring (arcsec of
+    phase, percent of the peak on a bright source's flanks), and a glitch
+    is an outlier from its circle, not from the ring's mean profile."""
+    g, g1, _ = profile.derivatives(x)
+    r = z - amp * g
+    w = sel.astype(float)
+    s_gg = np.bincount(c, w * g * g, n_c)
+    s_g1 = np.bincount(c, w * g * g1, n_c)
+    s_11 = np.bincount(c, w * g1 * g1, n_c)
+    s_gr = np.bincount(c, w * g * r, n_c)
+    s_1r = np.bincount(c, w * g1 * r, n_c)
+    det = s_gg * s_11 - s_g1 * s_g1
+    ok = det > 1e-12 * np.maximum(s_gg * s_11, 1e-300)
+    safe = np.where(ok, det, 1.0)
+    a = np.where(ok, (s_11 * s_gr - s_g1 * s_1r) / safe, 0.0)
+    b = np.where(ok, (s_gg * s_1r - s_g1 * s_gr) / safe, 0.0)
+    return r - a[c] * g - b[c] * g1
 
 
 def _lines(u, y, c, n_c):
@@ -708,6 +737,8 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     P, D, Q, psi_c, eta = _detectable(P, D, Q, psi_c, eta, det_idx, fp, geo, planets, config,
                                       boresight, window_fwhm, counts)
     counts["candidates"] += len(P)
+    motion = _PlanetMotion(source, periods, np.unique(P), planets, config)
+    spin_hz = config.noise.spin_rpm / 60.0
     sigma_nu = float(config.noise.sigma_nu_arcsec)  # eq. (9)'s floor [arcsec]
     reader = _Reader(source)
     first_done = set()
@@ -751,13 +782,28 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                     continue
                 ts = t[idx]
                 phi = sample_phase(att, t_knots, phi_knots, ts, boresight=boresight, still=still)
-                u = phi - float(psi_c[c]) - 2 * np.pi * n[which]
+                # each circle's own predicted crossing, the planet where it is then
+                # (it moves arcsec over a ring); the reference: the ring's middle,
+                # or with noise.planet_at_crossing the circles' mean crossing
+                t_ref = float(periods.t_mid[k])
+                if config.noise.planet_at_crossing:
+                    t_ref += (np.mod(psi_c[c], 2 * np.pi) / (2 * np.pi) - 0.5) / spin_hz
+                t_circle = np.concatenate([0.5 * (lo + hi), [t_ref]])
+                q_k, radius_k = motion.at(int(Q[c]), k, t_circle)
+                psi_k, eta_k = transit(np.broadcast_to(axes[k], q_k.shape), q_k, fp.x[jj], fp.y[jj],
+                                       boresight=boresight)
+                dpsi = np.mod(psi_k[:-1] - psi_c[c] + np.pi, 2 * np.pi) - np.pi
+                u = phi - float(psi_c[c]) - 2 * np.pi * n[which] - dpsi[which]
+                sigma_b = fwhm * FWHM_TO_SIGMA
+                peak_k = disc_beam_response(np.abs(eta_k), radius_k, sigma_b, 1.0)
+                gain = (peak_k[:-1] / peak_k[-1])[which]  # each circle's peak over the reference's
                 shift = fwhm / scale
-                profile = Profile(float(eta[c]), float(geo.radius[Q[c], k]),
-                                  fwhm * FWHM_TO_SIGMA, scale, (ON_SOURCE_FWHM + 2.0) * shift)
+                profile = Profile(float(eta_k[-1]), float(radius_k[-1]), sigma_b, scale,
+                                  (ON_SOURCE_FWHM + 2.0) * shift)
                 fit = fit_crossing(u, which, y[idx], ok[idx], profile=profile,
                                    on_halfwidth=ON_SOURCE_FWHM * fwhm / scale,
-                                   bin_width=BIN_FWHM * fwhm / scale, max_shift=shift)
+                                   bin_width=BIN_FWHM * fwhm / scale, max_shift=shift, gain=gain)
+                psi_ref_epoch = psi_c[c] + (np.mod(psi_k[-1] - psi_c[c] + np.pi, 2 * np.pi) - np.pi)
                 if fit is None:
                     counts["no_baseline"] += 1
                     continue
@@ -771,7 +817,7 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                 fit_err = fit.delta_err / ARCSEC
                 rows.append((int(periods.ring[k]), float(jd_mid[k] - MJD_TO_JD), det,
                              int(fp.channel_ghz[jj]), planets[Q[c]],
-                             float(np.mod(psi_c[c] + fit.delta, 2 * np.pi) / DEG),
+                             float(np.mod(psi_ref_epoch + fit.delta, 2 * np.pi) / DEG),
                              float(np.hypot(fit_err, sigma_nu)), fit.amplitude, fit.amplitude_err,
                              float(snr), fit_err, fit.chi2_red, fit.n_samples, fit.n_circles,
                              fit.flagged_fraction,
@@ -781,6 +827,43 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
                 first_done.add(det)
     lon, lat = vector_to_lonlat(axes)
     return rows, (periods.ring, jd_mid, lon, lat)
+
+
+class _PlanetMotion:
+    """The planets over each period: the ephemeris at :data:`_MOTION_NODES`
+    Chebyshev epochs of the period (one call for all periods), a series
+    in time per period; direction (normalised) and disc radius at any
+    time of the period."""
+
+    def __init__(self, source, periods, which, planets, config):
+        from numpy.polynomial import chebyshev
+
+        self.cheb = chebyshev
+        n = _MOTION_NODES
+        self.nodes = np.cos(np.pi * (np.arange(n) + 0.5) / n)
+        self.which = {int(k): i for i, k in enumerate(which)}
+        t0 = periods.t_start[which][:, None]
+        t1 = periods.t_stop[which][:, None]
+        self.t0, self.t1 = t0[:, 0], t1[:, 0]
+        t = 0.5 * (t0 + t1) + 0.5 * (t1 - t0) * self.nodes[None, :]
+        self.coef_v = self.coef_r = None
+        if not len(which):
+            return
+        jd1, jd2 = _mid_jd(source, t.ravel())
+        geo = planet_geometry(planets, jd1 + jd2, aberration=config.mission.aberration,
+                              observer=observer_of(config))
+        v = geo.vectors.reshape(len(planets), len(which), n, 3)
+        r = geo.radius.reshape(len(planets), len(which), n)
+        fit = np.linalg.inv(chebyshev.chebvander(self.nodes, n - 1))
+        self.coef_v = np.einsum("ij,pkjc->pkic", fit, v)
+        self.coef_r = np.einsum("ij,pkj->pki", fit, r)
+
+    def at(self, planet: int, period: int, t):
+        """Directions (m, 3) and radii (m,) of ``planet`` at ``t`` [s] in ``period``."""
+        i = self.which[period]
+        x = (2.0 * np.asarray(t, dtype=float) - (self.t0[i] + self.t1[i])) / (self.t1[i] - self.t0[i])
+        v = self.cheb.chebval(x, self.coef_v[planet, i]).T
+        return v / np.linalg.norm(v, axis=-1, keepdims=True), self.cheb.chebval(x, self.coef_r[planet, i])
 
 
 def _detectable(P, D, Q, psi_c, eta, det_idx, fp, geo, planets, config, boresight, window_fwhm,
