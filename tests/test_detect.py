@@ -533,3 +533,40 @@ def test_a_fainter_planet_in_a_brighter_ones_window_is_not_fitted(apart_deg, kep
     out = _detectable(P, D, Q, psi, eta, det_idx, fp, geo, planets, Config(), 85 * DEG, 5.0, counts)
     assert [planets[q] for q in out[2]] == kept
     assert counts["undetectable"] == 1 and counts["confused"] == 2 - len(kept)
+
+
+@pytest.mark.slow
+def test_1f_noise_baselines_flags_and_glitches_in_simulated_streams_do_not_bias(tmp_path):
+    """simulate --tod's Jupiter transit (2240 rings; the 143 and 217 GHz
+    and 30 GHz detectors, the 1/f noise's FFT over every ring being the
+    cost) with [tod] 1/f noise (knee 0.2 Hz), a baseline of 10 mK per
+    ring, 5 % of the samples flagged and glitches of 30 sd at 0.5 Hz:
+    phases and amplitudes (SNR < 1e4) within the two lists' errors of
+    simulate's direct list."""
+    from planck_bayes.simulation.simulator import simulate
+    from planck_bayes.tod.hdf5 import open_tod
+    from planck_bayes.tod.simulate import simulate_tod
+
+    config = Config().override(mission__n_rings=2240, mission__channels=[30, 143, 217],
+                               tod__knee_hz=0.2, tod__baseline_k=0.01,
+                               tod__flagged_fraction=0.05, tod__glitch_rate_hz=0.5)
+    sim = simulate(config)
+    files = simulate_tod(config, tmp_path, simulation=sim)
+    sources = [open_tod(f) for f in files]
+    try:
+        result = detect(sources, config)
+    finally:
+        for s in sources:
+            s.close()
+    direct, found = _matched(sim.detections, result.detections)
+    assert len(found) > 0.9 * len(direct)
+    assert abs(np.mean(found["flagged_fraction"]) - 0.05) < 0.005
+    dphase = np.mod((np.asarray(found["phase_deg"]) - np.asarray(direct["phase_deg"])) * DEG
+                    + np.pi, 2 * np.pi) - np.pi
+    zp = dphase / ARCSEC / np.hypot(direct["phase_err_arcsec"], found["phase_fit_err_arcsec"])
+    za = ((np.asarray(found["amplitude_k"]) - np.asarray(direct["amplitude_k"]))
+          / np.hypot(direct["amplitude_err_k"], found["amplitude_err_k"]))
+    low = np.asarray(found["snr"]) < 1e4
+    assert low.sum() > 200
+    for z in (zp, za[low]):
+        assert _in_band(z) and abs(np.mean(z)) < 3 / np.sqrt(len(z)), (_rms(z), np.mean(z))
