@@ -570,3 +570,26 @@ def test_1f_noise_baselines_flags_and_glitches_in_simulated_streams_do_not_bias(
     assert low.sum() > 200
     for z in (zp, za[low]):
         assert _in_band(z) and abs(np.mean(z)) < 3 / np.sqrt(len(z)), (_rms(z), np.mean(z))
+
+
+def test_periods_from_the_configurations_attitude_table(fake, tmp_path):
+    """A file without pointing periods, the mission's [attitude] table
+    giving them (its epochs in UTC, the file's in TDB): ring k is the
+    table's row k, and the detections are those of the file's periods, the
+    mid epochs to the millisecond of the table's ISO strings."""
+    from planck_bayes.mission.attitude import AttitudeTable, write_attitude
+
+    src = fake.draw(np.random.default_rng(17), sigma=200.0 * fake.truth["sigma_white"])
+    given = detect([src], LOW_SNR).detections
+    ring, t0, t1 = fake.pointing_periods
+    lon = np.zeros(len(ring))
+    table = AttitudeTable(fake.epoch.jd_tdb(t0), fake.epoch.jd_tdb(t1), lon, lon)
+    path = write_attitude(table, tmp_path / "attitude.ecsv", time_scale="utc")
+    config = LOW_SNR.override(attitude__file=str(path), mission__start="2009-10-01",
+                              mission__n_rings=2)
+    bare = fake.draw(np.random.default_rng(17), sigma=200.0 * fake.truth["sigma_white"])
+    bare.pointing_periods = None
+    found = detect([bare], config).detections
+    assert list(found["ring"]) == [0, 1]
+    assert np.allclose(found["phase_deg"], given["phase_deg"], rtol=0, atol=1e-9)
+    assert np.abs(np.asarray(found["mjd_tdb"]) - np.asarray(given["mjd_tdb"])).max() * 86400 < 1e-3
