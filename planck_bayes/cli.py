@@ -201,14 +201,17 @@ def _cmd_detect(args) -> int:
     from planck_bayes.tod.detect import detect, write_detections
     from planck_bayes.tod.sources import kind_of, open_source
 
+    from planck_bayes.mission.focalplane import focal_plane_of
+
     config = _config_from(args)
     scale = _stated_time_scale(args)
+    fp = focal_plane_of(config)
     t0 = time.perf_counter()
     with ExitStack() as stack:
         sources = []
         for path in args.tod:
             given = args.time_scale if kind_of(path) == "planck_bayes" else scale
-            sources.append(stack.enter_context(open_source(path, time_scale=given)))
+            sources.append(stack.enter_context(open_source(path, time_scale=given, focal_plane=fp)))
         progress = None
         if not args.no_progress and sys.stderr.isatty():
             from tqdm.auto import tqdm
@@ -216,7 +219,8 @@ def _cmd_detect(args) -> int:
             def progress(iterable, total, desc):
                 return tqdm(iterable, total=total, desc=desc, unit="ring", leave=False)
 
-        result = detect(sources, config, progress=progress, mission_clock=not args.data_clock)
+        result = detect(sources, config, focal_plane=fp, progress=progress,
+                        mission_clock=not args.data_clock)
         paths = write_detections(result, args.output,
                                  meta={"sources": [Path(p).name for p in args.tod],
                                        "time_scale": [s.epoch.scale for s in sources]})

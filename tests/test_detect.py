@@ -593,3 +593,16 @@ def test_periods_from_the_configurations_attitude_table(fake, tmp_path):
     assert list(found["ring"]) == [0, 1]
     assert np.allclose(found["phase_deg"], given["phase_deg"], rtol=0, atol=1e-9)
     assert np.abs(np.asarray(found["mjd_tdb"]) - np.asarray(given["mjd_tdb"])).max() * 86400 < 1e-3
+
+
+def test_an_attitude_at_the_samples_rate_is_thinned_to_the_same_detections():
+    """Quaternions every 5 ms (litebird_sim writes one per sample) give the
+    detections of quaternions every 10 s."""
+    coarse = make_fake(n_periods=2, period_s=600.0)
+    dense = make_fake(n_periods=2, period_s=600.0, attitude_step_s=0.005)
+    assert len(dense.att_t) > 1000 * len(coarse.att_t) / 10
+    a = detect([coarse], Config()).detections
+    b = detect([dense], Config()).detections
+    assert len(a) == len(b) == 2
+    assert np.abs(np.asarray(a["phase_deg"]) - np.asarray(b["phase_deg"])).max() * 3600 < 1e-6
+    assert np.allclose(a["amplitude_k"], b["amplitude_k"], rtol=1e-9, atol=0)

@@ -31,7 +31,7 @@ from planck_bayes.units import ARCSEC
 
 __all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_attitude",
            "period_axis", "sample_phase", "STILL_STEP_ARCSEC", "EDGE_S", "REPOINT_RATE_ARCSEC_S",
-           "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S"]
+           "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S", "KNOT_S"]
 
 #: A spin axis moving faster than this between two attitude knots is
 #: being repointed [arcsec/s] (Planck: 2 arcmin in a few minutes,
@@ -42,6 +42,10 @@ REPOINT_RATE_ARCSEC_S = 0.05
 MAX_SPREAD_ARCSEC = 60.0
 #: Segmented stretches shorter than this are manoeuvres, not periods [s].
 MIN_PERIOD_S = 300.0
+#: Quaternions closer than this are thinned to knots this far apart [s]
+#: (6 deg of phase at 1 rpm; a still axis's phase is linear between any
+#: two knots, and a moving one's turns 1e-4 arcsec a second in a ring).
+KNOT_S = 1.0
 #: A period's first and last seconds not used [s].
 EDGE_S = 0.01
 # Consecutive periods that meet may overlap by this rounding [s].
@@ -290,9 +294,16 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
             use[last + 1] = True
     else:
         use[:] = True
-    t = t[use]
-    s, phase = spin_and_phase(attitude.quat[use], boresight=boresight)
-    sel = s[inside[use]] if inside.any() else s
+    idx = np.flatnonzero(use)
+    if len(idx) > 2:  # a stream at the detectors' rate (litebird_sim's): knots KNOT_S apart
+        step_s = float(np.median(np.diff(t[idx])))
+        m = int(KNOT_S // step_s) if step_s > 0 else 1
+        if m > 1:
+            idx = np.unique(np.concatenate([idx[::m], idx[-1:]]))
+    t = t[idx]
+    inside = inside[idx]
+    s, phase = spin_and_phase(attitude.quat[idx], boresight=boresight)
+    sel = s[inside] if inside.any() else s
     axis = sel.mean(axis=0)
     axis /= np.linalg.norm(axis)
     step = np.mod(np.diff(phase), 2.0 * np.pi)

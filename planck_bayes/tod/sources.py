@@ -46,7 +46,7 @@ def kind_of(path) -> str:
                      "litebird_sim's (an attribute det_idx and a dataset tod)")
 
 
-def open_source(path, *, time_scale: str | None = None):
+def open_source(path, *, time_scale: str | None = None, focal_plane=None):
     """The :class:`~planck_bayes.tod.streams.TodSource` of ``path`` (a
     context manager: close it after use).
 
@@ -56,6 +56,9 @@ def open_source(path, *, time_scale: str | None = None):
     time_scale : {"tdb", "tt", "utc", "tai"}, optional
         The scale of the time stamps, for files that do not state it
         (litebird_sim's); a file that states another is refused.
+    focal_plane : FocalPlane, optional
+        The mission's, for litebird_sim's reader (it matches the file's
+        detectors and their quaternions against it).
 
     Raises
     ------
@@ -84,4 +87,4 @@ def open_source(path, *, time_scale: str | None = None):
         raise InputError(f"{path}", "litebird_sim file",
                          "this installation has no reader of litebird_sim's files "
                          "(planck_bayes.tod.litebird)") from None
-    return open_litebird(path, time_scale=time_scale)
+    return open_litebird(path, time_scale=time_scale, focal_plane=focal_plane)
