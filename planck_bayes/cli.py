@@ -199,7 +199,7 @@ def _cmd_detect(args) -> int:
     from contextlib import ExitStack
 
     from planck_bayes.tod.detect import detect, write_detections
-    from planck_bayes.tod.sources import kind_of, open_source
+    from planck_bayes.tod.sources import kind_of, managed, open_source
 
     from planck_bayes.mission.focalplane import focal_plane_of
 
@@ -211,7 +211,8 @@ def _cmd_detect(args) -> int:
         sources = []
         for path in args.tod:
             given = args.time_scale if kind_of(path) == "planck_bayes" else scale
-            sources.append(stack.enter_context(open_source(path, time_scale=given, focal_plane=fp)))
+            source = open_source(path, time_scale=given, focal_plane=fp)
+            sources.append(stack.enter_context(managed(source)))
         progress = None
         if not args.no_progress and sys.stderr.isatty():
             from tqdm.auto import tqdm

@@ -606,3 +606,21 @@ def test_an_attitude_at_the_samples_rate_is_thinned_to_the_same_detections():
     assert len(a) == len(b) == 2
     assert np.abs(np.asarray(a["phase_deg"]) - np.asarray(b["phase_deg"])).max() * 3600 < 1e-6
     assert np.allclose(a["amplitude_k"], b["amplitude_k"], rtol=1e-9, atol=0)
+
+
+def test_sources_without_a_context_manager_are_managed():
+    from planck_bayes.tod.sources import managed
+
+    class Plain:
+        closed = False
+
+    class Closable(Plain):
+        def close(self):
+            self.closed = True
+
+    with managed(Plain()) as p:
+        assert not p.closed
+    c = Closable()
+    with managed(c) as got:
+        assert got is c
+    assert c.closed

@@ -14,7 +14,20 @@ from pathlib import Path
 
 from planck_bayes.errors import InputError
 
-__all__ = ["open_source", "kind_of"]
+__all__ = ["open_source", "kind_of", "managed"]
+
+
+def managed(source):
+    """``source`` as a context manager: itself when it is one, closed at the
+    end when it has ``close``, else left as it is (a reader that opens its
+    file per read)."""
+    from contextlib import closing, nullcontext
+
+    if hasattr(source, "__enter__") and hasattr(source, "__exit__"):
+        return source
+    if callable(getattr(source, "close", None)):
+        return closing(source)
+    return nullcontext(source)
 
 
 def kind_of(path) -> str:
@@ -47,8 +60,8 @@ def kind_of(path) -> str:
 
 
 def open_source(path, *, time_scale: str | None = None, focal_plane=None):
-    """The :class:`~planck_bayes.tod.streams.TodSource` of ``path`` (a
-    context manager: close it after use).
+    """The :class:`~planck_bayes.tod.streams.TodSource` of ``path`` (use it
+    in ``with managed(...)``).
 
     Parameters
     ----------
