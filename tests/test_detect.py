@@ -624,3 +624,60 @@ def test_sources_without_a_context_manager_are_managed():
     with managed(c) as got:
         assert got is c
     assert c.closed
+
+
+def _litebird_file(path, fake, *, rate_hz):
+    """The fake's one ring as litebird_sim's write_observations lays it out
+    (docs/interop.md): every sample of the ring, the attitude at 1 Hz from
+    the ring's start, the start times as MJD strings (TDB)."""
+    import json
+
+    from planck_bayes.mission import focalplane_io as fio
+    from planck_bayes.mission.focalplane import default_focal_plane
+
+    det = fake.detectors[0]
+    t, y = fake.data[det][0], fake.noisy[det][0]
+    grid = np.round((t - t[0]) * rate_hz).astype(np.int64)
+    tod = np.zeros((1, grid[-1] + 1), dtype=np.float64)
+    tod[0, grid] = y  # the fake holds every sample (window_fwhm huge)
+    att = "pointing_provider_rot_quaternion"
+    t_q = np.arange(fake.att_t[0], fake.att_t[-1], 1.0)
+    start = fake.epoch.time(t[0]).tdb
+    start_q = fake.epoch.time(t_q[0]).tdb
+    with h5py.File(path, "w") as f:
+        f.create_dataset("tod", data=tod)
+        f.create_dataset(att, data=slerp(fake.att_t, fake.att_q, t_q))
+        fp = default_focal_plane().select(detectors=[det])
+        f.create_dataset("rot_quaternion_0000", data=fio.to_quaternions(fp, frame="litebird"))
+        f.attrs["det_idx"] = "[0]"
+        f["tod"].attrs.update({"start_time": f"{start.mjd:.16f}", "mjd_time": True,
+                               "sampling_rate_hz": rate_hz, "units": "K_CMB",
+                               "detectors": json.dumps([{"name": det}])})
+        f[att].attrs.update({"start_time": f"{start_q.mjd:.16f}", "mjd_time": True,
+                             "sampling_rate_hz": 1.0})
+    return path
+
+
+def test_detect_reads_a_litebird_sim_file_through_the_cli(tmp_path, capsys):
+    """A ring written in litebird_sim's layout (every sample, no pointing
+    periods: segmented from the attitude) gives, through `planck-bayes
+    detect --time-scale tdb`, the detection of the same ring in memory."""
+    pytest.importorskip("planck_bayes.tod.litebird")
+    from planck_bayes.simulation.storage import read_simulation
+
+    fake = make_fake(n_periods=1, period_s=900.0, window_fwhm=1e4, phase0_deg=0.0)
+    src = fake.draw(np.random.default_rng(21), sigma=200.0 * fake.truth["sigma_white"])
+    path = _litebird_file(tmp_path / "obs.h5", src, rate_hz=200.0)
+    src.pointing_periods = None
+    config = LOW_SNR.override(mission__start="2009-10-01", mission__n_rings=10)
+    want = detect([src], config).detections
+    toml = tmp_path / "m.toml"
+    toml.write_text('[mission]\nstart = "2009-10-01"\nn_rings = 10\n\n[noise]\nsnr_min = 5.0\n')
+    out = tmp_path / "d.ecsv"
+    assert main(["detect", str(path), "--config", str(toml), "--time-scale", "tdb",
+                 "-o", str(out), "--no-progress"]) == 0, capsys.readouterr().err
+    got = read_simulation(out).detections
+    assert len(got) == len(want) == 1
+    assert abs(float(got["phase_deg"][0]) - float(want["phase_deg"][0])) * 3600 < 0.05 * float(
+        want["phase_fit_err_arcsec"][0])
+    assert abs(float(got["amplitude_k"][0]) / float(want["amplitude_k"][0]) - 1) < 1e-3
