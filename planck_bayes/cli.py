@@ -675,7 +675,10 @@ def _cmd_compare_drift(args) -> int:
     for kind in kinds:
         try:
             models[kind] = DriftModel.from_config(dataclasses.replace(config.drift, model=kind),
-                                                  sim.config.mission)
+                                                  sim.config.mission,
+                                                  mission_days=dataclasses.replace(
+                                                      sim.config, drift=dataclasses.replace(
+                                                          config.drift, model=kind)).drift_span_days)
         except InputError as exc:  # the field of the TOML whose [drift] lacks what the model needs
             where = args.config or f"{args.run_nc}: config"
             raise InputError(f"{where}: {exc.field.split(': ')[-1]}", exc.value,

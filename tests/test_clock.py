@@ -13,6 +13,7 @@ from test_attitude import _law_attitude  # the scanning law's hourly periods as 
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
 from planck_bayes.bayes.priors import Priors
 from planck_bayes.detections.observations import Observations
+from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve
 from planck_bayes.mission.attitude import AttitudeTable, write_attitude
 from planck_bayes.mission.config import Config, load_config
@@ -207,3 +208,24 @@ def test_random_periods_drift_linear_in_time_is_recovered(tmp_path):
     assert np.max(np.abs(obs.t - paper_t(obs.ring, obs.ring_max))) < 2e-3
     z_new = _z_of_mean(new, truth)
     assert np.all(np.abs(z_new) < 3), dict(zip(NAMES, z_new))
+
+
+def test_drift_days_lie_in_a_gapped_mission(months_gap, tmp_path):
+    """With an attitude table the [drift] days are checked against the
+    table's span (243.75 days here: rings 2000-7849 of an hour), not against
+    n_rings ring_hours (600 h = 25 days): a breakpoint in the second block
+    is taken and the simulator runs on it; one beyond the last ring is
+    refused naming the field."""
+    toml = months_gap.attitude.file
+    span = (BLOCKS[-1] + 1 - BLOCKS[0]) / 24.0
+    base = f'[attitude]\nfile = "{toml}"\n[drift]\nmodel = "piecewise"\n'
+    (tmp_path / "in.toml").write_text(base + "breakpoints_days = [240.0]\n")
+    config = load_config(tmp_path / "in.toml")
+    assert abs(config.drift_span_days - span) < 1e-6
+    sim = simulate(config, noise_seed=0)
+    assert len(sim.detections) > 0
+    (tmp_path / "out.toml").write_text(base + f"breakpoints_days = [{span + 1.0}]\n")
+    with pytest.raises(InputError, match="drift.breakpoints_days.*outside the mission"):
+        load_config(tmp_path / "out.toml")
+    # a linear drift does not read the table for it
+    assert months_gap.drift_span_days is None

@@ -283,7 +283,8 @@ def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=Tru
 
     if extended_by_default(sim.config, config):
         obs, kw = extended_model(obs, sim.config, config)
-    drift = DriftModel.from_config(sim.config.drift, sim.config.mission)
+    drift = DriftModel.from_config(sim.config.drift, sim.config.mission,
+                                   mission_days=sim.config.drift_span_days)
     g = drift.n_globals
     post = Posterior(obs, detectors=detectors, priors=config.priors, ring_errors=ring_errors,
                      model_diameter=model_diameter,

@@ -154,7 +154,8 @@ def data_drift(sim, config: Config | None = None) -> DriftModel:
     """The drift model of ``config`` (default: the detection file's
     ``[drift]``) on the mission of ``sim``."""
     config = sim.config if config is None else config
-    return DriftModel.from_config(config.drift, sim.config.mission)
+    return DriftModel.from_config(config.drift, sim.config.mission,
+                                  mission_days=dataclasses.replace(sim.config, drift=config.drift).drift_span_days)
 
 
 @with_fixed_blas_threads

@@ -83,7 +83,8 @@ def draw_truth(config: Config, focal_plane: FocalPlane, rng: np.random.Generator
         pinv = g.T @ np.linalg.inv(g @ g.T)  # (2D, 3): G pinv = I
         flat = flat - pinv @ (g @ flat) + pinv @ gauge_draw
     offsets = flat.reshape(d, 2) * ARCSEC
-    m = DriftModel.from_config(config.drift, config.mission).n_extra
+    m = DriftModel.from_config(config.drift, config.mission,
+                               mission_days=config.drift_span_days).n_extra
     drift = np.zeros((3, 0))
     if m:  # after the offsets: a linear model's draws are unchanged
         drift = rng.standard_normal((3, m)) * config.priors.drift_sd_arcsec * ARCSEC

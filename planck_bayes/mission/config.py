@@ -141,6 +141,7 @@ The TOML layout (every key optional)::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import tomllib
 import warnings
 from dataclasses import dataclass, field
@@ -823,15 +824,39 @@ class Config:
         """Start of ring 0, UTC."""
         return _parse_date("mission.start", self.mission.start)
 
+    @property
+    def drift_span_days(self) -> float | None:
+        """The mission's length for the ``[drift]`` breakpoints, jumps and
+        knots [days of TT from ``mission.start``]: with an attitude table,
+        to its last pointing period's end (its gaps included); None when
+        the rings are regular (``n_rings ring_hours / 24``) or the drift
+        has no such days (the table is then not read)."""
+        d = self.drift
+        if not self.attitude.file or not (d.breakpoints_days or d.jumps_days or d.knots_days):
+            return None
+        return _attitude_span_days(self.attitude.file, self.attitude.time_scale,
+                                   str(self.mission.start))
+
+
+@functools.lru_cache(maxsize=8)
+def _attitude_span_days(file: str, time_scale: str, start: str) -> float:
+    """Days of TT from ``start`` to the attitude table's last end."""
+    from planck_bayes.mission.attitude import read_attitude
+    from planck_bayes.mission.rings import mission_days
+
+    table = read_attitude(file, time_scale=time_scale)
+    return float(mission_days(table.end_jd_tdb[-1:], _parse_date("mission.start", start))[0])
+
 
 def _validate_drift(config: "Config", source: str) -> None:
     """[drift] against the mission, and [truth] drift_arcsec against [drift]."""
     from planck_bayes.model.drift import CALIBRATION, DriftModel, check_drift
 
     m = config.mission
-    check_drift(config.drift, m.n_rings * m.ring_hours / 24.0, ring_days=m.ring_hours / 24.0,
-                source=source)
-    n_extra = DriftModel.from_config(config.drift, m).n_extra
+    span = config.drift_span_days
+    check_drift(config.drift, m.n_rings * m.ring_hours / 24.0 if span is None else span,
+                ring_days=m.ring_hours / 24.0, source=source)
+    n_extra = DriftModel.from_config(config.drift, m, mission_days=span).n_extra
     for name, coef in config.truth.drift_arcsec:
         if name not in CALIBRATION:
             raise InputError(f"{source}: truth.drift_arcsec.{name}", list(coef),

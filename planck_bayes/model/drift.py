@@ -119,6 +119,11 @@ class DriftModel:
         Days from the mission's start (see the module notes).
     degree : int
         The B-spline's degree.
+    mission_days : float or None
+        The mission's length [days from its start to its last ring's end]
+        when its rings are not ``n_rings`` regular ones (an attitude table,
+        whose gaps of months make it longer); None: ``n_rings ring_hours /
+        24``. The breakpoints, jumps and knots must lie inside it.
     """
 
     model: str = "linear"
@@ -128,22 +133,27 @@ class DriftModel:
     jumps_days: tuple = ()
     knots_days: tuple = ()
     degree: int = 3
+    mission_days: float | None = None
 
     def __post_init__(self):
         check_drift(self, self.span_days, ring_days=self.ring_hours / 24.0, source="drift model")
 
     @classmethod
-    def from_config(cls, drift, mission) -> "DriftModel":
-        """From a ``[drift]`` section and a ``[mission]`` section."""
+    def from_config(cls, drift, mission, *, mission_days: float | None = None) -> "DriftModel":
+        """From a ``[drift]`` section and a ``[mission]`` section (and the
+        length of a mission of irregular rings, ``Config.drift_span_days``)."""
         return cls(model=drift.model, n_rings=int(mission.n_rings),
                    ring_hours=float(mission.ring_hours),
                    breakpoints_days=tuple(drift.breakpoints_days),
                    jumps_days=tuple(drift.jumps_days), knots_days=tuple(drift.knots_days),
-                   degree=int(drift.degree))
+                   degree=int(drift.degree), mission_days=mission_days)
 
     @property
     def span_days(self) -> float:
-        """The regular mission's length [days]: ``n_rings ring_hours / 24``."""
+        """The mission's length [days]: ``mission_days``, or ``n_rings
+        ring_hours / 24`` for regular rings."""
+        if self.mission_days is not None:
+            return float(self.mission_days)
         return self.n_rings * self.ring_hours / 24.0
 
     @property

@@ -427,7 +427,7 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
 def _drift_model(geo: MissionGeometry) -> DriftModel:
     """The mission's drift model (evaluated on ``geo.clock``)."""
     c = geo.config
-    return DriftModel.from_config(c.drift, c.mission)
+    return DriftModel.from_config(c.drift, c.mission, mission_days=c.drift_span_days)
 
 
 def ar1_series(z, rho):

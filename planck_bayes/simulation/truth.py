@@ -237,7 +237,8 @@ def true_drift(config: Config) -> np.ndarray:
     """The non-linear drift coefficients of ``[truth] drift_arcsec``, (3, m) [rad]."""
     from planck_bayes.model.drift import CALIBRATION, DriftModel
 
-    m = DriftModel.from_config(config.drift, config.mission).n_extra
+    m = DriftModel.from_config(config.drift, config.mission,
+                               mission_days=config.drift_span_days).n_extra
     out = np.zeros((3, m))
     for name, coef in config.truth.drift_arcsec:
         out[CALIBRATION.index(name)] = np.asarray(coef, dtype=float) * ARCSEC
