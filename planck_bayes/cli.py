@@ -48,6 +48,11 @@ def _config_from(args) -> Config:
     )
 
 
+#: Exit status of ``sample --strict`` / ``compare --loo --strict`` when a chain
+#: has not converged by ``--max-steps`` (1 is validate's "calibration failed",
+#: 2 bad input, 130 and 143 interrupted).
+EXIT_NOT_CONVERGED = 3
+
 #: Where ``--json -`` writes: standard output as it was when the command
 #: started (its Markdown then goes to standard error, :func:`main`).
 _json_stdout = None
@@ -532,7 +537,18 @@ def _cmd_sample(args) -> int:
     print(_summary_markdown(rows))
     if args.json:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
-    return 0
+    return _convergence_status(args, {run: out.result})
+
+
+def _convergence_status(args, results) -> int:
+    """0, or with ``--strict`` :data:`EXIT_NOT_CONVERGED` and one line naming
+    the runs whose chains did not converge."""
+    late = [f"{run} ({len(res.chain)} steps)" for run, res in results.items() if not res.converged]
+    if not late or not getattr(args, "strict", False):
+        return 0
+    print(f"planck-bayes: not converged (--strict): {', '.join(late)}; the chains are kept, "
+          "a rerun with a larger --max-steps extends them", file=sys.stderr)
+    return EXIT_NOT_CONVERGED
 
 
 def _cmd_lsq(args) -> int:
@@ -613,7 +629,8 @@ _LOO_MODELS = (("full", "", False, False), ("independent", "_independent", True,
 def _compare_loo(args):
     """The full model against ``--independent`` and ``--fixed-diameter`` by
     PSIS-LOO over rings: each sampled (or resumed from its chain file), then
-    ``az.compare``; returns its table as rows."""
+    ``az.compare``; returns its table as rows, and each run's sampling
+    result by run name."""
     from planck_bayes.bayes.inference import compare_loo
     from planck_bayes.simulation.storage import read_simulation
 
@@ -626,6 +643,7 @@ def _compare_loo(args):
     config = load_config(args.config) if args.config else None
     run = args.run or Path(args.run_nc).stem
     models = {}
+    results = {}
     for name, suffix, independent, fixed in _LOO_MODELS:
         opts = argparse.Namespace(**vars(args))
         opts.independent, opts.fixed_diameter = independent, fixed
@@ -633,6 +651,7 @@ def _compare_loo(args):
         print(f"{name}: {len(out.result.chain)} steps, converged: {out.result.converged}; "
               f"wrote {out.nc_path}", file=sys.stderr)
         models[name] = out.idata
+        results[run + suffix] = out.result
     table = compare_loo(models)
     rows = []
     for model, rec in table.iterrows():
@@ -641,7 +660,7 @@ def _compare_loo(args):
             row[str(k)] = bool(v) if isinstance(v, (bool, np.bool_)) else (
                 int(v) if k == "rank" else str(v) if isinstance(v, str) else float(v))
         rows.append(row)
-    return rows
+    return rows, results
 
 
 def _loo_markdown(rows) -> str:
@@ -706,11 +725,11 @@ def _cmd_compare(args) -> int:
     if args.drift is not None:
         return _cmd_compare_drift(args)
     if args.loo:
-        rows = _compare_loo(args)
+        rows, results = _compare_loo(args)
         sys.stdout.write(_loo_markdown(rows))
         if args.json:
             _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
-        return 0
+        return _convergence_status(args, results)
     if not Path(args.run_nc).exists():
         raise InputError("RUN.nc", args.run_nc, "file not found; run `planck-bayes sample` first")
     _check_realisations(args.realisations)
@@ -896,6 +915,9 @@ def _sampler_options(p):
                    help="emcee seed (default: the configuration's seed)")
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="hard cap of the chain (default: sampling.max_steps)")
+    p.add_argument("--strict", action="store_true",
+                   help=f"exit status {EXIT_NOT_CONVERGED} when the chain has not converged by "
+                        "--max-steps (the chain and RUN.nc are kept: a rerun extends them)")
 
 
 _MISSION_READS = ("  the TOML of --config (default: the built-in mission), then --start, --rings,\n"
@@ -1144,6 +1166,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="emcee seed (default: the configuration's seed)")
     g.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="hard cap of each chain (default: sampling.max_steps)")
+    g.add_argument("--strict", action="store_true",
+                   help=f"exit status {EXIT_NOT_CONVERGED} when a model's chain has not converged")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("forecast", help="expected posterior sd over a grid of missions (Fisher, "

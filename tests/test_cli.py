@@ -239,3 +239,28 @@ def test_json_to_standard_output_comes_alone(tmp_path, capsys, command):
     out, err = capsys.readouterr()
     rows = json.loads(out)
     assert rows and "|" in err  # the table went to standard error
+
+
+def test_sample_strict_exits_3_when_not_converged(tmp_path, capsys):
+    """40 steps cannot converge (the rule needs 50 tau): without --strict the
+    exit status is 0; with it 3, with a line naming the run, and the chain
+    is kept (a rerun with more steps extends it: its length grows)."""
+    import h5py
+
+    from planck_bayes.cli import EXIT_NOT_CONVERGED
+
+    sim = tmp_path / "s.ecsv"
+    assert main(["simulate", "--start", "2008-09-15", "--rings", "1500", "-o", str(sim)]) == 0
+    chains = tmp_path / "chains"
+    args = ["sample", str(sim), "--chains-dir", str(chains), "--max-steps", "40", "--no-progress"]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(args + ["--strict"]) == EXIT_NOT_CONVERGED == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    # the sampler's own warning says why, then the status line says what happens
+    assert len(err) == 2 and err[0].startswith("planck-bayes: warning: not converged after 40 steps")
+    assert err[1].startswith("planck-bayes: not converged (--strict): s (40 steps)")
+    assert (chains / "s.h5").exists() and (chains / "s.nc").exists()
+    assert main(args[:-3] + ["--max-steps", "80", "--no-progress", "--strict"]) == 3
+    with h5py.File(chains / "s.h5") as f:
+        assert f["mcmc"].attrs["iteration"] == 80
