@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import re
 import signal
@@ -46,6 +47,54 @@ def _config_from(args) -> Config:
         mission__start=args.start, mission__n_rings=args.rings,
         mission__strategy=args.strategy, seed=args.seed,
     )
+
+
+#: The package's logger: ``-q`` keeps its warnings, the default adds its
+#: information ("wrote FILE"), ``-v`` its steps (debug).
+log = logging.getLogger("planck_bayes")
+
+
+def _say(text: str) -> None:
+    """A line of information on standard error (silenced by ``-q``)."""
+    logging.getLogger("planck_bayes.cli").info(text)
+
+
+class _StderrHandler(logging.Handler):
+    """Log records as lines on the standard error of the moment (so that a
+    test's capture, or a redirected stream, gets them): information as it
+    is, steps behind ``planck-bayes: debug:``."""
+
+    def emit(self, record):
+        try:
+            text = record.getMessage()
+            if record.levelno < logging.INFO:
+                text = f"planck-bayes: debug: {text}"
+            elif record.levelno >= logging.WARNING:
+                text = f"planck-bayes: warning: {text}"
+            print(text, file=sys.stderr)
+        except Exception:  # a logging failure must not end the command
+            self.handleError(record)
+
+
+@contextmanager
+def _loudness(args):
+    """The package's log level from ``-v`` / ``-q`` for one command; ``-q``
+    also turns the progress bars off."""
+    level = (logging.WARNING if args.quiet else logging.DEBUG if args.verbose
+             else logging.INFO)
+    if args.quiet and hasattr(args, "no_progress"):
+        args.no_progress = True
+    handler = _StderrHandler()
+    before = log.level, log.propagate
+    log.addHandler(handler)
+    log.setLevel(level)
+    log.propagate = False
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(before[0])
+        log.propagate = before[1]
 
 
 #: Exit status of ``sample --strict`` / ``compare --loo --strict`` when a chain
@@ -117,13 +166,10 @@ def _cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     sim = simulate(config)
     paths = sim.write(args.output)
-    print(
-        f"simulated {len(sim.detections)} detections on {len(set(sim.detections['ring']))} rings "
-        f"in {time.perf_counter() - t0:.2f} s (seed {config.seed})",
-        file=sys.stderr,
-    )
+    _say(f"simulated {len(sim.detections)} detections on {len(set(sim.detections['ring']))} rings "
+         f"in {time.perf_counter() - t0:.2f} s (seed {config.seed})")
     for p in paths:
-        print(f"wrote {p}", file=sys.stderr)
+        _say(f"wrote {p}")
     return 0
 
 
@@ -136,7 +182,7 @@ def _cmd_transits(args) -> int:
     if args.json:
         _write_text_atomic(args.json, json.dumps(transits, indent=2) + "\n")
         if args.json != "-":
-            print(f"wrote {args.json}", file=sys.stderr)
+            _say(f"wrote {args.json}")
     else:
         sys.stdout.write(_markdown_transits(transits))
     return 0
@@ -150,7 +196,7 @@ def _cmd_reproduce(args) -> int:
     with ReproduceReport(args.report) as report:  # checks DIR first; copies standard output
         _reproduce(args, report)
     for p in report.write():
-        print(f"wrote {p}", file=sys.stderr)
+        _say(f"wrote {p}")
     return 0
 
 
@@ -289,7 +335,7 @@ def _cmd_tables(args) -> int:
     if args.json:
         _write_text_atomic(args.json, json.dumps(cells, indent=2) + "\n")
         if args.json != "-":
-            print(f"wrote {args.json}", file=sys.stderr)
+            _say(f"wrote {args.json}")
     return 0
 
 
@@ -317,7 +363,7 @@ def _cmd_bias(args) -> int:
                                executor=ex, progress=not args.no_progress)
     sys.stdout.write(_bias_markdown(rows))
     png = _write_png(plot_bias(rows), Path(args.output_dir) / "cross_scan_bias.png", dpi=120)
-    print(f"wrote {png}", file=sys.stderr)
+    _say(f"wrote {png}")
     if args.json:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
     return 0
@@ -334,9 +380,9 @@ def _cmd_figures(args) -> int:
                   progress=not args.no_progress)
         data2, data3 = figure2_data(config, **kw), figure3_data(config, **kw)
     p2 = _write_png(plot_figure2(data2), out / "figure2.png", dpi=120)
-    print(f"wrote {p2}", file=sys.stderr)
+    _say(f"wrote {p2}")
     p3 = _write_png(plot_figure3(data3), out / "figure3.png", dpi=120)
-    print(f"wrote {p3}", file=sys.stderr)
+    _say(f"wrote {p3}")
     return 0
 
 
@@ -383,8 +429,8 @@ def _cmd_validate(args) -> int:
                              title=f"ECDF difference, {title}: simultaneous 99 % band"),
                    out / "ecdf.png", dpi=90)
         sys.stdout.write(text)
-        print(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
-              "summary.md, summary.json, rank_histograms.png, ecdf.png", file=sys.stderr)
+        _say(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
+             "summary.md, summary.json, rank_histograms.png, ecdf.png")
     return 0 if summary["passed"] else 1
 
 
@@ -579,8 +625,8 @@ def _cmd_corner(args) -> int:
     if not Path(args.run_nc).exists():
         raise InputError("RUN.nc", args.run_nc, "file not found")
     c, t = _write_corner_and_trace(args.run_nc, args.output)
-    print(f"wrote {c}", file=sys.stderr)
-    print(f"wrote {t}", file=sys.stderr)
+    _say(f"wrote {c}")
+    _say(f"wrote {t}")
     return 0
 
 
@@ -648,8 +694,8 @@ def _compare_loo(args):
         opts = argparse.Namespace(**vars(args))
         opts.independent, opts.fixed_diameter = independent, fixed
         out = _sample(sim, opts, run + suffix, config)
-        print(f"{name}: {len(out.result.chain)} steps, converged: {out.result.converged}; "
-              f"wrote {out.nc_path}", file=sys.stderr)
+        _say(f"{name}: {len(out.result.chain)} steps, converged: {out.result.converged}; "
+             f"wrote {out.nc_path}")
         models[name] = out.idata
         results[run + suffix] = out.result
     table = compare_loo(models)
@@ -881,12 +927,12 @@ def _cmd_forecast(args) -> int:
     out = Path(args.output_dir)
     for name, fig in (("forecast_sd.png", plot_sd_vs_start(points)),
                       ("forecast_gaps.png", plot_gaps(points))):
-        print(f"wrote {_write_png(fig, out / name, dpi=110)}", file=sys.stderr)
+        _say(f"wrote {_write_png(fig, out / name, dpi=110)}")
     rows = [p.to_dict() for p in points]
     json_path = args.json or str(out / "forecast.json")
     _write_text_atomic(json_path, json.dumps(rows, indent=2) + "\n")
     if json_path != "-":
-        print(f"wrote {json_path}", file=sys.stderr)
+        _say(f"wrote {json_path}")
     return 0
 
 
@@ -1069,6 +1115,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Geometric calibration of a spinning CMB satellite from planet transits.",
     )
     parser.add_argument("--version", action="version", version=f"planck-bayes {__version__}")
+    loud = parser.add_mutually_exclusive_group()
+    loud.add_argument("-v", "--verbose", action="count", default=0,
+                      help="also say each step (the mode search's routes, every checkpoint's tau)")
+    loud.add_argument("-q", "--quiet", action="store_true",
+                      help="errors and warnings only: no progress bars, no 'wrote FILE' lines")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("simulate", help="simulate a detection list (ECSV)")
@@ -1232,6 +1283,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default chains/validate)")
     p.set_defaults(func=_cmd_validate)
     _add_epilogs(sub)
+    for command in sub.choices.values():  # also after the command: `sample X -v`
+        loud = command.add_mutually_exclusive_group()
+        loud.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                          help="also say each step (as before the command)")
+        loud.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                          help="errors and warnings only (as before the command)")
     return parser
 
 
@@ -1416,7 +1473,7 @@ def main(argv=None) -> int:
     _catch_sigterm()
     try:
         _check_arguments(args)
-        with fixed_blas_threads(), _leap_second_note(), _json_alone(args):
+        with _loudness(args), fixed_blas_threads(), _leap_second_note(), _json_alone(args):
             return args.func(args)  # the BLAS count is the workers' too (planck_bayes/_threads.py)
     except InputError as exc:
         print(f"planck-bayes: error: {exc}", file=sys.stderr)

@@ -261,6 +261,26 @@ def test_sample_strict_exits_3_when_not_converged(tmp_path, capsys):
     assert len(err) == 2 and err[0].startswith("planck-bayes: warning: not converged after 40 steps")
     assert err[1].startswith("planck-bayes: not converged (--strict): s (40 steps)")
     assert (chains / "s.h5").exists() and (chains / "s.nc").exists()
-    assert main(args[:-3] + ["--max-steps", "80", "--no-progress", "--strict"]) == 3
+    assert main(args[:-3] + ["--max-steps", "80", "--no-progress", "--strict", "-v"]) == 3
     with h5py.File(chains / "s.h5") as f:
         assert f["mcmc"].attrs["iteration"] == 80
+    # -v says the mode search's steps
+    err = capsys.readouterr().err
+    assert "planck-bayes: debug: mode search, route 'all': chi-square per dof" in err
+
+
+def test_quiet_and_verbose(tmp_path, capsys):
+    """-q leaves errors and warnings only (no 'wrote FILE'); the default
+    says what it wrote; -v and -q together are refused (exit 2); either may
+    stand after the command."""
+    out = tmp_path / "s.ecsv"
+    base = ["simulate", "--start", "2008-09-20", "--rings", "300", "-o", str(out)]
+    assert main(base) == 0
+    err = capsys.readouterr().err
+    assert f"wrote {out}" in err and "simulated" in err
+    for args in (["-q"] + base, base + ["-q"]):
+        assert main(args) == 0
+        captured = capsys.readouterr()
+        assert captured.err == "" and out.exists()
+    r = run("-q", "-v", *base)
+    assert r.returncode == 2 and "not allowed with" in r.stderr

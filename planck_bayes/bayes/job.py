@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +30,8 @@ from planck_bayes.detections.observations import Observations
 from planck_bayes.bayes.backend import ChainFile
 from planck_bayes.bayes.sampling import SamplerResult, sample
 from planck_bayes.units import ARCSEC
+
+log = logging.getLogger(__name__)
 
 __all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "find_mode", "ModeSearch",
            "chi2_limit", "fit_chi2",
@@ -363,8 +366,11 @@ def find_mode(post, start, phases_alone, *, beams: str = "") -> ModeSearch:
                 phases, _, _ = _settle(phases_alone(), start, failed)
                 settled, shift, cov = _settle(post, phases.reference_params, failed)
         except FitError:
+            log.debug("mode search, route %r: lost (NaN, infinity or a singular Hessian)", route)
             continue
         chi2, dof = fit_chi2(settled)
+        log.debug("mode search, route %r: chi-square per dof %.4g (limit %.4g, %d dof), "
+                  "last move %.3g sd", route, chi2, chi2_limit(dof), dof, shift)
         if shift < 0.5 and chi2 <= chi2_limit(dof):
             return ModeSearch(settled, shift, chi2, dof, route, "fit")
         found.append((chi2, shift, settled, dof, route, cov))

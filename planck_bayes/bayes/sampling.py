@@ -39,6 +39,7 @@ spaced by half the shortest tau, which keeps nearly all the information.
 
 from __future__ import annotations
 
+import logging
 import signal
 import threading
 import warnings
@@ -51,6 +52,8 @@ import numpy as np
 from planck_bayes.bayes.backend import ChainFile, Checkpoint, identity_difference
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import SamplingConfig
+
+log = logging.getLogger(__name__)
 
 __all__ = ["SamplerResult", "sample", "initial_walkers", "ConvergenceWarning",
            "settings_difference", "burn_thin"]
@@ -306,6 +309,10 @@ def sample(log_prob, start, cov, *, names=None, settings: SamplingConfig | None 
                 prev = point.history[-1][1] if point.history else None
                 point.history.append((point.steps, tau))
                 point.converged = _converged(settings, tau, prev, point.steps, walkers)
+                log.debug("step %d: tau max %.1f steps (%.1f tau in the chain), acceptance %.2f%s",
+                          point.steps, float(np.max(tau)), point.steps / float(np.max(tau)),
+                          float(np.mean(point.accepted)) / point.steps,
+                          ", converged" if point.converged else "")
             if backend is not None:
                 backend.append(chunks[-1][-n:], lps[-1][-n:], point)
             if bar is not None:
