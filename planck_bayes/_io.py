@@ -150,7 +150,8 @@ def check_writable(path, field: str, *, directory: bool = False) -> None:
     ------
     InputError
         The path is a directory (a file is wanted) or a file (a directory
-        is wanted); an ancestor is a file; nothing can be created there.
+        is wanted); an existing file is read-only for this user; an
+        ancestor is a file; nothing can be created there.
     """
     if str(path) == "-":
         return
@@ -160,6 +161,10 @@ def check_writable(path, field: str, *, directory: bool = False) -> None:
             raise InputError(field, str(path), "is a file, not a directory")
         if not directory and path.is_dir():
             raise InputError(field, str(path), "is a directory; give a file name")
+        if not directory and not os.access(path, os.W_OK):
+            # written in place (a chain, appended records) or replaced by a
+            # rename: either way the user's read-only mark is kept
+            raise InputError(field, str(path), "is read-only; make it writable or choose another")
     probe = path if directory else path.parent
     probe = Path(os.path.abspath(probe))
     while not probe.exists():

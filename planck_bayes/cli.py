@@ -434,6 +434,9 @@ def _cmd_validate(args) -> int:
     return 0 if summary["passed"] else 1
 
 
+#: what ``forecast`` writes in its output directory (the JSON unless --json)
+_FORECAST_OUTPUTS = ("forecast_sd.png", "forecast_gaps.png", "forecast.json")
+
 #: what ``validate`` writes in its output directory
 _VALIDATION_OUTPUTS = ("realisations.jsonl", "summary.md", "summary.json", "rank_histograms.png",
                        "ecdf.png")
@@ -925,11 +928,11 @@ def _cmd_forecast(args) -> int:
           f"{' with independent detections' if args.independent else ''}; {elapsed:.1f} s.\n")
     sys.stdout.write(_forecast_markdown(points, lsq=not args.no_lsq, detectors=detectors))
     out = Path(args.output_dir)
-    for name, fig in (("forecast_sd.png", plot_sd_vs_start(points)),
-                      ("forecast_gaps.png", plot_gaps(points))):
+    for name, fig in ((_FORECAST_OUTPUTS[0], plot_sd_vs_start(points)),
+                      (_FORECAST_OUTPUTS[1], plot_gaps(points))):
         _say(f"wrote {_write_png(fig, out / name, dpi=110)}")
     rows = [p.to_dict() for p in points]
-    json_path = args.json or str(out / "forecast.json")
+    json_path = args.json or str(out / _FORECAST_OUTPUTS[2])
     _write_text_atomic(json_path, json.dumps(rows, indent=2) + "\n")
     if json_path != "-":
         _say(f"wrote {json_path}")
@@ -1371,6 +1374,13 @@ def _check_outputs(args) -> None:
     if args.command == "corner":
         for path in _corner_paths(args.run_nc, args.output):
             check_writable(path, "-o")
+    in_dir = ()
+    if args.command == "validate":
+        in_dir = _VALIDATION_OUTPUTS
+    elif args.command == "forecast":
+        in_dir = _FORECAST_OUTPUTS[:2] + (() if args.json else _FORECAST_OUTPUTS[2:])
+    for name in in_dir:  # the files the command writes in its --output-dir
+        check_writable(Path(args.output_dir) / name, "--output-dir")
 
 
 _ARGUMENT_CHECKS = (_check_max_steps, _check_workers, _check_realisations_arg,

@@ -959,3 +959,104 @@ def test_a_failed_run_leaves_no_empty_chains_directory(tmp_path, capsys):
     refused(capsys, ["sample", sim, "--beams", "circular", "--chains-dir", tmp_path / "kept",
                      "--max-steps", "40", "--no-progress"], "does not describe the detections")
     assert (tmp_path / "kept").is_dir()
+
+
+# --- read-only outputs, as a user who cannot write them -----------------------------------------
+# Root writes through any mode, so these run the command as the unprivileged
+# user "nobody" (setpriv), in a directory that user owns.
+
+NOBODY = 65534
+
+
+@pytest.fixture
+def nobody_dir():
+    """A fresh directory owned by "nobody", and the environment to run as it."""
+    import tempfile
+
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        pytest.skip("needs root and setpriv to run a command as an unprivileged user")
+    d = Path(tempfile.mkdtemp(prefix="planck_bayes_nobody."))
+    os.chmod(d, 0o755)
+    os.chown(d, NOBODY, NOBODY)
+    for sub in (".mpl", ".cache", ".config"):
+        (d / sub).mkdir()
+        os.chown(d / sub, NOBODY, NOBODY)
+    env = dict(os.environ, HOME=str(d), MPLCONFIGDIR=str(d / ".mpl"), XDG_CACHE_HOME=str(d / ".cache"),
+               XDG_CONFIG_HOME=str(d / ".config"), PYTHONDONTWRITEBYTECODE="1")
+    probe = _as_nobody(["-c", "import planck_bayes"], d, env, module=False)
+    if probe.returncode != 0:
+        shutil.rmtree(d)
+        pytest.skip(f"'nobody' cannot import the package here: {probe.stderr.strip()[-200:]}")
+    yield d, env
+    shutil.rmtree(d)
+
+
+def _as_nobody(args, cwd, env, *, module=True):
+    cmd = ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups", sys.executable]
+    cmd += ["-m", "planck_bayes", *map(str, args)] if module else list(args)
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def _give(path, mode):
+    os.chown(path, NOBODY, NOBODY)
+    os.chmod(path, mode)
+
+
+def _sim_for_nobody(sim, d):
+    """The module's simulation copied where "nobody" can read it."""
+    for name in ("s.ecsv", "s.rings.ecsv", "s.truth.ecsv"):
+        shutil.copy(sim.with_name(name), d / name)
+        _give(d / name, 0o644)
+    return d / "s.ecsv"
+
+
+def _one_line(r, *needles):
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("planck-bayes: error: "), r.stderr
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+@pytest.mark.parametrize("existing", ["realisations.jsonl", "summary.md", "ecdf.png"])
+def test_validate_refuses_a_read_only_output_before_the_work(nobody_dir, existing):
+    d, env = nobody_dir
+    out = d / "v"
+    out.mkdir()
+    _give(out, 0o755)
+    (out / existing).write_text("kept\n")
+    _give(out / existing, 0o444)
+    r = _as_nobody(["validate", "--output-dir", out, "--realisations", "2", "--rings", "1500",
+                    "--start", "2008-09-15", "--method", "laplace", "--no-progress"], d, env)
+    _one_line(r, "--output-dir", existing, "is read-only")
+    assert (out / existing).read_text() == "kept\n"
+    assert sorted(p.name for p in out.iterdir()) == [existing]  # nothing else was written
+
+
+def test_sample_refuses_a_read_only_chain_before_the_work(nobody_dir, sim):
+    d, env = nobody_dir
+    chains = d / "c"
+    chains.mkdir()
+    _give(chains, 0o755)
+    (chains / "s.nc").write_bytes(b"old")
+    _give(chains / "s.nc", 0o444)
+    r = _as_nobody(["sample", _sim_for_nobody(sim, d), "--chains-dir", chains, "--run", "s",
+                    "--max-steps", "20",
+                    "--no-progress"], d, env)
+    _one_line(r, "--run", "s.nc", "is read-only")
+    assert (chains / "s.nc").read_bytes() == b"old" and not (chains / "s.h5").exists()
+
+
+@pytest.mark.parametrize("command", [["simulate", "--rings", "50", "-o", "{dir}/out.ecsv"],
+                                     ["forecast", "--output-dir", "{dir}"],
+                                     ["sample", "{sim}", "--chains-dir", "{dir}"]])
+def test_read_only_directory_refused_before_the_work(nobody_dir, sim, command):
+    """The case test_unwritable_* skip as root, run as a user the mode binds."""
+    d, env = nobody_dir
+    ro = d / "ro"
+    ro.mkdir()
+    _give(ro, 0o555)
+    argv = [a.format(dir=ro, sim=_sim_for_nobody(sim, d)) for a in command]
+    r = _as_nobody(argv, d, env)
+    _one_line(r, "cannot write in", str(ro))
+    assert list(ro.iterdir()) == []
