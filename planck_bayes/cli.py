@@ -701,7 +701,7 @@ def _compare_loo(args):
              f"wrote {out.nc_path}")
         models[name] = out.idata
         results[run + suffix] = out.result
-    table = compare_loo(models)
+    table = compare_loo(models, leave_out=args.leave_out)
     rows = []
     for model, rec in table.iterrows():
         row = {"model": str(model)}
@@ -712,14 +712,14 @@ def _compare_loo(args):
     return rows, results
 
 
-def _loo_markdown(rows) -> str:
+def _loo_markdown(rows, leave_out="ring") -> str:
     lines = ["| model | rank | elpd_loo | p_loo | elpd_diff | weight | se | dse | warning |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         lines.append(f"| {r['model']} | {r['rank']} | {r['elpd_loo']:.1f} | {r['p_loo']:.1f} | "
                      f"{r['elpd_diff']:.1f} | {r['weight']:.3f} | {r['se']:.1f} | {r['dse']:.1f} "
                      f"| {r['warning']} |")
-    return ("az.compare, PSIS-LOO over rings (elpd in nat; docs/bayes.md: the pointwise "
+    return (f"az.compare, PSIS-LOO over {leave_out}s (elpd in nat; docs/bayes.md: the pointwise "
             "log-likelihood).\n\n" + "\n".join(lines) + "\n")
 
 
@@ -775,7 +775,7 @@ def _cmd_compare(args) -> int:
         return _cmd_compare_drift(args)
     if args.loo:
         rows, results = _compare_loo(args)
-        sys.stdout.write(_loo_markdown(rows))
+        sys.stdout.write(_loo_markdown(rows, args.leave_out))
         if args.json:
             _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
         return _convergence_status(args, results)
@@ -1202,6 +1202,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--loo", action="store_true",
                    help="rank the full model, --independent and --fixed-diameter by PSIS-LOO "
                         "over rings (az.compare)")
+    g.add_argument("--leave-out", choices=("ring", "transit"), default="ring",
+                   help="with --loo: the unit PSIS-LOO leaves out (default ring; transit: one "
+                        "planet's passage of the focal plane at a time)")
     g.add_argument("--drift", metavar="MODELS", default=None,
                    help="rank these drift models (e.g. linear,piecewise,bspline) for the "
                         "detection list by their Laplace evidence; breakpoints and knots "

@@ -9,8 +9,9 @@ import warnings
 import numpy as np
 import pytest
 
-from planck_bayes.bayes.inference import (ARVIZ_1, LOG_LIKELIHOOD, az, load_netcdf, save_netcdf,
-                                          summary, summary_frame, to_inference_data)
+from planck_bayes.bayes.inference import (ARVIZ_1, LOG_LIKELIHOOD, LOG_LIKELIHOOD_TRANSIT, az,
+                                          load_netcdf, save_netcdf, summary, summary_frame,
+                                          to_inference_data, transit_groups)
 from planck_bayes.bayes.job import detection_data, ring_loglike_draws, truth_arcsec
 from planck_bayes.bayes.noise import RingNoise
 from planck_bayes.bayes.posterior import Posterior
@@ -118,9 +119,12 @@ def idata(laplace_draws, short_mission, tmp_path_factory):
     prep, _, _ = short_mission
     truth = truth_arcsec(prep, post.names)  # the prepared mission's truth, as simulated
     lsq = dict(zip(post.names, post.reference_params))
+    o = post.obs
+    ring_transit, transits = transit_groups(o.ring, o.transit, o.transit_planet, post.rings)
     data = to_inference_data(
         x, np.zeros(x.shape[:2]), np.full(x.shape[1], 0.3), post.names, tau=np.full(8, 2.0),
         log_likelihood=ring_loglike_draws(post, x, chunk=100), rings=post.rings,
+        ring_transit=ring_transit, transits=transits,
         parameter_data={"truth": truth, "lsq_estimate": lsq, "lsq_sd": None},
         **detection_data(post.obs))
     return post, x, load_netcdf(save_netcdf(data, tmp_path_factory.mktemp("idata") / "r.nc"))
@@ -178,7 +182,7 @@ def test_loo_runs_on_the_output(idata):
     assert abs(stored.sum() - total[0]) < 1e-8 * abs(total[0]) + np.abs(stored).sum() * 2.0**-24
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        loo = az.loo(data, pointwise=True)
+        loo = az.loo(data, pointwise=True, var_name=LOG_LIKELIHOOD)
     elpd = loo["elpd"] if ARVIZ_1 else loo["elpd_loo"]  # 1.x renamed it
     assert np.isfinite(elpd) and loo["n_data_points"] == len(post.rings)
 
@@ -201,6 +205,44 @@ def test_loo_runs_on_the_output(idata):
     lam = np.array([np.max(np.linalg.eigvals(-h).real) for h in hs])
     assert np.all(k[lam < 0.5] < 0.7), (k[lam < 0.5].max(), np.sum(lam >= 0.5))
     assert np.mean(k < 0.7) > 0.95
+
+
+def test_transit_groups_merge_transits_that_share_a_ring():
+    """Rings 1-3 are transit 0's, ring 4 holds detections of transits 1 and
+    2 (two planets on one ring), rings 5-6 transit 2's, ring 9 transit 3's:
+    three groups, the shared ring's two transits one of them."""
+    ring = np.array([1, 1, 2, 3, 4, 4, 5, 6, 9, 4])
+    transit = np.array([0, 0, 0, 0, 1, 2, 2, 2, 3, 1])
+    planets = ("jupiter", "saturn", "jupiter", "neptune")
+    group, labels = transit_groups(ring, transit, planets, np.array([1, 2, 3, 4, 5, 6, 9]))
+    assert labels == ["0 jupiter", "1 saturn + 2 jupiter", "3 neptune"]
+    assert group.tolist() == [0, 0, 0, 1, 1, 1, 2]
+    with pytest.raises(ValueError, match="rings without detections"):
+        transit_groups(ring, transit, planets, np.array([1, 7]))
+
+
+def test_per_transit_log_likelihood_sums_its_rings(idata):
+    """The transit variable is the sum of its rings' terms (to float32's
+    rounding of each), one per transit of the mission, and az.loo leaves
+    out one transit at a time on it."""
+    post, x, data = idata
+    ll = data.log_likelihood
+    per_ring = np.asarray(ll[LOG_LIKELIHOOD], dtype=float)
+    per_transit = np.asarray(ll[LOG_LIKELIHOOD_TRANSIT], dtype=float)
+    assert ll[LOG_LIKELIHOOD_TRANSIT].dims == ("chain", "draw", "transit")
+    o = post.obs
+    assert per_transit.shape[-1] == o.n_transits >= 2  # no ring is shared in this mission
+    assert list(np.asarray(ll["transit"])) == [f"{k} {p}" for k, p in enumerate(o.transit_planet)]
+    ring_of = {int(r): i for i, r in enumerate(post.rings)}
+    for k in range(o.n_transits):
+        cols = sorted({ring_of[int(r)] for r in o.ring[o.transit == k]})
+        want = per_ring[..., cols].sum(-1)
+        tol = np.abs(per_ring[..., cols]).sum(-1) * 2.0**-23 + np.abs(want) * 2.0**-23
+        assert np.all(np.abs(per_transit[..., k] - want) <= tol)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        loo = az.loo(data, var_name=LOG_LIKELIHOOD_TRANSIT)
+    assert loo["n_data_points"] == o.n_transits
 
 
 def test_log_likelihood_float32_and_its_loo_the_float64_one(idata):

@@ -39,7 +39,8 @@ _LIBRARY = {"inference_library": "emcee", "inference_library_version": version("
 _TAIL = (0.05, 0.95)  # quantiles of the tail ESS
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
-           "summary_frame", "parameter_names_from", "compare_loo", "LOG_LIKELIHOOD"]
+           "summary_frame", "parameter_names_from", "compare_loo", "LOG_LIKELIHOOD",
+           "LOG_LIKELIHOOD_TRANSIT", "transit_groups"]
 
 HDI_PROB = 0.68
 """Probability of the summary's highest-density interval (1 sigma)."""
@@ -47,6 +48,11 @@ HDI_PROB = 0.68
 LOG_LIKELIHOOD = "detections"
 """The log_likelihood group's variable: the detections' log-likelihood per
 ring (dimension ``ring``) [nat]."""
+
+LOG_LIKELIHOOD_TRANSIT = "transits"
+"""The log_likelihood group's second variable: the same summed over each
+transit's rings (dimension ``transit``) [nat], for leave-one-transit-out
+(``az.loo(idata, var_name="transits")``)."""
 
 
 def _split_name(name):
@@ -75,7 +81,8 @@ def _per_variable(samples, names):
 
 def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, attrs=None,
                       tau=None, log_likelihood=None, rings=None, constant=None,
-                      detection_coords=None, parameter_data=None, units=None, steps=None):
+                      detection_coords=None, parameter_data=None, units=None, steps=None,
+                      ring_transit=None, transits=None):
     """Posterior samples (draws, walkers, ndim) [arcsec] -> InferenceData.
 
     Globals become scalar variables; detector offsets the variables ``dx``
@@ -108,6 +115,12 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         draw-to-draw spread PSIS-LOO works from).
     rings : ndarray, shape (R,)
         The ring numbers of its last axis.
+    ring_transit : ndarray of int, shape (R,), optional
+        With ``transits``: the transit (index into ``transits``) of each
+        ring; the per-ring terms are summed (in float64) into the variable
+        :data:`LOG_LIKELIHOOD_TRANSIT` on the dimension ``transit``.
+    transits : sequence of str, shape (T,), optional
+        The transits' labels (:func:`transit_groups`).
     units : dict of str -> str, optional
         ``attrs["units"]`` per variable of the data groups (the posterior's
         variables are in arcsec).
@@ -145,6 +158,14 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
             np.asarray(log_likelihood, dtype=np.float32), 0, 1)}
         dims[LOG_LIKELIHOOD] = ["ring"]
         coords["ring"] = np.asarray(rings)
+        if ring_transit is not None:
+            ll = np.asarray(log_likelihood, dtype=float)
+            per = np.zeros(ll.shape[:2] + (len(transits),))
+            np.add.at(per, (slice(None), slice(None), np.asarray(ring_transit)), ll)
+            groups["log_likelihood"][LOG_LIKELIHOOD_TRANSIT] = np.swapaxes(
+                per.astype(np.float32), 0, 1)
+            dims[LOG_LIKELIHOOD_TRANSIT] = ["transit"]
+            coords["transit"] = np.asarray(list(transits), dtype=str)
     data = _data_groups(observed, constant, detection_coords)
     data.update(_parameter_groups(parameter_data, list(names)))
     if ARVIZ_1:
@@ -395,24 +416,81 @@ def summary(idata, *, truth=None) -> list[dict]:
     return rows
 
 
-def _log_likelihood_float64(idata):
-    """``idata`` with its log_likelihood group in float64 (a copy; the rest shared)."""
+def _log_likelihood_float64(idata, var=LOG_LIKELIHOOD):
+    """``idata`` with its log_likelihood group reduced to ``var``, in float64
+    (a copy; the rest shared): one variable, so that arviz needs no
+    ``var_name``."""
     if not ARVIZ_1:
-        return idata.map(lambda ds: ds.astype("float64"), groups="log_likelihood")
+        return idata.map(lambda ds: ds[[var]].astype("float64"), groups="log_likelihood")
     import xarray as xr
 
     out = idata.copy()
-    out["log_likelihood"] = xr.DataTree(idata["log_likelihood"].to_dataset().astype("float64"))
+    out["log_likelihood"] = xr.DataTree(idata["log_likelihood"].to_dataset()[[var]].astype("float64"))
     return out
 
 
-def compare_loo(models: dict):
-    """``az.compare`` of named InferenceData by PSIS-LOO over rings.
+def transit_groups(ring, transit, transit_planet, rings):
+    """The transit of each ring, for the per-transit log-likelihood.
+
+    Transits that share a ring (two planets on one ring) are one group:
+    a ring's term cannot be split between them.
+
+    Parameters
+    ----------
+    ring, transit : ndarray of int, shape (N,)
+        Each detection's ring number and transit index.
+    transit_planet : sequence of str
+        The planet of each transit index.
+    rings : ndarray of int, shape (R,)
+        The rings of the per-ring terms, sorted.
+
+    Returns
+    -------
+    ring_group : ndarray of int, shape (R,)
+        The group of each ring, numbered in the order of the transits.
+    labels : list of str
+        Each group's label: ``"<index> <planet>"`` of its transits, joined
+        by ``" + "`` (``"0 jupiter"``, ``"3 saturn + 4 jupiter"``).
+    """
+    ring = np.asarray(ring)
+    transit = np.asarray(transit)
+    rings = np.asarray(rings)
+    parent = list(range(len(transit_planet)))
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    order = np.argsort(ring, kind="stable")
+    r_sorted, t_sorted = ring[order], transit[order]
+    starts = np.flatnonzero(np.r_[True, r_sorted[1:] != r_sorted[:-1]])
+    for a, b in zip(starts, np.r_[starts[1:], len(r_sorted)]):
+        for t in np.unique(t_sorted[a:b])[1:]:  # every transit of the ring joins its first
+            parent[root(int(t))] = root(int(t_sorted[a:b].min()))
+    roots = sorted({root(k) for k in range(len(transit_planet))})
+    number = {r: i for i, r in enumerate(roots)}
+    labels = [" + ".join(f"{k} {transit_planet[k]}" for k in range(len(transit_planet))
+                         if root(k) == r) for r in roots]
+    first = {int(r): int(t) for r, t in zip(r_sorted[starts], t_sorted[starts])}
+    missing = [int(r) for r in rings if int(r) not in first]
+    if missing:
+        raise ValueError(f"rings without detections: {missing[:5]}")
+    ring_group = np.array([number[root(first[int(r)])] for r in rings], dtype=np.int64)
+    return ring_group, labels
+
+
+def compare_loo(models: dict, *, leave_out: str = "ring"):
+    """``az.compare`` of named InferenceData by PSIS-LOO over rings (or transits).
 
     Parameters
     ----------
     models : dict of str -> InferenceData
         Each with a ``log_likelihood`` group on the same rings.
+    leave_out : {"ring", "transit"}
+        The unit left out: the variable :data:`LOG_LIKELIHOOD` or
+        :data:`LOG_LIKELIHOOD_TRANSIT`.
 
     Returns
     -------
@@ -428,7 +506,10 @@ def compare_loo(models: dict):
     # the per-ring log-likelihood is stored as float32, and arviz computes in
     # the stored type: a far-off model's PSIS weights (log-likelihoods of -1e4
     # per ring) then come out NaN, so the comparison runs in float64
-    models = {name: _log_likelihood_float64(m) for name, m in models.items()}
+    if leave_out not in ("ring", "transit"):
+        raise ValueError(f"leave_out must be 'ring' or 'transit', not {leave_out!r}")
+    var = LOG_LIKELIHOOD if leave_out == "ring" else LOG_LIKELIHOOD_TRANSIT
+    models = {name: _log_likelihood_float64(m, var) for name, m in models.items()}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Pareto k: reported in the table
         warnings.simplefilter("ignore", RuntimeWarning)  # exp overflow of far-off models' weights

@@ -20,7 +20,7 @@ import numpy as np
 from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.focalplane import focal_plane_of
-from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
+from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data, transit_groups
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior, noise_options
 from planck_bayes.errors import FitError, FitWarning, InputError
 from planck_bayes.model.beams import nominal_beams
@@ -669,12 +669,15 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     # no per-ring log-likelihood where the model has none: the AR(1) star
     # tracker couples the rings, and with the widths marginalised the ring
     # terms at fixed widths are not the model's (docs/bayes.md)
-    loglike = None
+    loglike = ring_transit = transits = None
     if not (post.noise.coupled_rings or pr.hyper_widths):
         loglike = ring_loglike_draws(post, samples)
+        o = post.obs
+        ring_transit, transits = transit_groups(o.ring, o.transit, o.transit_planet, post.rings)
     idata = to_inference_data(samples, result.log_prob[result.burn::result.thin],
                               result.acceptance, post.names, attrs=attrs, tau=tau,
                               log_likelihood=loglike, rings=post.rings,
+                              ring_transit=ring_transit, transits=transits,
                               steps=np.arange(len(result.chain))[result.burn::result.thin],
                               parameter_data={"truth": truth,
                                               "lsq_estimate": dict(zip(post.names, center)),
