@@ -12,9 +12,15 @@ import pytest
 from planck_bayes.bayes.inference import (ARVIZ_1, LOG_LIKELIHOOD, LOG_LIKELIHOOD_TRANSIT, az,
                                           load_netcdf, save_netcdf, summary, summary_frame,
                                           to_inference_data, transit_groups)
-from planck_bayes.bayes.job import detection_data, ring_loglike_draws, truth_arcsec
+from planck_bayes.bayes.inference import _groups  # InferenceData's groups, or a DataTree's children
+from planck_bayes.bayes.job import (detection_data, posterior_predictive, ring_loglike_draws,
+                                   truth_arcsec)
 from planck_bayes.bayes.noise import RingNoise
 from planck_bayes.bayes.posterior import Posterior
+
+
+#: az.loo's effective number of parameters (arviz 1.x calls it "p")
+P_LOO = "p" if ARVIZ_1 else "p_loo"
 
 
 def _dense_problem(seed, extra):
@@ -125,6 +131,7 @@ def idata(laplace_draws, short_mission, tmp_path_factory):
         x, np.zeros(x.shape[:2]), np.full(x.shape[1], 0.3), post.names, tau=np.full(8, 2.0),
         log_likelihood=ring_loglike_draws(post, x, chunk=100), rings=post.rings,
         ring_transit=ring_transit, transits=transits,
+        posterior_predictive=posterior_predictive(post, x, np.random.default_rng(5)),
         parameter_data={"truth": truth, "lsq_estimate": lsq, "lsq_sd": None},
         **detection_data(post.obs))
     return post, x, load_netcdf(save_netcdf(data, tmp_path_factory.mktemp("idata") / "r.nc"))
@@ -197,7 +204,8 @@ def test_loo_runs_on_the_output(idata):
     second = np.einsum("rij,rji->", hs, hs)  # sum_i tr((H_i S)^2)
     gg = grad.T @ grad @ corr
     mc_var = 2 * np.trace(gg @ gg) / (n_draws - 1)
-    assert abs(loo["p_loo"] - info) < 4 * np.sqrt(2 * second + mc_var), (loo["p_loo"], info)
+    p_loo = loo[P_LOO]
+    assert abs(p_loo - info) < 4 * np.sqrt(2 * second + mc_var), (p_loo, info)
     p_lin = np.einsum("ri,ij,rj->", grad, corr, grad) + 0.5 * second
     p_var = float(np.sum(np.asarray(ll).reshape(n_draws, -1).var(axis=0, ddof=1)))
     assert abs(p_var - p_lin) < 4 * np.sqrt(mc_var), (p_var, p_lin)
@@ -205,6 +213,64 @@ def test_loo_runs_on_the_output(idata):
     lam = np.array([np.max(np.linalg.eigvals(-h).real) for h in hs])
     assert np.all(k[lam < 0.5] < 0.7), (k[lam < 0.5].max(), np.sum(lam >= 0.5))
     assert np.mean(k < 0.7) > 0.95
+
+
+@pytest.mark.parametrize("extra", [0, 3])
+def test_noise_draws_have_the_likelihoods_covariance(extra):
+    """RingNoise.draw's errors, whitened by the dense ring-block covariance
+    C (white and ring errors; the linear nuisances are not drawn), have the
+    identity covariance: every entry of the 60 x 60 sample covariance of
+    20000 draws within 5.5 of its sampling sd (1/sqrt(n) off the diagonal,
+    sqrt(2/n) on it). Leaving out the ring part, or drawing it per
+    detection, puts entries hundreds of sd off."""
+    op, c, _, _, _, rng, n = _dense_problem(7, extra)
+    d_psi, d_amp = op.draw(np.random.default_rng(11), 20000)
+    d = np.concatenate([d_psi, d_amp], axis=1)
+    z = np.linalg.solve(np.linalg.cholesky(c), d.T)
+    emp = z @ z.T / z.shape[1]
+    sd = np.where(np.eye(len(emp), dtype=bool), np.sqrt(2.0), 1.0) / np.sqrt(z.shape[1])
+    assert np.max(np.abs(emp - np.eye(len(emp))) / sd) < 5.5
+    assert np.max(np.abs(z.mean(axis=1))) * np.sqrt(z.shape[1]) < 5.5
+
+
+def test_replicates_centre_on_the_model_with_its_nuisances(laplace_draws, monkeypatch):
+    """Without the error draw, a replicate is the model at the parameters
+    with the linear nuisances at their conditional mean: refitted, its
+    chi-square ``r^T Pi r`` is zero (to 1e-9 of the data's), so neither the
+    sign nor a shift of the residuals is off."""
+    import dataclasses
+
+    post, x = laplace_draws
+    params = x[0, :4]
+    n = len(post.obs.phase)
+    monkeypatch.setattr(post.noise, "draw", lambda rng, size: (np.zeros((size, n)),) * 2)
+    phase, amp = post.replicate(params, np.random.default_rng(0))
+    chi2_data = -2 * post.log_likelihood(params)
+    for w in range(len(params)):
+        obs = dataclasses.replace(post.obs, phase=phase[w], amp=amp[w])
+        again = Posterior(obs, detectors=post.detectors, reference=post.reference,
+                          reference_offsets=post.reference_offsets)
+        chi2 = -2 * again.log_likelihood(params[w][None])[0]
+        assert abs(chi2) < 1e-9 * chi2_data[w], (chi2, chi2_data[w])
+
+
+def test_posterior_predictive_group(idata):
+    """Replicates of every detection, in observed_data's names, units and
+    coordinates, at every walker of a subset of the posterior's draws; the
+    phases spread about the data by about their errors (the ring errors
+    add a little), not by a wrong unit."""
+    post, x, data = idata
+    pp = data.posterior_predictive
+    assert set(pp.data_vars) == {"phase", "amplitude"}
+    assert pp["phase"].dims == ("chain", "draw", "detection")
+    assert pp.sizes["chain"] == x.shape[1] and pp.sizes["draw"] * x.shape[1] >= 128
+    assert set(np.asarray(pp["draw"])) <= set(np.asarray(data.posterior["draw"]))
+    assert pp["phase"].attrs["units"] == "arcsec" and pp["amplitude"].attrs["units"] == "K"
+    assert pp["phase"].dtype == np.float64
+    assert (np.asarray(pp["ring"]) == np.asarray(data.observed_data["ring"])).all()
+    spread = np.asarray(pp["phase"] - data.observed_data["phase"]).std(axis=(0, 1))
+    ratio = np.median(spread / np.asarray(data.constant_data["phase_err"]))
+    assert 0.9 < ratio < 1.5, ratio
 
 
 def test_transit_groups_merge_transits_that_share_a_ring():
@@ -276,7 +342,7 @@ def test_log_likelihood_float32_and_its_loo_the_float64_one(idata):
     arithmetic = 2 * np.sum(exact.shape[0] * exact.shape[1] + largest) * 2.0**-24
     assert abs(stored[key] - reference[key]) < storage, (stored[key], reference[key], storage)
     assert abs(in32[key] - reference[key]) < storage + arithmetic, (in32[key], reference[key])
-    assert abs(in32["p_loo"] - reference["p_loo"]) < storage + arithmetic
+    assert abs(in32[P_LOO] - reference[P_LOO]) < storage + arithmetic
 
 
 def test_data_groups_coordinates_units_and_truth(idata):
@@ -327,7 +393,7 @@ def test_truth_and_lsq_in_the_posteriors_variables(idata):
     diff = data.posterior - truth
     assert diff["dx"].dims == data.posterior["dx"].dims
     assert np.allclose(diff["rho0"], x[:, :, post.names.index("rho0")].T - 60.0)
-    assert "lsq_sd" not in data.groups()  # given as None: no group
+    assert "lsq_sd" not in _groups(data)  # given as None: no group
 
 
 def test_library_and_package_attributes(idata):
@@ -338,7 +404,7 @@ def test_library_and_package_attributes(idata):
     from planck_bayes import __version__
 
     _, _, data = idata
-    for group in data.groups():
+    for group in _groups(data):
         attrs = data[group].attrs
         assert attrs["inference_library"] == "emcee", group
         assert attrs["inference_library_version"] == emcee.__version__, group

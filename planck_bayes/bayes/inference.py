@@ -82,7 +82,7 @@ def _per_variable(samples, names):
 def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, attrs=None,
                       tau=None, log_likelihood=None, rings=None, constant=None,
                       detection_coords=None, parameter_data=None, units=None, steps=None,
-                      ring_transit=None, transits=None):
+                      ring_transit=None, transits=None, posterior_predictive=None):
     """Posterior samples (draws, walkers, ndim) [arcsec] -> InferenceData.
 
     Globals become scalar variables; detector offsets the variables ``dx``
@@ -121,6 +121,12 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         :data:`LOG_LIKELIHOOD_TRANSIT` on the dimension ``transit``.
     transits : sequence of str, shape (T,), optional
         The transits' labels (:func:`transit_groups`).
+    posterior_predictive : dict, optional
+        Replicated detections (:func:`planck_bayes.bayes.job.posterior_predictive`):
+        ``draw_index`` (D,) into ``samples``, and per variable of
+        ``observed`` an array (D, walkers, N): group ``posterior_predictive``
+        on the ``detection`` dimension, its ``draw`` coordinate the steps of
+        those draws (a subset of the posterior's).
     units : dict of str -> str, optional
         ``attrs["units"]`` per variable of the data groups (the posterior's
         variables are in arcsec).
@@ -167,6 +173,10 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
             dims[LOG_LIKELIHOOD_TRANSIT] = ["transit"]
             coords["transit"] = np.asarray(list(transits), dtype=str)
     data = _data_groups(observed, constant, detection_coords)
+    if posterior_predictive is not None:
+        data["posterior_predictive"] = _predictive_group(
+            posterior_predictive, coords.get("draw", np.arange(samples.shape[0])),
+            data.get("observed_data"))
     data.update(_parameter_groups(parameter_data, list(names)))
     if ARVIZ_1:
         # the posterior's attributes are where readers look for them
@@ -209,6 +219,27 @@ def _data_groups(observed, constant, detection_coords):
     return out
 
 
+def _predictive_group(predictive, draws, observed):
+    """The posterior_predictive group: (chain, draw, detection) per variable,
+    ``draw`` the posterior's draw numbers of the replicates, the
+    detections' coordinates those of ``observed_data``."""
+    import xarray as xr
+
+    index = np.asarray(predictive["draw_index"])
+    variables = {}
+    for name, values in predictive.items():
+        if name == "draw_index":
+            continue
+        # float64: a phase of 1e6 arcsec in float32 is 0.06 arcsec coarse, a tenth of the errors
+        values = np.swapaxes(np.asarray(values, dtype=float), 0, 1)  # (chain, draw, N)
+        variables[name] = (("chain", "draw", "detection"), values)
+    coords = {"chain": np.arange(next(iter(variables.values()))[1].shape[0]),
+              "draw": np.asarray(draws)[index]}
+    if observed is not None:
+        coords.update({k: v for k, v in observed.coords.items()})
+    return xr.Dataset(variables, coords=coords)
+
+
 def _parameter_groups(parameter_data, names):
     """One Dataset per entry of ``parameter_data`` (name -> value, or
     None: no group), with the posterior's variables and dimensions but
@@ -230,14 +261,15 @@ def _parameter_groups(parameter_data, names):
 def _set_units(idata, units):
     """``attrs["units"]`` of every variable: the posterior's and the
     parameter groups' in arcsec, the log-likelihood in nat, the data
-    groups' as ``units`` says."""
+    groups' and the posterior predictive's as ``units`` says."""
     for group in _groups(idata):
         if group == "sample_stats":
             continue
         ds = idata[group]
         for var in ds.data_vars:
             unit = ("nat" if group == "log_likelihood" else units.get(var)
-                    if group in ("observed_data", "constant_data") else "arcsec")
+                    if group in ("observed_data", "constant_data", "posterior_predictive")
+                    else "arcsec")
             if unit is not None:
                 ds[var].attrs["units"] = unit
 
@@ -267,8 +299,10 @@ def save_netcdf(idata, path) -> Path:
     if idata.attrs:
         xr.Dataset(attrs=idata.attrs).to_netcdf(buf, mode=mode, engine="h5netcdf", group="/")
         mode = "a"
-    for group in idata.groups():
+    for group in _groups(idata):
         data = idata[group]
+        if ARVIZ_1:  # a DataTree node: its own variables, without its parents'
+            data = data.to_dataset(inherit=False)
         encoding = {name: {"zlib": True} for name, v in data.variables.items()
                     if _compressible(v.dtype)}
         data.to_netcdf(buf, mode=mode, engine="h5netcdf", group=f"/{group}", encoding=encoding)
@@ -311,7 +345,7 @@ def load_netcdf(path, *, require=()):
     except Exception as exc:  # h5py/netCDF4 raise OSError, ValueError, KeyError...
         reason = str(exc).split("\n")[0] or type(exc).__name__
         raise InputError("RUN.nc", str(path), f"not a readable NetCDF file ({reason})") from None
-    posterior = getattr(idata, "posterior", None) if "posterior" in idata.groups() else None
+    posterior = getattr(idata, "posterior", None) if "posterior" in _groups(idata) else None
     attrs = {} if posterior is None else posterior.attrs
     for key in ("parameter_names", *require):
         if key not in attrs:

@@ -37,6 +37,7 @@ __all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "find_mode", "Mo
            "chi2_limit", "fit_chi2",
            "sample_posterior", "truth_arcsec",
            "extended_by_default", "extended_model", "excluded", "ring_loglike_draws",
+           "posterior_predictive",
            "detection_data", "data_drift", "chain_identity"]
 
 
@@ -460,6 +461,34 @@ def ring_loglike_draws(post, samples, *, chunk: int = 128) -> np.ndarray:
     return out.reshape(samples.shape[0], samples.shape[1], -1)
 
 
+#: About this many replicated data sets go into RUN.nc's posterior_predictive
+#: group (every walker, at evenly spaced draws; float64): enough for
+#: az.plot_ppc's default 100, and 16 bytes per sample and detection.
+PREDICTIVE_SAMPLES = 128
+
+
+def posterior_predictive(post, samples, rng, *, target: int = PREDICTIVE_SAMPLES) -> dict:
+    """Replicated detections (:meth:`Posterior.replicate`) at every walker
+    of evenly spaced draws, about ``target`` in all.
+
+    Returns
+    -------
+    dict
+        ``draw_index`` (the draws used, indices into ``samples``),
+        ``phase`` [arcsec] and, with amplitudes, ``amplitude`` [K]: each
+        (draws used, walkers, N), the names and units of ``observed_data``.
+    """
+    n_draws, walkers = samples.shape[:2]
+    k = min(n_draws, max(1, -(-target // walkers)))
+    index = np.unique(np.round(np.linspace(0, n_draws - 1, k)).astype(np.int64))
+    phase, amp = post.replicate(samples[index].reshape(-1, samples.shape[2]), rng)
+    out = {"draw_index": index,
+           "phase": (phase / ARCSEC).reshape(len(index), walkers, -1)}
+    if amp is not None:
+        out["amplitude"] = amp.reshape(len(index), walkers, -1)
+    return out
+
+
 def detection_data(obs) -> dict:
     """The likelihood's detections as arviz data: ``observed`` (phase
     [arcsec], the unit of every angle in RUN.nc; amplitude [K]),
@@ -669,15 +698,18 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     # no per-ring log-likelihood where the model has none: the AR(1) star
     # tracker couples the rings, and with the widths marginalised the ring
     # terms at fixed widths are not the model's (docs/bayes.md)
-    loglike = ring_transit = transits = None
+    loglike = ring_transit = transits = predictive = None
     if not (post.noise.coupled_rings or pr.hyper_widths):
         loglike = ring_loglike_draws(post, samples)
         o = post.obs
         ring_transit, transits = transit_groups(o.ring, o.transit, o.transit_planet, post.rings)
+        predictive = posterior_predictive(post, samples, np.random.default_rng(
+            np.random.SeedSequence([seed, 2])))
     idata = to_inference_data(samples, result.log_prob[result.burn::result.thin],
                               result.acceptance, post.names, attrs=attrs, tau=tau,
                               log_likelihood=loglike, rings=post.rings,
                               ring_transit=ring_transit, transits=transits,
+                              posterior_predictive=predictive,
                               steps=np.arange(len(result.chain))[result.burn::result.thin],
                               parameter_data={"truth": truth,
                                               "lsq_estimate": dict(zip(post.names, center)),

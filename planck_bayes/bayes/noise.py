@@ -732,6 +732,43 @@ class RingNoise:
             b = b + self._p_amp @ r_amp.T
         return self._solve(b)
 
+    def draw(self, rng, size: int):
+        """``size`` draws of the detections' errors from ``C``: the white
+        part, and the ring nuisances from their priors, mapped onto the
+        detections (the linear nuisances -- the groups' amplitudes and the
+        Gaussian-prior ones -- are not drawn: they are the data's own).
+
+        Returns
+        -------
+        d_psi : ndarray, shape (size, N) [rad]
+        d_amp : ndarray, shape (size, N) [K], or None (phases only)
+
+        Raises
+        ------
+        ValueError
+            Where the AR(1) star tracker couples the rings (not drawn here).
+        """
+        self._check_ring_blocks()
+        d_psi = rng.standard_normal((size, self.n)) / np.sqrt(self._w_psi)
+        d_amp = None
+        if self.use_amplitudes:
+            d_amp = rng.standard_normal((size, self.n)) / np.sqrt(self._w_a)
+        if self._has_rings:
+            z = rng.standard_normal((size, len(self._rings) * self._m))
+            z = z * np.sqrt(np.tile(1.0 / self._p_white, len(self._rings)))
+            d_psi = d_psi + (self._q_psi @ z.T).T
+            if self.use_amplitudes:
+                d_amp = d_amp + (self._q_amp @ z.T).T
+        return d_psi, d_amp
+
+    def linear_part(self, r_psi, r_amp=None):
+        """The linear nuisances' fitted contribution to residuals ``r``
+        (phase, amplitude; each (W, N), the amplitude None without
+        amplitudes): ``K g`` with ``g`` their conditional mean."""
+        f_psi, f_amp, _ = self._linear_fit(*self._c_inv(r_psi, r_amp if self.use_amplitudes
+                                                         else None))
+        return f_psi, f_amp
+
     def _c_inv(self, r_psi, r_amp):
         u_psi = r_psi * self._w_psi
         u_amp = None if r_amp is None else r_amp * self._w_a

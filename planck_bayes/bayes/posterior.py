@@ -408,6 +408,39 @@ class Posterior(LogPosterior):
                                          offset=self.obs.amp - self._shift[1] - c * self.blur)
         return r_psi, r_amp
 
+    def replicate(self, params, rng, *, per_draw: int = 1):
+        """Replicated detections at ``params`` (the posterior predictive).
+
+        ``y_rep = y - e + d``: ``y`` the observed phases (and amplitudes),
+        ``e`` the residuals at ``params`` less the linear nuisances' fit
+        (:meth:`RingNoise.linear_part`: the groups' peak amplitudes and the
+        beams' nuisances at their conditional mean, not drawn), ``d`` a
+        draw of the errors from the likelihood's covariance
+        (:meth:`RingNoise.draw`: white, and the ring errors from their
+        priors).
+
+        Parameters
+        ----------
+        params : array_like, shape (W, ndim) [arcsec]
+        rng : numpy.random.Generator
+        per_draw : int
+            Replicates per parameter vector.
+
+        Returns
+        -------
+        phase : ndarray, shape (W * per_draw, N) [rad]
+        amplitude : ndarray, shape (W * per_draw, N) [K], or None
+        """
+        params = np.repeat(np.atleast_2d(np.asarray(params, dtype=float)), per_draw, axis=0)
+        r_psi, r_amp = self.residuals(params)
+        f_psi, f_amp = self.noise.linear_part(r_psi, r_amp)
+        d_psi, d_amp = self.noise.draw(rng, len(params))
+        phase = self.obs.phase - (r_psi - f_psi) + d_psi
+        amp = None
+        if self.use_amplitudes:
+            amp = np.asarray(self.obs.amp, dtype=float) - (r_amp - f_amp) + d_amp
+        return phase, amp
+
     def log_likelihood(self, params):
         """Log-likelihood with the nuisances marginalised, shape (W,), up
         to a constant: ``-r^T Pi r / 2``.
