@@ -6,7 +6,8 @@ The layers, lowest first (the README's Layout section draws the same):
 1. model      -- the forward model: pure numerics, arrays in and out
 2. mission    -- configuration, ephemeris, scanning, focal plane, rings
 3. inputs     -- detections/ (detection lists -> observations), tod/ (time streams)
-4. simulation -- forward model + noise -> detection list, truth;
+4. simulation -- forward model + noise -> detection list, truth (and
+   tod/simulate.py, the same as time streams);
    beside it, and apart from it, the estimators -- lsq.method; bayes'
    model, noise, posterior, sampling. Neither imports the other: the
    estimators read observations, never the simulator.
@@ -34,7 +35,7 @@ LAYERS = {
     "model": 1,
     "mission": 2,
     "detections": 3, "tod": 3,
-    "simulation": 4,
+    "simulation": 4, "tod.simulate": 4,  # time streams from the simulator's truth
     "lsq": 4, "bayes": 4,
     "lsq.montecarlo": 5, "lsq.tables": 5, "lsq.figures": 5,
     "bayes.validate": 5, "bayes.validation_run": 5, "bayes.coverage": 5,
@@ -45,8 +46,12 @@ LAYERS = {
     "__init__": 6,
 }
 
-#: Groups of one layer that must not import each other (by top-level name).
-APART = [({"simulation"}, {"lsq", "bayes"})]
+#: Groups of one layer that must not import each other (by dotted prefix).
+APART = [({"simulation", "tod.simulate"}, {"lsq", "bayes"})]
+
+
+def _within(module: str, prefixes) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in prefixes)
 
 #: The package root's ``__version__`` is the one name any layer may take from it.
 ROOT_NAMES_ALLOWED = {"__version__"}
@@ -104,10 +109,9 @@ def violations(modules: dict[str, Path], package: Path = PACKAGE) -> list[str]:
                 there = LAYERS["__init__"]
             else:
                 there = layer_of(target)
-            apart = target and any(
-                (name.split(".")[0] in a and target.split(".")[0] in b)
-                or (name.split(".")[0] in b and target.split(".")[0] in a)
-                for a, b in APART) and here == there
+            apart = bool(target) and here == there and any(
+                (_within(name, a) and _within(target, b)) or (_within(name, b) and _within(target, a))
+                for a, b in APART)
             if there > here or apart:
                 bad.append(f"{path.relative_to(package.parent)}:{line}: "
                            f"{name} (layer {here}) imports {target or 'planck_bayes'} (layer {there})")
