@@ -1,6 +1,7 @@
 """Focal planes from RIMO FITS and Level-S files, and as quaternions and
 (xi, eta, gamma): round trips, a hand-computed quaternion, bad input."""
 
+import itertools
 import math
 from pathlib import Path
 
@@ -33,16 +34,17 @@ def _wrap(a):
 def test_quaternion_round_trip_of_the_shipped_table():
     fp = default_focal_plane()
     psi_pol = np.linspace(-1.5, 1.5, len(fp))
-    for scalar_first in (False, True):
-        q = fio.to_quaternions(fp, psi_pol=psi_pol, scalar_first=scalar_first)
+    for frame, scalar_first in itertools.product(fio.QUATERNION_FRAMES, (False, True)):
+        q = fio.to_quaternions(fp, frame=frame, psi_pol=psi_pol, scalar_first=scalar_first)
         assert q.shape == (len(fp), 4)
-        x, y, gamma = fio.from_quaternions(q, scalar_first=scalar_first)
+        x, y, gamma = fio.from_quaternions(q, frame=frame, scalar_first=scalar_first)
         assert np.max(np.abs(x - fp.x)) < 1e-12
         assert np.max(np.abs(y - fp.y)) < 1e-12
         assert np.max(np.abs(_wrap(gamma - psi_pol - fp.psi_uv))) < 1e-12
     # either sign of a quaternion is the same rotation
-    x2, y2, _ = fio.from_quaternions(-fio.to_quaternions(fp))
-    assert np.max(np.abs(x2 - fp.x)) < 1e-12 and np.max(np.abs(y2 - fp.y)) < 1e-12
+    for frame in fio.QUATERNION_FRAMES:
+        x2, y2, _ = fio.from_quaternions(-fio.to_quaternions(fp, frame=frame), frame=frame)
+        assert np.max(np.abs(x2 - fp.x)) < 1e-12 and np.max(np.abs(y2 - fp.y)) < 1e-12
 
 
 def test_xieta_round_trip_and_orthographic_projection():
@@ -55,10 +57,10 @@ def test_xieta_round_trip_and_orthographic_projection():
     assert np.allclose(np.hypot(xi, eta), np.sin(r), rtol=0, atol=1e-15)
     # sotodlib (so3g proj.quat): direction = (-eta, -xi, cos theta), and its
     # decompose_xieta formulae on the (w, x, y, z) quaternion
-    q = fio.to_quaternions(fp)
+    q = fio.to_quaternions(fp, frame="levels")
     d = Rotation.from_quat(q).apply([0.0, 0.0, 1.0])
     assert np.max(np.abs(-d[:, 1] - xi)) < 1e-14 and np.max(np.abs(-d[:, 0] - eta)) < 1e-14
-    a, b, c, dd = fio.to_quaternions(fp, scalar_first=True).T
+    a, b, c, dd = fio.to_quaternions(fp, frame="levels", scalar_first=True).T
     assert np.max(np.abs(2 * (a * b - c * dd) - xi)) < 1e-14
     assert np.max(np.abs(-2 * (a * c + b * dd) - eta)) < 1e-14
     assert np.max(np.abs(_wrap(np.arctan2(2 * a * dd, a * a - dd * dd) - gamma))) < 1e-12
@@ -69,12 +71,12 @@ def test_quaternion_pinned_by_hand():
     fp = default_focal_plane()
     k = fp.index("LFI-24S")
     theta = 4.0536 * DEG
-    q = fio.to_quaternions(fp)[k]
+    q = fio.to_quaternions(fp, frame="levels")[k]
     assert np.allclose(q, [0.0, -math.sin(theta / 2), 0.0, math.cos(theta / 2)], atol=1e-12)
     # a detector at x = +t (phi_uv = -90 deg) with psi_uv = -90 deg: R_z(-pi/2) R_y(t)
     # = (s45 st, c45 st, -s45 ct, c45 ct) with half angles st, ct
     t = 2.0 * DEG
-    q = fio.to_quaternions(_synthetic([2.0], [0.0], [-90.0]))[0]
+    q = fio.to_quaternions(_synthetic([2.0], [0.0], [-90.0]), frame="levels")[0]
     s45, st, ct = math.sin(math.pi / 4), math.sin(t / 2), math.cos(t / 2)
     assert np.allclose(q, [s45 * st, s45 * st, -s45 * ct, s45 * ct], atol=1e-15)
     # its line of sight: telescope -y (along the scan), so xi = sin t, eta = 0
@@ -85,13 +87,43 @@ def test_quaternion_pinned_by_hand():
 
 def test_bad_quaternions_and_xieta_are_input_errors():
     with pytest.raises(InputError, match="unit quaternion"):
-        fio.from_quaternions([[0.0, 0.0, 0.0, 2.0]])
+        fio.from_quaternions([[0.0, 0.0, 0.0, 2.0]], frame="levels")
     with pytest.raises(InputError, match=r"\(n_detectors, 4\)"):
-        fio.from_quaternions([0.0, 0.0, 0.0, 1.0])
+        fio.from_quaternions([0.0, 0.0, 0.0, 1.0], frame="litebird")
     with pytest.raises(InputError, match="finite"):
-        fio.from_quaternions([[np.nan, 0.0, 0.0, 1.0]])
+        fio.from_quaternions([[np.nan, 0.0, 0.0, 1.0]], frame="levels")
     with pytest.raises(InputError, match="<= 1"):
         fio.from_xieta([0.9], [0.9], [0.0])
+    with pytest.raises(InputError, match="quaternion frame"):
+        fio.to_quaternions(default_focal_plane(), frame="telescope")
+    with pytest.raises(InputError, match="quaternion frame"):
+        fio.from_quaternions([[0.0, 0.0, 0.0, 1.0]], frame="LEVELS")
+    # no default frame: a caller says which one it writes
+    with pytest.raises(TypeError):
+        fio.to_quaternions(default_focal_plane())
+
+
+def test_litebird_frame_is_the_levels_frame_turned_half_a_turn():
+    """litebird_sim's quaternions: R_z(pi) q_levels R_z(-pi); with no polarisation
+    angle they are model.quaternions.detector_rotation, and their line of sight is
+    (sin r y / r, sin r x / r, cos r) -- x along the scan is the frame's +y."""
+    from planck_bayes.model import quaternions as qt
+
+    fp = default_focal_plane()
+    levels = fio.to_quaternions(fp, frame="levels")
+    lite = fio.to_quaternions(fp, frame="litebird")
+    half = np.array([0.0, 0.0, 1.0, 0.0])
+    turned = qt.normalise(qt.multiply(qt.multiply(half, levels), qt.conjugate(half)))
+    assert np.max(np.abs(lite - turned)) < 1e-15
+    assert np.array_equal(fio.to_quaternions(fp, frame="toast"), levels)
+    base = _synthetic(np.degrees(fp.x), np.degrees(fp.y), np.zeros(len(fp)))
+    assert np.max(np.abs(fio.to_quaternions(base, frame="litebird")
+                         - qt.detector_rotation(base.x, base.y))) < 1e-15
+    r = np.hypot(fp.x, fp.y)
+    k = np.sinc(r / np.pi)
+    want = np.stack([k * fp.y, k * fp.x, np.cos(r)], axis=-1)
+    assert np.max(np.abs(qt.line_of_sight(lite) - want)) < 1e-15
+    assert np.max(np.abs(qt.line_of_sight(levels) - want * [-1, -1, 1])) < 1e-15
 
 
 def test_rimo_round_trip(tmp_path):

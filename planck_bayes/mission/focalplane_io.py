@@ -9,23 +9,51 @@ spin axis, azimuthal equidistant about the FRP; see
 mapping the shipped table is built with); :func:`xy_to_level_s` is its
 exact inverse.
 
-The boresight frame.  Pointings are exported in the Level-S *telescope*
-frame: z along the line of sight (the FRP), x (roughly) towards the spin
-axis (= -y here) and y against the motion of the line of sight (= -x
-here).  A detector's rotation is Level-S's own::
+Boresight frames.  A detector's quaternion is its detector-to-boresight
+rotation (active: it takes the boresight frame's axes onto the detector's,
+whose z axis is the line of sight and whose x axis the polarisation
+direction), and it depends on which boresight frame: z is always the FRP's
+line of sight, but the x and y axes differ between the codes that read
+quaternions.  :func:`to_quaternions` and :func:`from_quaternions` take the
+frame by name (``frame=``, no default: :data:`QUATERNION_FRAMES`):
 
-    q = R_z(phi_uv) R_y(theta_uv) R_z(gamma - phi_uv),   gamma = psi_uv + psi_pol
+``"levels"``
+    Level-S's telescope frame: x towards the spin axis (= -y here), y
+    against the motion of the line of sight (= -x here).
+``"toast"``
+    TOAST 3's boresight frame (``toast.ops.sim_satellite``'s
+    ``satellite_scanning``: its last rotation, ``R_z(pi / 2)`` "to match the
+    focalplane conventions", puts x towards the spin axis and y against the
+    scan): the same axes as Level-S, so the same quaternions.  TOAST's
+    ``xieta_to_quat`` is sotodlib's ``rotation_xieta`` below.
+``"litebird"``
+    litebird_sim's boresight frame (``InstrumentInfo.bore2spin_quat =
+    R_z(spin_rotangle) R_y(spin_boresight_angle) R_z(boresight_rotangle)``
+    with z the spin axis puts x away from the spin axis and y along the
+    scan): x = +y here, y = +x here -- the frame of
+    :mod:`planck_bayes.model.quaternions`.  It is the Level-S frame turned
+    by half a turn about the line of sight; Level-S quaternions given to
+    litebird_sim put every detector at (-x, -y).
 
-(``R_a(theta_uv) R_z(psi_uv + psi_pol)`` with ``a = R_z(phi_uv) y``): it
-takes the boresight frame onto the detector frame, whose z axis is the
-detector's line of sight and whose x axis its polarisation direction.
+In every frame the rotation has Level-S's form, with ``phi`` the
+detector's azimuth about the FRP in that frame::
 
-* litebird_sim's instrument model (``DetectorInfo.quat``) holds the same
-  object: the rotation from the detector frame to the boresight frame, as
-  a quaternion ``(x, y, z, w)`` with the scalar last -- scipy's
-  :meth:`~scipy.spatial.transform.Rotation.as_quat` order, the default
-  here (``scalar_first=True`` gives ``(w, x, y, z)``).
-* sotodlib (through so3g's ``proj.quat``) writes the same rotation as
+    q = R_z(phi) R_y(theta_uv) R_z(gamma - phi),   gamma = psi_uv + psi_pol
+
+(``R_a(theta_uv) R_z(gamma)`` about ``a = R_z(phi) y``); ``phi = phi_uv =
+atan2(-x, -y)`` in the Level-S and TOAST frames, ``phi = phi_uv + pi =
+atan2(x, y)`` in litebird_sim's, so that ``q_litebird = R_z(pi) q_levels
+R_z(-pi)``: components ``(-qx, -qy, qz, w)``.  ``gamma`` is measured from
+each frame's own x axis, so the two frames' polarisation directions are
+opposite -- the same polarisation axis, as polarisation is headless.  With
+``gamma = 0`` the litebird quaternion is
+:func:`~planck_bayes.model.quaternions.detector_rotation`.  Components are
+``(x, y, z, w)``, scalar last (litebird_sim's, TOAST's and scipy's
+:meth:`~scipy.spatial.transform.Rotation.as_quat` order; ``scalar_first=
+True`` gives ``(w, x, y, z)``).
+
+* sotodlib (through so3g's ``proj.quat``) writes the rotation, in the
+  Level-S/TOAST frame, as
   ``rotation_xieta(xi, eta, gamma) = R_z(phi) R_y(theta) R_z(gamma - phi)``
   with ``phi = atan2(-xi, -eta)`` and ``theta = arcsin(hypot(xi, eta))``,
   so that the detector direction is ``(-eta, -xi, cos theta)``.  In this
@@ -62,6 +90,7 @@ from planck_bayes.units import ARCMIN, DEG
 
 __all__ = [
     "FORMATS",
+    "QUATERNION_FRAMES",
     "RIMO_COLUMNS",
     "xy_to_level_s",
     "to_quaternions",
@@ -109,6 +138,12 @@ point differs between the LFI and HFI RIMOs, is not read as PSI_ELL."""
 
 _ALIASES = {"NET": ("NET", "NET_RJ"), "TAU_BOL": ("TAU_BOL", "TAU"),
             "CHANNEL": ("CHANNEL", "CHANNEL_GHZ", "FREQUENCY")}
+
+QUATERNION_FRAMES = ("litebird", "levels", "toast")
+"""Boresight frames of :func:`to_quaternions` and :func:`from_quaternions`
+(see the module notes): litebird_sim's (x away from the spin axis, y along
+the scan), Level-S's telescope frame and TOAST's (x towards the spin axis,
+y against the scan)."""
 
 # LFI horn -> channel (GHz): horns 18-23 at 70, 24-26 at 44, 27-28 at 30
 _LFI_HORNS = {**{h: 70 for h in range(18, 24)}, **{h: 44 for h in range(24, 27)},
@@ -161,7 +196,7 @@ def xy_to_level_s(x, y):
 
 
 def quaternion_rotations(x, y, gamma):
-    """The detectors' rotations, boresight frame -> detector frame.
+    """The detectors' rotations in the Level-S (and TOAST) boresight frame.
 
     Parameters
     ----------
@@ -173,7 +208,8 @@ def quaternion_rotations(x, y, gamma):
     Returns
     -------
     scipy.spatial.transform.Rotation
-        ``R_z(phi_uv) R_y(theta_uv) R_z(gamma - phi_uv)`` per detector.
+        ``R_z(phi_uv) R_y(theta_uv) R_z(gamma - phi_uv)`` per detector
+        (detector frame -> Level-S boresight frame).
     """
     from scipy.spatial.transform import Rotation
 
@@ -191,23 +227,47 @@ def _gamma(fp: FocalPlane, psi_pol):
     return np.asarray(fp.psi_uv) + psi_pol
 
 
-def to_quaternions(fp: FocalPlane, *, psi_pol=None, scalar_first: bool = False) -> np.ndarray:
-    """Each detector's pointing as a unit quaternion (see the module notes).
+def _check_frame(frame):
+    if frame not in QUATERNION_FRAMES:
+        raise InputError("quaternion frame", frame, "must be one of " + ", ".join(QUATERNION_FRAMES))
+
+
+# Half a turn about the line of sight, R_z(pi) q R_z(-pi): the Level-S
+# frame's quaternion in litebird_sim's frame and back.
+_HALF_TURN = np.array([-1.0, -1.0, 1.0, 1.0])
+
+
+def to_quaternions(fp: FocalPlane, *, frame: str, psi_pol=None,
+                   scalar_first: bool = False) -> np.ndarray:
+    """Each detector's detector-to-boresight rotation as a unit quaternion.
 
     Parameters
     ----------
     fp : FocalPlane
+    frame : {"litebird", "levels", "toast"}
+        The boresight frame the quaternions are written in (module notes):
+        ``"litebird"`` for litebird_sim's ``DetectorInfo.quat``,
+        ``"levels"`` for Level-S, ``"toast"`` for TOAST's focal-plane
+        ``quat`` column (the Level-S axes).
     psi_pol : array_like, shape (D,) [rad], optional
         Polarisation angles (default 0).
     scalar_first : bool
-        ``(w, x, y, z)`` instead of scipy's and litebird_sim's ``(x, y, z, w)``.
+        ``(w, x, y, z)`` instead of ``(x, y, z, w)``.
 
     Returns
     -------
     ndarray, shape (D, 4)
         With ``w >= 0`` (the sign of a quaternion is free).
+
+    Raises
+    ------
+    InputError
+        An unknown frame, or ``psi_pol`` of the wrong shape.
     """
+    _check_frame(frame)
     q = quaternion_rotations(fp.x, fp.y, _gamma(fp, psi_pol)).as_quat()
+    if frame == "litebird":
+        q = q * _HALF_TURN
     q = np.where(q[:, 3:4] < 0, -q, q)
     return np.roll(q, 1, axis=1) if scalar_first else q
 
@@ -233,14 +293,16 @@ def _decompose(q, scalar_first):
     return theta, phi, gamma
 
 
-def from_quaternions(quaternions, *, scalar_first: bool = False):
+def from_quaternions(quaternions, *, frame: str, scalar_first: bool = False):
     """Offsets and polarisation angle from quaternions (:func:`to_quaternions`'s inverse).
 
     Parameters
     ----------
     quaternions : array_like, shape (D, 4)
-        Unit quaternions, ``(x, y, z, w)`` (or ``(w, x, y, z)`` with
-        ``scalar_first``); either sign.
+        Unit detector-to-boresight quaternions, ``(x, y, z, w)`` (or
+        ``(w, x, y, z)`` with ``scalar_first``); either sign.
+    frame : {"litebird", "levels", "toast"}
+        The boresight frame they are written in (module notes).
 
     Returns
     -------
@@ -251,9 +313,13 @@ def from_quaternions(quaternions, *, scalar_first: bool = False):
     Raises
     ------
     InputError
-        Wrong shape, non-finite or non-unit quaternions.
+        An unknown frame; wrong shape, non-finite or non-unit quaternions.
     """
-    theta, phi, gamma = _decompose(quaternions, scalar_first)
+    _check_frame(frame)
+    q = np.asarray(quaternions, dtype=float)
+    if frame == "litebird" and q.ndim == 2 and q.shape[1] == 4:
+        q = q * (np.roll(_HALF_TURN, 1) if scalar_first else _HALF_TURN)
+    theta, phi, gamma = _decompose(q, scalar_first)
     x, y = level_s_to_xy(theta, phi)
     return x, y, np.angle(np.exp(1j * gamma))
 

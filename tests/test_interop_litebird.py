@@ -1,0 +1,175 @@
+"""The package's frames and calibration parameters against litebird_sim itself.
+
+The interop tier: skipped without litebird_sim (``pip install ".[interop]"``,
+docs/interop.md). litebird_sim computes every pointing here with its own
+code -- ``InstrumentInfo.bore2spin_quat``, ``Observation.prepare_pointings``
+and ``get_pointings`` (its quaternion products, slerp and angles) -- from the
+package's focal plane written by ``focalplane_io.to_quaternions(fp,
+frame="litebird")``, and each result is held against
+``geometry.detector_direction``, ``geometry.transit`` and
+``model.quaternions``.
+
+The sign relations between litebird_sim's instrument angles and the
+package's calibration parameters, each checked here with its opposite sign
+as a negative control::
+
+    spin_rotangle_rad        = -psi_ref      (on-board phase = geometric FRP phase + psi_ref)
+    spin_boresight_angle_rad = 85 deg + alpha_frp
+    boresight_rotangle_rad   = rho
+"""
+
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+
+lbs = pytest.importorskip("litebird_sim")
+
+from planck_bayes.mission import focalplane_io as fio  # noqa: E402
+from planck_bayes.mission.focalplane import default_focal_plane  # noqa: E402
+from planck_bayes.model import quaternions as qt  # noqa: E402
+from planck_bayes.model.geometry import (  # noqa: E402
+    NOMINAL_BORESIGHT,
+    detector_direction,
+    lonlat_to_vector,
+    transit,
+)
+from planck_bayes.units import ARCSEC  # noqa: E402
+
+SPIN = 2.0 * np.pi / 60.0  # 1 rpm [rad/s]
+RATE_HZ = 4.0  # samples
+QUAT_RATE_HZ = 1.0  # attitude quaternions
+N_SAMPLES = 240  # one minute: one turn
+PHASE0 = 0.3  # on-board phase of the first sample [rad]
+SPIN_AXIS = lonlat_to_vector(1.1, 0.2)
+
+
+def _lines_of_sight(pointings):
+    theta, phi = pointings[..., 0], pointings[..., 1]
+    return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1)
+
+
+def _observation(quats, *, spin_rotangle=0.0, spin_boresight_angle=NOMINAL_BORESIGHT,
+                 boresight_rotangle=0.0, names=None):
+    """A litebird_sim observation of one 1-rpm turn about a fixed spin axis.
+
+    The spin-to-ecliptic quaternions are ``M(s) R_z(phase(t))``, the package's
+    spin frame turned by the on-board phase: litebird_sim's custom
+    ``spin2ecl``. Returns the observation (pointings prepared) and the
+    on-board phase of each sample [rad].
+    """
+    names = names or [f"D{k:02d}" for k in range(len(quats))]
+    detectors = [asdict(lbs.DetectorInfo(name=n, sampling_rate_hz=RATE_HZ, quat=q))
+                 for n, q in zip(names, quats)]
+    obs = lbs.Observation(detectors=detectors, n_samples_global=N_SAMPLES,
+                          start_time_global=0.0, sampling_rate_hz=RATE_HZ)
+    t_q = np.arange(int(N_SAMPLES / RATE_HZ * QUAT_RATE_HZ) + 2) / QUAT_RATE_HZ
+    spin2ecl = qt.multiply(qt.spin_frame_rotation(SPIN_AXIS), qt.rotation_z(PHASE0 + SPIN * t_q))
+    instrument = lbs.InstrumentInfo(spin_rotangle_rad=spin_rotangle,
+                                    spin_boresight_angle_rad=spin_boresight_angle,
+                                    boresight_rotangle_rad=boresight_rotangle)
+    obs.prepare_pointings(instrument, lbs.RotQuaternion(spin2ecl, start_time=0.0,
+                                                        sampling_rate_hz=QUAT_RATE_HZ))
+    return obs, PHASE0 + SPIN * np.arange(N_SAMPLES) / RATE_HZ
+
+
+@pytest.fixture(scope="module")
+def focal_plane():
+    return default_focal_plane()
+
+
+def _worst_arcsec(a, b):
+    return float(np.max(np.linalg.norm(a - b, axis=-1)) / ARCSEC)
+
+
+def test_every_detector_points_as_the_package_geometry(focal_plane):
+    """All 74 detectors, the nominal instrument: litebird_sim's lines of sight are
+    geometry.detector_direction's to 1e-8 arcsec (measured 4e-10), and its psi
+    that of the package's own chain det2ecl = bore2ecl det2bore."""
+    fp = focal_plane
+    obs, phase = _observation(fio.to_quaternions(fp, frame="litebird"), names=list(fp.names))
+    pointings, _ = obs.get_pointings("all")
+    want = detector_direction(SPIN_AXIS, fp.x[:, None], fp.y[:, None],
+                              boresight=NOMINAL_BORESIGHT, frp_phase=phase)
+    assert _worst_arcsec(_lines_of_sight(pointings), want) < 1e-8
+    # the orientation angle: litebird_sim's psi of the package's quaternion chain
+    q = qt.multiply(qt.boresight_attitude(SPIN_AXIS, phase, boresight=NOMINAL_BORESIGHT)[None],
+                    fio.to_quaternions(fp, frame="litebird")[:, None])
+    d = qt.line_of_sight(q)
+    ex = qt.rotate(q, np.array([1.0, 0.0, 0.0]))
+    theta, lon = np.arccos(d[..., 2]), np.arctan2(d[..., 1], d[..., 0])
+    north = np.stack([-np.cos(theta) * np.cos(lon), -np.cos(theta) * np.sin(lon), np.sin(theta)], -1)
+    east = np.stack([-np.sin(lon), np.cos(lon), np.zeros_like(lon)], -1)
+    psi = np.arctan2(np.sum(ex * north, -1), np.sum(ex * east, -1))
+    assert np.max(np.abs(np.angle(np.exp(1j * (pointings[..., 2] - psi))))) / ARCSEC < 1e-6
+
+
+def test_level_s_quaternions_land_half_a_turn_away(focal_plane):
+    """The Level-S frame's quaternions, given to litebird_sim, put every detector
+    at (-x, -y): the frames differ by half a turn about the line of sight."""
+    fp = focal_plane
+    obs, phase = _observation(fio.to_quaternions(fp, frame="levels"))
+    pointings, _ = obs.get_pointings("all")
+    flipped = detector_direction(SPIN_AXIS, -fp.x[:, None], -fp.y[:, None],
+                                 boresight=NOMINAL_BORESIGHT, frp_phase=phase)
+    assert _worst_arcsec(_lines_of_sight(pointings), flipped) < 1e-8
+
+
+def test_the_attitude_gives_back_the_spin_axis_and_the_on_board_phase():
+    """model.quaternions.spin_and_phase of litebird_sim's boresight-to-ecliptic
+    quaternions (nominal instrument) returns its spin axis and phase."""
+    obs, _ = _observation(np.array([[0.0, 0.0, 0.0, 1.0]]))
+    bore = obs.pointing_provider.bore2ecliptic_quats
+    s, phase = qt.spin_and_phase(bore.quats, boresight=NOMINAL_BORESIGHT)
+    t_q = np.arange(len(bore.quats)) / bore.sampling_rate_hz
+    assert np.max(np.linalg.norm(s - SPIN_AXIS, axis=-1)) / ARCSEC < 1e-8
+    assert np.max(np.abs(np.angle(np.exp(1j * (phase - PHASE0 - SPIN * t_q))))) / ARCSEC < 1e-8
+    want = qt.boresight_attitude(SPIN_AXIS, PHASE0 + SPIN * t_q, boresight=NOMINAL_BORESIGHT)
+    assert np.max(np.abs(np.abs(np.sum(bore.quats * want, axis=-1)) - 1.0)) < 1e-14
+
+
+CASES = {  # (psi_ref, alpha_frp, rho) [arcsec]
+    "psi_ref": (900.0, 0.0, 0.0),
+    "alpha_frp": (0.0, 900.0, 0.0),
+    "rho": (0.0, 0.0, 900.0),
+    "all three": (-300.0, 200.0, 500.0),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_instrument_angles_are_the_calibration_parameters(focal_plane, case):
+    """spin_rotangle = -psi_ref, spin_boresight_angle = 85 deg + alpha_frp,
+    boresight_rotangle = rho: litebird_sim's pointing equals the package's
+    geometry with those calibration parameters, and litebird_sim's line of
+    sight at on-board phase psi is a transit whose observed phase (the
+    detection list's, geometric + psi_ref) is psi; the opposite sign misses
+    by about twice the angle."""
+    fp = focal_plane
+    psi_ref, alpha, rho = (v * ARCSEC for v in CASES[case])
+    quats = fio.to_quaternions(fp, frame="litebird")
+
+    def pointing(sign):
+        obs, phase = _observation(quats, spin_rotangle=-sign * psi_ref,
+                                  spin_boresight_angle=NOMINAL_BORESIGHT + sign * alpha,
+                                  boresight_rotangle=sign * rho)
+        return _lines_of_sight(obs.get_pointings("all")[0]), phase
+
+    got, phase = pointing(+1)
+    want = detector_direction(SPIN_AXIS, fp.x[:, None], fp.y[:, None],
+                              boresight=NOMINAL_BORESIGHT + alpha, roll=rho,
+                              frp_phase=phase - psi_ref)
+    assert _worst_arcsec(got, want) < 1e-8
+    # a planet exactly on the line of sight at sample i is a transit at that sample's on-board phase
+    i = np.arange(0, N_SAMPLES, 7)
+    planet = got[:, i]
+    observed, eta = transit(SPIN_AXIS, planet, fp.x[:, None], fp.y[:, None],
+                            boresight=NOMINAL_BORESIGHT + alpha, psi_ref=psi_ref, roll=rho)
+    assert np.max(np.abs(np.angle(np.exp(1j * (observed - phase[i]))))) / ARCSEC < 1e-6
+    assert np.max(np.abs(eta)) / ARCSEC < 1e-6
+    # negative control: the opposite signs move the lines of sight by about twice
+    # the angles (a roll by twice rho times the detector's distance from the FRP)
+    wrong, _ = pointing(-1)
+    r_max = float(np.max(np.hypot(fp.x, fp.y)))
+    expected = 2.0 * max(abs(CASES[case][0]) * np.sin(NOMINAL_BORESIGHT), abs(CASES[case][1]),
+                         abs(CASES[case][2]) * r_max)
+    assert _worst_arcsec(wrong, want) > 0.75 * expected
