@@ -1,7 +1,8 @@
-"""The package's frames and calibration parameters against litebird_sim itself.
+"""The package's frames and calibration parameters against litebird_sim itself
+(and TOAST's boresight frame against TOAST's own scanning code).
 
-The interop tier: skipped without litebird_sim (``pip install ".[interop]"``,
-docs/interop.md). litebird_sim computes every pointing here with its own
+The interop tier: skipped without litebird_sim (and the TOAST test without
+toast; ``pip install ".[interop]"``, docs/interop.md). litebird_sim computes every pointing here with its own
 code -- ``InstrumentInfo.bore2spin_quat``, ``Observation.prepare_pointings``
 and ``get_pointings`` (its quaternion products, slerp and angles) -- from the
 package's focal plane written by ``focalplane_io.to_quaternions(fp,
@@ -23,18 +24,16 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 
-lbs = pytest.importorskip("litebird_sim")
-
-from planck_bayes.mission import focalplane_io as fio  # noqa: E402
-from planck_bayes.mission.focalplane import default_focal_plane  # noqa: E402
-from planck_bayes.model import quaternions as qt  # noqa: E402
-from planck_bayes.model.geometry import (  # noqa: E402
+from planck_bayes.mission import focalplane_io as fio
+from planck_bayes.mission.focalplane import default_focal_plane
+from planck_bayes.model import quaternions as qt
+from planck_bayes.model.geometry import (
     NOMINAL_BORESIGHT,
     detector_direction,
     lonlat_to_vector,
     transit,
 )
-from planck_bayes.units import ARCSEC  # noqa: E402
+from planck_bayes.units import ARCSEC
 
 SPIN = 2.0 * np.pi / 60.0  # 1 rpm [rad/s]
 RATE_HZ = 4.0  # samples
@@ -49,7 +48,7 @@ def _lines_of_sight(pointings):
     return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1)
 
 
-def _observation(quats, *, spin_rotangle=0.0, spin_boresight_angle=NOMINAL_BORESIGHT,
+def _observation(lbs, quats, *, spin_rotangle=0.0, spin_boresight_angle=NOMINAL_BORESIGHT,
                  boresight_rotangle=0.0, names=None):
     """A litebird_sim observation of one 1-rpm turn about a fixed spin axis.
 
@@ -78,16 +77,22 @@ def focal_plane():
     return default_focal_plane()
 
 
+@pytest.fixture(scope="module")
+def lbs():
+    """litebird_sim; the test is skipped without it."""
+    return pytest.importorskip("litebird_sim")
+
+
 def _worst_arcsec(a, b):
     return float(np.max(np.linalg.norm(a - b, axis=-1)) / ARCSEC)
 
 
-def test_every_detector_points_as_the_package_geometry(focal_plane):
+def test_every_detector_points_as_the_package_geometry(lbs, focal_plane):
     """All 74 detectors, the nominal instrument: litebird_sim's lines of sight are
     geometry.detector_direction's to 1e-8 arcsec (measured 4e-10), and its psi
     that of the package's own chain det2ecl = bore2ecl det2bore."""
     fp = focal_plane
-    obs, phase = _observation(fio.to_quaternions(fp, frame="litebird"), names=list(fp.names))
+    obs, phase = _observation(lbs, fio.to_quaternions(fp, frame="litebird"), names=list(fp.names))
     pointings, _ = obs.get_pointings("all")
     want = detector_direction(SPIN_AXIS, fp.x[:, None], fp.y[:, None],
                               boresight=NOMINAL_BORESIGHT, frp_phase=phase)
@@ -104,21 +109,21 @@ def test_every_detector_points_as_the_package_geometry(focal_plane):
     assert np.max(np.abs(np.angle(np.exp(1j * (pointings[..., 2] - psi))))) / ARCSEC < 1e-6
 
 
-def test_level_s_quaternions_land_half_a_turn_away(focal_plane):
+def test_level_s_quaternions_land_half_a_turn_away(lbs, focal_plane):
     """The Level-S frame's quaternions, given to litebird_sim, put every detector
     at (-x, -y): the frames differ by half a turn about the line of sight."""
     fp = focal_plane
-    obs, phase = _observation(fio.to_quaternions(fp, frame="levels"))
+    obs, phase = _observation(lbs, fio.to_quaternions(fp, frame="levels"))
     pointings, _ = obs.get_pointings("all")
     flipped = detector_direction(SPIN_AXIS, -fp.x[:, None], -fp.y[:, None],
                                  boresight=NOMINAL_BORESIGHT, frp_phase=phase)
     assert _worst_arcsec(_lines_of_sight(pointings), flipped) < 1e-8
 
 
-def test_the_attitude_gives_back_the_spin_axis_and_the_on_board_phase():
+def test_the_attitude_gives_back_the_spin_axis_and_the_on_board_phase(lbs):
     """model.quaternions.spin_and_phase of litebird_sim's boresight-to-ecliptic
     quaternions (nominal instrument) returns its spin axis and phase."""
-    obs, _ = _observation(np.array([[0.0, 0.0, 0.0, 1.0]]))
+    obs, _ = _observation(lbs, np.array([[0.0, 0.0, 0.0, 1.0]]))
     bore = obs.pointing_provider.bore2ecliptic_quats
     s, phase = qt.spin_and_phase(bore.quats, boresight=NOMINAL_BORESIGHT)
     t_q = np.arange(len(bore.quats)) / bore.sampling_rate_hz
@@ -137,7 +142,7 @@ CASES = {  # (psi_ref, alpha_frp, rho) [arcsec]
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_instrument_angles_are_the_calibration_parameters(focal_plane, case):
+def test_instrument_angles_are_the_calibration_parameters(lbs, focal_plane, case):
     """spin_rotangle = -psi_ref, spin_boresight_angle = 85 deg + alpha_frp,
     boresight_rotangle = rho: litebird_sim's pointing equals the package's
     geometry with those calibration parameters, and litebird_sim's line of
@@ -149,7 +154,7 @@ def test_instrument_angles_are_the_calibration_parameters(focal_plane, case):
     quats = fio.to_quaternions(fp, frame="litebird")
 
     def pointing(sign):
-        obs, phase = _observation(quats, spin_rotangle=-sign * psi_ref,
+        obs, phase = _observation(lbs, quats, spin_rotangle=-sign * psi_ref,
                                   spin_boresight_angle=NOMINAL_BORESIGHT + sign * alpha,
                                   boresight_rotangle=sign * rho)
         return _lines_of_sight(obs.get_pointings("all")[0]), phase
@@ -173,3 +178,43 @@ def test_instrument_angles_are_the_calibration_parameters(focal_plane, case):
     expected = 2.0 * max(abs(CASES[case][0]) * np.sin(NOMINAL_BORESIGHT), abs(CASES[case][1]),
                          abs(CASES[case][2]) * r_max)
     assert _worst_arcsec(wrong, want) > 0.75 * expected
+
+
+def test_toast_frame_is_the_level_s_frame(focal_plane):
+    """TOAST 3's own satellite scanning (85 deg, 1 rpm) and its detector pointing
+    (boresight times the focal plane's quat, toast.qarray): with
+    to_quaternions(fp, frame="toast") every detector points where
+    geometry.detector_direction puts it, the attitude read in the package's
+    frame as q_toast R_z(pi); the litebird frame's quaternions miss."""
+    toast = pytest.importorskip("toast")
+    import astropy.units as u
+    from toast import qarray as qa
+    from toast.mpi import Comm
+    from toast.ops.sim_satellite import satellite_scanning
+    from toast.tests.helpers.space import create_space_telescope
+
+    n = 600
+    with np.errstate(divide="ignore"):  # TOAST's one-pixel fake focal plane
+        telescope = create_space_telescope(group_size=1)
+    ob = toast.Observation(Comm(world=None), telescope, n, name="frames")
+    ob.shared.create_column("times", shape=(n,), dtype=np.float64)
+    ob.shared["times"].set(np.arange(n) / 10.0, offset=(0,), fromrank=0)
+    with np.errstate(divide="ignore"):  # no precession
+        satellite_scanning(ob, "bore", spin_period=1.0 * u.minute, spin_angle=85.0 * u.degree,
+                           prec_period=1e12 * u.minute, prec_angle=0.0 * u.degree)
+    bore = np.array(ob.shared["bore"].data)
+    # the package's boresight frame is TOAST's turned by half a turn about the line of sight
+    s, phase = qt.spin_and_phase(qt.multiply(bore, qt.rotation_z(np.pi)), boresight=NOMINAL_BORESIGHT)
+    assert np.max(np.linalg.norm(s - [1.0, 0.0, 0.0], axis=-1)) / ARCSEC < 1e-6
+    step = np.angle(np.exp(1j * np.diff(phase)))
+    assert np.max(np.abs(step - SPIN / 10.0)) / ARCSEC < 1e-6  # 1 rpm, right handed
+    fp = focal_plane
+    want = detector_direction(s[None], fp.x[:, None], fp.y[:, None],
+                              boresight=NOMINAL_BORESIGHT, frp_phase=phase[None])
+
+    def toast_los(frame):
+        quats = fio.to_quaternions(fp, frame=frame)
+        return np.stack([qa.rotate(qa.mult(bore, q), np.array([0.0, 0.0, 1.0])) for q in quats])
+
+    assert _worst_arcsec(toast_los("toast"), want) < 1e-6
+    assert _worst_arcsec(toast_los("litebird"), want) > 3600.0
