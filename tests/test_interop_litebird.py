@@ -218,3 +218,121 @@ def test_toast_frame_is_the_level_s_frame(focal_plane):
 
     assert _worst_arcsec(toast_los("toast"), want) < 1e-6
     assert _worst_arcsec(toast_los("litebird"), want) > 3600.0
+
+
+# -- the reader of litebird_sim's files (planck_bayes/tod/litebird.py) ------------
+
+READER_DETECTORS = ("LFI-27M", "100-1a", "857-1")
+START = "2009-11-04T15:59:59.1234567"  # not on a whole millisecond
+START_SCALE = "tdb"
+
+
+def _write_with_litebird(lbs, directory, *, n_obs=1, duration_s=180.0, rate_hz=20.0):
+    """Observations made and written by litebird_sim: 1 rpm, 85 deg, a fixed spin
+    axis (its custom spin2ecl quaternions, one a second, from the first
+    observation's start), three detectors of the focal plane, signal and flags."""
+    import astropy.units as u
+    from astropy.time import Time
+
+    fp = default_focal_plane().select(detectors=list(READER_DETECTORS))
+    quats = fio.to_quaternions(fp, frame="litebird")
+    start = Time(START, scale=START_SCALE)
+    t_q = np.arange(int(n_obs * duration_s) + 3, dtype=float)
+    spin2ecl = lbs.RotQuaternion(
+        qt.multiply(qt.spin_frame_rotation(SPIN_AXIS), qt.rotation_z(PHASE0 + SPIN * t_q)),
+        start_time=start, sampling_rate_hz=1.0)
+    instrument = lbs.InstrumentInfo(spin_boresight_angle_rad=NOMINAL_BORESIGHT)
+    detectors = [asdict(lbs.DetectorInfo(name=str(n), sampling_rate_hz=rate_hz, quat=q,
+                                         bandcenter_ghz=float(c), bandwidth_ghz=0.3 * float(c)))
+                 for n, q, c in zip(fp.names, quats, fp.channel_ghz)]
+    rng = np.random.default_rng(19)
+    n = int(duration_s * rate_hz)
+    observations = []
+    for k in range(n_obs):
+        obs = lbs.Observation(detectors=detectors, n_samples_global=n, sampling_rate_hz=rate_hz,
+                              start_time_global=start + k * duration_s * u.s)
+        obs.prepare_pointings(instrument, spin2ecl)
+        obs.tod[:] = rng.normal(size=obs.tod.shape)
+        obs.global_flags = np.zeros(n, dtype=np.uint32)
+        obs.global_flags[100:130] = 4
+        obs.local_flags = np.zeros(obs.tod.shape, dtype=np.uint16)
+        obs.local_flags[1, 500:503] = 1
+        observations.append(obs)
+    files = lbs.write_list_of_observations(observations, directory)
+    return fp, observations, files
+
+
+def test_reader_gives_litebird_sims_times_pointing_signal_and_flags(lbs, tmp_path):
+    """A file litebird_sim wrote, read without it: times to 1 us (measured
+    < 1 ns), every sample's line of sight equal to litebird_sim's own
+    get_pointings of the observation it wrote (to 1e-6 arcsec: both sides' time
+    arithmetic in double seconds, 1e-11 s, is 1e-7 arcsec of phase), the
+    attitude its pointing provider's quaternions, the signal's bytes equal,
+    the flags decoded."""
+    from astropy.time import Time, TimeDelta
+
+    from planck_bayes.tod.litebird import LitebirdTimeWarning, is_litebird_file, open_litebird
+
+    fp, (obs,), (path,) = _write_with_litebird(lbs, tmp_path)
+    assert is_litebird_file(path)
+    # the quaternions' start is written rounded to 1 ms; it is the TOD's start, and said so
+    with pytest.warns(LitebirdTimeWarning, match="rounded"):
+        src = open_litebird(path, time_scale=START_SCALE, focal_plane=fp)
+    assert src.detectors == READER_DETECTORS and src.units == "K_CMB"
+    assert np.max(src.position_offsets_arcsec) < 1e-9
+    pointings, _ = obs.get_pointings("all")
+    start = Time(START, scale=START_SCALE)
+    for d, name in enumerate(READER_DETECTORS):
+        w = src.window(name, src.t_start, src.t_stop)
+        assert len(w.t) == obs.n_samples
+        i = np.arange(obs.n_samples)
+        late = (src.epoch.time(w.t) - (start + TimeDelta(i / obs.sampling_rate_hz, format="sec"))).sec
+        assert np.max(np.abs(late)) < 1e-6
+        assert w.signal.tobytes() == obs.tod[d].tobytes()
+        bad = (obs.global_flags != 0) | (obs.local_flags[d] != 0)
+        assert np.array_equal(w.good, ~bad)
+        q = qt.multiply(src.attitude(w.t[0], w.t[-1]).at(w.t),
+                        qt.detector_rotation(*src.positions[name]))
+        assert _worst_arcsec(qt.line_of_sight(q), _lines_of_sight(pointings[d])) < 1e-6
+    att = src.attitude(src.t_start, src.t_stop)
+    stored = obs.pointing_provider.bore2ecliptic_quats.quats
+    assert np.array_equal(att.quat, stored[:len(att.quat)])
+    # a window reads only its samples: 24.9 s to 25.2 s, samples 498 to 504
+    w = src.window("100-1a", 24.9, 25.2)
+    assert np.array_equal(w.t, np.arange(498, 505) / 20.0)
+    assert w.signal.tobytes() == obs.tod[1, 498:505].tobytes()
+    assert np.array_equal(w.good, [True, True, False, False, False, True, True])
+    # litebird_sim's own reader takes the rounded string at its word: its pointing
+    # of the file it wrote lags by the rounding, 0.4567 ms (about 9.8 arcsec)
+    (back,) = lbs.read_list_of_observations([path])
+    lag = _worst_arcsec(_lines_of_sight(back.get_pointings("all")[0]), _lines_of_sight(pointings))
+    assert lag == pytest.approx(SPIN * 0.4567e-3 / ARCSEC * np.sin(NOMINAL_BORESIGHT), rel=0.05)
+
+
+def test_rounded_attitude_start_is_refused_where_it_matters(lbs, tmp_path):
+    """The second observation's file: its quaternions start with the first
+    observation (written rounded to 1 ms), 180 s before its TOD -- refused
+    without attitude_start, exact with it (to 1e-6 arcsec); taking the rounded string at its
+    word moves the pointing by the rounding (0.43 ms here: 9.3 arcsec)."""
+    from astropy.time import Time
+
+    from planck_bayes.errors import InputError
+    from planck_bayes.tod.litebird import open_litebird
+
+    fp, observations, files = _write_with_litebird(lbs, tmp_path, n_obs=2, duration_s=60.0)
+    with pytest.raises(InputError, match="rounded to"):
+        open_litebird(files[1], time_scale=START_SCALE, focal_plane=fp)
+    start = Time(START, scale=START_SCALE)
+    src = open_litebird(files[1], time_scale=START_SCALE, focal_plane=fp, attitude_start=start)
+    pointings, _ = observations[1].get_pointings("all")
+    w = src.window("857-1", src.t_start, src.t_stop)
+    q = qt.multiply(src.attitude(w.t[0], w.t[-1]).at(w.t), qt.detector_rotation(*src.positions["857-1"]))
+    assert _worst_arcsec(qt.line_of_sight(q), _lines_of_sight(pointings[2])) < 1e-6
+    # the rounded start taken as exact: the line of sight lags by spin x rounding
+    rounded = Time(START[:23], scale=START_SCALE)
+    wrong = open_litebird(files[1], time_scale=START_SCALE, focal_plane=fp, attitude_start=rounded)
+    q = qt.multiply(wrong.attitude(w.t[0], w.t[-1]).at(w.t), qt.detector_rotation(*src.positions["857-1"]))
+    miss = _worst_arcsec(qt.line_of_sight(q), _lines_of_sight(pointings[2]))
+    lag_s = float((start - rounded).sec)
+    sin_opening = np.sin(NOMINAL_BORESIGHT)  # the scan circle's radius, roughly
+    assert miss == pytest.approx(SPIN * lag_s / ARCSEC * sin_opening, rel=0.05)
