@@ -336,3 +336,164 @@ def test_rounded_attitude_start_is_refused_where_it_matters(lbs, tmp_path):
     lag_s = float((start - rounded).sec)
     sin_opening = np.sin(NOMINAL_BORESIGHT)  # the scan circle's radius, roughly
     assert miss == pytest.approx(SPIN * lag_s / ARCSEC * sin_opening, rel=0.05)
+
+
+# -- the same reader on a file written here with h5py (no litebird_sim needed) -----
+
+LAYOUT_START_MJD = "55139.6666565214895833"  # 2009-11-04T15:59:59.1234567 TDB
+
+
+def _layout(path, *, drop=(), attrs=None, datasets=None, n=200, rate=10.0):
+    """A small file in litebird_sim's layout (docs/interop.md): two detectors,
+    n samples, an attitude at 1 Hz from 2 s before the TOD (ISO, microseconds),
+    the detectors at their nominal positions; ``drop`` removes fields
+    ("tod", "tod.start_time", ...), ``attrs`` / ``datasets`` replace them."""
+    import json
+
+    import h5py
+
+    fp = default_focal_plane().select(detectors=["LFI-27M", "100-1a"])
+    rng = np.random.default_rng(3)
+    t_q = np.arange(-2.0, n / rate + 3.0)
+    fields = {
+        "tod": rng.normal(size=(2, n)).astype(np.float32),
+        ATT: qt.boresight_attitude(SPIN_AXIS, PHASE0 + SPIN * t_q, boresight=NOMINAL_BORESIGHT),
+        "rot_quaternion_0000": fio.to_quaternions(fp, frame="litebird")[:1],
+        "rot_quaternion_0001": fio.to_quaternions(fp, frame="litebird")[1:],
+        "global_flags": np.array([[10, 5, n - 15], [0, 2, 0]]),
+        "flags_0001": np.array([[n - 1, 1], [0, 8]], dtype=np.uint16),
+    }
+    meta = {
+        "tod.start_time": LAYOUT_START_MJD, "tod.mjd_time": True, "tod.sampling_rate_hz": rate,
+        "tod.detectors": json.dumps([{"name": "LFI-27M"}, {"name": "100-1a"}]),
+        "tod.units": "K_CMB", f"{ATT}.start_time": "2009-11-04T15:59:57.123456700",
+        f"{ATT}.sampling_rate_hz": 1.0, ".det_idx": "[0, 1]",
+    }
+    fields.update(datasets or {})
+    meta.update(attrs or {})
+    with h5py.File(path, "w") as f:
+        for key, value in fields.items():
+            if key not in drop:
+                f.create_dataset(key, data=value)
+        for key, value in meta.items():
+            owner, name = key.split(".", 1)
+            if key not in drop and (owner == "" or owner in f):
+                (f[owner] if owner else f).attrs[name] = value
+    return path, fp, fields
+
+
+ATT = "pointing_provider_rot_quaternion"
+
+
+def test_reader_reads_the_documented_layout(tmp_path):
+    from astropy.time import Time
+
+    from planck_bayes.tod.litebird import is_litebird_file, open_litebird
+
+    path, fp, fields = _layout(tmp_path / "obs.h5")
+    assert is_litebird_file(path) and not is_litebird_file(tmp_path / "none.h5")
+    src = open_litebird(path, time_scale="tdb", focal_plane=fp)
+    assert src.detectors == ("LFI-27M", "100-1a") and src.units == "K_CMB"
+    start = Time("2009-11-04T15:59:59.1234567", scale="tdb")
+    assert abs((src.epoch.time() - start).sec) < 1e-9 and src.epoch.scale == "tdb"
+    assert src.t_stop == pytest.approx(19.9, abs=1e-12)
+    assert src.attitude_start_s == pytest.approx(-2.0, abs=1e-9)
+    w = src.window("100-1a", 0.95, 1.61)  # samples 10 to 16
+    assert np.array_equal(w.t, np.arange(10, 17) / 10.0)
+    assert w.signal.tobytes() == fields["tod"][1, 10:17].tobytes()
+    assert np.array_equal(w.good, [False] * 5 + [True, True])  # global flags 10-14
+    w = src.window("100-1a", 19.0, 30.0)
+    assert w.good[-1] == False and w.good[:-1].all()  # noqa: E712 -- its own last-sample flag
+    assert src.window("LFI-27M", 19.0, 30.0).good.all()
+    masked = open_litebird(path, time_scale="tdb", focal_plane=fp, flag_mask=1)
+    assert masked.window("100-1a", 0.0, 20.0).good.all()  # flags 2 and 8 not in the mask
+    att = src.attitude(3.2, 4.7)
+    assert att.t[0] <= 3.2 and att.t[-1] >= 4.7 and len(att.t) <= 5
+    s, phase = qt.spin_and_phase(att.at(np.array([4.0])), boresight=NOMINAL_BORESIGHT)
+    assert np.allclose(s, SPIN_AXIS, atol=1e-14)
+    assert phase[0] == pytest.approx(PHASE0 + SPIN * 4.0, abs=1e-12)
+    # the scale is the caller's: the same file read as UTC starts TDB - UTC later (66.18 s)
+    utc = open_litebird(path, time_scale="utc", focal_plane=fp)
+    later = (Time(start.jd1, start.jd2, format="jd", scale="utc") - start).sec
+    assert abs(later - 66.18) < 0.01
+    assert abs((utc.epoch.time() - src.epoch.time()).sec - later) < 1e-9
+
+
+MALFORMED = {
+    "no tod": (dict(drop=("tod",)), "dataset 'tod'"),
+    "no time stamps": (dict(drop=("tod.start_time",)), "without time stamps"),
+    "no sampling rate": (dict(drop=("tod.sampling_rate_hz",)), "without time stamps"),
+    "zero sampling rate": (dict(attrs={"tod.sampling_rate_hz": 0.0}), "positive"),
+    "coarse TOD start": (dict(attrs={"tod.start_time": "55139.66666"}), "resolves the start"),
+    "garbled TOD start": (dict(attrs={"tod.start_time": "soon"}), "not a time"),
+    "float start, no origin": (dict(attrs={"tod.start_time": 12.5, "tod.mjd_time": False}), "origin="),
+    "no detectors": (dict(drop=("tod.detectors",)), "detectors"),
+    "detectors not JSON": (dict(attrs={"tod.detectors": "LFI-27M,100-1a"}), "JSON"),
+    "unknown detector": (dict(attrs={"tod.detectors": '[{"name": "LFI-27M"}, {"name": "070-9z"}]'}),
+                         "unknown to the focal plane"),
+    "too few detectors": (dict(attrs={"tod.detectors": '[{"name": "LFI-27M"}]'}), "one detector per row"),
+    "no det_idx": (dict(drop=(".det_idx",)), "det_idx"),
+    "no pointing": (dict(drop=(ATT,)), "no pointing"),
+    "pointing short": (dict(datasets={ATT: np.tile([0.0, 0.0, 0.0, 1.0], (10, 1))}), "does not cover"),
+    "pointing late": (dict(attrs={f"{ATT}.start_time": "2009-11-04T15:59:59.200000000"}), "does not cover"),
+    "rounded attitude start": (dict(attrs={f"{ATT}.start_time": "2009-11-04T15:59:57.123"}), "rounded to"),
+    "no attitude rate": (dict(drop=(f"{ATT}.sampling_rate_hz",)), "sampling_rate_hz"),
+    "no detector quaternion": (dict(drop=("rot_quaternion_0001",)), "rot_quaternion_0001"),
+    "detector moved": (dict(datasets={"rot_quaternion_0001": qt.detector_rotation(
+        np.array([0.01]), np.array([0.0]))}), "position_tolerance_arcsec"),
+    "Level-S frame": (dict(datasets={"rot_quaternion_0000": fio.to_quaternions(
+        default_focal_plane().select(detectors=["LFI-27M"]), frame="levels")}), "frame='litebird'"),
+    "detector quaternion not unit": (dict(datasets={"rot_quaternion_0000": [[0.0, 0.0, 0.0, 2.0]]}),
+                                     "not a unit quaternion"),
+    "time-dependent detector": (dict(datasets={"rot_quaternion_0000": qt.rotation_z(
+        np.array([0.0, 0.1]))}), "time-dependent"),
+    "flags do not add up": (dict(datasets={"global_flags": np.array([[10, 5], [0, 2]])}), "add up"),
+    "flags not RLE": (dict(datasets={"flags_0001": np.zeros(200, dtype=np.uint16)}), "n_runs"),
+}
+
+
+@pytest.mark.parametrize("case", list(MALFORMED))
+def test_reader_refuses_malformed_files(tmp_path, case):
+    from planck_bayes.errors import InputError
+    from planck_bayes.tod.litebird import open_litebird
+
+    kwargs, match = MALFORMED[case]
+    path, fp, _ = _layout(tmp_path / "bad.h5", **kwargs)
+    with pytest.raises(InputError, match=match) as err:
+        open_litebird(path, time_scale="tdb", focal_plane=fp)
+    assert "bad.h5" in str(err.value) or case == "unknown detector"
+
+
+def test_reader_refuses_bad_calls(tmp_path):
+    from planck_bayes.errors import InputError
+    from planck_bayes.tod.litebird import open_litebird
+
+    path, fp, _ = _layout(tmp_path / "obs.h5")
+    with pytest.raises(InputError, match="time scale"):
+        open_litebird(path, time_scale="TDB", focal_plane=fp)
+    with pytest.raises(InputError, match="no such file"):
+        open_litebird(tmp_path / "absent.h5", time_scale="tdb", focal_plane=fp)
+    (tmp_path / "text.h5").write_text("not HDF5")
+    with pytest.raises(InputError, match="not an HDF5 file"):
+        open_litebird(tmp_path / "text.h5", time_scale="tdb", focal_plane=fp)
+    src = open_litebird(path, time_scale="tdb", focal_plane=fp)
+    with pytest.raises(InputError, match="empty window"):
+        src.window("LFI-27M", 25.0, 26.0)
+    with pytest.raises(InputError, match="empty window"):
+        src.window("LFI-27M", 1.01, 1.09)
+    with pytest.raises(InputError, match="not in the file"):
+        src.window("857-1", 0.0, 1.0)
+    with pytest.raises(InputError, match="does not cover"):
+        src.attitude(0.0, 40.0)
+    # a stated attitude start that contradicts the file's
+    with pytest.raises(InputError, match="contradicts"):
+        open_litebird(path, time_scale="tdb", focal_plane=fp, attitude_start=-1.0)
+    # float times with an origin: seconds, both starts in it
+    from astropy.time import Time
+
+    path2, _, _ = _layout(tmp_path / "float.h5", attrs={"tod.start_time": 100.0, "tod.mjd_time": False,
+                                                        f"{ATT}.start_time": 98.0})
+    src = open_litebird(path2, time_scale="tdb", focal_plane=fp,
+                        origin=Time("2009-11-04T00:00:00", scale="tdb"))
+    assert src.attitude_start_s == -2.0
+    assert abs((src.epoch.time() - Time("2009-11-04T00:01:40", scale="tdb")).sec) < 1e-9

@@ -112,8 +112,9 @@ def _parse_time(value, scale, where):
             return (Time(text.strip(), format="mjd", scale=scale),
                     0.5 * 10.0 ** -decimals * 86400.0)
         t = Time(text.strip(), scale=scale)
-    except (ValueError, TypeError) as exc:
-        raise InputError(where, text, f"not a time astropy reads ({exc})") from None
+    except (ValueError, TypeError):
+        raise InputError(where, text, "not a time astropy reads (ISO, ISOT, year-day, "
+                         "or an MJD number)") from None
     seconds = text.strip().rsplit(":", 1)[-1]
     decimals = len(seconds.split(".", 1)[1]) if "." in seconds else 0
     return t, 0.5 * 10.0 ** -decimals
@@ -224,8 +225,8 @@ class LitebirdTod:
         else:
             epoch_time, resolution = _parse_time(start, time_scale, field)
             if resolution > TIME_RESOLUTION_S:
-                raise InputError(field, start, f"resolves the start to {resolution * 2e6:.3g} us only "
-                                 f"(times are kept to 1 us)")
+                raise InputError(field, start, f"resolves the start to {2 * resolution:.3g} s only "
+                                 "(times are kept to 1 us)")
         self._start_time = epoch_time
         self.epoch = Epoch.from_time(epoch_time)
         units = _text(attrs.get("units", "K_CMB"))
