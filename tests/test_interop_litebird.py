@@ -497,3 +497,59 @@ def test_reader_refuses_bad_calls(tmp_path):
                         origin=Time("2009-11-04T00:00:00", scale="tdb"))
     assert src.attitude_start_s == -2.0
     assert abs((src.epoch.time() - Time("2009-11-04T00:01:40", scale="tdb")).sec) < 1e-9
+
+
+# -- the judge's generator (benchmarks/litebird_judge.py) ---------------------------
+
+
+@pytest.mark.slow
+def test_judge_files_read_back_with_the_truth_at_each_crossing(lbs, tmp_path):
+    """Two rings of Jupiter made by litebird_sim with the true instrument,
+    written with the reconstructed attitude, noise off: the reader opens them
+    without a warning (nanosecond start times), every detector at its nominal
+    position, and each crossing's signal-weighted centre, read through the
+    file's attitude, is at the observed phase geometry.transit gives the truth
+    (within 0.01 arcsec, measured 1.4e-6: the 857 GHz beam sampled at 200 Hz; the generator's own check, litebird_sim's meridian
+    crossings against geometry.transit, to 1e-3 arcsec)."""
+    import importlib.util
+    import json
+    import warnings
+    from pathlib import Path
+
+    from planck_bayes.tod.litebird import open_litebird
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "litebird_judge.py"
+    spec = importlib.util.spec_from_file_location("litebird_judge", script)
+    judge = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(judge)
+    out = tmp_path / "judge"
+    assert judge.main(["-o", str(out), "--minutes", "4", "--max-rings", "2", "--no-noise",
+                       "--detectors", "857-1,353-3a"]) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["max_litebird_minus_transit_arcsec"] < 1e-3
+    phases = {(t["ring"], t["detector"]): np.radians(t["phase_deg"]) for t in truth["transits"]}
+    checked = 0
+    for ring in truth["rings"]:
+        for name in ring["files"]:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                src = open_litebird(out / "tod" / name, time_scale="tdb")
+            assert np.max(src.position_offsets_arcsec) < 1e-9
+            for det in src.detectors:
+                w = src.window(det, src.t_start, src.t_stop)
+                _, phase = qt.spin_and_phase(src.attitude(w.t[0], w.t[-1]).at(w.t),
+                                             boresight=NOMINAL_BORESIGHT)
+                # one crossing a turn: each whole turn's samples within a quarter
+                # turn of the predicted phase, their signal-weighted mean phase
+                want = phases[(ring["ring"], det)]
+                unwrapped = np.unwrap(phase) - want
+                turn = np.round(unwrapped / (2 * np.pi))
+                lag = unwrapped - 2 * np.pi * turn
+                for k in np.unique(turn):
+                    m = (turn == k) & (np.abs(lag) < np.pi / 2)
+                    if lag[m].min() > -1.0 or lag[m].max() < 1.0:
+                        continue  # a crossing cut by the file's ends
+                    centre = np.sum(w.signal[m] * lag[m]) / np.sum(w.signal[m])
+                    assert abs(centre) / ARCSEC < 0.01
+                    checked += 1
+    assert checked >= 6

@@ -277,7 +277,10 @@ class LitebirdTod:
                                  f"contradicts {sfield} = {start!r} ({offset:.6f} s, "
                                  f"+- {resolution:.3g} s)")
             offset, resolution = given, 0.0
-        elif resolution > TIME_RESOLUTION_S:
+        elif resolution <= TIME_RESOLUTION_S:
+            if abs(offset) <= resolution:
+                offset = 0.0  # the TOD's start, as written to the string's last digit
+        else:
             phase = resolution * _SPIN_ARCSEC_PER_S
             if abs(offset) <= resolution:
                 warnings.warn(
@@ -294,7 +297,7 @@ class LitebirdTod:
         self.attitude_start_s = offset
         self.attitude_start_resolution_s = resolution
         t_end = offset + (self._n_q - 1) / rate
-        if offset > self.t_start + 1e-9 or t_end < self.t_stop - 1e-9:
+        if offset > self.t_start or t_end < self.t_stop:
             raise InputError(field, f"[{offset:.6f}, {t_end:.6f}] s from the TOD's start",
                              f"the pointing does not cover the data [0, {self.t_stop:.6f}] s")
 
@@ -425,7 +428,7 @@ class LitebirdTod:
 
         f_q = self._q_rate
         t_end = self.attitude_start_s + (self._n_q - 1) / f_q
-        if t0 < self.attitude_start_s - 1e-9 or t1 > t_end + 1e-9 or t1 < t0:
+        if t0 < self.attitude_start_s or t1 > t_end or t1 < t0:
             raise InputError(f"{self._where}, dataset {ATTITUDE!r}",
                              f"[{self.attitude_start_s:.6f}, {t_end:.6f}] s",
                              f"does not cover the window [{t0:.6f}, {t1:.6f}] s")
