@@ -427,6 +427,7 @@ MALFORMED = {
     "coarse TOD start": (dict(attrs={"tod.start_time": "55139.66666"}), "resolves the start"),
     "garbled TOD start": (dict(attrs={"tod.start_time": "soon"}), "not a time"),
     "float start, no origin": (dict(attrs={"tod.start_time": 12.5, "tod.mjd_time": False}), "origin="),
+    "mjd_time disagrees": (dict(attrs={"tod.start_time": 12.5}), "mjd_time"),
     "no detectors": (dict(drop=("tod.detectors",)), "detectors"),
     "detectors not JSON": (dict(attrs={"tod.detectors": "LFI-27M,100-1a"}), "JSON"),
     "unknown detector": (dict(attrs={"tod.detectors": '[{"name": "LFI-27M"}, {"name": "070-9z"}]'}),

@@ -211,6 +211,10 @@ class LitebirdTod:
         start = _text(attrs["start_time"])
         field = f"{where}, {self._field}.attrs['start_time']"
         self._float_times = not isinstance(start, str)
+        if "mjd_time" in attrs and bool(attrs["mjd_time"]) == self._float_times:
+            raise InputError(f"{where}, {self._field}.attrs['mjd_time']", bool(attrs["mjd_time"]),
+                             f"disagrees with start_time = {start!r} (an MJD string when True, "
+                             "seconds when False)")
         if self._float_times:
             try:
                 start_s = float(start)
