@@ -65,8 +65,9 @@ True`` gives ``(w, x, y, z)``).
   axis towards the xi axis.
 
 A quaternion fixes ``gamma`` only, not ``psi_uv`` and ``psi_pol`` apart:
-:func:`from_quaternions` and :func:`from_xieta` take ``psi_pol`` (default 0)
-and give back ``psi_uv = gamma - psi_pol``.  The package does not model
+:func:`to_quaternions` and :func:`to_xieta` take ``psi_pol`` (default 0);
+:func:`from_quaternions` and :func:`from_xieta` give back ``gamma``, and
+``psi_uv = gamma - psi_pol`` with the ``psi_pol`` the caller keeps.  The package does not model
 polarisation; ``psi_pol`` is carried through the file formats only.
 """
 
