@@ -19,6 +19,7 @@ as a negative control::
     boresight_rotangle_rad   = rho
 """
 
+import json
 from dataclasses import asdict
 
 import numpy as np
@@ -554,3 +555,40 @@ def test_judge_files_read_back_with_the_truth_at_each_crossing(lbs, tmp_path):
                     assert abs(centre) / ARCSEC < 0.01
                     checked += 1
     assert checked >= 6
+
+
+def test_toast_hdf5_observation_layout_is_as_documented(tmp_path):
+    """TOAST 3's HDF5 observation (toast.io.save_hdf5 of its own satellite
+    simulation), the fields docs/interop.md names: times as UNIX seconds in
+    shared/times, the boresight quaternions per sample, the focal-plane table
+    with its quat column, detdata/signal and flags."""
+    toast = pytest.importorskip("toast")
+    import astropy.units as u
+    import h5py
+    from astropy.time import Time
+    from toast import ops
+    from toast.tests.helpers.space import create_satellite_data
+
+    with np.errstate(all="ignore"):
+        data = create_satellite_data(None, obs_per_group=1, obs_time=1 * u.minute, flagged_obs=False,
+                                     flagged_pixels=False, hwp_rpm=0)
+    ops.DefaultNoiseModel().apply(data)
+    ops.SimNoise().apply(data)
+    ob = data.obs[0]
+    path = toast.io.save_hdf5(ob, str(tmp_path))
+    with h5py.File(path, "r") as f:
+        n = int(f.attrs["observation_samples"])
+        names = json.loads(f.attrs["observation_detectors"])
+        assert f["shared/times"].shape == (n,) and f["shared/times"].dtype == np.float64
+        assert f["shared/boresight_radec"].shape == (n, 4)
+        assert f["shared/flags"].shape == (n,)
+        assert f["detdata/signal"].shape == (len(names), n)
+        assert f["detdata/signal"].attrs["units"] == "K"
+        assert f["detdata/flags"].shape == (len(names), n)
+        table = f["instrument/focalplane"][...]
+        assert [x.decode() for x in table["name"]] == names
+        assert np.array_equal(table["quat"], np.array([ob.telescope.focalplane[d]["quat"] for d in names]))
+        # UNIX seconds: the schedule's start, 2023-02-23 00:00 UTC
+        t0 = Time(f["shared/times"][0], format="unix", scale="utc")
+        assert abs((t0 - Time("2023-02-23T00:00:00", scale="utc")).sec) < 1e-6
+        assert f["instrument"].attrs["session_start"] == f["shared/times"][0]
