@@ -32,10 +32,13 @@ What makes the data (litebird_sim's code throughout the pointing):
   ``--alpha``, ``--fmin-hz``), one numpy Generator per detector and ring
   from the seed.
 
-What the files carry is the attitude AS RECONSTRUCTED: the same
-spin-to-ecliptic quaternions prepared with the NOMINAL instrument (85 deg,
-no roll, no reference phase) and the nominal detector quaternions -- no
-calibration built in; the samples are those the true instrument made. The
+What the files carry is the attitude AS RECONSTRUCTED: the spin-to-ecliptic
+quaternions of the spin axis the star tracker reports (the true one plus
+``noise.star_tracker_arcsec`` in each coordinate, drawn per ring from the
+seed; ``--no-star-tracker``: the true one), with the same on-board phase,
+prepared with the NOMINAL instrument (85 deg, no roll, no reference phase),
+and the nominal detector quaternions -- no calibration built in; the
+samples are those the true instrument made about the true axis. The
 time stamps are TDB (state ``time_scale = "tdb"``); every start time is
 written with nanosecond precision, so no attitude start is rounded.
 
@@ -45,8 +48,11 @@ for each (ring, detector) the observed phase of the package's
 ``geometry.transit`` beside the on-board phase at which litebird_sim's true
 line of sight crosses Jupiter's meridian (their largest difference is
 printed, and must be below 1e-3 arcsec or the script fails: the sign
-relations hold on every transit). Not modelled: star-tracker errors,
-nutation, the planet's motion within a ring, beams other than circular.
+relations hold on every transit), and the star tracker's errors. Not
+modelled: nutation and the velocity-phase error (a mission configuration
+for the judge sets ``noise.nutation_arcsec = 0`` and
+``noise.sigma_nu_arcsec = 0``, so that the posterior's model is the data's),
+the planet's motion within a ring, beams other than circular.
 
 The detection step (planck_bayes/tod/detect.py) reads the files with
 planck_bayes.tod.litebird (``time_scale = "tdb"``).
@@ -81,7 +87,9 @@ def _parse(argv):
     p.add_argument("--fknee-mhz", type=float, default=50.0, help="1/f knee [mHz]")
     p.add_argument("--alpha", type=float, default=1.7, help="1/f slope")
     p.add_argument("--fmin-hz", type=float, default=1.15e-5, help="1/f low-frequency limit [Hz]")
-    p.add_argument("--no-noise", action="store_true", help="signal only")
+    p.add_argument("--no-noise", action="store_true", help="signal only (no white or 1/f noise)")
+    p.add_argument("--no-star-tracker", action="store_true",
+                   help="the reconstructed spin axis is the true one")
     return p.parse_args(argv)
 
 
@@ -122,7 +130,8 @@ def main(argv=None) -> int:
     from planck_bayes.mission.config import Config, load_config
     from planck_bayes.model import quaternions as qt
     from planck_bayes.model.drift import calibration_at
-    from planck_bayes.model.geometry import transit
+    from planck_bayes.model.geometry import lonlat_to_vector, transit, vector_to_lonlat
+    from planck_bayes.model.perturbations import report_spin_axis
     from planck_bayes.model.photometry import brightness_temperature, disc_beam_response
     from planck_bayes.simulation.simulator import _drift_model, prepare
     from planck_bayes.units import ARCSEC, DEG
@@ -163,8 +172,12 @@ def main(argv=None) -> int:
     q_nominal = fio.to_quaternions(fp, frame="litebird")
     nominal = lbs.InstrumentInfo(name="nominal", spin_boresight_angle_rad=geo.boresight)
     ss = np.random.SeedSequence(cfg.seed)
-    ring_seeds = ss.spawn(len(rings) + 1)
-    phase_rng = np.random.default_rng(ring_seeds[-1])
+    ring_seeds = ss.spawn(len(rings) + 2)
+    phase_rng = np.random.default_rng(ring_seeds[-2])
+    # the star tracker: reported minus true axis, (dlon cos lat, dlat), per ring
+    tracker = np.random.default_rng(ring_seeds[-1]).standard_normal((len(rings), 2))
+    tracker *= 0.0 if args.no_star_tracker else cfg.noise.star_tracker_arcsec * ARCSEC
+    reported = lonlat_to_vector(*report_spin_axis(*vector_to_lonlat(geo.spin_axis[rings]), tracker))
     t_b_table = cfg.brightness_table()
     record = {"config_seed": cfg.seed, "time_scale": "tdb", "planet": args.planet,
               "calibration_arcsec": truth.calibration.as_arcsec(),
@@ -178,6 +191,7 @@ def main(argv=None) -> int:
     for k_ring, ring in enumerate(rings):
         dets = np.unique(cand["det"][sel & (cand["ring"] == ring)])
         s = geo.spin_axis[ring]
+        s_reported = reported[k_ring]
         planet = geo.planet_vectors[ip, ring]
         radius = geo.planet_radius[ip, ring]
         mid = Time(geo.jd_tdb[ring], format="jd", scale="tdb")
@@ -187,9 +201,9 @@ def main(argv=None) -> int:
         phase0 = float(phase_rng.uniform(0.0, 2 * np.pi))
         span_s = args.minutes * 60.0
         t_q = np.arange(int(np.ceil(span_s / SPIN_STEP_S)) + 2) * SPIN_STEP_S
-        spin2ecl = lbs.RotQuaternion(
-            qt.multiply(qt.spin_frame_rotation(s), qt.rotation_z(phase0 + spin * t_q)),
-            start_time=start, sampling_rate_hz=1.0 / SPIN_STEP_S)
+        spin2ecl, spin2ecl_reported = (lbs.RotQuaternion(
+            qt.multiply(qt.spin_frame_rotation(axis), qt.rotation_z(phase0 + spin * t_q)),
+            start_time=start, sampling_rate_hz=1.0 / SPIN_STEP_S) for axis in (s, s_reported))
         true_instrument = lbs.InstrumentInfo(
             name="true", spin_rotangle_rad=-float(psi_ref[ring]),
             spin_boresight_angle_rad=geo.boresight + float(d_alpha[ring]),
@@ -241,7 +255,7 @@ def main(argv=None) -> int:
             # detector quaternions), the true instrument's samples
             written = lbs.Observation(detectors=detectors(q_nominal), n_samples_global=n,
                                       start_time_global=start, sampling_rate_hz=float(rate))
-            written.prepare_pointings(nominal, spin2ecl)
+            written.prepare_pointings(nominal, spin2ecl_reported)
             written.tod[:] = true_obs.tod
             (path,) = lbs.write_list_of_observations(
                 written, out / "tod", file_name_mask=f"ring{int(ring):05d}_{rate:g}hz.h5")
@@ -249,7 +263,9 @@ def main(argv=None) -> int:
             n_files += 1
         record["rings"].append({
             "ring": int(ring), "jd_tdb_mid": float(geo.jd_tdb[ring]), "start_tdb": start.isot,
-            "spin_axis": [float(v) for v in s], "phase0_deg": phase0 / DEG,
+            "spin_axis": [float(v) for v in s], "spin_axis_reported": [float(v) for v in s_reported],
+            "star_tracker_arcsec": [float(v) / ARCSEC for v in tracker[k_ring]],
+            "phase0_deg": phase0 / DEG,
             "psi_ref_arcsec": float(psi_ref[ring]) / ARCSEC,
             "d_alpha_arcsec": float(d_alpha[ring]) / ARCSEC, "rho_arcsec": float(rho[ring]) / ARCSEC,
             "detectors": [str(fp.names[d]) for d in dets], "files": files})

@@ -506,12 +506,15 @@ def test_reader_refuses_bad_calls(tmp_path):
 
 @pytest.mark.slow
 def test_judge_files_read_back_with_the_truth_at_each_crossing(lbs, tmp_path):
-    """Two rings of Jupiter made by litebird_sim with the true instrument,
-    written with the reconstructed attitude, noise off: the reader opens them
+    """Two rings of Jupiter made by litebird_sim with the true instrument about
+    the true spin axis, written with the reconstructed attitude (the star
+    tracker's axis, 1 arcsec off), noise off: the reader opens them
     without a warning (nanosecond start times), every detector at its nominal
     position, and each crossing's signal-weighted centre, read through the
     file's attitude, is at the observed phase geometry.transit gives the truth
-    (within 0.01 arcsec, measured 1.4e-6: the 857 GHz beam sampled at 200 Hz; the generator's own check, litebird_sim's meridian
+    (within 0.01 arcsec, measured 1.4e-6: the 857 GHz beam sampled at 200 Hz;
+    the on-board phase does not depend on the axis reported), and the file's
+    spin axis is the star tracker's; the generator's own check, litebird_sim's meridian
     crossings against geometry.transit, to 1e-3 arcsec)."""
     import importlib.util
     import json
@@ -539,8 +542,11 @@ def test_judge_files_read_back_with_the_truth_at_each_crossing(lbs, tmp_path):
             assert np.max(src.position_offsets_arcsec) < 1e-9
             for det in src.detectors:
                 w = src.window(det, src.t_start, src.t_stop)
-                _, phase = qt.spin_and_phase(src.attitude(w.t[0], w.t[-1]).at(w.t),
-                                             boresight=NOMINAL_BORESIGHT)
+                axis, phase = qt.spin_and_phase(src.attitude(w.t[0], w.t[-1]).at(w.t),
+                                                boresight=NOMINAL_BORESIGHT)
+                assert np.max(np.linalg.norm(axis - ring["spin_axis_reported"], axis=1)) < 1e-12
+                off = np.linalg.norm(np.array(ring["spin_axis_reported"]) - ring["spin_axis"])
+                assert off / ARCSEC == pytest.approx(np.hypot(*ring["star_tracker_arcsec"]), rel=1e-3)
                 # one crossing a turn: each whole turn's samples within a quarter
                 # turn of the predicted phase, their signal-weighted mean phase
                 want = phases[(ring["ring"], det)]
