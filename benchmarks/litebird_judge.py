@@ -140,6 +140,11 @@ def main(argv=None) -> int:
     cfg = load_config(args.config) if args.config else Config()
     if args.seed is not None:
         cfg = cfg.override(seed=args.seed)
+    if cfg.noise.nutation_arcsec > 0 or cfg.noise.sigma_nu_arcsec > 0:
+        print(f"litebird_judge: note: the configuration's noise.nutation_arcsec = "
+              f"{cfg.noise.nutation_arcsec:g} and sigma_nu_arcsec = {cfg.noise.sigma_nu_arcsec:g} "
+              "are not in these data (set both to 0 for the posterior's model to be the data's)",
+              file=sys.stderr)
     prep = prepare(cfg)
     geo, truth = prep.geometry, prep.truth
     fp = geo.focal_plane
