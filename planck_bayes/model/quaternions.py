@@ -18,9 +18,12 @@ Conventions (litebird_sim's, so that its files read without conversion)
   spin axis (the package's +y), y along the scan (the package's +x).
   This is litebird_sim's: its ``bore2spin = R_z(spin_rotangle)
   R_y(spin_boresight_angle) R_z(boresight_rotangle)`` with z the spin axis
-  puts the boresight's x away from the spin axis. (Level-S's telescope
-  frame, in which :func:`~planck_bayes.mission.focalplane_io.to_quaternions`
-  writes, is turned from it by half a turn about z.)
+  puts the boresight's x away from the spin axis (checked against
+  litebird_sim's own pointing to 3e-10 arcsec: tests/test_interop_litebird.py).
+  Level-S's telescope frame, and TOAST's, are turned from it by half a
+  turn about z; :func:`~planck_bayes.mission.focalplane_io.to_quaternions`
+  writes in the frame it is asked for (``frame="litebird"``, ``"levels"``,
+  ``"toast"``).
 * The chain::
 
       bore2ecl(t) = M(s) R_z(psi(t)) R_y(alpha) R_z(rho)
