@@ -613,7 +613,7 @@ def _read_detections(args):
                          f"({args.detections}): the TOML of its mission, with an [attitude] file")
     from planck_bayes.detections.csv import read_detections_csv
     from planck_bayes.mission.attitude import read_attitude
-    from planck_bayes.mission.focalplane import focal_plane_of
+    from planck_bayes.mission.focalplane_io import focal_plane_of
 
     config = load_config(args.config)
     if not config.attitude.file:

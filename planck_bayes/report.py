@@ -362,7 +362,7 @@ def reproduce_figures(*, sim, lsq, posterior, corner_png, trace_png, bias_rows,
     """
     from planck_bayes.bayes.plots import tau_history_plot
     from planck_bayes.lsq.figures import plot_bias
-    from planck_bayes.mission.focalplane import focal_plane_of
+    from planck_bayes.mission.focalplane_io import focal_plane_of
     from planck_bayes.report_plots import offsets_quiver, transit_timeline
     from planck_bayes.units import ARCSEC
 

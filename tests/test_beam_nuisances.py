@@ -10,7 +10,7 @@ from planck_bayes.bayes.job import build_posterior, excluded, truth_arcsec
 from planck_bayes.bayes.posterior import Posterior
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import FitError, InputError
-from planck_bayes.mission.focalplane import focal_plane_of
+from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.model.beams import beam_covariance, nominal_beams
 from planck_bayes.simulation.simulator import prepare, simulate
 from planck_bayes.simulation.truth import true_beams

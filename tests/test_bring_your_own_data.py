@@ -33,7 +33,8 @@ def test_files_are_in_external_formats(files):
     from astropy.io import fits
 
     from planck_bayes.detections.csv import CSV_REQUIRED
-    from planck_bayes.mission.focalplane import focal_plane_of, load_focal_plane
+    from planck_bayes.mission.focalplane import load_focal_plane
+    from planck_bayes.mission.focalplane_io import focal_plane_of
 
     assert (out / "attitude.fits").read_bytes()[:6] == b"SIMPLE"
     assert (out / "orbit.csv").read_text().splitlines()[0] == "JDTDB,X,Y,Z,VX,VY,VZ"

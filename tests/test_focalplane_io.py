@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 from planck_bayes.errors import InputError
 from planck_bayes.mission import focalplane_io as fio
 from planck_bayes.mission.config import load_config
-from planck_bayes.mission.focalplane import FocalPlane, default_focal_plane, focal_plane_of
+from planck_bayes.mission.focalplane import FocalPlane, default_focal_plane
+from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.units import ARCMIN, DEG
 
 LEVELS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "planck_levels_fp_database_v6.1.txt"

@@ -17,7 +17,7 @@ from planck_bayes.bayes.validation_run import RECORDS, RecordFileWarning, run_va
 from planck_bayes.cli import main
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
-from planck_bayes.mission.focalplane import focal_plane_of
+from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.units import ARCSEC
 
 from conftest import SHORT

@@ -51,7 +51,8 @@ from planck_bayes.lsq.method import solve
 from planck_bayes.mission import ephemeris as eph
 from planck_bayes.mission.attitude import AttitudeTable, read_attitude, write_attitude
 from planck_bayes.mission.config import load_config
-from planck_bayes.mission.focalplane import focal_plane_of, load_focal_plane
+from planck_bayes.mission.focalplane import load_focal_plane
+from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.focalplane_io import write_rimo
 from planck_bayes.mission.orbit import LissajousObserver, write_orbit_table
 from planck_bayes.mission.scanning import PrecessionalLaw

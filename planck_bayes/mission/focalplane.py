@@ -759,34 +759,3 @@ def default_focal_plane() -> FocalPlane:
         Read-only; use :meth:`FocalPlane.select` for subsets.
     """
     return load_focal_plane(None)
-
-
-def focal_plane_of(config) -> FocalPlane:
-    """The focal plane a mission configuration selects.
-
-    Parameters
-    ----------
-    config : planck_bayes.mission.config.Config
-        Uses ``[focal_plane] file`` and ``format`` (a RIMO, Level-S or
-        table file, :mod:`planck_bayes.mission.focalplane_io`), else
-        ``mission.focal_plane`` (a file, or "" for the shipped table), then
-        ``mission.detectors`` and ``mission.channels``.
-
-    Raises
-    ------
-    InputError
-        An unreadable focal-plane file, an unknown detector or channel.
-    """
-    m = config.mission
-    source = getattr(config, "focal_plane", None)
-    if source is not None and source.file:
-        from planck_bayes.mission.focalplane_io import read_focal_plane
-
-        fp = read_focal_plane(source.file, source.format)
-    else:
-        fp = load_focal_plane(m.focal_plane or None)
-    detectors = None if m.detectors == "all" else list(m.detectors)
-    channels = None if m.channels == "all" else list(m.channels)
-    if detectors is not None or channels is not None:
-        fp = fp.select(detectors=detectors, channels=channels)
-    return fp

@@ -79,7 +79,8 @@ from planck_bayes.errors import InputError
 from planck_bayes.mission import ephemeris as _eph
 from planck_bayes.mission.attitude import read_attitude
 from planck_bayes.mission.config import Config
-from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
+from planck_bayes.mission.focalplane import FocalPlane
+from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import (MJD_TO_JD, RingTable, crossing_epochs, mission_days,
                                         planet_geometry, planets_at_epochs)
@@ -205,7 +206,7 @@ def mission_geometry(config: Config, *, focal_plane: FocalPlane | None = None,
     ----------
     config : Config
     focal_plane : FocalPlane, optional
-        Default: the configuration's (:func:`~planck_bayes.mission.focalplane.focal_plane_of`).
+        Default: the configuration's (:func:`~planck_bayes.mission.focalplane_io.focal_plane_of`).
     ring_epochs : astropy.time.Time or array_like, shape (n_rings,), optional
         Mid-ring epochs (a Time, or TDB Julian dates), strictly
         increasing: irregular pointing periods. Default: one ring per

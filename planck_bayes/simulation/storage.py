@@ -130,7 +130,7 @@ def read_simulation(path) -> Simulation:
         (:func:`~planck_bayes.detections.files.check_detections`).
     """
     from planck_bayes.detections.files import _rows, check_detections, read_ecsv
-    from planck_bayes.mission.focalplane import focal_plane_of
+    from planck_bayes.mission.focalplane_io import focal_plane_of
 
     det = read_ecsv(path, what="detections")
     _, ring_default, truth_default = simulation_paths(path)
