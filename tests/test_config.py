@@ -122,3 +122,24 @@ def test_a_toml_file_with_a_byte_order_mark_loads(tmp_path):
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf[mission]\nn_rings = 1234\n")
     assert load_config(path).mission.n_rings == 1234
+
+
+def test_observer_at_the_barycentre_is_taken():
+    """observer_distance_km = 0 is the observer at the Earth-Moon barycentre,
+    a choice (the parallax of L2 switched off), not an error: the planets
+    then move by L2's parallax (59-78 arcsec on Jupiter on 2008-07-01 to 03); -1
+    is refused."""
+    from planck_bayes.mission.ephemeris import to_jd_tdb
+    from planck_bayes.mission.orbit import observer_of
+    from planck_bayes.mission.rings import planet_geometry
+
+    at_emb = Config().override(mission__observer_distance_km=0.0)
+    at_emb.validate()
+    jd = to_jd_tdb(at_emb.start_time) + np.arange(3.0)
+    seen = {d: planet_geometry(["jupiter"], jd, observer=observer_of(c))
+            for d, c in ((0.0, at_emb), (1.5e6, Config()))}
+    cos = np.sum(seen[0.0].vectors[0] * seen[1.5e6].vectors[0], axis=-1)
+    parallax_arcsec = np.degrees(np.arccos(np.clip(cos, -1, 1))) * 3600
+    assert np.all(parallax_arcsec > 10) and np.all(parallax_arcsec < 120), parallax_arcsec
+    with pytest.raises(InputError, match="observer_distance_km"):
+        Config().override(mission__observer_distance_km=-1.0).validate()
