@@ -41,12 +41,29 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, metavar="N", help="random seed")
 
 
+#: The mission options of the command line and the fields they set.
+_MISSION_OPTIONS = (("start", "--start", "mission.start"), ("rings", "--rings", "mission.n_rings"),
+                    ("strategy", "--strategy", "mission.strategy"), ("seed", "--seed", "seed"))
+
+
 def _config_from(args) -> Config:
+    """The configuration of ``--config`` with ``--start``, ``--rings``,
+    ``--strategy`` and ``--seed`` over it. A value the options make wrong
+    is named by the option the user typed (``--rings``), not the field."""
     config = load_config(args.config)
-    return config.override(
-        mission__start=args.start, mission__n_rings=args.rings,
-        mission__strategy=args.strategy, seed=args.seed,
-    )
+    try:
+        return config.override(**{key: getattr(args, attr, None) for attr, key in (
+            ("start", "mission__start"), ("rings", "mission__n_rings"),
+            ("strategy", "mission__strategy"), ("seed", "seed"))})
+    except InputError as exc:
+        field = exc.field.removeprefix("override: ")
+        for attr, option, name in _MISSION_OPTIONS:
+            if field == name and getattr(args, attr, None) is not None:
+                raise InputError(option, exc.value, exc.reason) from None
+        given = [o for a, o, _ in _MISSION_OPTIONS if getattr(args, a, None) is not None]
+        where = args.config or "the built-in configuration"
+        raise InputError(f"{field} ({where} with {', '.join(given)})", exc.value,
+                         exc.reason) from None
 
 
 #: The package's logger: ``-q`` keeps its warnings, the default adds its

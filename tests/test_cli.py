@@ -71,10 +71,10 @@ def test_config_file_and_override(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["transits", "--rings", "0"], "mission.n_rings"),
-    (["transits", "--rings", "-3"], "mission.n_rings"),
-    (["transits", "--start", "1700-01-01"], "mission.start"),
-    (["transits", "--start", "yesterday-ish"], "mission.start"),
+    (["transits", "--rings", "0"], "--rings = 0"),
+    (["transits", "--rings", "-3"], "--rings = -3"),
+    (["transits", "--start", "1700-01-01"], "--start = '1700-01-01'"),
+    (["transits", "--start", "yesterday-ish"], "--start = 'yesterday-ish'"),
     (["transits", "--config", "/nonexistent/c.toml"], "config"),
 ])
 def test_bad_input_exit_2_no_traceback(args, needle):

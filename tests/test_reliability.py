@@ -347,7 +347,7 @@ def test_reproduce_checks_arguments_before_writing(tmp_path, capsys, monkeypatch
     for bad, needle in ((["--realisations", "1"], "--realisations"),
                         (["--max-steps", "0"], "--max-steps"),
                         (["--workers", "0"], "--workers"),
-                        (["--rings", "0"], "mission.n_rings")):
+                        (["--rings", "0"], "--rings")):
         refused(capsys, ["reproduce", "--output-dir", out, *bad], needle)
         assert not out.exists()
 
@@ -738,7 +738,8 @@ def test_compare_runs_its_monte_carlo_on_the_scheduler(tmp_path, monkeypatch):
 def test_a_one_ring_mission_refused_before_any_work(tmp_path, capsys, command):
     out = tmp_path / "out"
     args = {"simulate": ["-o", out / "s.ecsv"], "transits": []}.get(command, ["--output-dir", out])
-    refused(capsys, [command, "--rings", "1", *args], "mission.n_rings", "at least 2")
+    line = refused(capsys, [command, "--rings", "1", *args], "--rings = 1", "at least 2")
+    assert "mission.n_rings" not in line and "override" not in line  # the option the user typed
     assert not out.exists()
 
 
@@ -765,8 +766,19 @@ def test_values_beyond_reason_refused(tmp_path, capsys, toml, needles):
 
 def test_a_seed_of_2_to_the_64_refused_on_the_command_line(tmp_path, capsys):
     refused(capsys, ["simulate", "--rings", "10", "--seed", str(2**64), "-o", tmp_path / "s.ecsv"],
-            "seed", "below 2**63")
+            "--seed", "below 2**63")
     assert not list(tmp_path.iterdir())
+
+
+def test_a_field_the_options_make_wrong_names_file_and_options(tmp_path, capsys):
+    """The TOML's own start is fine for its 10 rings; --rings 200000 carries
+    the mission past the ephemeris: the field is named with the file and
+    the option that moved it, not "override"."""
+    cfg = tmp_path / "late.toml"
+    cfg.write_text('[mission]\nstart = "2050-01-01"\nn_rings = 10\n')
+    line = refused(capsys, ["transits", "--config", cfg, "--rings", "200000"],
+                   f"mission.start ({cfg} with --rings)", "ends after its last day")
+    assert "override" not in line
 
 
 def test_transits_of_a_mission_without_any_say_so(capsys):
@@ -794,7 +806,7 @@ def test_a_mission_off_the_ephemeris_says_which_end(capsys, start, side):
     """At a day's resolution the mission and the ephemeris's edge printed
     the same date (2053-10-09 .. 2053-10-09 against .. 2053-10-09): the
     message gives the minutes, the rings and which end is outside."""
-    line = refused(capsys, ["transits", "--start", start, "--rings", "10"], "mission.start", side,
+    line = refused(capsys, ["transits", "--start", start, "--rings", "10"], "--start", side,
                    "10 rings of 1 h")
     assert f"{start} 00:00 .. {start} 10:00" in line
 
