@@ -620,8 +620,9 @@ def _read_detections(args):
     table and truth beside it; --config's [priors] and [sampling] over
     them), or a CSV detection list (planck_bayes/detections/csv.py) of the
     mission in --config, its ring table from the config's [attitude] table
-    and no truth. Returns ``(Simulation, config or None)``."""
-    from planck_bayes.simulation.storage import Simulation, read_simulation
+    and no truth. Returns ``(Dataset, config or None)``."""
+    from planck_bayes.detections.dataset import Dataset
+    from planck_bayes.simulation.storage import read_simulation
 
     if Path(args.detections).suffix.lower() != ".csv":
         return read_simulation(args.detections), (load_config(args.config) if args.config else None)
@@ -639,7 +640,7 @@ def _read_detections(args):
     rings = read_attitude(config.attitude.file,
                           time_scale=config.attitude.time_scale).ring_table().to_table()
     det = read_detections_csv(args.detections, focal_plane=focal_plane_of(config), rings=rings)
-    return Simulation(detections=det, rings=rings, truth=None, config=config), config
+    return Dataset(detections=det, rings=rings, config=config), config
 
 
 def _cmd_sample(args) -> int:

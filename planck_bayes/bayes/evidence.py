@@ -76,7 +76,7 @@ def compare_drift_models(sim, models: dict, *, detectors=(), config=None, beams=
 
     Parameters
     ----------
-    sim : Simulation
+    sim : planck_bayes.detections.dataset.Dataset
         Detections, ring table and mission (:func:`~planck_bayes.bayes.job.build_posterior`).
     models : dict
         ``{label: DriftModel}``.

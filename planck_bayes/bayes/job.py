@@ -594,7 +594,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
 
     Parameters
     ----------
-    sim : Simulation
+    sim : planck_bayes.detections.dataset.Dataset
         Detections, ring table, the mission's configuration, and (for a
         simulation) the truth.
     run : str

@@ -49,7 +49,6 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "load_focal_plane",
     "default_focal_plane",
-    "focal_plane_of",
     "level_s_direction",
     "level_s_to_xy",
     "instrument_of_channel",

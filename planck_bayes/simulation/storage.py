@@ -20,6 +20,7 @@ from astropy.table import Table
 
 from planck_bayes import __version__
 from planck_bayes._io import atomic_path, companion
+from planck_bayes.detections.dataset import Dataset
 from planck_bayes.errors import InputError
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.rings import RING_COLUMNS
@@ -36,8 +37,10 @@ DETECTION_COLUMNS = (
 
 
 @dataclass
-class Simulation:
-    """A simulated mission: observations (detections, rings) and truth.
+class Simulation(Dataset):
+    """A data set on disk as the simulator writes it (:class:`Dataset`:
+    detections, rings, config, truth -- None when the truth file is not
+    there), and its writing.
 
     Attributes
     ----------
@@ -46,14 +49,9 @@ class Simulation:
     rings : astropy.table.Table
         One row per ring: ring, mjd_tdb, spin_lon_deg, spin_lat_deg (the
         spin axis as the star tracker reports it).
-    truth : Truth
     config : Config
+    truth : Truth or None
     """
-
-    detections: Table
-    rings: Table
-    truth: Truth
-    config: Config
 
     def write(self, path) -> list[Path]:
         """Write the detections, the ring table and the truth atomically
