@@ -1,0 +1,234 @@
+"""The cost of one realisation of the realistic validation (issue 20, item 8):
+
+    planck-bayes validate --config examples/realistic_beams.toml --start 2008-09-15 \\
+        --rings 1500 --method laplace --realisations 100 --workers 2
+
+does, per realisation, :func:`planck_bayes.bayes.validate.realisation`:
+draw the truth and the true beams, simulate the mission, the least
+squares, the extended posterior (beam nuisances) rebuilt at its mode, and
+the Laplace record. This benchmark runs that function for a few
+realisations in one process, one BLAS thread, and prints:
+
+* seconds per realisation, wall and CPU (``time.process_time``: the
+  machine is shared, so the wall time is an upper bound and the CPU time
+  is the figure), after one warm-up realisation that builds the mission's
+  geometry (which a validation worker builds once for all its
+  realisations; its cost is printed apart);
+* with ``--profile``, one more realisation under cProfile: the time in
+  each stage (the simulation, the least squares, the posterior's builds,
+  the mode searches, the Laplace record) and the top entries by
+  cumulative time;
+* with ``--against COMMIT``, the same realisations by that commit's
+  package (``git archive`` into a temporary directory, run in a
+  subprocess after this one, never at the same time), its seconds per
+  realisation, the ratio, and the largest relative difference between
+  the two commits' records (every number of every record but
+  ``seconds``).
+
+    python benchmarks/bench_realistic_fit.py                      # 5 realisations
+    python benchmarks/bench_realistic_fit.py --realisations 10 --profile
+    python benchmarks/bench_realistic_fit.py --against fe1a1c4    # before issue 20 item 8
+
+Target (issue 20, item 8): at most 1 s of CPU a realisation on this
+machine. Before (commit fe1a1c4, the machine otherwise idle, 5
+realisations): 1.87 s wall, 1.86 s CPU a realisation.
+"""
+
+import argparse
+import cProfile
+import io
+import json
+import os
+import pstats
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+ROOT = Path(__file__).resolve().parents[1]
+
+CONFIG = ROOT / "examples" / "realistic_beams.toml"
+MISSION = {"mission__start": "2008-09-15", "mission__n_rings": 1500}
+TARGET_CPU_S = 1.0
+
+#: The stages of a realisation, by the function that does each (cumulative
+#: time under cProfile; the posterior's builds include the width refits
+#: and the noise operators, the mode searches their rebuilds).
+STAGES = (
+    ("simulate (truth, true beams, detections)", "validate.py", "simulate_realisation"),
+    ("least squares", "method.py", "solve"),
+    ("posterior builds (Posterior.__init__)", "posterior.py", "__init__"),
+    ("  of which the stand-in (ForwardExpansion)", "surrogate.py", "__init__"),
+    ("  of which the noise operator (RingNoise)", "noise.py", "__init__"),
+    ("  of which detection_response", "beams.py", "detection_response"),
+    ("Gauss-Newton steps (Posterior.mode)", "posterior.py", "mode"),
+    ("find_mode (rebuilds and steps)", "job.py", "find_mode"),
+    ("Laplace record", "validate.py", "_laplace"),
+)
+
+#: Run by this file's process and by ``--against``'s: only the public
+#: realisation API, which both commits have.
+WORKER = r"""
+import json, sys, time
+import planck_bayes
+from planck_bayes.mission.config import load_config
+from planck_bayes.bayes.validate import ValidationOptions, realisation
+spec = json.loads(sys.argv[1])
+config = load_config(spec["config"]).override(**spec["mission"])
+options = ValidationOptions(method="laplace")
+t0, c0 = time.perf_counter(), time.process_time()
+realisation(config, spec["warmup"], options)
+warm = (time.perf_counter() - t0, time.process_time() - c0)
+records, times = [], []
+for i in spec["indices"]:
+    t0, c0 = time.perf_counter(), time.process_time()
+    records.append(realisation(config, i, options))
+    times.append((time.perf_counter() - t0, time.process_time() - c0))
+print(json.dumps({"warm": warm, "times": times, "records": records,
+                  "package": planck_bayes.__file__}))
+"""
+
+
+def run_worker(pythonpath: str, indices, warmup: int) -> dict:
+    spec = {"config": str(CONFIG), "mission": MISSION, "indices": list(indices), "warmup": warmup}
+    env = dict(os.environ, PYTHONPATH=pythonpath)
+    out = subprocess.run([sys.executable, "-c", WORKER, json.dumps(spec)], env=env, check=True,
+                         capture_output=True, text=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if not Path(result["package"]).resolve().is_relative_to(Path(pythonpath).resolve()):
+        raise RuntimeError(f"the worker imported {result['package']}, not the package of "
+                           f"{pythonpath}")
+    return result
+
+
+def commit_tree(commit: str, into: Path) -> str:
+    """``commit``'s package extracted into ``into``; returns its full hash."""
+    full = subprocess.run(["git", "-C", str(ROOT), "rev-parse", commit], check=True,
+                          capture_output=True, text=True).stdout.strip()
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", full, "planck_bayes"],
+                             check=True, capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(into, filter="data")
+    return full
+
+
+def numbers(value):
+    """Every number of a record's value, flattened (bools as 0/1)."""
+    if isinstance(value, dict):
+        for v in value.values():
+            yield from numbers(v)
+    elif isinstance(value, (list, tuple)):
+        for v in value:
+            yield from numbers(v)
+    elif isinstance(value, (int, float)):
+        yield float(value)
+
+
+def max_relative_difference(a: list, b: list) -> float:
+    """The largest ``|x - y| / max(|x|, |y|)`` over every number of every
+    record but ``seconds`` (0 where both are 0)."""
+    worst = 0.0
+    for ra, rb in zip(a, b):
+        if set(ra) != set(rb):
+            return float("inf")
+        for key in ra:
+            if key == "seconds":
+                continue
+            xa, xb = list(numbers(ra[key])), list(numbers(rb[key]))
+            if len(xa) != len(xb):
+                return float("inf")
+            for x, y in zip(xa, xb):
+                scale = max(abs(x), abs(y))
+                if scale > 0:
+                    worst = max(worst, abs(x - y) / scale)
+    return worst
+
+
+def per_realisation(times) -> tuple[float, float]:
+    n = len(times)
+    return sum(t[0] for t in times) / n, sum(t[1] for t in times) / n
+
+
+def profile(index: int, top: int) -> None:
+    sys.path.insert(0, str(ROOT))
+    from planck_bayes.bayes.validate import ValidationOptions, realisation
+    from planck_bayes.mission.config import load_config
+
+    config = load_config(CONFIG).override(**MISSION)
+    options = ValidationOptions(method="laplace")
+    realisation(config, index, options)  # the geometry, outside the profile
+    prof = cProfile.Profile()
+    c0 = time.process_time()
+    prof.enable()
+    realisation(config, index + 1, options)
+    prof.disable()
+    cpu = time.process_time() - c0
+    stats = pstats.Stats(prof)
+    print(f"\nrealisation {index + 1} under cProfile: {cpu:.2f} s CPU (the profiler's overhead "
+          "included); stages by cumulative time:")
+    for label, file, func in STAGES:
+        hits = [(v[3], v[1]) for (f, _, name), v in stats.stats.items()
+                if name == func and f.endswith(os.sep + file)]
+        if hits:
+            cum, calls = sum(h[0] for h in hits), sum(h[1] for h in hits)
+            print(f"  {label:<48} {cum:7.3f} s  {calls:5d} calls")
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(top)
+    print(f"\ntop {top} by cumulative time:")
+    print("\n".join(line for line in buf.getvalue().splitlines() if line.strip()
+                    and not line.startswith(("   Ordered", "   List"))))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--realisations", type=int, default=5, help="realisations timed (default 5)")
+    ap.add_argument("--first", type=int, default=1, help="index of the first (default 1; the "
+                                                         "warm-up is the one before)")
+    ap.add_argument("--profile", action="store_true", help="one realisation under cProfile")
+    ap.add_argument("--top", type=int, default=25, help="cProfile entries printed")
+    ap.add_argument("--against", metavar="COMMIT", help="the same realisations by COMMIT's package")
+    args = ap.parse_args(argv)
+    indices = range(args.first, args.first + args.realisations)
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                          capture_output=True, text=True).stdout.strip()
+    print(f"realistic validation fit: {CONFIG.relative_to(ROOT)}, 1500 rings from 2008-09-15, "
+          f"laplace; realisations {indices.start}-{indices.stop - 1} after warm-up "
+          f"{args.first - 1}; one process, one BLAS thread; HEAD {head}"
+          f"{' (with uncommitted changes)' if _dirty() else ''}")
+    load0 = os.getloadavg()[0]
+    new = run_worker(str(ROOT), indices, args.first - 1)
+    wall, cpu = per_realisation(new["times"])
+    print(f"this tree: {wall:.3f} s wall, {cpu:.3f} s CPU a realisation "
+          f"(warm-up with the geometry {new['warm'][0]:.2f} s wall); target <= {TARGET_CPU_S:g} s "
+          f"CPU: {'met' if cpu <= TARGET_CPU_S else 'NOT met'}")
+    print("  per realisation (wall, CPU): "
+          + ", ".join(f"{w:.2f}/{c:.2f}" for w, c in new["times"]))
+    if args.against:
+        with tempfile.TemporaryDirectory() as tmp:
+            full = commit_tree(args.against, Path(tmp))
+            old = run_worker(tmp, indices, args.first - 1)
+        owall, ocpu = per_realisation(old["times"])
+        diff = max_relative_difference(old["records"], new["records"])
+        print(f"commit {full[:10]}: {owall:.3f} s wall, {ocpu:.3f} s CPU a realisation; "
+              f"this tree is {ocpu / cpu:.2f} times faster (CPU)")
+        print(f"records of the two: largest relative difference {diff:.3g} "
+              f"(every number but 'seconds')")
+    print(f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after "
+          f"({os.cpu_count()} cores: above that, the machine was shared)")
+    if args.profile:
+        profile(indices.stop, args.top)
+    return 0
+
+
+def _dirty() -> bool:
+    out = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "planck_bayes"],
+                         capture_output=True, text=True).stdout
+    return bool(out.strip())
+
+
+if __name__ == "__main__":
+    sys.exit(main())
