@@ -96,8 +96,9 @@ print(json.dumps({"warm": warm, "times": times, "records": records,
 def run_worker(pythonpath: str, indices, warmup: int) -> dict:
     spec = {"config": str(CONFIG), "mission": MISSION, "indices": list(indices), "warmup": warmup}
     env = dict(os.environ, PYTHONPATH=pythonpath)
-    out = subprocess.run([sys.executable, "-c", WORKER, json.dumps(spec)], env=env, check=True,
-                         capture_output=True, text=True)
+    # run from that directory: ``python -c`` puts the working directory first on the path
+    out = subprocess.run([sys.executable, "-c", WORKER, json.dumps(spec)], env=env, cwd=pythonpath,
+                         check=True, capture_output=True, text=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
     if not Path(result["package"]).resolve().is_relative_to(Path(pythonpath).resolve()):
         raise RuntimeError(f"the worker imported {result['package']}, not the package of "

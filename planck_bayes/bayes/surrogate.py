@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planck_bayes.model.beams import detection_response
+from planck_bayes.model.beams import BeamResponse
 from planck_bayes.model.geometry import detector_expansion, spin_frame, transit
 from planck_bayes.model.perturbations import ring_error_responses
 from planck_bayes.model.photometry import disc_beam_response
@@ -164,9 +164,11 @@ class ForwardExpansion:
                               ellipticity=beams.ellipticity[d], angle=beams.angle[d],
                               tau=beams.tau_bol[d], opening_angle=obs.boresight + d_alpha + self._y_ref,
                               )
+            # the response at these beams, its time constants' peaks solved once
+            self._response = self._beam_response()
             # the phase shift is exactly linear in the ordinate
-            self._phase0 = self._beam_phase(np.zeros(len(d)))
-            self._phase1 = (self._beam_phase(np.full(len(d), ARCSEC)) - self._phase0) / ARCSEC
+            self._phase0 = self._response.phase(np.zeros(len(d)))
+            self._phase1 = (self._response.phase(np.full(len(d), ARCSEC)) - self._phase0) / ARCSEC
             self.sigma_beam = self._beam["sigma"]
         hs = self.sigma_beam / 200.0
         vals = [self.exact_profile(self.eta_ref + k * hs) for k in (-2, -1, 0, 1, 2)]
@@ -385,12 +387,19 @@ class ForwardExpansion:
         at ordinates ``eta`` (same shape as ``rows`` selects)."""
         if self.beams is None:
             return disc_beam_response(eta, self.radius[rows], self.sigma_beam[rows], 1.0)
-        kw = {k: v[rows] for k, v in self._beam.items()}
-        return detection_response(eta, self.radius[rows], 1.0, spin_rpm=self.obs.spin_rpm, **kw)[1]
+        if isinstance(rows, slice) and rows == slice(None):
+            return self._response.amplitude(eta, 1.0)
+        # a subset: its own time constants' peaks, solved for the subset
+        # alone as detection_response would (the Newton steps stop when all
+        # of the subset's have converged)
+        return self._beam_response(rows).amplitude(eta, 1.0)
 
-    def _beam_phase(self, eta, **change):
-        kw = dict(self._beam, **change)
-        return detection_response(eta, self.radius, 1.0, spin_rpm=self.obs.spin_rpm, **kw)[0]
+    def _beam_response(self, rows=slice(None), **change):
+        """The detections' (``rows``) :class:`~planck_bayes.model.beams.BeamResponse`
+        at these beams, or with ``change`` (``sigma=``, ``tau=``: every
+        detection's) instead."""
+        kw = {k: v[rows] for k, v in dict(self._beam, **change).items()}
+        return BeamResponse(self.radius[rows], spin_rpm=self.obs.spin_rpm, **kw)
 
     def beam_responses(self):
         """The beam nuisances' effect at the reference, per detection:
@@ -401,14 +410,12 @@ class ForwardExpansion:
             return None
         h = 1e-4
         b = self._beam
-        up = detection_response(self.eta_ref, self.radius, 1.0, spin_rpm=self.obs.spin_rpm,
-                                **dict(b, sigma=b["sigma"] * (1 + h)))[1]
-        down = detection_response(self.eta_ref, self.radius, 1.0, spin_rpm=self.obs.spin_rpm,
-                                  **dict(b, sigma=b["sigma"] * (1 - h)))[1]
+        up = self._beam_response(sigma=b["sigma"] * (1 + h)).amplitude(self.eta_ref, 1.0)
+        down = self._beam_response(sigma=b["sigma"] * (1 - h)).amplitude(self.eta_ref, 1.0)
         width = (up - down) / (2 * h)
         kappa = self.eta_ref / np.sin(b["opening_angle"])
-        tau = -(self._beam_phase(self.eta_ref, tau=b["tau"] * (1 + h))
-                - self._beam_phase(self.eta_ref, tau=b["tau"] * (1 - h))) / (2 * h)
+        tau = -(self._beam_response(tau=b["tau"] * (1 + h)).phase(self.eta_ref)
+                - self._beam_response(tau=b["tau"] * (1 - h)).phase(self.eta_ref)) / (2 * h)
         return width, kappa, tau
 
     # -- the exact counterpart --------------------------------------------
@@ -439,7 +446,7 @@ class ForwardExpansion:
                                  psi_ref=psi_ref, roll=rho)
             r_psi = _wrap(o.phase - phase)
             if self.beams is not None:
-                r_psi = r_psi - self._beam_phase(eta)
+                r_psi = r_psi - self._response.phase(eta)
             out.append((r_psi, self.exact_profile(eta), eta))
         return tuple(np.stack(v) for v in zip(*out))
 

@@ -84,6 +84,7 @@ __all__ = [
     "time_constant_peak",
     "compress",
     "detection_response",
+    "BeamResponse",
     "Beams",
     "nominal_beams",
 ]
@@ -150,6 +151,17 @@ def disc_beam_peak(eta, radius, t_b, *, sigma, ellipticity=1.0, angle=0.0):
     All arrays have the broadcast shape of the inputs.
     """
     eta = np.asarray(eta, dtype=float)
+    slope, eta_scale, height_scale, sigma_along = _disc_in_beam(radius, sigma, ellipticity, angle)
+    amplitude = disc_beam_response(eta * eta_scale, radius, sigma, t_b) * height_scale
+    return slope * eta, amplitude, sigma_along
+
+
+def _disc_in_beam(radius, sigma, ellipticity, angle):
+    """What :func:`disc_beam_peak` needs of the disc-convolved beam
+    ``Sigma'``, independent of the ordinate: ``Sigma'_ac / Sigma'_cc``,
+    ``sqrt((sigma^2 + R^2/4) / Sigma'_cc)``, ``(sigma^2 + R^2/4) / sqrt(det
+    Sigma')`` and ``sqrt(det Sigma' / Sigma'_cc)`` (module notes), each of
+    the broadcast shape of the arguments."""
     radius = np.asarray(radius, dtype=float)
     sigma = np.asarray(sigma, dtype=float)
     s_aa, s_ac, s_cc = beam_covariance(sigma, ellipticity, angle)
@@ -157,9 +169,7 @@ def disc_beam_peak(eta, radius, t_b, *, sigma, ellipticity=1.0, angle=0.0):
     s_aa, s_cc = s_aa + disc, s_cc + disc
     det = s_aa * s_cc - s_ac * s_ac
     circ = sigma * sigma + disc
-    eta_eq = eta * np.sqrt(circ / s_cc)
-    amplitude = disc_beam_response(eta_eq, radius, sigma, t_b) * (circ / np.sqrt(det))
-    return s_ac / s_cc * eta, amplitude, np.sqrt(det / s_cc)
+    return s_ac / s_cc, np.sqrt(circ / s_cc), circ / np.sqrt(det), np.sqrt(det / s_cc)
 
 
 def time_constant_peak(sigma_t, tau, *, iterations=60):
@@ -247,13 +257,48 @@ def detection_response(eta, radius, t_b, *, sigma, opening_angle, ellipticity=1.
     amplitude : ndarray [K]
         Observed peak height (beam and disc, filter, nonlinearity).
     """
-    a_peak, amplitude, sigma_along = disc_beam_peak(eta, radius, t_b, sigma=sigma,
-                                                    ellipticity=ellipticity, angle=angle)
-    sin_a = np.sin(np.asarray(opening_angle, dtype=float))
-    omega = 2.0 * np.pi * spin_rpm / 60.0
-    delay, gain = time_constant_peak(sigma_along / (omega * sin_a), tau)
-    dphase = -a_peak / sin_a + omega * delay
-    return dphase, compress(amplitude * gain, a_sat)
+    response = BeamResponse(radius, sigma=sigma, opening_angle=opening_angle,
+                            ellipticity=ellipticity, angle=angle, tau=tau, spin_rpm=spin_rpm,
+                            a_sat=a_sat)
+    return response.phase(eta), response.amplitude(eta, t_b)
+
+
+class BeamResponse:
+    """:func:`detection_response` of fixed detections (their discs, beams,
+    time constants and nonlinearity), as functions of the ordinate: what
+    does not depend on it, the time constant's peak above all (a Newton
+    iteration), computed once. ``BeamResponse(radius, **kw).phase(eta)``
+    and ``.amplitude(eta, t_b)`` are ``detection_response(eta, radius,
+    t_b, **kw)``'s two results, to the last bit.
+
+    Parameters
+    ----------
+    radius : array_like [rad]
+    sigma, opening_angle, ellipticity, angle, tau, spin_rpm, a_sat
+        As in :func:`detection_response`.
+    """
+
+    def __init__(self, radius, *, sigma, opening_angle, ellipticity=1.0, angle=0.0, tau=0.0,
+                 spin_rpm=1.0, a_sat=np.inf):
+        self.radius, self.sigma = np.asarray(radius, dtype=float), np.asarray(sigma, dtype=float)
+        self.a_sat = a_sat
+        self._slope, self._eta_scale, self._height, sigma_along = _disc_in_beam(
+            radius, sigma, ellipticity, angle)
+        self._sin_a = np.sin(np.asarray(opening_angle, dtype=float))
+        omega = 2.0 * np.pi * spin_rpm / 60.0
+        delay, self._gain = time_constant_peak(sigma_along / (omega * self._sin_a), tau)
+        self._lag = omega * delay
+
+    def phase(self, eta):
+        """Observed phase minus the crossing's [rad] at ordinates ``eta``
+        (broadcast against the detections)."""
+        return -(self._slope * np.asarray(eta, dtype=float)) / self._sin_a + self._lag
+
+    def amplitude(self, eta, t_b):
+        """Observed peak height [K] at ordinates ``eta``, brightness ``t_b``."""
+        eta = np.asarray(eta, dtype=float)
+        height = disc_beam_response(eta * self._eta_scale, self.radius, self.sigma, t_b) * self._height
+        return compress(height * self._gain, self.a_sat)
 
 
 class Beams(NamedTuple):

@@ -1,0 +1,123 @@
+"""Issue 20, item 8: the realistic validation's fits made cheaper without
+changing what they compute. Each speed-up is checked against the path it
+replaced, kept here as the reference (benchmarks/bench_realistic_fit.py
+times both and compares whole records against an older commit).
+
+* :class:`~planck_bayes.model.beams.BeamResponse`: the stand-in solves each
+  beam's time-constant peak once per set of beams instead of at every
+  ordinate it evaluates; the responses, and the realistic posterior built
+  on them, are the same to the last bit.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planck_bayes.bayes import surrogate
+from planck_bayes.bayes.validate import ValidationOptions, realisation
+from planck_bayes.mission.config import load_config
+from planck_bayes.model.beams import (BeamResponse, beam_covariance, compress, detection_response,
+                                      time_constant_peak)
+from planck_bayes.model.photometry import disc_beam_response
+from planck_bayes.units import ARCMIN, DEG
+
+# the command of issue 20 item 8: examples/realistic_beams.toml, 1500 rings from 2008-09-15
+REALISTIC = load_config(Path(__file__).resolve().parents[1] / "examples" / "realistic_beams.toml"
+                        ).override(mission__start="2008-09-15", mission__n_rings=1500)
+LAPLACE = ValidationOptions(method="laplace")
+
+
+def _detection_response_before(eta, radius, t_b, *, sigma, opening_angle, ellipticity=1.0,
+                               angle=0.0, tau=0.0, spin_rpm=1.0, a_sat=np.inf):
+    """detection_response as it was before BeamResponse (commit fe1a1c4),
+    with disc_beam_peak inlined as it was then."""
+    eta = np.asarray(eta, dtype=float)
+    radius = np.asarray(radius, dtype=float)
+    sigma = np.asarray(sigma, dtype=float)
+    s_aa, s_ac, s_cc = beam_covariance(sigma, ellipticity, angle)
+    disc = 0.25 * radius * radius
+    s_aa, s_cc = s_aa + disc, s_cc + disc
+    det = s_aa * s_cc - s_ac * s_ac
+    circ = sigma * sigma + disc
+    eta_eq = eta * np.sqrt(circ / s_cc)
+    amplitude = disc_beam_response(eta_eq, radius, sigma, t_b) * (circ / np.sqrt(det))
+    a_peak, sigma_along = s_ac / s_cc * eta, np.sqrt(det / s_cc)
+    sin_a = np.sin(np.asarray(opening_angle, dtype=float))
+    omega = 2.0 * np.pi * spin_rpm / 60.0
+    delay, gain = time_constant_peak(sigma_along / (omega * sin_a), tau)
+    dphase = -a_peak / sin_a + omega * delay
+    return dphase, compress(amplitude * gain, a_sat)
+
+
+def _beams(rng, n):
+    """``n`` detections' discs and beams, a mix of every effect: time
+    constants on some (0 on the others), ellipticities, orientations,
+    nonlinearity on some."""
+    return dict(radius=rng.uniform(0.05, 0.4, n) * ARCMIN,
+                sigma=rng.uniform(2.0, 14.0, n) * ARCMIN,
+                opening_angle=rng.uniform(80.0, 90.0, n) * DEG,
+                ellipticity=rng.uniform(1.0, 1.4, n), angle=rng.uniform(-np.pi, np.pi, n),
+                tau=np.where(rng.random(n) < 0.7, rng.uniform(4e-3, 8e-3, n), 0.0),
+                a_sat=np.where(rng.random(n) < 0.3, 100.0, np.inf))
+
+
+def test_beam_response_is_detection_response_as_before():
+    """At several ordinates, BeamResponse's phase and amplitude and
+    detection_response's are the earlier detection_response's, bit for bit
+    (arrays, a scalar detection, and the broadcast of one ordinate)."""
+    rng = np.random.default_rng(20)
+    kw = _beams(rng, 800)
+    radius = kw.pop("radius")
+    t_b = rng.uniform(10.0, 200.0, 800)
+    response = BeamResponse(radius, **kw)
+    for scale in (0.0, 0.3, 1.0, 3.0):
+        eta = rng.normal(0.0, scale, 800) * kw["sigma"]
+        before = _detection_response_before(eta, radius, t_b, **kw)
+        now = detection_response(eta, radius, t_b, **kw)
+        for a, b in zip(before, now):
+            assert np.array_equal(a, b)
+        assert np.array_equal(response.phase(eta), before[0])
+        assert np.array_equal(response.amplitude(eta, t_b), before[1])
+    one = dict(sigma=5 * ARCMIN, opening_angle=85 * DEG, ellipticity=1.2, angle=0.4, tau=4.4e-3)
+    for eta in (0.0, 1e-3, np.array([0.0, 1e-4, -2e-3])):
+        before = _detection_response_before(eta, 1e-4, 150.0, **one)
+        now = detection_response(eta, 1e-4, 150.0, **one)
+        assert all(np.array_equal(a, b) and np.shape(a) == np.shape(b) for a, b in zip(before, now))
+
+
+class _ResponseBefore:
+    """The stand-in's beam response as it was before BeamResponse: every
+    evaluation the earlier detection_response, from scratch."""
+
+    built = 0
+
+    def __init__(self, radius, **kw):
+        self.radius, self.kw = radius, kw
+        _ResponseBefore.built += 1
+
+    def phase(self, eta):
+        return _detection_response_before(eta, self.radius, 1.0, **self.kw)[0]
+
+    def amplitude(self, eta, t_b):
+        return _detection_response_before(eta, self.radius, t_b, **self.kw)[1]
+
+
+@pytest.fixture(scope="module")
+def records_now():
+    """Validate's records of two realistic realisations, as the code is."""
+    return [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
+
+
+def _strip(record):
+    return {k: v for k, v in record.items() if k != "seconds"}
+
+
+def test_realistic_records_as_with_the_beam_response_of_before(records_now, monkeypatch):
+    """The realistic validation's records (the posterior's mode, its
+    Laplace covariance's sd, ranks, chi-squares, the fit's chi-square) with
+    the stand-in's beams evaluated as before: the same, bit for bit."""
+    monkeypatch.setattr(surrogate, "BeamResponse", _ResponseBefore)
+    before = [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
+    assert _ResponseBefore.built > 0  # the earlier path was the one taken
+    assert [_strip(r) for r in before] == [_strip(r) for r in records_now]
