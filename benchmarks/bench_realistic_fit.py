@@ -149,6 +149,21 @@ def max_relative_difference(a: list, b: list) -> float:
     return worst
 
 
+def moved(a: list, b: list) -> str:
+    """How far the posterior's summaries moved between two commits'
+    records: means in their sd, sd relative, z, and whether the ranks and
+    coverage flags are equal."""
+    import numpy as np
+
+    pairs = list(zip(a, b))
+    dm = max(np.max(np.abs(np.subtract(y["mean"], x["mean"])) / np.array(x["sd"])) for x, y in pairs)
+    ds = max(np.max(np.abs(np.subtract(y["sd"], x["sd"])) / np.array(x["sd"])) for x, y in pairs)
+    dz = max(np.max(np.abs(np.subtract(y["z"], x["z"]))) for x, y in zip(a, b))
+    same = all(x[k] == y[k] for x, y in zip(a, b) for k in ("rank", "in68", "in95"))
+    return (f"means within {dm:.2g} of their sd, sd within {ds:.2g} relative, z within {dz:.2g}; "
+            f"ranks and coverage flags {'the same' if same else 'NOT the same'}")
+
+
 def per_realisation(times) -> tuple[float, float]:
     n = len(times)
     return sum(t[0] for t in times) / n, sum(t[1] for t in times) / n
@@ -217,7 +232,8 @@ def main(argv=None) -> int:
         print(f"commit {full[:10]}: {owall:.3f} s wall, {ocpu:.3f} s CPU a realisation; "
               f"this tree is {ocpu / cpu:.2f} times faster (CPU)")
         print(f"records of the two: largest relative difference {diff:.3g} "
-              f"(every number but 'seconds')")
+              f"(every number but 'seconds')" + ("" if diff == 0 else
+                                                  f"; {moved(old['records'], new['records'])}"))
     print(f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after "
           f"({os.cpu_count()} cores: above that, the machine was shared)")
     if args.profile:

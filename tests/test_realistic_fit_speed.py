@@ -7,6 +7,19 @@ times both and compares whole records against an older commit).
   beam's time-constant peak once per set of beams instead of at every
   ordinate it evaluates; the responses, and the realistic posterior built
   on them, are the same to the last bit.
+* :func:`~planck_bayes.model.beams.time_constant_peak`: each detection's
+  Newton steps stop once converged (the earlier loop's tolerance, 1e-15 of
+  z, is below the steps' own rounding noise, so it always ran its 60
+  steps). The peaks agree with the earlier ones to rounding (5e-15); the
+  realistic records then move by rounding amplified through the fit, less
+  than they move when the same code runs other BLAS kernels (below).
+
+The records of the realistic fit are not defined to the bit: the same code
+with OpenBLAS's Sandybridge kernels instead of Haswell's moves the means of
+two realisations by 2.2e-6 of their sd, the sd by 2.8e-7 relative and z by
+2e-6 (``OPENBLAS_CORETYPE=Sandybridge``; README, "Reproducibility", for
+the default mission). That is the yardstick of a change that is not bit
+for bit: :data:`FLOOR`.
 """
 
 from pathlib import Path
@@ -26,6 +39,34 @@ from planck_bayes.units import ARCMIN, DEG
 REALISTIC = load_config(Path(__file__).resolve().parents[1] / "examples" / "realistic_beams.toml"
                         ).override(mission__start="2008-09-15", mission__n_rings=1500)
 LAPLACE = ValidationOptions(method="laplace")
+#: How far the realistic records may move with a change at rounding: what
+#: other BLAS kernels do to them (module notes), rounded up. Ranks and
+#: coverage flags are equal.
+FLOOR = {"mean_in_sd": 5e-6, "sd_relative": 1e-6, "z": 5e-6, "chi2_relative": 2e-6}
+
+
+def _time_constant_peak_before(sigma_t, tau, *, iterations=60):
+    """time_constant_peak as it was before (commit fe1a1c4): every
+    detection's Newton steps until all are below 1e-15 of z."""
+    from scipy.special import erfcx
+
+    sigma_t, tau = np.broadcast_arrays(np.asarray(sigma_t, dtype=float),
+                                       np.asarray(tau, dtype=float))
+    on = tau > 0
+    k = np.where(on, sigma_t / np.where(on, tau, 1.0), 1.0)
+    log_c = np.log(np.sqrt(2.0 / np.pi) / k)
+    z = 1.0 / k
+    for _ in range(iterations):
+        w = (k - z) / np.sqrt(2.0)
+        ex = erfcx(w)
+        g = np.log(ex) - log_c
+        dg = -(2.0 * w - 2.0 / (np.sqrt(np.pi) * ex)) / np.sqrt(2.0)
+        step = g / dg
+        z = z - step
+        if np.all(np.abs(step) <= 1e-15 * np.maximum(np.abs(z), 1e-300)):
+            break
+    z = np.where(on, z, 0.0)
+    return z * sigma_t, np.exp(-0.5 * z * z)
 
 
 def _detection_response_before(eta, radius, t_b, *, sigma, opening_angle, ellipticity=1.0,
@@ -121,3 +162,58 @@ def test_realistic_records_as_with_the_beam_response_of_before(records_now, monk
     before = [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
     assert _ResponseBefore.built > 0  # the earlier path was the one taken
     assert [_strip(r) for r in before] == [_strip(r) for r in records_now]
+
+
+def test_time_constant_peak_converges_to_the_earlier_peaks():
+    """Against the earlier 60 Newton steps: where the realistic beams are
+    (sigma_t / tau about 0.9-1.8: 1 in 0.5-3) to 2e-14 relative in the
+    delay and the gain, over sigma_t / tau 0.03-1000 to 1e-11 (towards
+    1000 the earlier steps' own rounding noise is a few 1e-12); within 10
+    steps (the docstring's claim), and the unfiltered detections at 0 and 1."""
+    rng = np.random.default_rng(8)
+    for lo, hi, tol in ((0.5, 3.0, 2e-14), (0.03, 1000.0, 1e-11)):
+        k = 10 ** rng.uniform(np.log10(lo), np.log10(hi), 20000)
+        sigma_t = rng.uniform(1e-3, 1e-2, k.size)
+        before = _time_constant_peak_before(sigma_t, sigma_t / k)
+        now = time_constant_peak(sigma_t, sigma_t / k)
+        for a, b in zip(before, now):
+            assert np.max(np.abs(a - b) / np.abs(a)) < tol
+        ten = time_constant_peak(sigma_t, sigma_t / k, iterations=10)
+        assert all(np.array_equal(a, b) for a, b in zip(ten, now))
+    tau = np.array([0.0, 5e-3, 0.0])
+    delay, gain = time_constant_peak(np.full(3, 4e-3), tau)
+    assert delay[0] == delay[2] == 0.0 and gain[0] == gain[2] == 1.0
+    assert delay[1] > 0 and abs(delay[1] / _time_constant_peak_before(4e-3, 5e-3)[0] - 1) < 2e-14
+    assert np.shape(time_constant_peak(1.0, 0.7)[0]) == ()
+
+
+def _moved(before, now):
+    """How far records moved: the largest |mean change| / sd, relative sd
+    change, |z change| and relative chi-square change."""
+    out = dict.fromkeys(FLOOR, 0.0)
+    for b, n in zip(before, now):
+        sd = np.array(b["sd"])
+        shift = np.abs(np.subtract(n["mean"], b["mean"])) / sd
+        out["mean_in_sd"] = max(out["mean_in_sd"], np.max(shift))
+        out["sd_relative"] = max(out["sd_relative"], np.max(np.abs(np.subtract(n["sd"], sd)) / sd))
+        out["z"] = max(out["z"], np.max(np.abs(np.subtract(n["z"], b["z"]))))
+        out["chi2_relative"] = max(out["chi2_relative"], abs(n["chi2"] / b["chi2"] - 1))
+    return out
+
+
+def test_realistic_records_with_the_earlier_time_constant_peaks(records_now, monkeypatch):
+    """The realistic validation's records (simulator and posterior) with
+    the earlier time_constant_peak: the ranks, coverage flags and names the
+    same, the means, sd, z and chi-squares within :data:`FLOOR` of what
+    other BLAS kernels give -- and not the same bits (the comparison sees
+    the change)."""
+    from planck_bayes.model import beams
+
+    monkeypatch.setattr(beams, "time_constant_peak", _time_constant_peak_before)
+    before = [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
+    for b, n in zip(before, records_now):
+        for key in ("index", "names", "truth", "rank", "in68", "in95", "n_detections"):
+            assert b[key] == n[key]
+    moved = _moved(before, records_now)
+    assert all(moved[k] < FLOOR[k] for k in FLOOR), moved
+    assert max(moved.values()) > 0

@@ -91,6 +91,7 @@ __all__ = [
 
 _SQRT2 = np.sqrt(2.0)
 _SQRT_2_OVER_PI = np.sqrt(2.0 / np.pi)
+_NEWTON_TOL = 1e-9  # time_constant_peak: a detection's last Newton step, relative
 
 
 def beam_covariance(sigma, ellipticity, angle):
@@ -185,8 +186,9 @@ def time_constant_peak(sigma_t, tau, *, iterations=60):
     tau : array_like [s]
         Time constant (>= 0; 0 = no filter).
     iterations : int
-        Cap on Newton steps (convergence takes < 10 for ``tau / sigma_t``
-        between 1e-3 and 1e2).
+        Cap on Newton steps, each detection's stopping after a step below
+        1e-9 of its ``z = delay / sigma_t`` (convergence takes < 10 for
+        ``tau / sigma_t`` between 1e-3 and 1e2).
 
     Returns
     -------
@@ -203,17 +205,25 @@ def time_constant_peak(sigma_t, tau, *, iterations=60):
     log_c = np.log(_SQRT_2_OVER_PI / k)
     # g(z) = log erfcx((k - z)/sqrt2) - log c is convex and increasing in z;
     # from z = 1/k (above the root) Newton's steps decrease monotonically to it
-    z = 1.0 / k
+    z = np.where(on, 1.0 / k, 0.0).ravel()
+    k, log_c = k.ravel(), log_c.ravel()
+    todo = np.flatnonzero(on)  # each filtered detection until its own steps converge
     for _ in range(iterations):
-        w = (k - z) / _SQRT2
+        if not todo.size:
+            break
+        kt, zt = k[todo], z[todo]
+        w = (kt - zt) / _SQRT2
         ex = erfcx(w)
-        g = np.log(ex) - log_c
+        g = np.log(ex) - log_c[todo]
         dg = -(2.0 * w - 2.0 / (np.sqrt(np.pi) * ex)) / _SQRT2
         step = g / dg
-        z = z - step
-        if np.all(np.abs(step) <= 1e-15 * np.maximum(np.abs(z), 1e-300)):
-            break
-    z = np.where(on, z, 0.0)
+        zt = zt - step
+        z[todo] = zt
+        # the convergence is quadratic: after a step below 1e-9 of z what is
+        # left is below rounding (the steps then wander at a few 1e-15 of z,
+        # the rounding of g: a tolerance there is never met)
+        todo = todo[~(np.abs(step) <= _NEWTON_TOL * np.abs(zt))]
+    z = z.reshape(on.shape)
     return z * sigma_t, np.exp(-0.5 * z * z)
 
 
@@ -296,8 +306,8 @@ class BeamResponse:
 
     def amplitude(self, eta, t_b):
         """Observed peak height [K] at ordinates ``eta``, brightness ``t_b``."""
-        eta = np.asarray(eta, dtype=float)
-        height = disc_beam_response(eta * self._eta_scale, self.radius, self.sigma, t_b) * self._height
+        eta_eq = np.asarray(eta, dtype=float) * self._eta_scale
+        height = disc_beam_response(eta_eq, self.radius, self.sigma, t_b) * self._height
         return compress(height * self._gain, self.a_sat)
 
 
