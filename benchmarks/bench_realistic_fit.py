@@ -19,11 +19,13 @@ realisations in one process, one BLAS thread, and prints:
   the mode searches, the Laplace record) and the top entries by
   cumulative time;
 * with ``--against COMMIT``, the same realisations by that commit's
-  package (``git archive`` into a temporary directory, run in a
-  subprocess after this one, never at the same time), its seconds per
-  realisation, the ratio, and the largest relative difference between
-  the two commits' records (every number of every record but
-  ``seconds``).
+  package (``git archive`` into a temporary directory, its own worker
+  process; the two workers run the realisations by turns, never at the
+  same time, so that a change of the machine's load falls on both), its
+  seconds per realisation, the ratio, and the largest relative
+  difference between the two commits' records (every number of every
+  record but ``seconds``), with how far the posterior's means, sd and z
+  moved.
 
     python benchmarks/bench_realistic_fit.py                      # 5 realisations
     python benchmarks/bench_realistic_fit.py --realisations 10 --profile
@@ -70,8 +72,9 @@ STAGES = (
     ("Laplace record", "validate.py", "_laplace"),
 )
 
-#: Run by this file's process and by ``--against``'s: only the public
-#: realisation API, which both commits have.
+#: A worker process: builds the mission, runs the warm-up realisation, then
+#: one realisation per index read from its standard input, one JSON line
+#: each. Only the public realisation API, which both commits have.
 WORKER = r"""
 import json, sys, time
 import planck_bayes
@@ -80,30 +83,51 @@ from planck_bayes.bayes.validate import ValidationOptions, realisation
 spec = json.loads(sys.argv[1])
 config = load_config(spec["config"]).override(**spec["mission"])
 options = ValidationOptions(method="laplace")
-t0, c0 = time.perf_counter(), time.process_time()
-realisation(config, spec["warmup"], options)
-warm = (time.perf_counter() - t0, time.process_time() - c0)
-records, times = [], []
-for i in spec["indices"]:
+def timed(i):
     t0, c0 = time.perf_counter(), time.process_time()
-    records.append(realisation(config, i, options))
-    times.append((time.perf_counter() - t0, time.process_time() - c0))
-print(json.dumps({"warm": warm, "times": times, "records": records,
-                  "package": planck_bayes.__file__}))
+    record = realisation(config, i, options)
+    return (time.perf_counter() - t0, time.process_time() - c0), record
+warm, _ = timed(spec["warmup"])
+print(json.dumps({"warm": warm, "package": planck_bayes.__file__}), flush=True)
+for line in sys.stdin:
+    t, record = timed(int(line))
+    print(json.dumps({"time": t, "record": record}), flush=True)
 """
 
 
-def run_worker(pythonpath: str, indices, warmup: int) -> dict:
-    spec = {"config": str(CONFIG), "mission": MISSION, "indices": list(indices), "warmup": warmup}
-    env = dict(os.environ, PYTHONPATH=pythonpath)
-    # run from that directory: ``python -c`` puts the working directory first on the path
-    out = subprocess.run([sys.executable, "-c", WORKER, json.dumps(spec)], env=env, cwd=pythonpath,
-                         check=True, capture_output=True, text=True)
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    if not Path(result["package"]).resolve().is_relative_to(Path(pythonpath).resolve()):
-        raise RuntimeError(f"the worker imported {result['package']}, not the package of "
-                           f"{pythonpath}")
-    return result
+class Worker:
+    """A worker process of the package in ``pythonpath``, started at once
+    (it builds the geometry and runs the warm-up realisation)."""
+
+    def __init__(self, pythonpath: str, warmup: int):
+        spec = {"config": str(CONFIG), "mission": MISSION, "warmup": warmup}
+        env = dict(os.environ, PYTHONPATH=pythonpath)
+        # run from that directory: ``python -c`` puts the working directory first on the path
+        self.proc = subprocess.Popen([sys.executable, "-c", WORKER, json.dumps(spec)], env=env,
+                                     cwd=pythonpath, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True)
+        head = self._read()
+        if not Path(head["package"]).resolve().is_relative_to(Path(pythonpath).resolve()):
+            raise RuntimeError(f"the worker imported {head['package']}, not the package of "
+                               f"{pythonpath}")
+        self.warm, self.times, self.records = head["warm"], [], []
+
+    def _read(self) -> dict:
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"the worker ended (status {self.proc.wait()})")
+        return json.loads(line)
+
+    def run(self, index: int) -> None:
+        self.proc.stdin.write(f"{index}\n")
+        self.proc.stdin.flush()
+        out = self._read()
+        self.times.append(out["time"])
+        self.records.append(out["record"])
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
 
 
 def commit_tree(commit: str, into: Path) -> str:
@@ -216,24 +240,34 @@ def main(argv=None) -> int:
           f"{args.first - 1}; one process, one BLAS thread; HEAD {head}"
           f"{' (with uncommitted changes)' if _dirty() else ''}")
     load0 = os.getloadavg()[0]
-    new = run_worker(str(ROOT), indices, args.first - 1)
-    wall, cpu = per_realisation(new["times"])
+    with tempfile.TemporaryDirectory() as tmp:
+        workers = [Worker(str(ROOT), args.first - 1)]
+        if args.against:
+            full = commit_tree(args.against, Path(tmp))
+            workers.append(Worker(tmp, args.first - 1))
+        for i in indices:  # the two commits by turns: a change of the load falls on both
+            for w in workers:
+                w.run(i)
+        for w in workers:
+            w.close()
+    new = workers[0]
+    wall, cpu = per_realisation(new.times)
     print(f"this tree: {wall:.3f} s wall, {cpu:.3f} s CPU a realisation "
-          f"(warm-up with the geometry {new['warm'][0]:.2f} s wall); target <= {TARGET_CPU_S:g} s "
+          f"(warm-up with the geometry {new.warm[0]:.2f} s wall); target <= {TARGET_CPU_S:g} s "
           f"CPU: {'met' if cpu <= TARGET_CPU_S else 'NOT met'}")
     print("  per realisation (wall, CPU): "
-          + ", ".join(f"{w:.2f}/{c:.2f}" for w, c in new["times"]))
+          + ", ".join(f"{w:.2f}/{c:.2f}" for w, c in new.times))
     if args.against:
-        with tempfile.TemporaryDirectory() as tmp:
-            full = commit_tree(args.against, Path(tmp))
-            old = run_worker(tmp, indices, args.first - 1)
-        owall, ocpu = per_realisation(old["times"])
-        diff = max_relative_difference(old["records"], new["records"])
-        print(f"commit {full[:10]}: {owall:.3f} s wall, {ocpu:.3f} s CPU a realisation; "
-              f"this tree is {ocpu / cpu:.2f} times faster (CPU)")
+        old = workers[1]
+        owall, ocpu = per_realisation(old.times)
+        diff = max_relative_difference(old.records, new.records)
+        print(f"commit {full[:10]}: {owall:.3f} s wall, {ocpu:.3f} s CPU a realisation "
+              f"(run by turns with this tree's); this tree is {ocpu / cpu:.2f} times faster (CPU)")
+        print("  per realisation (wall, CPU): "
+              + ", ".join(f"{w:.2f}/{c:.2f}" for w, c in old.times))
         print(f"records of the two: largest relative difference {diff:.3g} "
               f"(every number but 'seconds')" + ("" if diff == 0 else
-                                                  f"; {moved(old['records'], new['records'])}"))
+                                                  f"; {moved(old.records, new.records)}"))
     print(f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after "
           f"({os.cpu_count()} cores: above that, the machine was shared)")
     if args.profile:

@@ -14,6 +14,13 @@ times both and compares whole records against an older commit).
   realistic records then move by rounding amplified through the fit, less
   than they move when the same code runs other BLAS kernels (below).
 
+* :func:`~planck_bayes.model.photometry.disc_beam_response` evaluates
+  ``i0e`` only where the Gaussian factor has not underflowed (most of the
+  simulator's candidate crossings are far from the beam): the same bits.
+* :class:`~planck_bayes.bayes.posterior.Posterior` refits the beams' widths
+  on one stand-in's geometry (:meth:`ForwardExpansion.with_width_scale`)
+  instead of building the stand-in again: the same bits.
+
 The records of the realistic fit are not defined to the bit: the same code
 with OpenBLAS's Sandybridge kernels instead of Haswell's moves the means of
 two realisations by 2.2e-6 of their sd, the sd by 2.8e-7 relative and z by
@@ -217,3 +224,100 @@ def test_realistic_records_with_the_earlier_time_constant_peaks(records_now, mon
     moved = _moved(before, records_now)
     assert all(moved[k] < FLOOR[k] for k in FLOOR), moved
     assert max(moved.values()) > 0
+
+
+def _disc_beam_response_before(eta, radius, sigma_beam, t_b):
+    """disc_beam_response as it was before (commit fe1a1c4)."""
+    from scipy.special import i0e
+
+    from planck_bayes.model.photometry import _GL_W, _GL_X
+
+    eta = np.abs(np.asarray(eta, dtype=float))
+    radius = np.asarray(radius, dtype=float)
+    sigma = np.asarray(sigma_beam, dtype=float)
+    r = radius[..., None] * _GL_X
+    s2 = (sigma * sigma)[..., None]
+    e = eta[..., None]
+    f = r * np.exp(-((r - e) ** 2) / (2.0 * s2)) * i0e(r * e / s2)
+    integral = np.sum(f * _GL_W, axis=-1) * radius
+    return t_b * integral / (sigma * sigma)
+
+
+def test_disc_beam_response_as_before():
+    """Near the beam, far from it (the Gaussian underflowed: the
+    simulator's candidates up to degrees away), a zero radius, a scalar,
+    and an infinite ordinate: the earlier function's values, bit for bit."""
+    rng = np.random.default_rng(3)
+    n = 5000
+    sigma = rng.uniform(2.0, 14.0, n) * ARCMIN / 2.355
+    radius = np.where(rng.random(n) < 0.05, 0.0, rng.uniform(0.0, 0.4, n) * ARCMIN)
+    for spread in (0.5, 5.0, 60.0, 480.0):  # arcmin: near the beam to the coarse band
+        eta = rng.normal(0.0, spread, n) * ARCMIN
+        before = _disc_beam_response_before(eta, radius, sigma, 150.0)
+        assert np.array_equal(disc_beam_response(eta, radius, sigma, 150.0), before)
+    assert np.mean(before == 0.0) > 0.5  # far away: most underflowed
+    for eta in (0.0, 3e-4, np.inf):
+        assert np.array_equal(disc_beam_response(eta, 1e-4, 2e-3, 1.0),
+                              _disc_beam_response_before(eta, 1e-4, 2e-3, 1.0))
+
+
+def _expand_before(self):
+    """Posterior._expand as it was before (commit fe1a1c4): the stand-in
+    built again at every refit of the widths."""
+    from planck_bayes.bayes.surrogate import ForwardExpansion
+
+    self.expansion = ForwardExpansion(
+        self.obs, sampled=self.sampled, reference=self.reference,
+        reference_offsets=self.reference_offsets, model_diameter=self.model_diameter,
+        groups=self.groups, beams=self.beams, width_scale=self.width_scale,
+        drift=self.drift, reference_drift=self.reference_drift)
+    self._ring_responses()
+
+
+def test_with_width_scale_is_the_stand_in_built_again():
+    """The stand-in at other widths by with_width_scale against one built
+    at those widths: its series, phase shift, beam responses and the hot
+    path's stacked residuals, bit for bit."""
+    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.bayes.surrogate import ForwardExpansion
+    from planck_bayes.bayes.validate import simulate_realisation
+    from planck_bayes.detections.observations import Observations
+    from planck_bayes.model.beams import nominal_beams
+
+    sim = simulate_realisation(REALISTIC, 2)[0]
+    obs = Observations.from_simulation(sim)
+    beams = nominal_beams(REALISTIC.beams, obs.focal_plane)
+    post = Posterior(obs, detectors=("217-1",), beams=beams)
+    e = post.expansion
+    widths = 1.0 + np.random.default_rng(1).normal(0.0, 0.02, len(obs.focal_plane))
+    kw = dict(sampled=e.sampled, reference=e.reference, reference_offsets=e.reference_offsets,
+              groups=post.groups, beams=beams)
+    fresh = ForwardExpansion(post.obs, width_scale=widths, **kw)
+    args = dict(weight=np.ones(2 * len(obs)), scale=np.ones(len(obs)), offset=np.zeros(len(obs)))
+    e.stacked(np.zeros((1, 6)), np.zeros((1, 1, 2)), **args)  # the hot path's matrix, kept
+    moved = e.with_width_scale(widths)
+    for name in ("s0", "s1", "s2", "s3", "_phase0", "_phase1", "sigma_beam", "eta_ref"):
+        assert np.array_equal(getattr(moved, name), getattr(fresh, name)), name
+    for a, b in zip(moved.beam_responses(), fresh.beam_responses()):
+        assert np.array_equal(a, b)
+    theta = np.random.default_rng(2).normal(0.0, 1e-5, (3, 6))
+    off = np.random.default_rng(3).normal(0.0, 1e-5, (3, 1, 2))
+    assert np.array_equal(moved.stacked(theta, off, **args), fresh.stacked(theta, off, **args))
+    assert not np.array_equal(moved.s0, e.s0)  # the widths did change the profile
+
+
+def test_realistic_records_with_the_stand_in_built_again(records_now, monkeypatch):
+    """The realistic validation's records with the stand-in built again at
+    every refit of the widths, and the earlier disc_beam_response in the
+    simulator and the stand-in: the same, bit for bit."""
+    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.model import beams, photometry
+    from planck_bayes.simulation import simulator
+
+    monkeypatch.setattr(Posterior, "_expand", _expand_before)
+    monkeypatch.setattr(photometry, "disc_beam_response", _disc_beam_response_before)
+    monkeypatch.setattr(beams, "disc_beam_response", _disc_beam_response_before)
+    monkeypatch.setattr(simulator, "disc_beam_response", _disc_beam_response_before)
+    monkeypatch.setattr(surrogate, "disc_beam_response", _disc_beam_response_before)
+    before = [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
+    assert [_strip(r) for r in before] == [_strip(r) for r in records_now]

@@ -104,7 +104,16 @@ def disc_beam_response(eta, radius, sigma_beam, t_b):
     s2 = (sigma * sigma)[..., None]
     e = eta[..., None]
     # exp(-(r^2+eta^2)/2s^2) I0(r eta/s^2) = exp(-(r-eta)^2/2s^2) i0e(r eta/s^2)
-    f = r * np.exp(-((r - e) ** 2) / (2.0 * s2)) * i0e(r * e / s2)
+    f = r * np.exp(-((r - e) ** 2) / (2.0 * s2))
+    x = r * e / s2
+    # i0e (the cost) only where the Gaussian has not underflowed: elsewhere
+    # the product is that zero (a candidate far from the beam: most of the
+    # simulator's)
+    on = (f != 0) | ~np.isfinite(x)
+    if on.all():
+        f = f * i0e(x)
+    else:
+        f[on] = f[on] * i0e(x[on])
     integral = np.sum(f * _GL_W, axis=-1) * radius
     return t_b * integral / (sigma * sigma)
 
