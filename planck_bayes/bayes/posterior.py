@@ -282,13 +282,16 @@ class Posterior(LogPosterior):
                 self.noise = self._noise(self.peak_amplitudes)
 
     def _expand(self):
-        """The stand-in at the reference, the ring errors' responses and blur."""
-        obs = self.obs
-        self.expansion = e = ForwardExpansion(
-            obs, sampled=self.sampled, reference=self.reference,
-            reference_offsets=self.reference_offsets, model_diameter=self.model_diameter,
-            groups=self.groups, beams=self.beams, width_scale=self.width_scale,
-            drift=self.drift, reference_drift=self.reference_drift)
+        """The stand-in at the reference, the ring errors' responses and blur
+        (at the widths' refits, the stand-in's geometry kept)."""
+        if getattr(self, "expansion", None) is not None:
+            self.expansion = self.expansion.with_width_scale(self.width_scale)
+        else:
+            self.expansion = ForwardExpansion(
+                self.obs, sampled=self.sampled, reference=self.reference,
+                reference_offsets=self.reference_offsets, model_diameter=self.model_diameter,
+                groups=self.groups, beams=self.beams, width_scale=self.width_scale,
+                drift=self.drift, reference_drift=self.reference_drift)
         self._ring_responses()
 
     def _ring_responses(self):

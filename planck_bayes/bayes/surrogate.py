@@ -40,6 +40,8 @@ scales each detector's beam (the cross-scan width the data fit,
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from planck_bayes.model.beams import BeamResponse
@@ -155,15 +157,32 @@ class ForwardExpansion:
         _, self.eta_ref = transit(s, q, self._x_ref, self._y_ref, boresight=obs.boresight + d_alpha,
                                   psi_ref=psi_ref, roll=rho)
         self.beams = beams
-        n_det = len(fp)
-        self.width_scale = np.ones(n_det) if width_scale is None else np.asarray(width_scale, float)
+        self._opening_angle = obs.boresight + d_alpha + self._y_ref
+        self._set_beams(np.ones(len(fp)) if width_scale is None else width_scale)
+
+    def with_width_scale(self, width_scale) -> "ForwardExpansion":
+        """The same expansion with other beam widths (``width_scale``): the
+        geometry shared, the beams' phase shift and profile series
+        evaluated again (:class:`~planck_bayes.bayes.posterior.Posterior`'s
+        refits of the widths at one reference)."""
+        out = copy.copy(self)
+        out._stacked_key = None  # the hot path's matrix holds the phase shift
+        out._set_beams(width_scale)
+        return out
+
+    def _set_beams(self, width_scale):
+        """The beams' phase shift and the profile's series at the reference
+        ordinates, for beams of ``width_scale`` (n_det,) times their width."""
+        obs = self.obs
+        beams = self.beams
+        self.width_scale = np.asarray(width_scale, float)
+        self.sigma_beam = obs.sigma_beam
         self._phase0 = self._phase1 = 0.0
         if beams is not None:
             d = obs.det
             self._beam = dict(sigma=beams.fwhm[d] * FWHM_TO_SIGMA * self.width_scale[d],
                               ellipticity=beams.ellipticity[d], angle=beams.angle[d],
-                              tau=beams.tau_bol[d], opening_angle=obs.boresight + d_alpha + self._y_ref,
-                              )
+                              tau=beams.tau_bol[d], opening_angle=self._opening_angle)
             # the response at these beams, its time constants' peaks solved once
             self._response = self._beam_response()
             # the phase shift is exactly linear in the ordinate
