@@ -20,6 +20,9 @@ times both and compares whole records against an older commit).
 * :class:`~planck_bayes.bayes.posterior.Posterior` refits the beams' widths
   on one stand-in's geometry (:meth:`ForwardExpansion.with_width_scale`)
   instead of building the stand-in again: the same bits.
+* the noise operator's Schur complement of the beam nuisances applies
+  ``C^-1`` to the nuisances' columns for their amplitude part alone where
+  only that is used: the same bits.
 
 The records of the realistic fit are not defined to the bit: the same code
 with OpenBLAS's Sandybridge kernels instead of Haswell's moves the means of
@@ -321,3 +324,31 @@ def test_realistic_records_with_the_stand_in_built_again(records_now, monkeypatc
     monkeypatch.setattr(surrogate, "disc_beam_response", _disc_beam_response_before)
     before = [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
     assert [_strip(r) for r in before] == [_strip(r) for r in records_now]
+
+
+@pytest.fixture(scope="module")
+def realistic_posterior():
+    """The realistic posterior of realisation 1, as validate builds it."""
+    from planck_bayes.bayes import validate
+
+    sim, truth, _, _ = validate.simulate_realisation(REALISTIC, 1)
+    fp = validate._geometry(REALISTIC).focal_plane
+    detectors = validate.DEFAULT_DETECTORS
+    from planck_bayes.bayes.job import build_posterior
+
+    return build_posterior(sim, detectors=detectors,
+                           focal_plane=validate._known_positions(fp, truth, detectors)).posterior
+
+
+def test_c_inv_of_the_amplitudes_alone(realistic_posterior):
+    """_c_inv(phases=False)'s amplitude part is _c_inv's, bit for bit, for
+    the beam nuisances' columns and for random residuals."""
+    noise = realistic_posterior.noise
+    bn = realistic_posterior.beam_nuisances
+    rng = np.random.default_rng(5)
+    n = len(realistic_posterior.obs)
+    for r_psi, r_amp in ((bn.e_psi.T.toarray(), bn.e_amp.T.toarray()),
+                         (rng.normal(size=(7, n)), rng.normal(size=(7, n)))):
+        u_psi, u_amp = noise._c_inv(r_psi, r_amp, phases=False)
+        assert u_psi is None
+        assert np.array_equal(u_amp, noise._c_inv(r_psi, r_amp)[1])

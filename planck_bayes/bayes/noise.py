@@ -347,7 +347,8 @@ class RingNoise:
             # difference of matrices loses all its digits where a nuisance is
             # nearly an amplitude (a width seen by detections near the peak
             # only) and the data fix both to 1e-10 of the prior
-            m_t = self._block_solve(self._group_sums(self._c_inv(f_psi, f_amp)[1]))  # (Q, G)
+            u_amp = self._c_inv(f_psi, f_amp, phases=False)[1]
+            m_t = self._block_solve(self._group_sums(u_amp))  # (Q, G)
             f_amp = f_amp - m_t[:, self._g] * self._s0
         u_psi, u_amp = self._c_inv(f_psi, f_amp)
         d = f_psi @ u_psi.T
@@ -732,8 +733,10 @@ class RingNoise:
             b = b + self._p_amp @ r_amp.T
         return self._solve(b)
 
-    def _c_inv(self, r_psi, r_amp):
-        u_psi = r_psi * self._w_psi
+    def _c_inv(self, r_psi, r_amp, *, phases=True):
+        """``C^-1 r`` for (W, N) residuals: (phases, amplitudes); the
+        phases' None where not wanted (``phases=False``)."""
+        u_psi = r_psi * self._w_psi if phases else None
         u_amp = None if r_amp is None else r_amp * self._w_a
         if self._has_rings:
             b = self._p_psi @ r_psi.T
@@ -747,7 +750,8 @@ class RingNoise:
                 mb = np.matmul(np.swapaxes(self._linv, 1, 2), lb).reshape(b.shape)
             else:  # the banded factors' triangular solves
                 mb = self._solve(b)
-            u_psi = u_psi - (self._p_psi_t @ mb).T
+            if phases:
+                u_psi = u_psi - (self._p_psi_t @ mb).T
             if r_amp is not None:
                 u_amp = u_amp - (self._p_amp_t @ mb).T
         return u_psi, u_amp
