@@ -23,6 +23,11 @@ times both and compares whole records against an older commit).
 * the noise operator's Schur complement of the beam nuisances applies
   ``C^-1`` to the nuisances' columns for their amplitude part alone where
   only that is used: the same bits.
+* that Schur complement leaves out the eigen-decomposition that clips the
+  data part's negative eigenvalues where the data part has a Cholesky
+  factor (what clipping removes is then within its rounding): not bit for
+  bit, the records within :data:`FLOOR`; where it has none (a nuisance no
+  detection sees) the clipping is the same, bit for bit.
 
 The records of the realistic fit are not defined to the bit: the same code
 with OpenBLAS's Sandybridge kernels instead of Haswell's moves the means of
@@ -32,6 +37,7 @@ the default mission). That is the yardstick of a change that is not bit
 for bit: :data:`FLOOR`.
 """
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -352,3 +358,73 @@ def test_c_inv_of_the_amplitudes_alone(realistic_posterior):
         u_psi, u_amp = noise._c_inv(r_psi, r_amp, phases=False)
         assert u_psi is None
         assert np.array_equal(u_amp, noise._c_inv(r_psi, r_amp)[1])
+
+
+def _build_extra_before(self, e_psi, e_amp, var):
+    """RingNoise._build_extra as it was before (commit fe1a1c4): the data
+    part's eigenvalues always clipped."""
+    from scipy import sparse
+
+    q = len(var)
+    e_psi = sparse.csr_matrix((self.n, q)) if e_psi is None else sparse.csr_matrix(e_psi)
+    e_amp = None if not self.use_amplitudes else (
+        sparse.csr_matrix((self.n, q)) if e_amp is None else sparse.csr_matrix(e_amp))
+    f_psi = e_psi.T.toarray()
+    f_amp = None if e_amp is None else e_amp.T.toarray()
+    m_t = None
+    if self._blocks is not None:
+        m_t = self._block_solve(self._group_sums(self._c_inv(f_psi, f_amp)[1]))
+        f_amp = f_amp - m_t[:, self._g] * self._s0
+    u_psi, u_amp = self._c_inv(f_psi, f_amp)
+    d = f_psi @ u_psi.T
+    if f_amp is not None:
+        d = d + f_amp @ u_amp.T
+    w, v = np.linalg.eigh(0.5 * (d + d.T))
+    d = (v * np.clip(w, 0.0, None)) @ v.T + np.diag(1.0 / var)
+    d = 0.5 * (d + d.T)
+    chol = np.linalg.cholesky(d)
+    self._extra = (e_psi, e_amp, var, m_t, np.linalg.inv(chol))
+    self._extra_logdet = 2.0 * np.sum(np.log(np.diag(chol))) + np.sum(np.log(var))
+
+
+def test_schur_complement_as_with_the_eigenvalues_clipped(realistic_posterior):
+    """The beam nuisances' Schur complement without the eigen-decomposition
+    against the earlier one with it: its inverse factor to 1e-8 relative
+    (its condition is about 3e7) and its log-determinant to 1e-12; and where
+    a nuisance no detection sees makes the data part singular (no Cholesky
+    factor) the two are the same, bit for bit."""
+    from scipy import sparse
+
+    from planck_bayes.bayes.noise import RingNoise
+
+    bn = realistic_posterior.beam_nuisances
+    old, noise = copy.copy(realistic_posterior.noise), copy.copy(realistic_posterior.noise)
+    _build_extra_before(old, bn.e_psi, bn.e_amp, bn.var)
+    noise._build_extra(bn.e_psi, bn.e_amp, bn.var)
+    a, b = old._extra[4], noise._extra[4]
+    assert np.max(np.abs(a - b)) < 1e-8 * np.max(np.abs(a))
+    assert noise._extra_logdet == pytest.approx(old._extra_logdet, rel=1e-12)
+    # a nuisance no detection sees: a zero column
+    e_psi = sparse.hstack([bn.e_psi, sparse.csr_matrix((len(realistic_posterior.obs), 1))])
+    e_amp = sparse.hstack([bn.e_amp, sparse.csr_matrix((len(realistic_posterior.obs), 1))])
+    var = np.append(bn.var, 1e-4)
+    _build_extra_before(old, e_psi, e_amp, var)
+    noise._build_extra(e_psi, e_amp, var)
+    assert np.array_equal(old._extra[4], noise._extra[4])
+    assert isinstance(noise, RingNoise)
+
+
+def test_realistic_records_with_the_eigenvalues_clipped(records_now, monkeypatch):
+    """The realistic validation's records with the earlier Schur
+    complement: the ranks and coverage flags the same, the rest within
+    :data:`FLOOR`."""
+    from planck_bayes.bayes.noise import RingNoise
+
+    monkeypatch.setattr(RingNoise, "_build_extra", _build_extra_before)
+    before = [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
+    for b, n in zip(before, records_now):
+        for key in ("names", "truth", "rank", "in68", "in95", "n_detections"):
+            assert b[key] == n[key]
+    moved = _moved(before, records_now)
+    assert all(moved[k] < FLOOR[k] for k in FLOOR), moved
+    assert max(moved.values()) > 0

@@ -355,9 +355,17 @@ class RingNoise:
         if f_amp is not None:
             d = d + f_amp @ u_amp.T
         # the data's part is positive semi-definite: clip the rounding's
-        # negative eigenvalues, then add the prior's precision
-        w, v = np.linalg.eigh(0.5 * (d + d.T))
-        d = (v * np.clip(w, 0.0, None)) @ v.T + np.diag(1.0 / var)
+        # negative eigenvalues, then add the prior's precision. Where it has
+        # a Cholesky factor, what clipping would remove is within its
+        # rounding (the factor is exact for a matrix within rounding of it):
+        # the eigen-decomposition, a third of the cost, is left out there
+        d = 0.5 * (d + d.T)
+        try:
+            np.linalg.cholesky(d)
+        except np.linalg.LinAlgError:
+            w, v = np.linalg.eigh(d)
+            d = (v * np.clip(w, 0.0, None)) @ v.T
+        d = d + np.diag(1.0 / var)
         d = 0.5 * (d + d.T)
         chol = np.linalg.cholesky(d)
         self._extra = (e_psi, e_amp, var, m_t, np.linalg.inv(chol))
