@@ -20,6 +20,10 @@ times both and compares whole records against an older commit).
 * :class:`~planck_bayes.bayes.posterior.Posterior` refits the beams' widths
   on one stand-in's geometry (:meth:`ForwardExpansion.with_width_scale`)
   instead of building the stand-in again: the same bits.
+* the stand-in's exact profile of some detections (those beyond the
+  series' range) takes their part of its BeamResponse
+  (:meth:`BeamResponse.subset`) instead of solving their peaks again: the
+  same bits, each detection's Newton solve being its own.
 * the noise operator's Schur complement of the beam nuisances applies
   ``C^-1`` to the nuisances' columns for their amplitude part alone where
   only that is used: the same bits.
@@ -152,6 +156,10 @@ class _ResponseBefore:
     def __init__(self, radius, **kw):
         self.radius, self.kw = radius, kw
         _ResponseBefore.built += 1
+
+    def subset(self, rows):
+        return _ResponseBefore(self.radius[rows], **{k: v[rows] if np.ndim(v) else v
+                                                     for k, v in self.kw.items()})
 
     def phase(self, eta):
         return _detection_response_before(eta, self.radius, 1.0, **self.kw)[0]
@@ -428,3 +436,56 @@ def test_realistic_records_with_the_eigenvalues_clipped(records_now, monkeypatch
     moved = _moved(before, records_now)
     assert all(moved[k] < FLOOR[k] for k in FLOOR), moved
     assert max(moved.values()) > 0
+
+
+def test_beam_response_subset_is_the_response_of_the_subset():
+    """BeamResponse(...).subset(rows) against BeamResponse of the rows'
+    arguments (rows in any order, repeated), at several ordinates: the
+    same bits; and a scalar nonlinearity broadcast."""
+    rng = np.random.default_rng(11)
+    kw = _beams(rng, 600)
+    radius = kw.pop("radius")
+    full = BeamResponse(radius, **kw)
+    rows = rng.integers(0, 600, 900)
+    sub = BeamResponse(radius[rows], **{k: v[rows] for k, v in kw.items()})
+    picked = full.subset(rows)
+    for scale in (0.0, 1.0, 4.0):
+        eta = rng.normal(0.0, scale, 900) * kw["sigma"][rows]
+        assert np.array_equal(picked.phase(eta), sub.phase(eta))
+        assert np.array_equal(picked.amplitude(eta, 2.0), sub.amplitude(eta, 2.0))
+    kw["a_sat"] = np.inf
+    scalar = BeamResponse(radius, **kw).subset(rows[:5])
+    one = BeamResponse(radius[rows[:5]], **{k: (v if np.ndim(v) == 0 else v[rows[:5]])
+                                            for k, v in kw.items()})
+    assert np.array_equal(scalar.amplitude(1e-4, 1.0), one.amplitude(1e-4, 1.0))
+
+
+def _exact_profile_before(self, eta, rows=slice(None)):
+    """ForwardExpansion.exact_profile before BeamResponse.subset: a subset's
+    response built from its arguments."""
+    if self.beams is None:
+        return disc_beam_response(eta, self.radius[rows], self.sigma_beam[rows], 1.0)
+    if isinstance(rows, slice) and rows == slice(None):
+        return self._response.amplitude(eta, 1.0)
+    return self._beam_response(rows).amplitude(eta, 1.0)
+
+
+def test_mode_from_afar_as_with_the_subset_solved_again(realistic_posterior, monkeypatch):
+    """The posterior's mode and Laplace covariance from an arcmin-off start
+    (the series' range exceeded for many detections): the same bits with
+    the far detections' responses solved again."""
+    from planck_bayes.bayes.surrogate import ForwardExpansion
+
+    post = realistic_posterior
+    start = post.reference_params + np.r_[30.0, 0.0, -20.0, 0.0, 60.0, 0.0, np.zeros(post.ndim - 6)]
+    now = post.mode(start)
+    subsets = []
+
+    def counted(self, eta, rows=slice(None)):
+        subsets.append(not isinstance(rows, slice))
+        return _exact_profile_before(self, eta, rows)
+
+    monkeypatch.setattr(ForwardExpansion, "exact_profile", counted)
+    before = post.mode(start)
+    assert any(subsets)  # the far detections' path was taken
+    assert all(np.array_equal(a, b) for a, b in zip(now, before))

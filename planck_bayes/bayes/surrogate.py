@@ -408,10 +408,7 @@ class ForwardExpansion:
             return disc_beam_response(eta, self.radius[rows], self.sigma_beam[rows], 1.0)
         if isinstance(rows, slice) and rows == slice(None):
             return self._response.amplitude(eta, 1.0)
-        # a subset: its own time constants' peaks, solved for the subset
-        # alone as detection_response would (the Newton steps stop when all
-        # of the subset's have converged)
-        return self._beam_response(rows).amplitude(eta, 1.0)
+        return self._response.subset(rows).amplitude(eta, 1.0)
 
     def _beam_response(self, rows=slice(None), **change):
         """The detections' (``rows``) :class:`~planck_bayes.model.beams.BeamResponse`

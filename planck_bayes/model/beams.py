@@ -299,6 +299,18 @@ class BeamResponse:
         delay, self._gain = time_constant_peak(sigma_along / (omega * self._sin_a), tau)
         self._lag = omega * delay
 
+    def subset(self, rows) -> "BeamResponse":
+        """The response of the detections ``rows`` (an index into them, any
+        order, repeats allowed) alone: ``BeamResponse`` of their arguments,
+        to the last bit (each detection's peak is its own Newton solve),
+        without solving again."""
+        out = object.__new__(BeamResponse)
+        names = ("radius", "sigma", "_slope", "_eta_scale", "_height", "_sin_a", "_gain", "_lag",
+                 "a_sat")
+        for name, value in zip(names, np.broadcast_arrays(*(getattr(self, n) for n in names))):
+            setattr(out, name, value[rows])
+        return out
+
     def phase(self, eta):
         """Observed phase minus the crossing's [rad] at ordinates ``eta``
         (broadcast against the detections)."""
