@@ -30,6 +30,7 @@ realisations in one process, one BLAS thread, and prints:
     python benchmarks/bench_realistic_fit.py                      # 5 realisations
     python benchmarks/bench_realistic_fit.py --realisations 10 --profile
     python benchmarks/bench_realistic_fit.py --against fe1a1c4    # before issue 20 item 8
+    python benchmarks/bench_realistic_fit.py --full --realisations 2  # the whole mission
 
 Target (issue 20, item 8): at most 1 s of CPU a realisation on this
 machine. Before (commit fe1a1c4, the machine otherwise idle, 5
@@ -99,8 +100,8 @@ class Worker:
     """A worker process of the package in ``pythonpath``, started at once
     (it builds the geometry and runs the warm-up realisation)."""
 
-    def __init__(self, pythonpath: str, warmup: int):
-        spec = {"config": str(CONFIG), "mission": MISSION, "warmup": warmup}
+    def __init__(self, pythonpath: str, warmup: int, mission: dict):
+        spec = {"config": str(CONFIG), "mission": mission, "warmup": warmup}
         env = dict(os.environ, PYTHONPATH=pythonpath)
         # run from that directory: ``python -c`` puts the working directory first on the path
         self.proc = subprocess.Popen([sys.executable, "-c", WORKER, json.dumps(spec)], env=env,
@@ -153,24 +154,24 @@ def numbers(value):
         yield float(value)
 
 
-def max_relative_difference(a: list, b: list) -> float:
+def max_relative_difference(a: list, b: list) -> tuple[float, str]:
     """The largest ``|x - y| / max(|x|, |y|)`` over every number of every
-    record but ``seconds`` (0 where both are 0)."""
-    worst = 0.0
+    record but ``seconds`` (0 where both are 0), and the key where it is."""
+    worst, where = 0.0, ""
     for ra, rb in zip(a, b):
         if set(ra) != set(rb):
-            return float("inf")
+            return float("inf"), "the keys"
         for key in ra:
             if key == "seconds":
                 continue
             xa, xb = list(numbers(ra[key])), list(numbers(rb[key]))
             if len(xa) != len(xb):
-                return float("inf")
+                return float("inf"), key
             for x, y in zip(xa, xb):
                 scale = max(abs(x), abs(y))
-                if scale > 0:
-                    worst = max(worst, abs(x - y) / scale)
-    return worst
+                if scale > 0 and abs(x - y) / scale > worst:
+                    worst, where = abs(x - y) / scale, f"{key} {x:.3g} -> {y:.3g}"
+    return worst, where
 
 
 def moved(a: list, b: list) -> str:
@@ -193,12 +194,12 @@ def per_realisation(times) -> tuple[float, float]:
     return sum(t[0] for t in times) / n, sum(t[1] for t in times) / n
 
 
-def profile(index: int, top: int) -> None:
+def profile(index: int, top: int, mission: dict) -> None:
     sys.path.insert(0, str(ROOT))
     from planck_bayes.bayes.validate import ValidationOptions, realisation
     from planck_bayes.mission.config import load_config
 
-    config = load_config(CONFIG).override(**MISSION)
+    config = load_config(CONFIG).override(**mission)
     options = ValidationOptions(method="laplace")
     realisation(config, index, options)  # the geometry, outside the profile
     prof = cProfile.Profile()
@@ -231,20 +232,24 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="one realisation under cProfile")
     ap.add_argument("--top", type=int, default=25, help="cProfile entries printed")
     ap.add_argument("--against", metavar="COMMIT", help="the same realisations by COMMIT's package")
+    ap.add_argument("--full", action="store_true",
+                    help="the file's whole mission (10950 rings) instead of 1500 from 2008-09-15")
     args = ap.parse_args(argv)
+    mission = {} if args.full else MISSION
     indices = range(args.first, args.first + args.realisations)
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                           capture_output=True, text=True).stdout.strip()
-    print(f"realistic validation fit: {CONFIG.relative_to(ROOT)}, 1500 rings from 2008-09-15, "
+    print(f"realistic validation fit: {CONFIG.relative_to(ROOT)}, "
+          f"{'the whole mission' if args.full else '1500 rings from 2008-09-15'}, "
           f"laplace; realisations {indices.start}-{indices.stop - 1} after warm-up "
           f"{args.first - 1}; one process, one BLAS thread; HEAD {head}"
           f"{' (with uncommitted changes)' if _dirty() else ''}")
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
-        workers = [Worker(str(ROOT), args.first - 1)]
+        workers = [Worker(str(ROOT), args.first - 1, mission)]
         if args.against:
             full = commit_tree(args.against, Path(tmp))
-            workers.append(Worker(tmp, args.first - 1))
+            workers.append(Worker(tmp, args.first - 1, mission))
         for i in indices:  # the two commits by turns: a change of the load falls on both
             for w in workers:
                 w.run(i)
@@ -260,18 +265,18 @@ def main(argv=None) -> int:
     if args.against:
         old = workers[1]
         owall, ocpu = per_realisation(old.times)
-        diff = max_relative_difference(old.records, new.records)
+        diff, where = max_relative_difference(old.records, new.records)
         print(f"commit {full[:10]}: {owall:.3f} s wall, {ocpu:.3f} s CPU a realisation "
               f"(run by turns with this tree's); this tree is {ocpu / cpu:.2f} times faster (CPU)")
         print("  per realisation (wall, CPU): "
               + ", ".join(f"{w:.2f}/{c:.2f}" for w, c in old.times))
         print(f"records of the two: largest relative difference {diff:.3g} "
               f"(every number but 'seconds')" + ("" if diff == 0 else
-                                                  f"; {moved(old.records, new.records)}"))
+                                                  f", at {where}; {moved(old.records, new.records)}"))
     print(f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after "
           f"({os.cpu_count()} cores: above that, the machine was shared)")
     if args.profile:
-        profile(indices.stop, args.top)
+        profile(indices.stop, args.top, mission)
     return 0
 
 
