@@ -13,7 +13,6 @@ times both and compares whole records against an older commit).
   steps). The peaks agree with the earlier ones to rounding (5e-15); the
   realistic records then move by rounding amplified through the fit, less
   than they move when the same code runs other BLAS kernels (below).
-
 * :func:`~planck_bayes.model.photometry.disc_beam_response` evaluates
   ``i0e`` only where the Gaussian factor has not underflowed (most of the
   simulator's candidate crossings are far from the beam): the same bits.
