@@ -33,8 +33,14 @@ realisations in one process, one BLAS thread, and prints:
     python benchmarks/bench_realistic_fit.py --full --realisations 2  # the whole mission
 
 Target (issue 20, item 8): at most 1 s of CPU a realisation on this
-machine. Before (commit fe1a1c4, the machine otherwise idle, 5
-realisations): 1.87 s wall, 1.86 s CPU a realisation.
+machine. Measured (``--realisations 8 --against fe1a1c4``, the machine
+shared at a load of 1-3, so the CPU seconds of one code vary by 20 % from
+run to run and the ratio by turns is the steadier figure): this tree
+0.94-0.96 s against fe1a1c4's 1.76-1.92 s, 1.9-2.0 times faster; the
+records within 1.6e-6 of their sd in the means, 4e-7 in the sd, the
+ranks the same. The whole mission (``--full --realisations 3``): 2.56 s
+against 4.59 s. Before any of it, the machine nearly idle: fe1a1c4 took
+1.86 s of CPU a realisation over realisations 0-24.
 """
 
 import argparse
