@@ -68,15 +68,19 @@ TARGET_CPU_S = 1.0
 #: time under cProfile; the posterior's builds include the width refits
 #: and the noise operators, the mode searches their rebuilds).
 STAGES = (
-    ("simulate (truth, true beams, detections)", "validate.py", "simulate_realisation"),
-    ("least squares", "method.py", "solve"),
-    ("posterior builds (Posterior.__init__)", "posterior.py", "__init__"),
-    ("  of which the stand-in (ForwardExpansion)", "surrogate.py", "__init__"),
-    ("  of which the noise operator (RingNoise)", "noise.py", "__init__"),
-    ("  of which detection_response", "beams.py", "detection_response"),
-    ("Gauss-Newton steps (Posterior.mode)", "posterior.py", "mode"),
-    ("find_mode (rebuilds and steps)", "job.py", "find_mode"),
-    ("Laplace record", "validate.py", "_laplace"),
+    ("simulate (truth, true beams, detections)", "validate.py", ("simulate_realisation",)),
+    ("least squares", "method.py", ("solve",)),
+    ("posterior builds (Posterior.__init__)", "posterior.py", ("__init__",)),
+    ("  of which the stand-in (its build, its widths' refits)", "surrogate.py",
+     ("__init__", "with_width_scale")),
+    ("  of which the noise operator (RingNoise)", "noise.py", ("__init__",)),
+    ("  of which the beam nuisances' columns", "beam_nuisances.py", ("beam_nuisances",)),
+    ("Gauss-Newton steps (Posterior.mode)", "posterior.py", ("mode",)),
+    ("find_mode (rebuilds and steps)", "job.py", ("find_mode",)),
+    ("Laplace record", "validate.py", ("_laplace",)),
+    ("disc-in-beam integrals, anywhere (disc_beam_response)", "photometry.py",
+     ("disc_beam_response",)),
+    ("time constants' peaks, anywhere (time_constant_peak)", "beams.py", ("time_constant_peak",)),
 )
 
 #: A worker process: builds the mission, runs the warm-up realisation, then
@@ -217,12 +221,12 @@ def profile(index: int, top: int, mission: dict) -> None:
     stats = pstats.Stats(prof)
     print(f"\nrealisation {index + 1} under cProfile: {cpu:.2f} s CPU (the profiler's overhead "
           "included); stages by cumulative time:")
-    for label, file, func in STAGES:
+    for label, file, funcs in STAGES:
         hits = [(v[3], v[1]) for (f, _, name), v in stats.stats.items()
-                if name == func and f.endswith(os.sep + file)]
+                if name in funcs and f.endswith(os.sep + file)]
         if hits:
             cum, calls = sum(h[0] for h in hits), sum(h[1] for h in hits)
-            print(f"  {label:<48} {cum:7.3f} s  {calls:5d} calls")
+            print(f"  {label:<56} {cum:7.3f} s  {calls:5d} calls")
     buf = io.StringIO()
     pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(top)
     print(f"\ntop {top} by cumulative time:")
