@@ -81,9 +81,10 @@ def one(args):
     def rebuilt(h):  # the posterior built anew at that width: its peak amplitudes refitted
         from planck_bayes.bayes.posterior import Posterior
 
-        node = Posterior(post._obs_input, reference=post.reference,
-                         reference_offsets=post.reference_offsets,
-                         **{**post._options, "sigma_star_tracker": float(wm.sigma0[0] * np.exp(h))})
+        width = float(wm.sigma0[0] * np.exp(h)) / ARCSEC
+        node = Posterior(post._obs_input, post.options.replace(sigma_star_tracker_arcsec=width),
+                         reference=post.reference,
+                         reference_offsets_arcsec=post.reference_offsets / ARCSEC)
         return (wm._log_hprior(np.array([h])) + node.log_likelihood(wm.theta_hat[None])[0]
                 - 0.5 * node.noise.logdet())
 

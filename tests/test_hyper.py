@@ -27,7 +27,7 @@ def wide():
                                noise__star_tracker_arcsec=1.5)
     obs = Observations.from_simulation(simulate(config))
     lsq = solve(obs, focal_plane=False)
-    post = Posterior(obs, reference=lsq.calibration, sigma_star_tracker=1.0 * ARCSEC)
+    post = Posterior(obs, reference=lsq.calibration, sigma_star_tracker_arcsec=1.0)
     post = post.recentred(post.mode()[0])
     return post, WidthMarginal(post, ("star_tracker",), log_sd=1.0, nodes=3)
 
@@ -79,15 +79,15 @@ def test_uncorrelated_ar1_is_the_white_star_tracker(short_mission):
     log-likelihood and log-determinant; a long one is not."""
     _, obs, lsq = short_mission
     ref = lsq.calibration
-    white = Posterior(obs, reference=ref, sigma_star_tracker=np.hypot(1.0, 0.8) * ARCSEC)
-    ar1 = Posterior(obs, reference=ref, sigma_star_tracker=1.0 * ARCSEC,
-                    star_tracker_corr=(0.8 * ARCSEC, 0.01))
+    white = Posterior(obs, reference=ref, sigma_star_tracker_arcsec=np.hypot(1.0, 0.8))
+    ar1 = Posterior(obs, reference=ref, sigma_star_tracker_arcsec=1.0,
+                    star_tracker_corr=(0.8, 0.01))
     assert ar1.noise._rho.max() < 1e-40  # exp(-1 / 0.01) between consecutive rings
     p = white.reference_params + 0.3 * np.random.default_rng(2).standard_normal((4, 6))
     assert np.allclose(ar1.log_likelihood(p), white.log_likelihood(p), rtol=1e-8, atol=1e-6)
     assert np.isclose(ar1.noise.logdet(), white.noise.logdet(), rtol=1e-10)
-    slow = Posterior(obs, reference=ref, sigma_star_tracker=1.0 * ARCSEC,
-                     star_tracker_corr=(0.8 * ARCSEC, 50.0))
+    slow = Posterior(obs, reference=ref, sigma_star_tracker_arcsec=1.0,
+                     star_tracker_corr=(0.8, 50.0))
     assert slow.noise._rho.max() > 0.9
     assert abs(slow.noise.logdet() - white.noise.logdet()) > 10.0
 
@@ -99,7 +99,7 @@ def test_noise_options_follow_the_configuration():
     c = Config().override(noise__star_tracker_corr_arcsec=0.5, noise__star_tracker_corr_rings=10.0,
                           priors__amplitude_floor_percent=0.2, priors__ring_gain_percent=1.0)
     kw = noise_options(c)
-    assert np.isclose(kw["star_tracker_corr"][0], 0.5 * ARCSEC) and kw["star_tracker_corr"][1] == 10.0
+    assert kw["star_tracker_corr"] == (0.5, 10.0)  # [arcsec], [rings]
     assert kw["amplitude_floor"] == 0.002 and kw["ring_gain"] == 0.01
 
 
@@ -145,8 +145,8 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
     x = res.samples().reshape(-1, 6)
     lp = res.log_prob[res.burn::res.thin].ravel()
     assert np.ptp(lp - target(x)) < 1e-4
-    white = Posterior(post._obs_input, reference=post.reference,
-                      **{**post._options, "star_tracker_corr": None})
+    white = Posterior(post._obs_input, post.options.replace(star_tracker_corr=None),
+                      reference=post.reference)
     assert white.noise._segments is None and post.noise._segments is not None
     white_target = WidthMarginal(white, pr.hyper_widths, log_sd=pr.width_log_sd,
                                  nodes=pr.width_nodes)

@@ -17,6 +17,7 @@ from planck_bayes.bayes.job import (detection_data, posterior_predictive, ring_l
                                    truth_arcsec)
 from planck_bayes.bayes.noise import RingNoise
 from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.units import ARCSEC
 
 
 #: az.loo's effective number of parameters (arviz 1.x calls it "p")
@@ -112,7 +113,7 @@ def test_ring_loglike_sums_to_the_total(laplace_draws):
     assert np.max(np.abs(change) / quad) < 1e-8
     # the normalisation is the model's: without the ring errors it differs
     indep = Posterior(post.obs, detectors=post.detectors, reference=post.reference,
-                      reference_offsets=post.reference_offsets, ring_errors=False)
+                      reference_offsets_arcsec=post.reference_offsets / ARCSEC, ring_errors=False)
     assert not np.isclose(indep.log_likelihood_constant(), post.log_likelihood_constant())
     assert np.allclose(indep.ring_loglike(flat).sum(1),
                        indep.log_likelihood(flat) + indep.log_likelihood_constant(), rtol=1e-8)
@@ -249,7 +250,7 @@ def test_replicates_centre_on_the_model_with_its_nuisances(laplace_draws, monkey
     for w in range(len(params)):
         obs = dataclasses.replace(post.obs, phase=phase[w], amp=amp[w])
         again = Posterior(obs, detectors=post.detectors, reference=post.reference,
-                          reference_offsets=post.reference_offsets)
+                          reference_offsets_arcsec=post.reference_offsets / ARCSEC)
         chi2 = -2 * again.log_likelihood(params[w][None])[0]
         assert abs(chi2) < 1e-9 * chi2_data[w], (chi2, chi2_data[w])
 

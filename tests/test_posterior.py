@@ -78,6 +78,37 @@ def test_bad_input(short_mission):
 
 
 @pytest.mark.slow
+def test_one_options_object_in_arcsec(short_mission):
+    """The model's options are one object (PosteriorOptions), in arcsec at
+    the edge: 2 arcsec of star tracker is 2 arcsec inside, the correlated
+    star tracker's sd too; keywords are its fields (a misspelt one is
+    refused); recentred keeps the same options; the reference offsets go in
+    and come out in arcsec."""
+    from planck_bayes.bayes.options import PosteriorOptions
+    from planck_bayes.units import ARCSEC
+
+    _, obs, lsq = short_mission
+    opts = PosteriorOptions(detectors=("217-1",), sigma_star_tracker_arcsec=2.0,
+                            star_tracker_corr=(0.5, 24.0))
+    post = Posterior(obs, opts, reference=lsq.calibration,
+                     reference_offsets_arcsec=[[1.5, -2.5]])
+    assert post.options is opts and post.detectors == ("217-1",)
+    assert np.isclose(post.sigma_star_tracker, 2.0 * ARCSEC)
+    assert post.star_tracker_corr == (0.5 * ARCSEC, 24.0)
+    assert np.allclose(post.reference_params[-2:], [1.5, -2.5])
+    same = Posterior(obs, reference=lsq.calibration, reference_offsets_arcsec=[[1.5, -2.5]],
+                     detectors=("217-1",), sigma_star_tracker_arcsec=2.0,
+                     star_tracker_corr=(0.5, 24.0))
+    x = post.reference_params + 0.1
+    assert post(x[None])[0] == same(x[None])[0]
+    again = post.recentred(x)
+    assert again.options is opts and np.allclose(again.reference_params, x)
+    with pytest.raises(TypeError):
+        Posterior(obs, sigma_star_tracker=2.0 * ARCSEC)  # the old name, in radians
+    with pytest.raises(InputError, match="star_tracker_corr"):
+        PosteriorOptions(star_tracker_corr=(0.5, 0.0))
+
+
 def test_mode_and_laplace_covariance_match_emcee(post):
     """Posterior.mode's Gauss-Newton mode and inverse Hessian against an
     emcee run of the same posterior: means within 4 Monte Carlo errors,

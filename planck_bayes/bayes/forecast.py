@@ -289,8 +289,8 @@ def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=Tru
     post = Posterior(obs, detectors=detectors, priors=config.priors, ring_errors=ring_errors,
                      model_diameter=model_diameter,
                      reference=CalibrationParameters.from_vector(x[:6] * ARCSEC),
-                     drift=drift, reference_drift=x[6:g] * ARCSEC,
-                     reference_offsets=x[g:].reshape(-1, 2) * ARCSEC, **kw)
+                     drift=drift, reference_drift_arcsec=x[6:g],
+                     reference_offsets_arcsec=x[g:].reshape(-1, 2), **kw)
     _, cov = post.mode(x, iterations=1)
     return list(post.names), cov
 

@@ -33,7 +33,7 @@ against beams of arcmin; the amplitude profile moves by less than 1e-3 of
 itself within the posterior).
 
 The noise model's extensions (docs/noise.md), each off by default:
-``star_tracker_corr=(sd, length)`` -- a star-tracker error correlated
+``star_tracker_corr=(sd [arcsec], length [rings])`` -- a star-tracker error correlated
 over rings (AR(1), the ring blocks coupled through a banded precision:
 :class:`~planck_bayes.bayes.noise.RingNoise`'s ``ar1``);
 ``amplitude_floor`` -- each amplitude's error sd in quadrature with that
@@ -58,6 +58,7 @@ import numpy as np
 
 from planck_bayes.bayes.beam_nuisances import beam_nuisances
 from planck_bayes.bayes.noise import RingNoise, second_order_columns
+from planck_bayes.bayes.options import PosteriorOptions
 from planck_bayes.bayes.priors import Priors, gauge_matrix, log_prior, prior_precision
 from planck_bayes.bayes.surrogate import ForwardExpansion
 from planck_bayes.detections.observations import Observations
@@ -65,7 +66,8 @@ from planck_bayes.errors import InputError
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.units import ARCSEC
 
-__all__ = ["Posterior", "GLOBAL_NAMES", "RingResponses", "noise_options", "LogPosterior"]
+__all__ = ["Posterior", "PosteriorOptions", "GLOBAL_NAMES", "RingResponses", "noise_options",
+           "LogPosterior"]
 
 GLOBAL_NAMES = CalibrationParameters.NAMES
 #: Detection-evaluations per chunk of walkers in :meth:`Posterior.log_likelihood`.
@@ -73,14 +75,14 @@ CHUNK_ELEMENTS = 2**17
 
 
 def noise_options(mission, config=None) -> dict:
-    """The :class:`Posterior` keywords of a mission's noise model: the
+    """The :class:`PosteriorOptions` fields of a mission's noise model: the
     correlated star tracker from its ``[noise]`` (what the simulator
     draws), the amplitude floor and the ring gain from ``[priors]``
     (``config``'s, default the mission's). Empty at the defaults."""
     n, p = mission.noise, (mission if config is None else config).priors
     out = {}
     if n.star_tracker_corr_arcsec > 0:
-        out["star_tracker_corr"] = (n.star_tracker_corr_arcsec * ARCSEC, n.star_tracker_corr_rings)
+        out["star_tracker_corr"] = (n.star_tracker_corr_arcsec, n.star_tracker_corr_rings)
     if p.amplitude_floor_percent > 0:
         out["amplitude_floor"] = p.amplitude_floor_percent / 100.0
     if p.ring_gain_percent > 0:
@@ -116,58 +118,23 @@ class Posterior(LogPosterior):
     Parameters
     ----------
     obs : Observations
-    detectors : sequence of str
-        Detectors whose offsets are sampled (may be empty).
+    options : PosteriorOptions, optional
+        The model's options (:mod:`planck_bayes.bayes.options`: the sampled
+        detectors, priors, ring errors and their widths [arcsec], beams,
+        drift...); default :class:`PosteriorOptions`'s.
     reference : CalibrationParameters, optional
         Where the expansions, the ring-error responses and the groups'
         peak amplitudes are built (default: zero offsets). Build it first
         at the least-squares solution, then at the posterior's mode
         (:meth:`recentred`, :meth:`mode`): see the class notes.
-    reference_offsets : array_like, shape (D, 2), optional
-        Offsets [rad] of the sampled detectors at the reference point
+    reference_offsets_arcsec : array_like, shape (D, 2), optional
+        Offsets [arcsec] of the sampled detectors at the reference point
         (default: zero).
-    priors : Priors or PriorsConfig
-        Prior widths (anything with ``global_sd_arcsec``,
-        ``offset_sd_arcsec``, ``gauge_sd_arcsec``: the configuration's
-        ``[priors]`` section is used as it is).
-    ring_errors : bool
-        Marginalise the ring-common star-tracker and nutation errors.
-    model_diameter : bool
-        Use each ring's disc of the planet (True) or the transit's mean.
-    use_amplitudes : bool
-        Include the amplitudes (the cross-scan information).
-    gauge : {"auto", "on", "off"}
-        The gauge prior (see :mod:`planck_bayes.bayes.priors`); "auto" applies it
-        when every detector of the focal plane is sampled.
-    beams : Beams, optional
-        The instrument's nominal beams
-        (:func:`~planck_bayes.model.beams.nominal_beams`): the extended
-        model (elliptical profiles, the peak's drift along the scan, time
-        constants). Default: circular Gaussian beams of the table's FWHM.
-    beam_priors : BeamPriorsConfig, optional
-        Their uncertainty, as nuisances (:mod:`planck_bayes.bayes.beam_nuisances`);
-        used with ``beams``.
-    amplitude_iterations : int
-        Refits of the groups' peak amplitudes with the ring errors
-        marginalised (0: the white-noise fit; see the notes).
-    drift : DriftModel, optional
-        The calibration's drift model (default, or a linear one: the
-        paper's eq. 1, exactly as without it).
-    reference_drift : array_like, shape (3, m), optional
-        The drift's non-linear coefficients [rad] at the reference point.
-    sigma_star_tracker, sigma_nutation : float, optional
-        Ring errors [rad]; default from the mission's noise configuration
-        (``obs.sigma_pointing`` splits into these as the simulator draws).
-    star_tracker_corr : (float, float), optional
-        The correlated star tracker: its stationary sd per coordinate [rad]
-        and correlation length [rings] (:func:`noise_options`); None or a
-        zero sd: none.
-    amplitude_floor : float
-        Fractional amplitude floor ``f``: amplitude error sd
-        ``hypot(sigma_A, f |A|)`` (0: none).
-    ring_gain : float
-        Prior sd of a fractional gain common to each ring's amplitudes, a
-        ring nuisance (0: none).
+    reference_drift_arcsec : array_like, shape (3, m), optional
+        The drift's non-linear coefficients [arcsec] at the reference point.
+    **fields
+        Fields of :class:`PosteriorOptions` over ``options``
+        (``Posterior(obs, detectors=("217-1",), ring_errors=False)``).
 
     Call it with parameters of shape (W, ndim) (or (ndim,)) in arcsec, in
     :attr:`names` order; it returns the log-posterior, shape (W,).
@@ -186,37 +153,28 @@ class Posterior(LogPosterior):
     narrow once the nutation's floor is removed (docs/bayes.md).
     """
 
-    def __init__(self, obs: Observations, *, detectors=(), reference=None, priors=None,
-                 ring_errors=True, model_diameter=True, use_amplitudes=True, gauge="auto",
-                 sigma_star_tracker=None, sigma_nutation=None, reference_offsets=None,
-                 amplitude_iterations=2, beams=None, beam_priors=None, drift=None,
-                 reference_drift=None, star_tracker_corr=None, amplitude_floor=0.0, ring_gain=0.0):
-        self._options = dict(detectors=detectors, priors=priors, ring_errors=ring_errors,
-                             model_diameter=model_diameter, use_amplitudes=use_amplitudes,
-                             gauge=gauge, sigma_star_tracker=sigma_star_tracker,
-                             sigma_nutation=sigma_nutation, amplitude_iterations=amplitude_iterations,
-                             beams=beams, beam_priors=beam_priors, drift=drift,
-                             star_tracker_corr=star_tracker_corr,
-                             amplitude_floor=amplitude_floor, ring_gain=ring_gain)
+    def __init__(self, obs: Observations, options: PosteriorOptions | None = None, *,
+                 reference=None, reference_offsets_arcsec=None, reference_drift_arcsec=None,
+                 **fields):
+        opts = PosteriorOptions() if options is None else options
+        if fields:
+            opts = opts.replace(**fields)
+        self.options = opts
         if len(obs) == 0:
             raise InputError("detections", 0, "there are no detections to fit")
-        if gauge not in ("auto", "on", "off"):
-            raise InputError("gauge", gauge, "must be 'auto', 'on' or 'off'")
-        if amplitude_floor < 0 or ring_gain < 0:
-            raise InputError("amplitude_floor" if amplitude_floor < 0 else "ring_gain",
-                             min(amplitude_floor, ring_gain), "must be >= 0")
-        if star_tracker_corr is not None and not (star_tracker_corr[0] >= 0 and star_tracker_corr[1] > 0):
-            raise InputError("star_tracker_corr", tuple(star_tracker_corr),
-                             "the sd must be >= 0 and the correlation length positive")
+        detectors, priors, gauge = opts.detectors, opts.priors, opts.gauge
+        ring_errors, model_diameter, use_amplitudes = (opts.ring_errors, opts.model_diameter,
+                                                       opts.use_amplitudes)
+        amplitude_floor, drift = opts.amplitude_floor, opts.drift
         # ring order: each ring's detections contiguous
         self.obs = obs = obs.subset(np.argsort(obs.ring, kind="stable"))
         self._obs_input = obs
         if amplitude_floor > 0:  # the fractional floor, in quadrature
             obs = self.obs = replace(obs, amp_err=np.hypot(obs.amp_err, amplitude_floor * np.abs(obs.amp)))
-        self.star_tracker_corr = None
-        if star_tracker_corr is not None and star_tracker_corr[0] > 0:
-            self.star_tracker_corr = (float(star_tracker_corr[0]), float(star_tracker_corr[1]))
-        self.ring_gain = float(ring_gain)
+        self.star_tracker_corr = None  # (sd [rad], length [rings])
+        if opts.star_tracker_corr is not None and opts.star_tracker_corr[0] > 0:
+            self.star_tracker_corr = (opts.star_tracker_corr[0] * ARCSEC, opts.star_tracker_corr[1])
+        self.ring_gain = float(opts.ring_gain)
         fp = obs.focal_plane
         self.priors = Priors() if priors is None else priors
         self.ring_errors, self.use_amplitudes = bool(ring_errors), bool(use_amplitudes)
@@ -224,22 +182,22 @@ class Posterior(LogPosterior):
         self.reference = CalibrationParameters() if reference is None else reference
         self.drift = None if drift is None or drift.is_linear else drift
         m = 0 if self.drift is None else self.drift.n_extra
-        self.reference_drift = (np.zeros((3, m)) if reference_drift is None
-                                else np.asarray(reference_drift, dtype=float).reshape(3, m))
+        self.reference_drift = (np.zeros((3, m)) if reference_drift_arcsec is None
+                                else np.asarray(reference_drift_arcsec, dtype=float).reshape(3, m)
+                                * ARCSEC)
         self.n_globals = 6 + 3 * m
         global_names = list(GLOBAL_NAMES) if self.drift is None else self.drift.names
-        self.detectors = tuple(str(d) for d in detectors)
+        self.detectors = detectors
         self.sampled = np.array([fp.index(d) for d in self.detectors], dtype=np.int64)
-        if len(set(self.detectors)) != len(self.detectors):
-            raise InputError("detectors", list(self.detectors), "repeated detector")
         self.names = global_names + [f"{c}[{d}]" for d in self.detectors for c in ("dx", "dy")]
         self.ndim = len(self.names)
         use_gauge = gauge == "on" or (gauge == "auto" and len(self.detectors) == len(fp) > 1)
         self.gauge = gauge_matrix(fp.x[self.sampled], fp.y[self.sampled]) if use_gauge else None
         ref_off = np.zeros((len(self.sampled), 2))
-        if reference_offsets is not None:
-            ref_off = np.asarray(reference_offsets, dtype=float).reshape(len(self.sampled), 2)
-        self.reference_offsets = ref_off
+        if reference_offsets_arcsec is not None:
+            ref_off = np.asarray(reference_offsets_arcsec, dtype=float).reshape(
+                len(self.sampled), 2) * ARCSEC
+        self.reference_offsets = ref_off  # [rad]
         self.reference_params = np.concatenate([self.reference.as_vector(),
                                                 self.reference_drift.ravel(), ref_off.ravel()]) / ARCSEC
 
@@ -247,10 +205,11 @@ class Posterior(LogPosterior):
         group_keys, self.groups = np.unique(key, return_inverse=True)
         self._group_transit = group_keys % max(obs.n_transits, 1)
         self.n_groups = len(group_keys)
-        st = obs.sigma_star_tracker if sigma_star_tracker is None else sigma_star_tracker
-        nut = obs.sigma_nutation if sigma_nutation is None else sigma_nutation
-        self.sigma_star_tracker, self.sigma_nutation = float(st), float(nut)
-        self.beams, self.beam_priors = beams, beam_priors
+        st, nut = opts.sigma_star_tracker_arcsec, opts.sigma_nutation_arcsec
+        st = obs.sigma_star_tracker if st is None else st * ARCSEC
+        nut = obs.sigma_nutation if nut is None else nut * ARCSEC
+        self.sigma_star_tracker, self.sigma_nutation = float(st), float(nut)  # [rad]
+        self.beams, self.beam_priors = opts.beams, opts.beam_priors
         self.width_scale = np.ones(len(fp))
         self._expand()
         w_a = 1.0 / obs.amp_err**2
@@ -268,7 +227,7 @@ class Posterior(LogPosterior):
             # ring errors marginalised, and rebuild. The beams' widths, where
             # they are nuisances, are fitted alike (a linearisation about the
             # nominal width would be wrong by thousands of sigma for Jupiter)
-            for _ in range(int(amplitude_iterations) + (2 if fit_widths else 0)):
+            for _ in range(int(opts.amplitude_iterations) + (2 if fit_widths else 0)):
                 r_psi, r_amp = self.residuals(self.reference_params[None])
                 amp, nuis = self.noise.linear_fit(r_psi, r_amp)
                 self.peak_amplitudes = self.peak_amplitudes + amp[0]
@@ -527,9 +486,10 @@ class Posterior(LogPosterior):
         """The same posterior rebuilt with its reference at ``params``
         (arcsec, :attr:`names` order), typically :meth:`mode`'s result."""
         theta, offsets = self.split(params)
-        return Posterior(self._obs_input, reference=CalibrationParameters.from_vector(theta[0, :6]),
-                         reference_drift=theta[0, 6:], reference_offsets=offsets[0],
-                         **self._options)
+        return Posterior(self._obs_input, self.options,
+                         reference=CalibrationParameters.from_vector(theta[0, :6]),
+                         reference_drift_arcsec=theta[0, 6:] / ARCSEC,
+                         reference_offsets_arcsec=offsets[0] / ARCSEC)
 
     def mode(self, start=None, *, iterations=4, step=0.01):
         """The posterior's mode by Gauss-Newton, and the inverse Hessian
