@@ -127,3 +127,19 @@ def test_realistic_toml_switches_on_every_effect():
     assert only.truth.drift_arcsec == () and Config.from_dict(only.to_dict()) == only
     # and examples/realistic_beams.toml, the same beams as a file, agrees
     assert load_config(EXAMPLES / "realistic_beams.toml") == only
+
+
+@pytest.mark.slow
+def test_from_tod_time_streams_to_the_posterior(tmp_path, capsys):
+    """examples/from_tod/from_tod.py: detect's list agrees with the
+    simulator's direct one (phase z rms within 0.15 of 1 over ~900 matched
+    detections, whose sampling error is 0.02; mean within 0.1, 3 standard
+    errors), keeps >= 90 % of its detections, and the posterior of detect's
+    list holds every global's truth within 4 sd."""
+    out = _load("from_tod/from_tod")["main"](["--out", str(tmp_path), "--max-steps", "1500"])
+    lists = out["lists"]
+    assert lists["matched"] >= 0.9 * lists["direct"]
+    assert abs(lists["phase_z_rms"] - 1.0) < 0.15, lists
+    assert abs(lists["phase_z_mean"]) < 0.1, lists
+    for r in out["posterior"]:
+        assert abs(r["mean"] - r["truth"]) < 4 * r["sd"], r
