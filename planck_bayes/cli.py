@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import re
 import signal
@@ -40,13 +41,83 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, metavar="N", help="random seed")
 
 
-def _config_from(args) -> Config:
-    config = load_config(args.config)
-    return config.override(
-        mission__start=args.start, mission__n_rings=args.rings,
-        mission__strategy=args.strategy, seed=args.seed,
-    )
+#: The mission options of the command line and the fields they set.
+_MISSION_OPTIONS = (("start", "--start", "mission.start"), ("rings", "--rings", "mission.n_rings"),
+                    ("strategy", "--strategy", "mission.strategy"), ("seed", "--seed", "seed"))
 
+
+def _config_from(args) -> Config:
+    """The configuration of ``--config`` with ``--start``, ``--rings``,
+    ``--strategy`` and ``--seed`` over it. A value the options make wrong
+    is named by the option the user typed (``--rings``), not the field."""
+    config = load_config(args.config)
+    try:
+        return config.override(**{key: getattr(args, attr, None) for attr, key in (
+            ("start", "mission__start"), ("rings", "mission__n_rings"),
+            ("strategy", "mission__strategy"), ("seed", "seed"))})
+    except InputError as exc:
+        field = exc.field.removeprefix("override: ")
+        for attr, option, name in _MISSION_OPTIONS:
+            if field == name and getattr(args, attr, None) is not None:
+                raise InputError(option, exc.value, exc.reason) from None
+        given = [o for a, o, _ in _MISSION_OPTIONS if getattr(args, a, None) is not None]
+        where = args.config or "the built-in configuration"
+        raise InputError(f"{field} ({where} with {', '.join(given)})", exc.value,
+                         exc.reason) from None
+
+
+#: The package's logger: ``-q`` keeps its warnings, the default adds its
+#: information ("wrote FILE"), ``-v`` its steps (debug).
+log = logging.getLogger("planck_bayes")
+
+
+def _say(text: str) -> None:
+    """A line of information on standard error (silenced by ``-q``)."""
+    logging.getLogger("planck_bayes.cli").info(text)
+
+
+class _StderrHandler(logging.Handler):
+    """Log records as lines on the standard error of the moment (so that a
+    test's capture, or a redirected stream, gets them): information as it
+    is, steps behind ``planck-bayes: debug:``."""
+
+    def emit(self, record):
+        try:
+            text = record.getMessage()
+            if record.levelno < logging.INFO:
+                text = f"planck-bayes: debug: {text}"
+            elif record.levelno >= logging.WARNING:
+                text = f"planck-bayes: warning: {text}"
+            print(text, file=sys.stderr)
+        except Exception:  # a logging failure must not end the command
+            self.handleError(record)
+
+
+@contextmanager
+def _loudness(args):
+    """The package's log level from ``-v`` / ``-q`` for one command; ``-q``
+    also turns the progress bars off."""
+    level = (logging.WARNING if args.quiet else logging.DEBUG if args.verbose
+             else logging.INFO)
+    if args.quiet and hasattr(args, "no_progress"):
+        args.no_progress = True
+    handler = _StderrHandler()
+    before = log.level, log.propagate
+    log.addHandler(handler)
+    log.setLevel(level)
+    log.propagate = False
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(before[0])
+        log.propagate = before[1]
+
+
+#: Exit status of ``sample --strict`` / ``compare --loo --strict`` when a chain
+#: has not converged by ``--max-steps`` (1 is validate's "calibration failed",
+#: 2 bad input, 130 and 143 interrupted).
+EXIT_NOT_CONVERGED = 3
 
 #: Where ``--json -`` writes: standard output as it was when the command
 #: started (its Markdown then goes to standard error, :func:`main`).
@@ -136,15 +207,12 @@ def _cmd_simulate(args) -> int:
     prepared = prepare(config)
     sim = simulate(config, prepared=prepared)
     paths = sim.write(_simulate_output(args))
-    print(
-        f"simulated {len(sim.detections)} detections on {len(set(sim.detections['ring']))} rings "
-        f"in {time.perf_counter() - t0:.2f} s (seed {config.seed})",
-        file=sys.stderr,
-    )
+    _say(f"simulated {len(sim.detections)} detections on {len(set(sim.detections['ring']))} rings "
+         f"in {time.perf_counter() - t0:.2f} s (seed {config.seed})")
     if args.tod:
         paths += _simulate_tod(config, prepared, sim, args)
     for p in paths:
-        print(f"wrote {p}", file=sys.stderr)
+        _say(f"wrote {p}")
     return 0
 
 
@@ -167,11 +235,10 @@ def _simulate_tod(config, prepared, sim, args) -> list:
     finally:
         if bar is not None:
             bar.close()
-    print(f"simulated the time streams of {sum(len(g) for g in groups)} rings in {len(paths)} "
-          f"file(s) in {time.perf_counter() - t0:.2f} s", file=sys.stderr)
+    _say(f"simulated the time streams of {sum(len(g) for g in groups)} rings in {len(paths)} "
+         f"file(s) in {time.perf_counter() - t0:.2f} s")
     if not paths:
-        print("no planet crosses the focal plane during this mission: no TOD file written",
-              file=sys.stderr)
+        _say("no planet crosses the focal plane during this mission: no TOD file written")
     return paths
 
 
@@ -246,7 +313,7 @@ def _cmd_transits(args) -> int:
     if args.json:
         _write_text_atomic(args.json, json.dumps(transits, indent=2) + "\n")
         if args.json != "-":
-            print(f"wrote {args.json}", file=sys.stderr)
+            _say(f"wrote {args.json}")
     else:
         sys.stdout.write(_markdown_transits(transits))
     return 0
@@ -260,7 +327,7 @@ def _cmd_reproduce(args) -> int:
     with ReproduceReport(args.report) as report:  # checks DIR first; copies standard output
         _reproduce(args, report)
     for p in report.write():
-        print(f"wrote {p}", file=sys.stderr)
+        _say(f"wrote {p}")
     return 0
 
 
@@ -399,7 +466,7 @@ def _cmd_tables(args) -> int:
     if args.json:
         _write_text_atomic(args.json, json.dumps(cells, indent=2) + "\n")
         if args.json != "-":
-            print(f"wrote {args.json}", file=sys.stderr)
+            _say(f"wrote {args.json}")
     return 0
 
 
@@ -427,7 +494,7 @@ def _cmd_bias(args) -> int:
                                executor=ex, progress=not args.no_progress)
     sys.stdout.write(_bias_markdown(rows))
     png = _write_png(plot_bias(rows), Path(args.output_dir) / "cross_scan_bias.png", dpi=120)
-    print(f"wrote {png}", file=sys.stderr)
+    _say(f"wrote {png}")
     if args.json:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
     return 0
@@ -444,9 +511,9 @@ def _cmd_figures(args) -> int:
                   progress=not args.no_progress)
         data2, data3 = figure2_data(config, **kw), figure3_data(config, **kw)
     p2 = _write_png(plot_figure2(data2), out / "figure2.png", dpi=120)
-    print(f"wrote {p2}", file=sys.stderr)
+    _say(f"wrote {p2}")
     p3 = _write_png(plot_figure3(data3), out / "figure3.png", dpi=120)
-    print(f"wrote {p3}", file=sys.stderr)
+    _say(f"wrote {p3}")
     return 0
 
 
@@ -493,10 +560,13 @@ def _cmd_validate(args) -> int:
                              title=f"ECDF difference, {title}: simultaneous 99 % band"),
                    out / "ecdf.png", dpi=90)
         sys.stdout.write(text)
-        print(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
-              "summary.md, summary.json, rank_histograms.png, ecdf.png", file=sys.stderr)
+        _say(f"{len(records)} realisations in {out}/ ({elapsed:.0f} s for this run); wrote "
+             "summary.md, summary.json, rank_histograms.png, ecdf.png")
     return 0 if summary["passed"] else 1
 
+
+#: what ``forecast`` writes in its output directory (the JSON unless --json)
+_FORECAST_OUTPUTS = ("forecast_sd.png", "forecast_gaps.png", "forecast.json")
 
 #: what ``validate`` writes in its output directory
 _VALIDATION_OUTPUTS = ("realisations.jsonl", "summary.md", "summary.json", "rank_histograms.png",
@@ -612,8 +682,9 @@ def _read_detections(args):
     table and truth beside it; --config's [priors] and [sampling] over
     them), or a CSV detection list (planck_bayes/detections/csv.py) of the
     mission in --config, its ring table from the config's [attitude] table
-    and no truth. Returns ``(Simulation, config or None)``."""
-    from planck_bayes.simulation.storage import Simulation, read_simulation
+    and no truth. Returns ``(Dataset, config or None)``."""
+    from planck_bayes.detections.dataset import Dataset
+    from planck_bayes.simulation.storage import read_simulation
 
     if Path(args.detections).suffix.lower() != ".csv":
         return read_simulation(args.detections), (load_config(args.config) if args.config else None)
@@ -622,7 +693,7 @@ def _read_detections(args):
                          f"({args.detections}): the TOML of its mission, with an [attitude] file")
     from planck_bayes.detections.csv import read_detections_csv
     from planck_bayes.mission.attitude import read_attitude
-    from planck_bayes.mission.focalplane import focal_plane_of
+    from planck_bayes.mission.focalplane_io import focal_plane_of
 
     config = load_config(args.config)
     if not config.attitude.file:
@@ -631,7 +702,7 @@ def _read_detections(args):
     rings = read_attitude(config.attitude.file,
                           time_scale=config.attitude.time_scale).ring_table().to_table()
     det = read_detections_csv(args.detections, focal_plane=focal_plane_of(config), rings=rings)
-    return Simulation(detections=det, rings=rings, truth=None, config=config), config
+    return Dataset(detections=det, rings=rings, config=config), config
 
 
 def _cmd_sample(args) -> int:
@@ -647,7 +718,18 @@ def _cmd_sample(args) -> int:
     print(_summary_markdown(rows))
     if args.json:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
-    return 0
+    return _convergence_status(args, {run: out.result})
+
+
+def _convergence_status(args, results) -> int:
+    """0, or with ``--strict`` :data:`EXIT_NOT_CONVERGED` and one line naming
+    the runs whose chains did not converge."""
+    late = [f"{run} ({len(res.chain)} steps)" for run, res in results.items() if not res.converged]
+    if not late or not getattr(args, "strict", False):
+        return 0
+    print(f"planck-bayes: not converged (--strict): {', '.join(late)}; the chains are kept, "
+          "a rerun with a larger --max-steps extends them", file=sys.stderr)
+    return EXIT_NOT_CONVERGED
 
 
 def _cmd_lsq(args) -> int:
@@ -678,8 +760,8 @@ def _cmd_corner(args) -> int:
     if not Path(args.run_nc).exists():
         raise InputError("RUN.nc", args.run_nc, "file not found")
     c, t = _write_corner_and_trace(args.run_nc, args.output)
-    print(f"wrote {c}", file=sys.stderr)
-    print(f"wrote {t}", file=sys.stderr)
+    _say(f"wrote {c}")
+    _say(f"wrote {t}")
     return 0
 
 
@@ -728,7 +810,8 @@ _LOO_MODELS = (("full", "", False, False), ("independent", "_independent", True,
 def _compare_loo(args):
     """The full model against ``--independent`` and ``--fixed-diameter`` by
     PSIS-LOO over rings: each sampled (or resumed from its chain file), then
-    ``az.compare``; returns its table as rows."""
+    ``az.compare``; returns its table as rows, and each run's sampling
+    result by run name."""
     from planck_bayes.bayes.inference import compare_loo
     from planck_bayes.simulation.storage import read_simulation
 
@@ -741,14 +824,16 @@ def _compare_loo(args):
     config = load_config(args.config) if args.config else None
     run = args.run or Path(args.run_nc).stem
     models = {}
+    results = {}
     for name, suffix, independent, fixed in _LOO_MODELS:
         opts = argparse.Namespace(**vars(args))
         opts.independent, opts.fixed_diameter = independent, fixed
         out = _sample(sim, opts, run + suffix, config)
-        print(f"{name}: {len(out.result.chain)} steps, converged: {out.result.converged}; "
-              f"wrote {out.nc_path}", file=sys.stderr)
+        _say(f"{name}: {len(out.result.chain)} steps, converged: {out.result.converged}; "
+             f"wrote {out.nc_path}")
         models[name] = out.idata
-    table = compare_loo(models)
+        results[run + suffix] = out.result
+    table = compare_loo(models, leave_out=args.leave_out)
     rows = []
     for model, rec in table.iterrows():
         row = {"model": str(model)}
@@ -756,17 +841,17 @@ def _compare_loo(args):
             row[str(k)] = bool(v) if isinstance(v, (bool, np.bool_)) else (
                 int(v) if k == "rank" else str(v) if isinstance(v, str) else float(v))
         rows.append(row)
-    return rows
+    return rows, results
 
 
-def _loo_markdown(rows) -> str:
+def _loo_markdown(rows, leave_out="ring") -> str:
     lines = ["| model | rank | elpd_loo | p_loo | elpd_diff | weight | se | dse | warning |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         lines.append(f"| {r['model']} | {r['rank']} | {r['elpd_loo']:.1f} | {r['p_loo']:.1f} | "
                      f"{r['elpd_diff']:.1f} | {r['weight']:.3f} | {r['se']:.1f} | {r['dse']:.1f} "
                      f"| {r['warning']} |")
-    return ("az.compare, PSIS-LOO over rings (elpd in nat; docs/bayes.md: the pointwise "
+    return (f"az.compare, PSIS-LOO over {leave_out}s (elpd in nat; docs/bayes.md: the pointwise "
             "log-likelihood).\n\n" + "\n".join(lines) + "\n")
 
 
@@ -790,7 +875,10 @@ def _cmd_compare_drift(args) -> int:
     for kind in kinds:
         try:
             models[kind] = DriftModel.from_config(dataclasses.replace(config.drift, model=kind),
-                                                  sim.config.mission)
+                                                  sim.config.mission,
+                                                  mission_days=dataclasses.replace(
+                                                      sim.config, drift=dataclasses.replace(
+                                                          config.drift, model=kind)).drift_span_days)
         except InputError as exc:  # the field of the TOML whose [drift] lacks what the model needs
             where = args.config or f"{args.run_nc}: config"
             raise InputError(f"{where}: {exc.field.split(': ')[-1]}", exc.value,
@@ -818,11 +906,11 @@ def _cmd_compare(args) -> int:
     if args.drift is not None:
         return _cmd_compare_drift(args)
     if args.loo:
-        rows = _compare_loo(args)
-        sys.stdout.write(_loo_markdown(rows))
+        rows, results = _compare_loo(args)
+        sys.stdout.write(_loo_markdown(rows, args.leave_out))
         if args.json:
             _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
-        return 0
+        return _convergence_status(args, results)
     if not Path(args.run_nc).exists():
         raise InputError("RUN.nc", args.run_nc, "file not found; run `planck-bayes sample` first")
     _check_realisations(args.realisations)
@@ -972,14 +1060,14 @@ def _cmd_forecast(args) -> int:
           f"{' with independent detections' if args.independent else ''}; {elapsed:.1f} s.\n")
     sys.stdout.write(_forecast_markdown(points, lsq=not args.no_lsq, detectors=detectors))
     out = Path(args.output_dir)
-    for name, fig in (("forecast_sd.png", plot_sd_vs_start(points)),
-                      ("forecast_gaps.png", plot_gaps(points))):
-        print(f"wrote {_write_png(fig, out / name, dpi=110)}", file=sys.stderr)
+    for name, fig in ((_FORECAST_OUTPUTS[0], plot_sd_vs_start(points)),
+                      (_FORECAST_OUTPUTS[1], plot_gaps(points))):
+        _say(f"wrote {_write_png(fig, out / name, dpi=110)}")
     rows = [p.to_dict() for p in points]
-    json_path = args.json or str(out / "forecast.json")
+    json_path = args.json or str(out / _FORECAST_OUTPUTS[2])
     _write_text_atomic(json_path, json.dumps(rows, indent=2) + "\n")
     if json_path != "-":
-        print(f"wrote {json_path}", file=sys.stderr)
+        _say(f"wrote {json_path}")
     return 0
 
 
@@ -1008,6 +1096,9 @@ def _sampler_options(p):
                    help="emcee seed (default: the configuration's seed)")
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="hard cap of the chain (default: sampling.max_steps)")
+    p.add_argument("--strict", action="store_true",
+                   help=f"exit status {EXIT_NOT_CONVERGED} when the chain has not converged by "
+                        "--max-steps (the chain and RUN.nc are kept: a rerun extends them)")
 
 
 _MISSION_READS = ("  the TOML of --config (default: the built-in mission), then --start, --rings,\n"
@@ -1176,6 +1267,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Geometric calibration of a spinning CMB satellite from planet transits.",
     )
     parser.add_argument("--version", action="version", version=f"planck-bayes {__version__}")
+    loud = parser.add_mutually_exclusive_group()
+    loud.add_argument("-v", "--verbose", action="count", default=0,
+                      help="also say each step (the mode search's routes, every checkpoint's tau)")
+    loud.add_argument("-q", "--quiet", action="store_true",
+                      help="errors and warnings only: no progress bars, no 'wrote FILE' lines")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("simulate", help="simulate a detection list (ECSV)")
@@ -1278,6 +1374,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--loo", action="store_true",
                    help="rank the full model, --independent and --fixed-diameter by PSIS-LOO "
                         "over rings (az.compare)")
+    g.add_argument("--leave-out", choices=("ring", "transit"), default="ring",
+                   help="with --loo: the unit PSIS-LOO leaves out (default ring; transit: one "
+                        "planet's passage of the focal plane at a time)")
     g.add_argument("--drift", metavar="MODELS", default=None,
                    help="rank these drift models (e.g. linear,piecewise,bspline) for the "
                         "detection list by their Laplace evidence; breakpoints and knots "
@@ -1296,6 +1395,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="emcee seed (default: the configuration's seed)")
     g.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="hard cap of each chain (default: sampling.max_steps)")
+    g.add_argument("--strict", action="store_true",
+                   help=f"exit status {EXIT_NOT_CONVERGED} when a model's chain has not converged")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("forecast", help="expected posterior sd over a grid of missions (Fisher, "
@@ -1360,6 +1461,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default chains/validate)")
     p.set_defaults(func=_cmd_validate)
     _add_epilogs(sub)
+    for command in sub.choices.values():  # also after the command: `sample X -v`
+        loud = command.add_mutually_exclusive_group()
+        loud.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                          help="also say each step (as before the command)")
+        loud.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                          help="errors and warnings only (as before the command)")
     return parser
 
 
@@ -1449,6 +1556,13 @@ def _check_outputs(args) -> None:
     if args.command == "corner":
         for path in _corner_paths(args.run_nc, args.output):
             check_writable(path, "-o")
+    in_dir = ()
+    if args.command == "validate":
+        in_dir = _VALIDATION_OUTPUTS
+    elif args.command == "forecast":
+        in_dir = _FORECAST_OUTPUTS[:2] + (() if args.json else _FORECAST_OUTPUTS[2:])
+    for name in in_dir:  # the files the command writes in its --output-dir
+        check_writable(Path(args.output_dir) / name, "--output-dir")
 
 
 _ARGUMENT_CHECKS = (_check_max_steps, _check_workers, _check_realisations_arg,
@@ -1551,7 +1665,7 @@ def main(argv=None) -> int:
     _catch_sigterm()
     try:
         _check_arguments(args)
-        with fixed_blas_threads(), _leap_second_note(), _json_alone(args):
+        with _loudness(args), fixed_blas_threads(), _leap_second_note(), _json_alone(args):
             return args.func(args)  # the BLAS count is the workers' too (planck_bayes/_threads.py)
     except InputError as exc:
         print(f"planck-bayes: error: {exc}", file=sys.stderr)

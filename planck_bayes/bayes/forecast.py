@@ -49,7 +49,7 @@ from planck_bayes.errors import InputError
 from planck_bayes.mission import ephemeris as _eph
 from planck_bayes.mission.config import Config
 from planck_bayes.mission.ephemeris import PLANETS
-from planck_bayes.mission.focalplane import focal_plane_of
+from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import PlanetGeometry, planet_geometry
 from planck_bayes.model.drift import DriftModel
@@ -283,13 +283,14 @@ def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=Tru
 
     if extended_by_default(sim.config, config):
         obs, kw = extended_model(obs, sim.config, config)
-    drift = DriftModel.from_config(sim.config.drift, sim.config.mission)
+    drift = DriftModel.from_config(sim.config.drift, sim.config.mission,
+                                   mission_days=sim.config.drift_span_days)
     g = drift.n_globals
     post = Posterior(obs, detectors=detectors, priors=config.priors, ring_errors=ring_errors,
                      model_diameter=model_diameter,
                      reference=CalibrationParameters.from_vector(x[:6] * ARCSEC),
-                     drift=drift, reference_drift=x[6:g] * ARCSEC,
-                     reference_offsets=x[g:].reshape(-1, 2) * ARCSEC, **kw)
+                     drift=drift, reference_drift_arcsec=x[6:g],
+                     reference_offsets_arcsec=x[g:].reshape(-1, 2), **kw)
     _, cov = post.mode(x, iterations=1)
     return list(post.names), cov
 

@@ -39,7 +39,8 @@ _LIBRARY = {"inference_library": "emcee", "inference_library_version": version("
 _TAIL = (0.05, 0.95)  # quantiles of the tail ESS
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
-           "summary_frame", "parameter_names_from", "compare_loo", "LOG_LIKELIHOOD"]
+           "summary_frame", "parameter_names_from", "compare_loo", "LOG_LIKELIHOOD",
+           "LOG_LIKELIHOOD_TRANSIT", "transit_groups"]
 
 HDI_PROB = 0.68
 """Probability of the summary's highest-density interval (1 sigma)."""
@@ -47,6 +48,11 @@ HDI_PROB = 0.68
 LOG_LIKELIHOOD = "detections"
 """The log_likelihood group's variable: the detections' log-likelihood per
 ring (dimension ``ring``) [nat]."""
+
+LOG_LIKELIHOOD_TRANSIT = "transits"
+"""The log_likelihood group's second variable: the same summed over each
+transit's rings (dimension ``transit``) [nat], for leave-one-transit-out
+(``az.loo(idata, var_name="transits")``)."""
 
 
 def _split_name(name):
@@ -75,7 +81,8 @@ def _per_variable(samples, names):
 
 def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, attrs=None,
                       tau=None, log_likelihood=None, rings=None, constant=None,
-                      detection_coords=None, parameter_data=None, units=None, steps=None):
+                      detection_coords=None, parameter_data=None, units=None, steps=None,
+                      ring_transit=None, transits=None, posterior_predictive=None):
     """Posterior samples (draws, walkers, ndim) [arcsec] -> InferenceData.
 
     Globals become scalar variables; detector offsets the variables ``dx``
@@ -108,6 +115,18 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         draw-to-draw spread PSIS-LOO works from).
     rings : ndarray, shape (R,)
         The ring numbers of its last axis.
+    ring_transit : ndarray of int, shape (R,), optional
+        With ``transits``: the transit (index into ``transits``) of each
+        ring; the per-ring terms are summed (in float64) into the variable
+        :data:`LOG_LIKELIHOOD_TRANSIT` on the dimension ``transit``.
+    transits : sequence of str, shape (T,), optional
+        The transits' labels (:func:`transit_groups`).
+    posterior_predictive : dict, optional
+        Replicated detections (:func:`planck_bayes.bayes.job.posterior_predictive`):
+        ``draw_index`` (D,) into ``samples``, and per variable of
+        ``observed`` an array (D, walkers, N): group ``posterior_predictive``
+        on the ``detection`` dimension, its ``draw`` coordinate the steps of
+        those draws (a subset of the posterior's).
     units : dict of str -> str, optional
         ``attrs["units"]`` per variable of the data groups (the posterior's
         variables are in arcsec).
@@ -145,7 +164,19 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
             np.asarray(log_likelihood, dtype=np.float32), 0, 1)}
         dims[LOG_LIKELIHOOD] = ["ring"]
         coords["ring"] = np.asarray(rings)
+        if ring_transit is not None:
+            ll = np.asarray(log_likelihood, dtype=float)
+            per = np.zeros(ll.shape[:2] + (len(transits),))
+            np.add.at(per, (slice(None), slice(None), np.asarray(ring_transit)), ll)
+            groups["log_likelihood"][LOG_LIKELIHOOD_TRANSIT] = np.swapaxes(
+                per.astype(np.float32), 0, 1)
+            dims[LOG_LIKELIHOOD_TRANSIT] = ["transit"]
+            coords["transit"] = np.asarray(list(transits), dtype=str)
     data = _data_groups(observed, constant, detection_coords)
+    if posterior_predictive is not None:
+        data["posterior_predictive"] = _predictive_group(
+            posterior_predictive, coords.get("draw", np.arange(samples.shape[0])),
+            data.get("observed_data"))
     data.update(_parameter_groups(parameter_data, list(names)))
     if ARVIZ_1:
         # the posterior's attributes are where readers look for them
@@ -188,6 +219,27 @@ def _data_groups(observed, constant, detection_coords):
     return out
 
 
+def _predictive_group(predictive, draws, observed):
+    """The posterior_predictive group: (chain, draw, detection) per variable,
+    ``draw`` the posterior's draw numbers of the replicates, the
+    detections' coordinates those of ``observed_data``."""
+    import xarray as xr
+
+    index = np.asarray(predictive["draw_index"])
+    variables = {}
+    for name, values in predictive.items():
+        if name == "draw_index":
+            continue
+        # float64: a phase of 1e6 arcsec in float32 is 0.06 arcsec coarse, a tenth of the errors
+        values = np.swapaxes(np.asarray(values, dtype=float), 0, 1)  # (chain, draw, N)
+        variables[name] = (("chain", "draw", "detection"), values)
+    coords = {"chain": np.arange(next(iter(variables.values()))[1].shape[0]),
+              "draw": np.asarray(draws)[index]}
+    if observed is not None:
+        coords.update({k: v for k, v in observed.coords.items()})
+    return xr.Dataset(variables, coords=coords)
+
+
 def _parameter_groups(parameter_data, names):
     """One Dataset per entry of ``parameter_data`` (name -> value, or
     None: no group), with the posterior's variables and dimensions but
@@ -209,14 +261,15 @@ def _parameter_groups(parameter_data, names):
 def _set_units(idata, units):
     """``attrs["units"]`` of every variable: the posterior's and the
     parameter groups' in arcsec, the log-likelihood in nat, the data
-    groups' as ``units`` says."""
+    groups' and the posterior predictive's as ``units`` says."""
     for group in _groups(idata):
         if group == "sample_stats":
             continue
         ds = idata[group]
         for var in ds.data_vars:
             unit = ("nat" if group == "log_likelihood" else units.get(var)
-                    if group in ("observed_data", "constant_data") else "arcsec")
+                    if group in ("observed_data", "constant_data", "posterior_predictive")
+                    else "arcsec")
             if unit is not None:
                 ds[var].attrs["units"] = unit
 
@@ -246,8 +299,10 @@ def save_netcdf(idata, path) -> Path:
     if idata.attrs:
         xr.Dataset(attrs=idata.attrs).to_netcdf(buf, mode=mode, engine="h5netcdf", group="/")
         mode = "a"
-    for group in idata.groups():
+    for group in _groups(idata):
         data = idata[group]
+        if ARVIZ_1:  # a DataTree node: its own variables, without its parents'
+            data = data.to_dataset(inherit=False)
         encoding = {name: {"zlib": True} for name, v in data.variables.items()
                     if _compressible(v.dtype)}
         data.to_netcdf(buf, mode=mode, engine="h5netcdf", group=f"/{group}", encoding=encoding)
@@ -290,7 +345,7 @@ def load_netcdf(path, *, require=()):
     except Exception as exc:  # h5py/netCDF4 raise OSError, ValueError, KeyError...
         reason = str(exc).split("\n")[0] or type(exc).__name__
         raise InputError("RUN.nc", str(path), f"not a readable NetCDF file ({reason})") from None
-    posterior = getattr(idata, "posterior", None) if "posterior" in idata.groups() else None
+    posterior = getattr(idata, "posterior", None) if "posterior" in _groups(idata) else None
     attrs = {} if posterior is None else posterior.attrs
     for key in ("parameter_names", *require):
         if key not in attrs:
@@ -395,24 +450,81 @@ def summary(idata, *, truth=None) -> list[dict]:
     return rows
 
 
-def _log_likelihood_float64(idata):
-    """``idata`` with its log_likelihood group in float64 (a copy; the rest shared)."""
+def _log_likelihood_float64(idata, var=LOG_LIKELIHOOD):
+    """``idata`` with its log_likelihood group reduced to ``var``, in float64
+    (a copy; the rest shared): one variable, so that arviz needs no
+    ``var_name``."""
     if not ARVIZ_1:
-        return idata.map(lambda ds: ds.astype("float64"), groups="log_likelihood")
+        return idata.map(lambda ds: ds[[var]].astype("float64"), groups="log_likelihood")
     import xarray as xr
 
     out = idata.copy()
-    out["log_likelihood"] = xr.DataTree(idata["log_likelihood"].to_dataset().astype("float64"))
+    out["log_likelihood"] = xr.DataTree(idata["log_likelihood"].to_dataset()[[var]].astype("float64"))
     return out
 
 
-def compare_loo(models: dict):
-    """``az.compare`` of named InferenceData by PSIS-LOO over rings.
+def transit_groups(ring, transit, transit_planet, rings):
+    """The transit of each ring, for the per-transit log-likelihood.
+
+    Transits that share a ring (two planets on one ring) are one group:
+    a ring's term cannot be split between them.
+
+    Parameters
+    ----------
+    ring, transit : ndarray of int, shape (N,)
+        Each detection's ring number and transit index.
+    transit_planet : sequence of str
+        The planet of each transit index.
+    rings : ndarray of int, shape (R,)
+        The rings of the per-ring terms, sorted.
+
+    Returns
+    -------
+    ring_group : ndarray of int, shape (R,)
+        The group of each ring, numbered in the order of the transits.
+    labels : list of str
+        Each group's label: ``"<index> <planet>"`` of its transits, joined
+        by ``" + "`` (``"0 jupiter"``, ``"3 saturn + 4 jupiter"``).
+    """
+    ring = np.asarray(ring)
+    transit = np.asarray(transit)
+    rings = np.asarray(rings)
+    parent = list(range(len(transit_planet)))
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    order = np.argsort(ring, kind="stable")
+    r_sorted, t_sorted = ring[order], transit[order]
+    starts = np.flatnonzero(np.r_[True, r_sorted[1:] != r_sorted[:-1]])
+    for a, b in zip(starts, np.r_[starts[1:], len(r_sorted)]):
+        for t in np.unique(t_sorted[a:b])[1:]:  # every transit of the ring joins its first
+            parent[root(int(t))] = root(int(t_sorted[a:b].min()))
+    roots = sorted({root(k) for k in range(len(transit_planet))})
+    number = {r: i for i, r in enumerate(roots)}
+    labels = [" + ".join(f"{k} {transit_planet[k]}" for k in range(len(transit_planet))
+                         if root(k) == r) for r in roots]
+    first = {int(r): int(t) for r, t in zip(r_sorted[starts], t_sorted[starts])}
+    missing = [int(r) for r in rings if int(r) not in first]
+    if missing:
+        raise ValueError(f"rings without detections: {missing[:5]}")
+    ring_group = np.array([number[root(first[int(r)])] for r in rings], dtype=np.int64)
+    return ring_group, labels
+
+
+def compare_loo(models: dict, *, leave_out: str = "ring"):
+    """``az.compare`` of named InferenceData by PSIS-LOO over rings (or transits).
 
     Parameters
     ----------
     models : dict of str -> InferenceData
         Each with a ``log_likelihood`` group on the same rings.
+    leave_out : {"ring", "transit"}
+        The unit left out: the variable :data:`LOG_LIKELIHOOD` or
+        :data:`LOG_LIKELIHOOD_TRANSIT`.
 
     Returns
     -------
@@ -428,7 +540,10 @@ def compare_loo(models: dict):
     # the per-ring log-likelihood is stored as float32, and arviz computes in
     # the stored type: a far-off model's PSIS weights (log-likelihoods of -1e4
     # per ring) then come out NaN, so the comparison runs in float64
-    models = {name: _log_likelihood_float64(m) for name, m in models.items()}
+    if leave_out not in ("ring", "transit"):
+        raise ValueError(f"leave_out must be 'ring' or 'transit', not {leave_out!r}")
+    var = LOG_LIKELIHOOD if leave_out == "ring" else LOG_LIKELIHOOD_TRANSIT
+    models = {name: _log_likelihood_float64(m, var) for name, m in models.items()}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Pareto k: reported in the table
         warnings.simplefilter("ignore", RuntimeWarning)  # exp overflow of far-off models' weights

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,8 +19,8 @@ import numpy as np
 
 from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.mission.config import Config
-from planck_bayes.mission.focalplane import focal_plane_of
-from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data
+from planck_bayes.mission.focalplane_io import focal_plane_of
+from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data, transit_groups
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior, noise_options
 from planck_bayes.errors import FitError, FitWarning, InputError
 from planck_bayes.model.beams import nominal_beams
@@ -30,10 +31,13 @@ from planck_bayes.bayes.backend import ChainFile
 from planck_bayes.bayes.sampling import SamplerResult, sample
 from planck_bayes.units import ARCSEC
 
+log = logging.getLogger(__name__)
+
 __all__ = ["PosteriorSetup", "PosteriorRun", "build_posterior", "find_mode", "ModeSearch",
            "chi2_limit", "fit_chi2",
            "sample_posterior", "truth_arcsec",
            "extended_by_default", "extended_model", "excluded", "ring_loglike_draws",
+           "posterior_predictive",
            "detection_data", "data_drift", "chain_identity"]
 
 
@@ -154,7 +158,8 @@ def data_drift(sim, config: Config | None = None) -> DriftModel:
     """The drift model of ``config`` (default: the detection file's
     ``[drift]``) on the mission of ``sim``."""
     config = sim.config if config is None else config
-    return DriftModel.from_config(config.drift, sim.config.mission)
+    return DriftModel.from_config(config.drift, sim.config.mission,
+                                  mission_days=dataclasses.replace(sim.config, drift=config.drift).drift_span_days)
 
 
 @with_fixed_blas_threads
@@ -362,8 +367,11 @@ def find_mode(post, start, phases_alone, *, beams: str = "") -> ModeSearch:
                 phases, _, _ = _settle(phases_alone(), start, failed)
                 settled, shift, cov = _settle(post, phases.reference_params, failed)
         except FitError:
+            log.debug("mode search, route %r: lost (NaN, infinity or a singular Hessian)", route)
             continue
         chi2, dof = fit_chi2(settled)
+        log.debug("mode search, route %r: chi-square per dof %.4g (limit %.4g, %d dof), "
+                  "last move %.3g sd", route, chi2, chi2_limit(dof), dof, shift)
         if shift < 0.5 and chi2 <= chi2_limit(dof):
             return ModeSearch(settled, shift, chi2, dof, route, "fit")
         found.append((chi2, shift, settled, dof, route, cov))
@@ -451,6 +459,34 @@ def ring_loglike_draws(post, samples, *, chunk: int = 128) -> np.ndarray:
     out = np.concatenate([post.ring_loglike(flat[i:i + chunk])
                           for i in range(0, len(flat), chunk)])
     return out.reshape(samples.shape[0], samples.shape[1], -1)
+
+
+#: About this many replicated data sets go into RUN.nc's posterior_predictive
+#: group (every walker, at evenly spaced draws; float64): enough for
+#: az.plot_ppc's default 100, and 16 bytes per sample and detection.
+PREDICTIVE_SAMPLES = 128
+
+
+def posterior_predictive(post, samples, rng, *, target: int = PREDICTIVE_SAMPLES) -> dict:
+    """Replicated detections (:meth:`Posterior.replicate`) at every walker
+    of evenly spaced draws, about ``target`` in all.
+
+    Returns
+    -------
+    dict
+        ``draw_index`` (the draws used, indices into ``samples``),
+        ``phase`` [arcsec] and, with amplitudes, ``amplitude`` [K]: each
+        (draws used, walkers, N), the names and units of ``observed_data``.
+    """
+    n_draws, walkers = samples.shape[:2]
+    k = min(n_draws, max(1, -(-target // walkers)))
+    index = np.unique(np.round(np.linspace(0, n_draws - 1, k)).astype(np.int64))
+    phase, amp = post.replicate(samples[index].reshape(-1, samples.shape[2]), rng)
+    out = {"draw_index": index,
+           "phase": (phase / ARCSEC).reshape(len(index), walkers, -1)}
+    if amp is not None:
+        out["amplitude"] = amp.reshape(len(index), walkers, -1)
+    return out
 
 
 def detection_data(obs) -> dict:
@@ -558,7 +594,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
 
     Parameters
     ----------
-    sim : Simulation
+    sim : planck_bayes.detections.dataset.Dataset
         Detections, ring table, the mission's configuration, and (for a
         simulation) the truth.
     run : str
@@ -662,12 +698,18 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     # no per-ring log-likelihood where the model has none: the AR(1) star
     # tracker couples the rings, and with the widths marginalised the ring
     # terms at fixed widths are not the model's (docs/bayes.md)
-    loglike = None
+    loglike = ring_transit = transits = predictive = None
     if not (post.noise.coupled_rings or pr.hyper_widths):
         loglike = ring_loglike_draws(post, samples)
+        o = post.obs
+        ring_transit, transits = transit_groups(o.ring, o.transit, o.transit_planet, post.rings)
+        predictive = posterior_predictive(post, samples, np.random.default_rng(
+            np.random.SeedSequence([seed, 2])))
     idata = to_inference_data(samples, result.log_prob[result.burn::result.thin],
                               result.acceptance, post.names, attrs=attrs, tau=tau,
                               log_likelihood=loglike, rings=post.rings,
+                              ring_transit=ring_transit, transits=transits,
+                              posterior_predictive=predictive,
                               steps=np.arange(len(result.chain))[result.burn::result.thin],
                               parameter_data={"truth": truth,
                                               "lsq_estimate": dict(zip(post.names, center)),
