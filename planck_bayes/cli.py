@@ -268,7 +268,7 @@ def _cmd_detect(args) -> int:
     from planck_bayes.tod.detect import detect, write_detections
     from planck_bayes.tod.sources import kind_of, managed, open_source
 
-    from planck_bayes.mission.focalplane import focal_plane_of
+    from planck_bayes.mission.focalplane_io import focal_plane_of
 
     config = _config_from(args)
     scale = _stated_time_scale(args)
