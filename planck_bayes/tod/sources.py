@@ -14,7 +14,20 @@ from pathlib import Path
 
 from planck_bayes.errors import InputError
 
-__all__ = ["open_source", "kind_of"]
+__all__ = ["open_source", "kind_of", "managed"]
+
+
+def managed(source):
+    """``source`` as a context manager: itself when it is one, closed at the
+    end when it has ``close``, else left as it is (a reader that opens its
+    file per read)."""
+    from contextlib import closing, nullcontext
+
+    if hasattr(source, "__enter__") and hasattr(source, "__exit__"):
+        return source
+    if callable(getattr(source, "close", None)):
+        return closing(source)
+    return nullcontext(source)
 
 
 def kind_of(path) -> str:
@@ -46,9 +59,9 @@ def kind_of(path) -> str:
                      "litebird_sim's (an attribute det_idx and a dataset tod)")
 
 
-def open_source(path, *, time_scale: str | None = None):
-    """The :class:`~planck_bayes.tod.streams.TodSource` of ``path`` (a
-    context manager: close it after use).
+def open_source(path, *, time_scale: str | None = None, focal_plane=None):
+    """The :class:`~planck_bayes.tod.streams.TodSource` of ``path`` (use it
+    in ``with managed(...)``).
 
     Parameters
     ----------
@@ -56,6 +69,9 @@ def open_source(path, *, time_scale: str | None = None):
     time_scale : {"tdb", "tt", "utc", "tai"}, optional
         The scale of the time stamps, for files that do not state it
         (litebird_sim's); a file that states another is refused.
+    focal_plane : FocalPlane, optional
+        The mission's, for litebird_sim's reader (it matches the file's
+        detectors and their quaternions against it).
 
     Raises
     ------
@@ -84,4 +100,4 @@ def open_source(path, *, time_scale: str | None = None):
         raise InputError(f"{path}", "litebird_sim file",
                          "this installation has no reader of litebird_sim's files "
                          "(planck_bayes.tod.litebird)") from None
-    return open_litebird(path, time_scale=time_scale)
+    return open_litebird(path, time_scale=time_scale, focal_plane=focal_plane)
