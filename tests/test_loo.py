@@ -11,7 +11,7 @@ import pytest
 
 from planck_bayes.bayes.inference import (ARVIZ_1, LOG_LIKELIHOOD, LOG_LIKELIHOOD_TRANSIT, az,
                                           load_netcdf, save_netcdf, summary, summary_frame,
-                                          to_inference_data, transit_groups)
+                                          loo_pit, to_inference_data, transit_groups)
 from planck_bayes.bayes.inference import _groups  # InferenceData's groups, or a DataTree's children
 from planck_bayes.bayes.job import (detection_data, posterior_predictive, ring_loglike_draws,
                                    truth_arcsec)
@@ -272,6 +272,56 @@ def test_posterior_predictive_group(idata):
     spread = np.asarray(pp["phase"] - data.observed_data["phase"]).std(axis=(0, 1))
     ratio = np.median(spread / np.asarray(data.constant_data["phase_err"]))
     assert 0.9 < ratio < 1.5, ratio
+
+
+def _pit_data(rng, scale_rep, n_rings=40, per_ring=5, chains=4, draws=100):
+    """Observations y ~ N(0, 1) and replicates N(0, scale_rep^2); per-ring
+    log-likelihoods flat (every draw alike): the PITs' distribution is the
+    replicates' calibration alone."""
+    n = n_rings * per_ring
+    y = rng.standard_normal(n)
+    y_rep = scale_rep * rng.standard_normal((chains, draws, n))
+    ring = np.repeat(np.arange(n_rings), per_ring)
+    groups = {"posterior": {"a": rng.standard_normal((chains, draws))},
+              "log_likelihood": {LOG_LIKELIHOOD: np.zeros((chains, draws, n_rings))},
+              "posterior_predictive": {"phase": y_rep},
+              "observed_data": {"phase": y}}
+    dims = {LOG_LIKELIHOOD: ["ring"], "phase": ["detection"]}
+    coords = {"ring": np.arange(n_rings), "detection": np.arange(n)}
+    data = (az.from_dict(groups, dims=dims, coords=coords) if ARVIZ_1
+            else az.from_dict(**groups, dims=dims, coords=coords))
+    data.observed_data["ring"] = ("detection", ring)
+    return data
+
+
+@pytest.mark.parametrize("scale, verdict", [(1.0, "uniform"), (0.5, "too narrow"),
+                                            (2.0, "too wide")])
+def test_loo_pit_tells_narrow_from_wide_replicates(scale, verdict):
+    """The PITs of 200 observations against 400 replicates: uniform when the
+    replicates are right (a fifth in the outer fifths, 0.2 +- 0.06 at 200
+    draws' 3 sd); half of them there when the replicates are twice too
+    narrow; almost none when twice too wide."""
+    pit, _ = loo_pit(_pit_data(np.random.default_rng(4), scale))
+    outer = np.mean((pit < 0.1) | (pit > 0.9))
+    if verdict == "uniform":
+        assert 0.14 < outer < 0.26 and abs(pit.mean() - 0.5) < 0.06, (outer, pit.mean())
+    elif verdict == "too narrow":
+        assert outer > 0.4, outer
+    else:
+        assert outer < 0.06, outer
+
+
+def test_loo_pit_of_the_run_phases(idata):
+    """On data the model made, the phases' leave-one-ring-out PITs are
+    uniform to the band above (the rings' shared errors clump them, so the
+    band is the loose one: it still fails for replicates a factor 2 off)."""
+    post, x, data = idata
+    pit, k = loo_pit(data, "phase")
+    assert pit.shape == (len(post.obs.phase),)
+    assert np.all((pit >= 0) & (pit <= 1))
+    outer = np.mean((pit < 0.1) | (pit > 0.9))
+    assert 0.14 < outer < 0.26 and abs(pit.mean() - 0.5) < 0.06, (outer, pit.mean())
+    assert k is None or k.shape == (len(post.rings),)
 
 
 def test_transit_groups_merge_transits_that_share_a_ring():

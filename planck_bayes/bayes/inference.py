@@ -40,7 +40,7 @@ _TAIL = (0.05, 0.95)  # quantiles of the tail ESS
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
            "summary_frame", "parameter_names_from", "compare_loo", "LOG_LIKELIHOOD",
-           "LOG_LIKELIHOOD_TRANSIT", "transit_groups"]
+           "LOG_LIKELIHOOD_TRANSIT", "transit_groups", "loo_pit"]
 
 HDI_PROB = 0.68
 """Probability of the summary's highest-density interval (1 sigma)."""
@@ -557,3 +557,52 @@ def compare_loo(models: dict, *, leave_out: str = "ring"):
                          "elpd_diff": 0.0 - table["elpd_diff"], "weight": table["weight"],
                          "se": table["se"], "dse": table["dse"], "warning": warn.astype(bool)},
                         index=table.index)
+
+
+def loo_pit(idata, var: str = "phase"):
+    """Leave-one-ring-out probability integral transform of each detection.
+
+    ``PIT_i = sum_s w_rs [y_rep_si <= y_i]``: the posterior predictive's
+    replicates of ``var`` (group ``posterior_predictive``), weighted by the
+    importance weights that leave out detection i's ring ``r``
+    (``-log_likelihood["detections"]`` at those draws, Pareto-smoothed by
+    ``az.psislw``; truncated at ``sqrt(S)`` times their mean where arviz has
+    no ``psislw``). The ring is the unit because the likelihood has no
+    per-detection terms (docs/bayes.md). For a model that describes the
+    data, the PITs are uniform on [0, 1]; too many near 0 and 1 say the
+    replicates are too narrow, too many near 1/2 too wide.
+
+    Returns
+    -------
+    pit : ndarray, shape (N,)
+        In the order of ``observed_data``'s ``detection``.
+    pareto_k : ndarray, shape (R,) or None
+        Each ring's Pareto k (None without ``psislw``): above 0.7 its
+        weights are not to be trusted.
+    """
+    pp = idata.posterior_predictive[var]
+    ll = idata.log_likelihood[LOG_LIKELIHOOD].sel(draw=pp["draw"])
+    rings = np.asarray(ll["ring"])
+    n_chain, n_draw = pp.sizes["chain"], pp.sizes["draw"]
+    s = n_chain * n_draw
+    neg = -np.asarray(ll.transpose("chain", "draw", "ring"), dtype=float).reshape(s, -1).T  # (R, S)
+    psislw = getattr(az, "psislw", None)
+    k = None
+    if psislw is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            lw, k = psislw(neg)
+        lw, k = np.asarray(lw), np.asarray(k)
+    else:
+        lw = neg - neg.max(axis=1, keepdims=True)
+        w = np.exp(lw)
+        w = np.minimum(w, w.mean(axis=1, keepdims=True) * np.sqrt(s))
+        lw = np.log(w / w.sum(axis=1, keepdims=True))
+    w = np.exp(lw - np.logaddexp.reduce(lw, axis=1, keepdims=True))  # (R, S), rows sum to 1
+    col = np.searchsorted(rings, np.asarray(idata.observed_data["ring"]))
+    y = np.asarray(idata.observed_data[var], dtype=float)
+    y_rep = np.asarray(pp.transpose("chain", "draw", "detection"), dtype=float).reshape(s, -1)
+    below = (y_rep <= y).astype(float)  # (S, N)
+    pit = np.einsum("ns,sn->n", w[col], below)
+    return np.clip(pit, 0.0, 1.0), k  # the weights sum to 1 to rounding
+
