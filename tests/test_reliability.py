@@ -503,7 +503,7 @@ def test_files_honour_the_umask(tmp_path, umask022):
     from planck_bayes._io import atomic_path
     from planck_bayes.bayes.backend import ChainFile, Checkpoint
     from planck_bayes.bayes.inference import save_netcdf, to_inference_data
-    from planck_bayes.cli import _write_png
+    from planck_bayes.cli._common import _write_png
 
     assert main(["simulate", "--start", "2008-09-20", "--rings", "200", "-o",
                  str(tmp_path / "s.ecsv")]) == 0
@@ -533,7 +533,7 @@ def test_files_honour_the_umask(tmp_path, umask022):
 
 def test_companion_names_one_rule(tmp_path):
     from planck_bayes._io import companion
-    from planck_bayes.cli import _corner_paths
+    from planck_bayes.cli._common import _corner_paths
     from planck_bayes.simulation.storage import simulation_paths
 
     assert companion("d/out.txt", "rings", ".ecsv").as_posix() == "d/out.rings.ecsv"
@@ -724,7 +724,9 @@ def test_compare_runs_its_monte_carlo_on_the_scheduler(tmp_path, monkeypatch):
         return []
 
     monkeypatch.setattr(executors, "open_executor", fake_open_executor)
-    monkeypatch.setattr(cli, "_compare_rows", fake_rows)
+    import planck_bayes.cli.compare as compare
+
+    monkeypatch.setattr(compare, "_compare_rows", fake_rows)
     nc = tmp_path / "run.nc"
     nc.write_bytes(b"")
     assert cli.main(["compare", str(nc), "--scheduler", "tcp://127.0.0.1:8786"]) == 0
@@ -792,7 +794,7 @@ def test_transits_of_a_mission_without_any_say_so(capsys):
 
 
 def test_a_write_error_names_the_output_not_its_temporary():
-    from planck_bayes.cli import _os_error_line
+    from planck_bayes.cli.app import _os_error_line
 
     err = OSError(28, "No space left on device", "/out/v/.summary.md.k2x9_q1a.tmp")
     assert _os_error_line(err) == "/out/v/summary.md: No space left on device"

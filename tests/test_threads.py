@@ -109,9 +109,11 @@ def test_the_command_line_runs_under_the_fixed_count(monkeypatch, capsys):
     """Every command runs inside fixed_blas_threads: a command that reports
     the count from within sees the configured one."""
     from planck_bayes import cli
+    from planck_bayes.cli import parser  # build_parser binds each command's function
 
     seen = []
-    monkeypatch.setattr(cli, "_cmd_transits", lambda args: seen.append(blas_thread_counts()) or 0)
+    monkeypatch.setattr(parser, "_cmd_transits",
+                        lambda args: seen.append(blas_thread_counts()) or 0)
     monkeypatch.setenv(BLAS_THREADS_ENV, "2")
     with threadpool_limits(limits=1, user_api="blas"):
         assert cli.main(["transits", "--rings", "10"]) == 0

@@ -1,0 +1,160 @@
+"""``compare``: the posterior against least squares and the paper, models by
+LOO, drift models by evidence.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from planck_bayes.cli._common import (_check_realisations, _convergence_status, _detector_list,
+                                      _executor, _sample, _say, _write_text_atomic)
+from planck_bayes.cli.render import _compare_markdown, _loo_markdown
+from planck_bayes.errors import InputError
+from planck_bayes.mission.config import Config, load_config
+
+__all__ = []
+
+
+def _compare_rows(nc_path, realisations, workers, progress, executor=None):
+    from planck_bayes.bayes.inference import load_netcdf
+    from planck_bayes.lsq.montecarlo import NAMES, run_monte_carlo
+    from planck_bayes.lsq.tables import PAPER_TABLE3
+
+    idata = load_netcdf(nc_path, require=("config", "lsq_covariance_arcsec2"))
+    rows_post = {r["parameter"]: r for r in __import__("planck_bayes.bayes.inference", fromlist=["summary"]).summary(idata)}
+    attrs = idata.posterior.attrs
+    config = Config.from_dict(json.loads(attrs["config"]))
+    cov = np.array(json.loads(attrs["lsq_covariance_arcsec2"]))
+    mc = run_monte_carlo(config, realisations=realisations, max_workers=workers,
+                         executor=executor, single_transit=False, progress=progress,
+                         description="least-squares Monte Carlo")
+    from planck_bayes.units import ARCSEC
+
+    strategy = config.mission.strategy
+    rows = []
+    for k, name in enumerate(NAMES):
+        rows.append({
+            "parameter": name,
+            "posterior_sd": rows_post[name]["sd"],
+            "lsq_formal_error": float(np.sqrt(cov[k, k])),
+            "lsq_mc_dispersion": float(mc.theta[:, k].std(ddof=1) / ARCSEC),
+            "paper": PAPER_TABLE3[name][strategy],
+        })
+    return rows
+
+
+_LOO_MODELS = (("full", "", False, False), ("independent", "_independent", True, False),
+               ("fixed_diameter", "_fixed_diameter", False, True))
+
+
+"""``compare --loo``'s models: name, run-name suffix, --independent, --fixed-diameter."""
+
+
+def _compare_loo(args):
+    """The full model against ``--independent`` and ``--fixed-diameter`` by
+    PSIS-LOO over rings: each sampled (or resumed from its chain file), then
+    ``az.compare``; returns its table as rows, and each run's sampling
+    result by run name."""
+    from planck_bayes.bayes.inference import compare_loo
+    from planck_bayes.simulation.storage import read_simulation
+
+    if not Path(args.run_nc).exists():
+        raise InputError("DETECTIONS", args.run_nc, "file not found")
+    if args.run_nc.endswith(".nc"):
+        raise InputError("DETECTIONS", args.run_nc,
+                         "with --loo give the detection list (ECSV), not a RUN.nc")
+    sim = read_simulation(args.run_nc)
+    config = load_config(args.config) if args.config else None
+    run = args.run or Path(args.run_nc).stem
+    models = {}
+    results = {}
+    for name, suffix, independent, fixed in _LOO_MODELS:
+        opts = argparse.Namespace(**vars(args))
+        opts.independent, opts.fixed_diameter = independent, fixed
+        out = _sample(sim, opts, run + suffix, config)
+        _say(f"{name}: {len(out.result.chain)} steps, converged: {out.result.converged}; "
+             f"wrote {out.nc_path}")
+        models[name] = out.idata
+        results[run + suffix] = out.result
+    table = compare_loo(models, leave_out=args.leave_out)
+    rows = []
+    for model, rec in table.iterrows():
+        row = {"model": str(model)}
+        for k, v in rec.items():
+            row[str(k)] = bool(v) if isinstance(v, (bool, np.bool_)) else (
+                int(v) if k == "rank" else str(v) if isinstance(v, str) else float(v))
+        rows.append(row)
+    return rows, results
+
+
+def _cmd_compare_drift(args) -> int:
+    """``compare DETECTIONS --drift MODELS``: the drift models ranked by evidence."""
+    import dataclasses
+
+    from planck_bayes.bayes.evidence import compare_drift_models
+    from planck_bayes.model.drift import DRIFT_MODELS, DriftModel
+    from planck_bayes.simulation.storage import read_simulation
+
+    kinds = [v.strip() for v in args.drift.split(",") if v.strip()]
+    for kind in kinds:
+        if kind not in DRIFT_MODELS:
+            raise InputError("--drift", kind, f"unknown drift model; known: {', '.join(DRIFT_MODELS)}")
+    if not kinds:
+        raise InputError("--drift", args.drift, "no drift model")
+    sim = read_simulation(args.run_nc)
+    config = load_config(args.config) if args.config else sim.config
+    models = {}
+    for kind in kinds:
+        try:
+            models[kind] = DriftModel.from_config(dataclasses.replace(config.drift, model=kind),
+                                                  sim.config.mission,
+                                                  mission_days=dataclasses.replace(
+                                                      sim.config, drift=dataclasses.replace(
+                                                          config.drift, model=kind)).drift_span_days)
+        except InputError as exc:  # the field of the TOML whose [drift] lacks what the model needs
+            where = args.config or f"{args.run_nc}: config"
+            raise InputError(f"{where}: {exc.field.split(': ')[-1]}", exc.value,
+                             f"{exc.reason} (--drift {kind})") from None
+    rows = compare_drift_models(sim, models, detectors=_detector_list(args.detectors),
+                                config=config, beams=args.beams)
+    print(f"# Drift models of {args.run_nc}, ranked by the Laplace evidence\n")
+    print("log p(D|M) = log L(mode) + log prior(mode) + (k/2) log 2 pi + log det(Sigma) / 2, "
+          "with the ring errors, the groups' amplitudes (flat prior, constant left out) and "
+          "any beam nuisances marginalised (planck_bayes/bayes/evidence.py).\n")
+    print("| rank | model | k | log evidence | delta | log L(mode) | log prior(mode) | Occam |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|")
+    for i, r in enumerate(rows, 1):
+        if not np.isfinite(r["log_evidence"]):
+            print(f"| {i} | {r['model']} | - | no mode: {r.get('error', '')} | | | | |")
+            continue
+        print(f"| {i} | {r['model']} | {r['k']} | {r['log_evidence']:.2f} | {r['delta']:.2f} "
+              f"| {r['log_likelihood']:.2f} | {r['log_prior']:.2f} | {r['occam']:.2f} |")
+    if args.json:
+        _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    if args.drift is not None:
+        return _cmd_compare_drift(args)
+    if args.loo:
+        rows, results = _compare_loo(args)
+        sys.stdout.write(_loo_markdown(rows, args.leave_out))
+        if args.json:
+            _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
+        return _convergence_status(args, results)
+    if not Path(args.run_nc).exists():
+        raise InputError("RUN.nc", args.run_nc, "file not found; run `planck-bayes sample` first")
+    _check_realisations(args.realisations)
+    with _executor(args) as ex:  # --scheduler: the Monte Carlo on dask
+        rows = _compare_rows(args.run_nc, args.realisations, args.workers, not args.no_progress,
+                             executor=ex)
+    sys.stdout.write(_compare_markdown(rows))
+    if args.json:
+        _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
