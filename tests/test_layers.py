@@ -224,3 +224,15 @@ def test_an_estimator_reading_the_simulator_is_caught(tmp_path):
 def test_an_unknown_module_must_be_placed():
     with pytest.raises(KeyError, match="no layer"):
         layer_of("newthing.module")
+
+
+def test_every_subpackage_is_installed():
+    """pyproject.toml lists every folder of the package with an __init__.py
+    (a non-editable install leaves out what it does not list)."""
+    import tomllib
+
+    listed = set(tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())
+                 ["tool"]["setuptools"]["packages"])
+    present = {".".join(p.parent.relative_to(PACKAGE.parent).parts)
+               for p in PACKAGE.rglob("__init__.py")}
+    assert present == listed, (sorted(present - listed), sorted(listed - present))
