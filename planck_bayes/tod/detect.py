@@ -46,7 +46,8 @@ import numpy as np
 from astropy.table import Table
 
 from planck_bayes.errors import InputError
-from planck_bayes.mission.focalplane import FocalPlane, focal_plane_of
+from planck_bayes.mission.focalplane import FocalPlane
+from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import MJD_TO_JD, RingTable, planet_geometry
 from planck_bayes.model.geometry import transit, vector_to_lonlat
