@@ -420,6 +420,18 @@ def test_reader_reads_the_documented_layout(tmp_path):
     assert abs((utc.epoch.time() - src.epoch.time()).sec - later) < 1e-9
 
 
+def test_reader_opens_as_detect_opens_every_source(tmp_path):
+    """detect enters every source in a context manager (tod/sources.py's
+    open_source): a litebird_sim file's reader is one, and still reads
+    after it is left (each read opens the file)."""
+    from planck_bayes.tod.sources import open_source
+
+    path, fp, _ = _layout(tmp_path / "obs.h5")
+    with open_source(path, time_scale="tdb") as src:
+        assert src.detectors == ("LFI-27M", "100-1a")
+    assert len(src.window("100-1a", 0.95, 1.61).t) == 7
+
+
 MALFORMED = {
     "no tod": (dict(drop=("tod",)), "dataset 'tod'"),
     "no time stamps": (dict(drop=("tod.start_time",)), "without time stamps"),

@@ -179,6 +179,18 @@ class LitebirdTod:
             for d in range(len(self.detectors)):
                 self._runs[d] = self._read_flags(f, f"flags_{d:04d}")
 
+    # -- a context manager, as every TodSource detect opens -------------------
+
+    def close(self) -> None:
+        """Nothing to release: every read opens the file and closes it."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
     # -- the header ----------------------------------------------------------
 
     def _read_header(self, f, where, time_scale, origin):
