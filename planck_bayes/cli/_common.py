@@ -39,9 +39,8 @@ def _config_from(args) -> Config:
     is named by the option the user typed (``--rings``), not the field."""
     config = load_config(args.config)
     try:
-        return config.override(**{key: getattr(args, attr, None) for attr, key in (
-            ("start", "mission__start"), ("rings", "mission__n_rings"),
-            ("strategy", "mission__strategy"), ("seed", "seed"))})
+        return config.override(**{name.replace(".", "__"): getattr(args, attr, None)
+                                  for attr, _, name in _MISSION_OPTIONS})
     except InputError as exc:
         field = exc.field.removeprefix("override: ")
         for attr, option, name in _MISSION_OPTIONS:
