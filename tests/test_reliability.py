@@ -593,16 +593,24 @@ def test_every_help_says_reads_writes_example():
 def _interrupt(argv, ready, tmp_path, sig=signal.SIGINT, twice=False):
     """Run the command, wait until ``ready()`` (it is inside main), send
     SIGINT to its process group (as a terminal's Ctrl-C; or ``sig``, as a
-    batch system's SIGTERM); (status, stderr)."""
+    batch system's SIGTERM); (status, stderr).
+
+    "While emcee runs" is ready once the chain file exists: the sampler
+    writes it at its first checkpoint. The lock is taken before the
+    posterior is built, so a signal timed from the lock lands in the build
+    on a slower machine (which stops with no chain, rightly)."""
     env = dict(os.environ, PYTHONPATH=ROOT, OPENBLAS_NUM_THREADS="1")
     p = subprocess.Popen([sys.executable, "-m", "planck_bayes", *map(str, argv)], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True, cwd=tmp_path)
     try:
-        deadline = time.time() + 60
-        while not ready() and p.poll() is None and time.time() < deadline:
+        deadline = time.time() + 180
+        is_ready = ready()
+        while not is_ready and p.poll() is None and time.time() < deadline:
             time.sleep(0.05)
+            is_ready = ready()
         assert p.poll() is None, p.communicate()
+        assert is_ready, "the command did not reach the point to interrupt in 180 s"
         time.sleep(0.2)
         os.killpg(p.pid, sig)
         if twice:  # a second Ctrl-C, as an impatient user's
@@ -649,7 +657,7 @@ def test_ctrl_c_while_sampling(tmp_path):
                  str(tmp_path / "m.ecsv")]) == 0
     chains = tmp_path / "c"
     status, err = _interrupt(["sample", tmp_path / "m.ecsv", "--chains-dir", chains,
-                              "--no-progress"], lambda: (chains / ".m.lock").exists(), tmp_path)
+                              "--no-progress"], lambda: (chains / "m.h5").exists(), tmp_path)
     assert status == 130, err
     assert err.strip().splitlines() == ["planck-bayes: interrupted"]
     assert not (chains / ".m.lock").exists()
@@ -898,7 +906,7 @@ def test_sigterm_while_sampling_stops_at_a_checkpoint(tmp_path):
                  str(tmp_path / "m.ecsv")]) == 0
     chains = tmp_path / "c"
     status, err = _interrupt(["sample", tmp_path / "m.ecsv", "--chains-dir", chains,
-                              "--no-progress"], lambda: (chains / ".m.lock").exists(), tmp_path,
+                              "--no-progress"], lambda: (chains / "m.h5").exists(), tmp_path,
                              signal.SIGTERM)
     assert status == 143, err
     assert err.strip().splitlines() == ["planck-bayes: terminated"]
@@ -946,7 +954,7 @@ def test_a_second_ctrl_c_while_sampling_stops_at_once_in_one_line(tmp_path):
                  str(tmp_path / "m.ecsv")]) == 0
     chains = tmp_path / "c"
     status, err = _interrupt(["sample", tmp_path / "m.ecsv", "--chains-dir", chains,
-                              "--no-progress"], lambda: (chains / ".m.lock").exists(), tmp_path,
+                              "--no-progress"], lambda: (chains / "m.h5").exists(), tmp_path,
                              twice=True)
     assert status == 130, err
     assert err.strip().splitlines() == ["planck-bayes: interrupted"]
