@@ -320,12 +320,13 @@ def test_cli_refuses_a_litebird_file_without_a_time_scale(tmp_path, capsys):
     assert err.count("\n") == 1 and "time scale" in err and "--time-scale" in err
 
 
-def test_cli_refuses_a_file_of_neither_layout(tmp_path, capsys):
+def test_cli_refuses_a_file_of_no_known_layout(tmp_path, capsys):
     path = tmp_path / "other.h5"
     with h5py.File(path, "w") as h5:
         h5.attrs["format"] = "something else"
     assert main(["detect", str(path), "-o", str(tmp_path / "d.ecsv")]) == 2
-    assert "neither the package's TOD layout" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "none of the package's TOD layout" in err and "TOAST 3's" in err
 
 
 # -- outputs -------------------------------------------------------------------

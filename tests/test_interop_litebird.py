@@ -610,3 +610,83 @@ def test_toast_hdf5_observation_layout_is_as_documented(tmp_path):
         t0 = Time(f["shared/times"][0], format="unix", scale="utc")
         assert abs((t0 - Time("2023-02-23T00:00:00", scale="utc")).sec) < 1e-6
         assert f["instrument"].attrs["session_start"] == f["shared/times"][0]
+
+
+# -- the reader of TOAST's files (planck_bayes/tod/toast3.py) --------------------------------
+
+
+def test_toasts_ecliptic_is_the_readers_coord_e():
+    """TOAST's own equatorial-to-ecliptic rotation (toast.qarray.equ2ecl)
+    is the reader's for coord = "E": the IAU 1976 obliquity about x."""
+    pytest.importorskip("toast")
+    from toast import qarray as qa
+
+    from planck_bayes.tod.toast3 import _frame_rotation
+
+    want = qt.multiply(_frame_rotation("C"), qt.conjugate(np.asarray(qa.equ2ecl())))
+    got = _frame_rotation("E")
+    assert np.min([np.max(np.abs(got - want)), np.max(np.abs(got + want))]) < 1e-15
+
+
+def test_a_file_toast_writes_is_read_and_detected(tmp_path):
+    """The streams of tests/test_tod_toast.py put into a TOAST Observation
+    (its focal plane from to_quaternions(frame="toast"), the attitude in
+    TOAST's frame, UNIX times) and written by toast.io.save_hdf5: the reader
+    gives the samples and the attitude back, and detect the detections of
+    the same samples, to the UNIX seconds' resolution."""
+    toast = pytest.importorskip("toast")
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    import astropy.units as u
+    from astropy.table import QTable
+    from toast.instrument import Focalplane, SpaceSite, Telescope
+    from toast.mpi import Comm
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _tod_fake import make_fake
+    from test_tod_toast import _unix, toast_attitude
+
+    from planck_bayes.mission.config import Config
+    from planck_bayes.tod.detect import detect
+    from planck_bayes.tod.toast3 import open_toast
+
+    fake = make_fake(n_periods=2, period_s=3000.0, window_fwhm=1e4, rate_hz=100.0,
+                     with_periods=False)
+    src = fake.draw(np.random.default_rng(3), sigma=3 * fake.truth["sigma_white"],
+                    flagged_fraction=0.01)
+    det = src.detectors[0]
+    w = src.window(det, src.t_start, src.t_stop)
+    q_pkg = src.attitude(w.t[0], w.t[-1]).at(w.t)
+    per_sample = replace(src, att_t=w.t.copy(), att_q=q_pkg)
+    fp = default_focal_plane()
+    table = QTable({"name": [det], "quat": fio.to_quaternions(fp, frame="toast")[[fp.index(det)]],
+                    "fwhm": [7.0] * u.arcmin, "psd_net": [1e-4] * u.K * u.s ** 0.5})
+    focalplane = Focalplane(detector_data=table, sample_rate=100.0 * u.Hz)
+    telescope = Telescope("planck-like", focalplane=focalplane, site=SpaceSite("L2"))
+    n = len(w.t)
+    ob = toast.Observation(Comm(world=None), telescope, n, name="fake")
+    ob.shared.create_column("times", shape=(n,), dtype=np.float64)
+    ob.shared["times"].set(_unix(src.epoch, w.t), offset=(0,), fromrank=0)
+    ob.shared.create_column("boresight_radec", shape=(n, 4), dtype=np.float64)
+    ob.shared["boresight_radec"].set(toast_attitude(q_pkg), offset=(0, 0), fromrank=0)
+    ob.shared.create_column("flags", shape=(n,), dtype=np.uint8)
+    ob.shared["flags"].set(np.zeros(n, np.uint8), offset=(0,), fromrank=0)
+    ob.detdata.create("signal", dtype=np.float64, units=u.K)
+    ob.detdata["signal"][det, :] = w.signal
+    ob.detdata.create("flags", dtype=np.uint8)
+    ob.detdata["flags"][det, :] = (~w.good).astype(np.uint8)
+    path = toast.io.save_hdf5(ob, str(tmp_path))
+
+    with open_toast(path) as tod:
+        got = tod.window(det, tod.t_start, tod.t_stop)
+        assert np.array_equal(got.signal, w.signal) and np.array_equal(got.good, w.good)
+        q = tod.attitude(tod.t_start, tod.t_stop).at(got.t)
+        assert np.max(np.minimum(np.abs(q - q_pkg), np.abs(q + q_pkg))) < 1e-12
+        found = detect([tod], Config()).detections
+        half_ulp = 0.5 * np.spacing(tod._t0)
+    want = detect([per_sample], Config()).detections
+    assert len(found) == len(want) == 2
+    dphase = (np.asarray(found["phase_deg"]) - np.asarray(want["phase_deg"])) * 3600.0
+    assert np.all(np.abs(dphase) <= 2 * half_ulp * 360.0 * 3600.0 / 60.0)

@@ -46,8 +46,8 @@ def _cmd_detect(args) -> int:
     with ExitStack() as stack:
         sources = []
         for path in args.tod:
-            given = args.time_scale if kind_of(path) == "planck_bayes" else scale
-            source = open_source(path, time_scale=given, focal_plane=fp)
+            given = args.time_scale if kind_of(path) in ("planck_bayes", "toast") else scale
+            source = open_source(path, time_scale=given, focal_plane=fp, coord=args.toast_coord)
             sources.append(stack.enter_context(managed(source)))
         progress = None
         if not args.no_progress and sys.stderr.isatty():

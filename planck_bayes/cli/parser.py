@@ -39,9 +39,10 @@ example:
   planck-bayes simulate --start 2008-09-20 --rings 300 --tod chains/tod""",
     "detect": f"""\
 reads:
-  TOD files (the package's HDF5 layout, each stating its time scale; or
+  TOD files (the package's HDF5 layout, each stating its time scale;
   litebird_sim's, whose time scale comes from --time-scale or [tod]
-  time_scale); the mission of --config (focal plane, boresight, planets,
+  time_scale; or TOAST 3's observations, UTC, their boresight frame given
+  by --toast-coord); the mission of --config (focal plane, boresight, planets,
   noise.snr_min, [tod] window_fwhm, [attitude] when the files hold no
   pointing periods), then --start, --rings, --strategy and --seed over it.
 writes:
@@ -216,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-scale", choices=("tdb", "tt", "utc", "tai"),
                    help="time scale of files that do not state theirs (litebird_sim's); "
                         "default [tod] time_scale of --config, which must then set it")
+    p.add_argument("--toast-coord", choices=("C", "E"), default="C",
+                   help="frame of TOAST files' boresight quaternions, which the files do not "
+                        "state: C equatorial (TOAST's default), E TOAST's ecliptic (default C)")
     p.add_argument("--data-clock", action="store_true",
                    help="the ring table holds the data's pointing periods only (default: also the "
                         "configured mission's first and last rings, so that the drifts' mission "

@@ -6,6 +6,10 @@
   ``write_observations`` (``planck_bayes.tod.litebird.open_litebird``,
   when that reader is installed); these files do not state their time
   scale, so it must be given.
+* a root attribute ``toast_format_version`` and a dataset ``shared/times``:
+  TOAST 3's ``save_hdf5`` (``planck_bayes.tod.toast3.open_toast``); UNIX
+  seconds, so UTC by the format; the frame of its boresight quaternions
+  (``coord``, equatorial by default) is not in the file.
 """
 
 from __future__ import annotations
@@ -31,12 +35,12 @@ def managed(source):
 
 
 def kind_of(path) -> str:
-    """``"planck_bayes"`` or ``"litebird"`` from the file's root attributes.
+    """``"planck_bayes"``, ``"litebird"`` or ``"toast"`` from the file's root attributes.
 
     Raises
     ------
     InputError
-        Not a file, not HDF5, or neither layout.
+        Not a file, not HDF5, or none of the three layouts.
     """
     import h5py
 
@@ -52,14 +56,17 @@ def kind_of(path) -> str:
                 return "planck_bayes"
             if "det_idx" in h5.attrs and "tod" in h5:
                 return "litebird"
+            if "toast_format_version" in h5.attrs and "shared/times" in h5:
+                return "toast"
     except OSError as exc:
         raise InputError("TOD file", str(path), f"not an HDF5 file ({exc})") from None
     raise InputError(f"{path}: root attributes", fmt if fmt is None else str(fmt),
-                     "neither the package's TOD layout (format = 'planck_bayes.tod') nor "
-                     "litebird_sim's (an attribute det_idx and a dataset tod)")
+                     "none of the package's TOD layout (format = 'planck_bayes.tod'), "
+                     "litebird_sim's (an attribute det_idx and a dataset tod) and TOAST 3's "
+                     "(an attribute toast_format_version and a dataset shared/times)")
 
 
-def open_source(path, *, time_scale: str | None = None, focal_plane=None):
+def open_source(path, *, time_scale: str | None = None, focal_plane=None, coord: str = "C"):
     """The :class:`~planck_bayes.tod.streams.TodSource` of ``path`` (use it
     in ``with managed(...)``).
 
@@ -70,8 +77,10 @@ def open_source(path, *, time_scale: str | None = None, focal_plane=None):
         The scale of the time stamps, for files that do not state it
         (litebird_sim's); a file that states another is refused.
     focal_plane : FocalPlane, optional
-        The mission's, for litebird_sim's reader (it matches the file's
-        detectors and their quaternions against it).
+        The mission's, for litebird_sim's and TOAST's readers (they match
+        the file's detectors and their quaternions against it).
+    coord : {"C", "E"}
+        For TOAST's files: the frame of the boresight quaternions.
 
     Raises
     ------
@@ -90,6 +99,13 @@ def open_source(path, *, time_scale: str | None = None, focal_plane=None):
                              f"{path} states its time scale, {source.epoch.scale!r}: "
                              f"the two disagree")
         return source
+    if kind == "toast":
+        from planck_bayes.tod.toast3 import open_toast
+
+        if time_scale is not None and time_scale != "utc":
+            raise InputError("--time-scale", time_scale,
+                             f"{path} is TOAST's, whose UNIX time stamps are UTC: the two disagree")
+        return open_toast(path, coord=coord, focal_plane=focal_plane)
     if time_scale is None:
         raise InputError(f"{path}: time scale", None,
                          "litebird_sim's files do not state it: give --time-scale or "
