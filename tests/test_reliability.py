@@ -4,6 +4,7 @@ nothing written; one run per run name; files with the umask's mode;
 Ctrl-C one line and status 130; every command's --help says what it
 reads, what it writes, and gives an example."""
 
+import json
 import os
 import shutil
 import signal
@@ -480,6 +481,43 @@ def test_file_size_limit_while_sampling_keeps_the_chain(tmp_path, capsys):
     _one_error_line(p, str(chains / "s.nc"), "File too large")
     assert (chains / "s.nc").read_bytes() == nc
     assert sorted(q.name for q in chains.iterdir()) == ["s.h5", "s.nc"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_FSIZE in a preexec_fn")
+def test_file_size_limit_while_validating_keeps_the_records(tmp_path):
+    """Under a file size limit (``ulimit -f``) validate's record append
+    fails in one line naming realisations.jsonl, status 2; the file is cut
+    back to its complete records (not left with half a line), and a rerun
+    without the limit ends with the uninterrupted run's records (all but
+    their wall-clock seconds).
+    (It was "File too large" with no file named, and a record cut short.)"""
+    argv = ["validate", "--method", "laplace", "--start", "2008-09-15", "--rings", "1500",
+            "--realisations", "8", "--workers", "1", "--no-progress"]
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    p = run(*argv, "--output-dir", str(whole))
+    assert p.returncode == 0, p.stderr
+    lines = (whole / "realisations.jsonl").read_bytes().splitlines(keepends=True)
+    assert len(lines) == 9  # the identity and 8 records, appended 2 at a time
+    limit = sum(len(x) for x in lines[:4]) + len(lines[4]) // 2  # the identity, 3.5 records
+    p = run(*argv, "--output-dir", str(cut), preexec_fn=_limited(limit))
+    line = _one_error_line(p, str(cut / "realisations.jsonl"), "File too large",
+                           "records written before are kept")
+    assert "Traceback" not in p.stderr, line
+    kept = (cut / "realisations.jsonl").read_bytes()
+    assert kept.endswith(b"\n") and _records(kept) == _records(b"".join(lines[:3]))  # 2 records
+    p = run(*argv, "--output-dir", str(cut))
+    assert p.returncode == 0, p.stderr
+    assert "dropped" not in p.stderr  # nothing cut short to drop
+    assert _records((cut / "realisations.jsonl").read_bytes()) == _records(b"".join(lines))
+
+
+def _records(data: bytes):
+    """The lines of a record file, parsed, each record's wall-clock time left out."""
+    out = [json.loads(x) for x in data.splitlines()]
+    for r in out:
+        r.pop("seconds", None)
+    return out
 
 
 # --- file modes, companions ------------------------------------------------------------------

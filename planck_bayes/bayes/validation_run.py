@@ -143,12 +143,27 @@ class RecordFile:
                 tmp.write_text(json.dumps({"identity": self.identity}) + "\n")
 
     def append(self, records) -> None:
-        """Append records, one line each, flushed to disk."""
+        """Append records, one line each, flushed to disk.
+
+        Raises
+        ------
+        OSError
+            A write that failed (a full disk, a file size limit), naming the
+            file; the file is first cut back to the records it held, so a
+            rerun resumes from them.
+        """
         text = "".join(json.dumps(r) + "\n" for r in records)
-        with open(self.path, "a") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+        size = self.path.stat().st_size
+        try:
+            with open(self.path, "a") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as exc:
+            with open(self.path, "r+b") as f:
+                f.truncate(size)
+            raise OSError(exc.errno, f"{exc.strerror or exc}: the records written before are "
+                          "kept, and a rerun resumes from them", str(self.path)) from None
 
 
 def _chunk(config_dict: dict, indices, options: ValidationOptions, blas: int):
