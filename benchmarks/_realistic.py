@@ -1,9 +1,9 @@
 """examples/realistic.toml for the benchmarks: the whole file, or its real
 beams alone.
 
-The beam benchmarks of issue 9 (docs/robustness.md's tables and headline,
-bench_likelihood.py's extended rows) were measured with the file's
-``[beams]`` and ``[priors.beams]`` only; issue 10 then switched the
+The beam benchmarks (docs/robustness.md's tables and headline,
+bench_likelihood.py's extended rows) are measured with the file's
+``[beams]`` and ``[priors.beams]`` only; the file also switches the
 pointing noise (``[noise]``, the noise keys of ``[priors]``) and a
 non-linear drift (``[drift]``, ``[truth] drift_arcsec``) on in the same
 file. :func:`realistic_beams` gives those benchmarks the instrument they

@@ -11,7 +11,7 @@ offsets' pulls against the truth in the posterior's gauge (the summary's
 truth: its own mean and rotation moved into the globals,
 planck_bayes/bayes/gauge.py) and against the truth as simulated, their
 chi-square in the Laplace covariance of all 154 parameters, and the
-largest distance of an emcee mean from the Laplace mode. Target (issue 4): under 15 minutes on this 2-core machine.
+largest distance of an emcee mean from the Laplace mode. Target: under 15 minutes on this 2-core machine.
 """
 
 import os

@@ -13,7 +13,7 @@ nodes per width, default 3: planck_bayes/bayes/hyper.py), and samples it
 in memory with the default ``[sampling]`` settings until the convergence
 rule of planck_bayes/bayes/sampling.py holds. Prints the wall and CPU
 time (the machine is shared), the steps, the ESS and the widths found.
-Target (issue 10): under 2 minutes on this 2-core machine.
+Target: under 2 minutes on this 2-core machine.
 """
 
 import os

@@ -13,8 +13,8 @@ per ring (built once), which is what a user would write. The direct
 version leaves out the amplitude projection, the second-order ring
 nuisances and the beam nuisances, so it is cheaper than the model it is
 compared with: the ratio is a lower bound. Targets: 2e7
-detection-evaluations per second per core (issues 4 and 9), 100 times
-the direct implementation (issue 9).
+detection-evaluations per second per core, 100 times the direct
+implementation.
 
 ``--chunks`` times instead one call of 64 walkers for several values of
 :data:`planck_bayes.bayes.posterior.CHUNK_ELEMENTS` (the walkers are split
@@ -23,7 +23,7 @@ in one process: the figure behind the default.
 
 The extended rows take examples/realistic.toml's real beams alone
 (``[beams]``, ``[priors.beams]``; benchmarks/_realistic.py), not its pointing
-noise and drift: the instrument of issue 9's figures.
+noise and drift: the instrument of docs/robustness.md's figures.
 """
 
 import argparse

@@ -6,7 +6,7 @@ Times `run_monte_carlo(Config(), realisations=R)` (default R = 500, the
 paper's number; default mission; the whole-mission solution with the
 focal plane, no single-transit solutions) on all cores, and, as a
 baseline in the same process, the same work on one worker for R/10
-realisations scaled up. Target (issue 3): 500 realisations in under 5
+realisations scaled up. Target: 500 realisations in under 5
 minutes on a 2-core machine.
 """
 

@@ -1,4 +1,4 @@
-"""The cost of one realisation of the realistic validation (issue 20, item 8):
+"""The cost of one realisation of the realistic validation:
 
     planck-bayes validate --config examples/realistic_beams.toml --start 2008-09-15 \\
         --rings 1500 --method laplace --realisations 100 --workers 2
@@ -29,10 +29,10 @@ realisations in one process, one BLAS thread, and prints:
 
     python benchmarks/bench_realistic_fit.py                      # 5 realisations
     python benchmarks/bench_realistic_fit.py --realisations 10 --profile
-    python benchmarks/bench_realistic_fit.py --against fe1a1c4    # before issue 20 item 8
+    python benchmarks/bench_realistic_fit.py --against fe1a1c4    # against the older fits
     python benchmarks/bench_realistic_fit.py --full --realisations 2  # the whole mission
 
-Target (issue 20, item 8): at most 1 s of CPU a realisation on this
+Target: at most 1 s of CPU a realisation on this
 machine. Measured (``--realisations 8 --against fe1a1c4``, the machine
 shared at a load of 1-3, so the CPU seconds of one code vary by 20 % from
 run to run and the ratio by turns is the steadier figure): this tree

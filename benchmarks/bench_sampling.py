@@ -8,7 +8,7 @@ posterior of the six global parameters in memory with the default
 convergence criterion of planck_bayes/bayes/sampling.py holds (50 tau,
 ESS >= 1000 per parameter, tau stable to 5 %); prints the wall time, the
 steps, and the ESS (the criterion's and arviz's bulk ESS after burn-in).
-Target (issue 4): under 2 minutes on this 2-core machine.
+Target: under 2 minutes on this 2-core machine.
 """
 
 import dataclasses

@@ -5,7 +5,7 @@
 Prints the wall time of `simulate(Config())` (all five planets, all 74
 detectors, 10950 rings; best of 3, after one warm-up that opens the
 ephemeris), the peak memory the simulation allocates (tracemalloc) and the
-process's maximum resident set size. Target (issue 2): < 2 s, < 1 GB.
+process's maximum resident set size. Target: < 2 s, < 1 GB.
 """
 
 import os

@@ -1,4 +1,4 @@
-"""Time ``planck-bayes validate`` at the sizes issue 11 targets, on a
+"""Time ``planck-bayes validate`` at its target sizes, on a
 process pool of ``--workers`` workers.
 
     python benchmarks/bench_validate.py                       # both targets
@@ -17,7 +17,7 @@ largest worker and of the parent, and the load average before and after
 wall time is an upper bound). Whether the validation passed is printed
 too: a fast wrong answer is no answer.
 
-Targets (issue 11): 1000 Laplace realisations in under 5 minutes and 200
+Targets: 1000 Laplace realisations in under 5 minutes and 200
 emcee realisations in under 15 minutes on this 2-core machine, memory
 under 2 GB.
 """

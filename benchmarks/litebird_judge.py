@@ -1,5 +1,5 @@
 """The judge's generator: time-ordered data of Jupiter's transits made by
-litebird_sim's pointing code, not the package's (issue 19, item 6).
+litebird_sim's pointing code, not the package's.
 
     python benchmarks/litebird_judge.py -o DIR [--config mission.toml] [--seed N]
         [--minutes 60] [--max-rings N] [--detectors A,B] [--fknee-mhz 50]

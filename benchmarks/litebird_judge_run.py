@@ -1,4 +1,4 @@
-"""The judge by an outside simulator, run (issue 19, item 6): R realisations
+"""The judge by an outside simulator, run: R realisations
 of generate (litebird_sim) -> ``planck-bayes detect`` -> ``planck-bayes
 sample``, and the z of the six globals against their truths.
 

@@ -1,4 +1,4 @@
-"""The noise model's effects (issue 10), each injected into the simulation
+"""The noise model's effects, each injected into the simulation
 alone, fitted by today's model and by the extended one: mean z and rms z,
 z = (posterior mean - truth) / posterior sd, of the six globals and the
 offsets of --detectors (default 217-1 and LFI-27M) over R

@@ -59,7 +59,7 @@ ROWS = {
         {"exclude_planets": ["jupiter", "saturn"], "exclude_above_ghz": 217}),
 }
 # the last row: every beam effect above at once, i.e. examples/realistic.toml's
-# [beams] and [priors.beams] (not its pointing noise and drift, issue 10's)
+# [beams] and [priors.beams] (not its pointing noise and drift)
 ROWS["all at once (examples/realistic.toml)"] = (
     {k: v for beams, _ in ROWS.values() for k, v in beams.items()},
     {k: v for _, pri in ROWS.values() for k, v in pri.items()})

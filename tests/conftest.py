@@ -26,8 +26,9 @@ def realistic_beams():
     ``[priors.beams]``, with ``[noise]``, ``[drift]``, ``[truth]``
     ``drift_arcsec`` and the noise keys of ``[priors]`` (widths,
     hyperparameters, ring gain, amplitude floor, drift prior) at their
-    defaults -- the instrument of issue 9's beam tests and figures, before
-    issue 10 switched the pointing noise and the drift on in the file."""
+    defaults: the real beams alone, the instrument of the beam tests and of
+    docs/robustness.md's figures (the file also switches the pointing noise
+    and a non-linear drift on)."""
     from dataclasses import replace
     from pathlib import Path
 

@@ -86,12 +86,12 @@ def test_realistic_toml_switches_on_every_effect():
     cfg, default = load_config(EXAMPLES / "realistic.toml"), Config()
     # the mission is the built-in one
     assert cfg.mission == default.mission
-    # issue 9: the beams and what the posterior knows of them
+    # the beams and what the posterior knows of them
     beams = ("model", "fwhm_scatter_percent", "ellipticity_scatter", "angle_scatter_deg",
              "time_constants", "tau_scatter_percent", "saturation_k")
     priors_beams = ("fwhm_frac_sd", "ellipticity_sd", "angle_sd_deg", "tau_frac_sd",
                     "exclude_planets", "exclude_above_ghz")
-    # issue 10: the pointing noise, the drift, and the model's side of both
+    # the pointing noise, the drift, and the model's side of both
     noise = ("star_tracker_corr_arcsec", "gain_drift_percent", "planet_at_crossing")
     drift = ("model", "breakpoints_days", "jumps_days", "knots_days")
     priors = ("drift_sd_arcsec", "hyper_widths", "width_log_sd", "ring_gain_percent")

@@ -1,5 +1,5 @@
-"""The judge by an outside simulator, end to end (benchmarks/litebird_judge_run.py,
-issue 19 item 6): one realisation made by litebird_sim's pointing code,
+"""The judge by an outside simulator, end to end (benchmarks/litebird_judge_run.py):
+one realisation made by litebird_sim's pointing code,
 then ``planck-bayes detect``, then ``planck-bayes sample``; its truth is
 recovered in the posterior's gauge. The 50-realisation statistics are
 docs/tod.md's table ("The judge: litebird_sim"), not a test: about an hour.

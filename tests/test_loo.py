@@ -405,7 +405,7 @@ def test_data_groups_coordinates_units_and_truth(idata):
     names = np.asarray(obs.focal_plane.names).astype(str)
     assert list(np.asarray(od["detector"])) == list(names[obs.det])
     assert set(np.asarray(od["planet"]).astype(str)) <= set(obs.planets)
-    # every angle in arcsec, the phase too (it was in deg beside its error in arcsec)
+    # every angle in arcsec, the phase too, as its error
     assert np.allclose(np.asarray(od["phase"]) / 3600, np.degrees(obs.phase), rtol=1e-14)
     assert np.allclose(np.asarray(cd["phase_err"]) / 3600, np.degrees(obs.phase_err))
     assert np.allclose(np.asarray(cd["amplitude_err"]), obs.amp_err)

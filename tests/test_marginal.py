@@ -140,8 +140,7 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets(arcsec_offsets):
     globals' posterior, against an independent reference: the conditional
     maximum found by brute force on the full Posterior alone
     (:func:`_conditional_maximum`, no MarginalOffsets code; its last
-    step's gradient norm 0.002-0.14 against 30-55 at the old class's
-    point). Measured: a spread of 1.1e-3 at 1 sd and 1.3e-2 at 2 sd
+    step's gradient norm 0.002-0.14). Measured: a spread of 1.1e-3 at 1 sd and 1.3e-2 at 2 sd
     (bounds 0.01 and 0.05), the 8-refinement conditional mean within
     1.4e-3 arcsec of the reference's (bound 0.01 arcsec). The class with
     the Jacobian fixed at the reference failed every one: a spread of 0.22

@@ -162,7 +162,7 @@ def test_no_file_written(idata, tmp_path, monkeypatch):
 
 def test_backend_not_switched():
     """Importing and calling the plotting functions leaves the backend
-    as the caller set it (the old code switched to Agg)."""
+    as the caller set it (no switch to Agg)."""
     code = """
 import matplotlib
 matplotlib.use("svg")

@@ -37,8 +37,8 @@ def test_apply_pi_is_the_likelihood_metric(post):
     r_psi, r_amp = post.residuals(p)
     p_psi, p_amp = post.apply_pi(r_psi, r_amp)
     chi2 = np.sum(r_psi * p_psi, 1) + np.sum(r_amp * p_amp, 1)
-    # terms of 1e7 cancel in r . Pi r: equal to 1e-3 (it was 5e-2 with the
-    # explicit inverse of each ring's Woodbury matrix)
+    # terms of 1e7 cancel in r . Pi r: equal to 1e-3 (an explicit inverse
+    # of each ring's Woodbury matrix would give 5e-2)
     assert np.allclose(-0.5 * chi2, post.log_likelihood(p), rtol=0, atol=1e-3)
 
 

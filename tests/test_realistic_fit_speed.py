@@ -1,5 +1,5 @@
-"""Issue 20, item 8: the realistic validation's fits made cheaper without
-changing what they compute. Each speed-up is checked against the path it
+"""The realistic validation's fits: the cheaper paths compute what the
+paths they replaced computed. Each speed-up is checked against the path it
 replaced, kept here as the reference (benchmarks/bench_realistic_fit.py
 times both and compares whole records against an older commit).
 
@@ -54,7 +54,7 @@ from planck_bayes.model.beams import (BeamResponse, beam_covariance, compress, d
 from planck_bayes.model.photometry import disc_beam_response
 from planck_bayes.units import ARCMIN, DEG
 
-# the command of issue 20 item 8: examples/realistic_beams.toml, 1500 rings from 2008-09-15
+# the realistic validation's mission: examples/realistic_beams.toml, 1500 rings from 2008-09-15
 REALISTIC = load_config(Path(__file__).resolve().parents[1] / "examples" / "realistic_beams.toml"
                         ).override(mission__start="2008-09-15", mission__n_rings=1500)
 LAPLACE = ValidationOptions(method="laplace")

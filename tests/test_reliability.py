@@ -439,8 +439,7 @@ def test_file_size_limit_while_sampling_keeps_the_chain(tmp_path, capsys):
     status 2, no lock or temporary left; the chain stays readable at its
     last commit, is not touched by a rerun under the limit, and a rerun
     without the limit resumes to the uninterrupted run's chain, bit for
-    bit. (It was six HDF5 tracebacks and a segmentation fault, leaving a
-    stale lock and a chain file no run could open.)"""
+    bit."""
     import emcee
 
     sim = tmp_path / "s.ecsv"
@@ -490,8 +489,7 @@ def test_file_size_limit_while_validating_keeps_the_records(tmp_path):
     fails in one line naming realisations.jsonl, status 2; the file is cut
     back to its complete records (not left with half a line), and a rerun
     without the limit ends with the uninterrupted run's records (all but
-    their wall-clock seconds).
-    (It was "File too large" with no file named, and a record cut short.)"""
+    their wall-clock seconds)."""
     argv = ["validate", "--method", "laplace", "--start", "2008-09-15", "--rings", "1500",
             "--realisations", "8", "--workers", "1", "--no-progress"]
     whole, cut = tmp_path / "whole", tmp_path / "cut"
@@ -779,7 +777,7 @@ def test_compare_runs_its_monte_carlo_on_the_scheduler(tmp_path, monkeypatch):
     assert seen == {"scheduler": "tcp://127.0.0.1:8786", "executor": sentinel}
 
 
-# --- values that used to be accepted or to end in a traceback ---------------------------------
+# --- values refused in one line (not accepted, no traceback) ---------------------------------
 
 @pytest.mark.parametrize("command", ["transits", "simulate", "forecast", "validate", "reproduce",
                                      "bias"])

@@ -1,4 +1,4 @@
-"""The simulator's pointing-noise effects (issue 10): a correlated star
+"""The simulator's pointing-noise effects: a correlated star
 tracker, gain drift, the planet at each detection's crossing time; each
 off by default with the simulator's output unchanged, and bad values
 refused with the field named."""
