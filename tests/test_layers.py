@@ -40,7 +40,7 @@ LAYERS = {
     "lsq.montecarlo": 5, "lsq.tables": 5, "lsq.figures": 5,
     "bayes.validate": 5, "bayes.validation_run": 5, "bayes.coverage": 5,
     "bayes.sbc": 5, "bayes.sbc_plots": 5, "bayes.truth_prior": 5,
-    "bayes.forecast": 5, "bayes.forecast_plots": 5,
+    "bayes.forecast": 5, "bayes.forecast_plots": 5, "bayes.comparison": 5,
     "report": 6, "report_plots": 6, "cli": 6, "_entry": 6, "__main__": 6,
     # The package's root re-exports the public API from every layer.
     "__init__": 6,

@@ -227,8 +227,6 @@ def test_time_stamps_that_go_back_are_refused(streams, tmp_path):
 
 
 def test_an_observation_across_a_leap_second_is_refused(streams, tmp_path):
-    from astropy.time import Time
-
     src = streams[0]
     w = src.window(src.detectors[0], src.t_start, src.t_stop)
     start = 1483225200.0  # 2016-12-31 23:00 UTC; the leap second at 23:59:60

@@ -13,39 +13,12 @@ import numpy as np
 
 from planck_bayes.cli._common import (_check_realisations, _convergence_status, _detector_list,
                                       _executor, _sample, _say, _write_text_atomic)
+from planck_bayes.bayes.comparison import posterior_against_lsq
 from planck_bayes.cli.render import _compare_markdown, _loo_markdown
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.mission.config import load_config
 
 __all__ = []
-
-
-def _compare_rows(nc_path, realisations, workers, progress, executor=None):
-    from planck_bayes.bayes.inference import load_netcdf
-    from planck_bayes.lsq.montecarlo import NAMES, run_monte_carlo
-    from planck_bayes.lsq.tables import PAPER_TABLE3
-
-    idata = load_netcdf(nc_path, require=("config", "lsq_covariance_arcsec2"))
-    rows_post = {r["parameter"]: r for r in __import__("planck_bayes.bayes.inference", fromlist=["summary"]).summary(idata)}
-    attrs = idata.posterior.attrs
-    config = Config.from_dict(json.loads(attrs["config"]))
-    cov = np.array(json.loads(attrs["lsq_covariance_arcsec2"]))
-    mc = run_monte_carlo(config, realisations=realisations, max_workers=workers,
-                         executor=executor, single_transit=False, progress=progress,
-                         description="least-squares Monte Carlo")
-    from planck_bayes.units import ARCSEC
-
-    strategy = config.mission.strategy
-    rows = []
-    for k, name in enumerate(NAMES):
-        rows.append({
-            "parameter": name,
-            "posterior_sd": rows_post[name]["sd"],
-            "lsq_formal_error": float(np.sqrt(cov[k, k])),
-            "lsq_mc_dispersion": float(mc.theta[:, k].std(ddof=1) / ARCSEC),
-            "paper": PAPER_TABLE3[name][strategy],
-        })
-    return rows
 
 
 _LOO_MODELS = (("full", "", False, False), ("independent", "_independent", True, False),
@@ -152,8 +125,9 @@ def _cmd_compare(args) -> int:
         raise InputError("RUN.nc", args.run_nc, "file not found; run `planck-bayes sample` first")
     _check_realisations(args.realisations)
     with _executor(args) as ex:  # --scheduler: the Monte Carlo on dask
-        rows = _compare_rows(args.run_nc, args.realisations, args.workers, not args.no_progress,
-                             executor=ex)
+        rows = posterior_against_lsq(args.run_nc, realisations=args.realisations,
+                                     workers=args.workers, progress=not args.no_progress,
+                                     executor=ex)
     sys.stdout.write(_compare_markdown(rows))
     if args.json:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")

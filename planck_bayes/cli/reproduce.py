@@ -8,7 +8,7 @@ from pathlib import Path
 
 from planck_bayes import __version__
 from planck_bayes.cli._common import _config_from, _executor, _sample, _say, _write_corner_and_trace
-from planck_bayes.cli.compare import _compare_rows
+from planck_bayes.bayes.comparison import posterior_against_lsq
 from planck_bayes.cli.render import (_bias_markdown, _compare_markdown, _markdown_transits,
                                      _summary_markdown, _tables_text)
 
@@ -105,8 +105,9 @@ def _reproduce_bayes(sim, args) -> dict:
     print(_summary_markdown(out.summary()))
     print("## Posterior against least squares and the paper\n")
     with _executor(args) as ex:
-        rows = _compare_rows(out.nc_path, args.realisations, args.workers, not args.no_progress,
-                             executor=ex)
+        rows = posterior_against_lsq(out.nc_path, realisations=args.realisations,
+                                     workers=args.workers, progress=not args.no_progress,
+                                     executor=ex)
     print(_compare_markdown(rows))
     corner_png, trace_png = _write_corner_and_trace(out.nc_path)
     print(f"Corner plot: {corner_png}; traces: {trace_png}.")
