@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from planck_bayes.mission.config import (Config, DriftConfig, NoiseConfig, PriorsConfig,
+from planck_bayes.config import (Config, DriftConfig, NoiseConfig, PriorsConfig,
                                          load_config)
 
 REALISTIC = Path(__file__).resolve().parents[1] / "examples" / "realistic.toml"

@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.mission.config import Config, load_config  # noqa: E402
+from planck_bayes.config import Config, load_config  # noqa: E402
 from planck_bayes.model.beams import detection_response  # noqa: E402
 from planck_bayes.model.geometry import transit  # noqa: E402
 from planck_bayes.model.photometry import (  # noqa: E402

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from planck_bayes.bayes.backend import ChainFile  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.bayes.sampling import ConvergenceWarning, sample  # noqa: E402
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from astropy.time import Time
 
 from planck_bayes.bayes.forecast import Grid, SharedPlanets, forecast
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import numpy as np  # noqa: E402
 
 from planck_bayes.bayes.job import sample_posterior, truth_arcsec  # noqa: E402
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 

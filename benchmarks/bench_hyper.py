@@ -30,7 +30,7 @@ from planck_bayes.bayes.hyper import WidthMarginal  # noqa: E402
 from planck_bayes.bayes.inference import az  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.bayes.sampling import sample  # noqa: E402
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 

@@ -42,7 +42,7 @@ from scipy.linalg import cho_factor, cho_solve  # noqa: E402
 
 from planck_bayes.bayes import posterior as posterior_module  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
 
 from _realistic import realistic_beams  # noqa: E402  (benchmarks/_realistic.py)

@@ -89,7 +89,7 @@ STAGES = (
 WORKER = r"""
 import json, sys, time
 import planck_bayes
-from planck_bayes.mission.config import load_config
+from planck_bayes.config import load_config
 from planck_bayes.bayes.validate import ValidationOptions, realisation
 spec = json.loads(sys.argv[1])
 config = load_config(spec["config"]).override(**spec["mission"])
@@ -207,7 +207,7 @@ def per_realisation(times) -> tuple[float, float]:
 def profile(index: int, top: int, mission: dict) -> None:
     sys.path.insert(0, str(ROOT))
     from planck_bayes.bayes.validate import ValidationOptions, realisation
-    from planck_bayes.mission.config import load_config
+    from planck_bayes.config import load_config
 
     config = load_config(CONFIG).override(**mission)
     options = ValidationOptions(method="laplace")

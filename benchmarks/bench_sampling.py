@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from planck_bayes.bayes.inference import az  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.bayes.sampling import sample  # noqa: E402
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 
 

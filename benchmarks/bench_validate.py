@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from planck_bayes.bayes.validate import ValidationOptions  # noqa: E402
 from planck_bayes.bayes.validation_run import run_validation  # noqa: E402
-from planck_bayes.mission.config import load_config  # noqa: E402
+from planck_bayes.config import load_config  # noqa: E402
 
 TARGETS = {"laplace": (1000, 5 * 60.0), "emcee": (200, 15 * 60.0)}
 

@@ -32,7 +32,7 @@ from planck_bayes.lsq.method import solve
 from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,
                                          simulate_realisation)
 from planck_bayes.errors import FitError
-from planck_bayes.mission.config import load_config
+from planck_bayes.config import load_config
 from planck_bayes.units import ARCSEC
 
 ROOT = Path(__file__).resolve().parents[1]

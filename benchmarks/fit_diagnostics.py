@@ -33,7 +33,7 @@ from planck_bayes.bayes import job  # noqa: E402
 from planck_bayes.bayes.posterior import Posterior  # noqa: E402
 from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
                                          simulate_realisation)
-from planck_bayes.mission.config import Config, load_config  # noqa: E402
+from planck_bayes.config import Config, load_config  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402
 
 from _realistic import realistic_beams  # noqa: E402  (benchmarks/_realistic.py)

@@ -37,7 +37,7 @@ import numpy as np
 
 from planck_bayes.bayes.forecast import fisher_covariance, noise_free_simulation
 from planck_bayes.bayes.job import build_posterior, truth_arcsec
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.flown import read_flown_focal_plane
 from planck_bayes.mission.focalplane import default_focal_plane
 from planck_bayes.simulation.simulator import simulate

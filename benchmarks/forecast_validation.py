@@ -18,7 +18,7 @@ import numpy as np
 
 from planck_bayes.bayes.forecast import forecast_point, monte_carlo_means
 from planck_bayes.bayes.posterior import GLOBAL_NAMES
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 POINTS = {
     "2008-07-01 sinusoidal": dict(mission__start="2008-07-01"),

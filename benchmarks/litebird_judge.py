@@ -127,7 +127,7 @@ def main(argv=None) -> int:
     from astropy.time import Time
 
     from planck_bayes.mission import focalplane_io as fio
-    from planck_bayes.mission.config import Config, load_config
+    from planck_bayes.config import Config, load_config
     from planck_bayes.model import quaternions as qt
     from planck_bayes.model.drift import calibration_at
     from planck_bayes.model.geometry import lonlat_to_vector, transit, vector_to_lonlat

@@ -180,7 +180,7 @@ def _cli(*argv, log):
 
 def run_one(k: int, args, generator) -> dict:
     """Realisation ``k``: its record (module notes)."""
-    from planck_bayes.mission.config import load_config
+    from planck_bayes.config import load_config
 
     t0 = time.perf_counter()
     truth = draw_truth(args.seed, k)

@@ -60,7 +60,7 @@ PLANET_PHASE_DEG = (5.0, 90.0, 160.0, 270.0, 330.0)
 ETA_IN_FWHM = (-1.0, 0.0, 1.0)
 ROLLS = (60.0 * ARCSEC, 10.0 * ARCMIN)
 BORESIGHT_SHIFT = 60.0 * ARCSEC
-# rho0, rho1, alpha_FRP0, alpha_FRP1 [arcsec]: the default truth of planck_bayes.mission.config
+# rho0, rho1, alpha_FRP0, alpha_FRP1 [arcsec]: the default truth of planck_bayes.config
 DRIFTS_ARCSEC = (60.0, 30.0, 20.0, -10.0)
 
 

@@ -28,7 +28,7 @@ import json, sys
 from concurrent.futures import ThreadPoolExecutor
 from planck_bayes.bayes.validate import ValidationOptions
 from planck_bayes.bayes.validation_run import run_validation
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 cfg = Config().override(mission__start="2008-09-15", mission__n_rings=1500)
 _, records = run_validation(cfg, ValidationOptions(method="laplace"), int(sys.argv[1]),
                             executor=ThreadPoolExecutor(1))

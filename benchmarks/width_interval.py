@@ -44,7 +44,7 @@ from planck_bayes.bayes.hyper import WidthMarginal  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
                                          simulate_realisation)
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 

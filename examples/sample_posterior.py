@@ -12,7 +12,7 @@ DIR/example.nc (arviz); DIR defaults to chains/. About two minutes here.
 import argparse
 
 from planck_bayes.bayes.job import sample_posterior
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.simulation.simulator import simulate
 
 

@@ -17,7 +17,7 @@ import argparse
 
 from planck_bayes.bayes.validate import ValidationOptions
 from planck_bayes.bayes.validation_run import run_validation, summary_markdown
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 
 def main(argv=None):

@@ -26,7 +26,7 @@ The public API, imported on first use::
 __version__ = "0.1.0"
 
 _API = {
-    "Config": "mission.config", "load_config": "mission.config",
+    "Config": "config.loader", "load_config": "config.loader",
     "RingTable": "mission.rings",
     "read_attitude": "mission.attitude", "observer_of": "mission.orbit",
     "simulate": "simulation.simulator", "read_simulation": "simulation.storage",

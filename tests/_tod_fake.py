@@ -23,7 +23,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from astropy.time import Time
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import default_focal_plane
 from planck_bayes.mission.rings import planet_geometry
 from planck_bayes.model.geometry import detector_direction, transit

@@ -2,7 +2,7 @@
 
 import pytest
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 # a short mission: the autumn 2008 transit of Jupiter and Neptune's
 SHORT = Config().override(mission__start="2008-09-15", mission__n_rings=1500)
@@ -32,7 +32,7 @@ def realistic_beams():
     from dataclasses import replace
     from pathlib import Path
 
-    from planck_bayes.mission.config import (DriftConfig, NoiseConfig, PriorsConfig,
+    from planck_bayes.config import (DriftConfig, NoiseConfig, PriorsConfig,
                                              load_config)
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "examples" / "realistic.toml")

@@ -9,7 +9,7 @@ from planck_bayes.errors import InputError
 from planck_bayes.mission.attitude import (
     AttitudeTable, attitude_from_table, read_attitude, write_attitude,
 )
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.config import Config, load_config
 from planck_bayes.model.geometry import vector_to_lonlat
 from planck_bayes.simulation.simulator import mission_geometry, simulate
 from planck_bayes.units import DEG

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from planck_bayes.cli import main as cli_main
-from planck_bayes.mission.config import load_config
+from planck_bayes.config import load_config
 
 SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "bring_your_own_data" / "byod.py"
 
@@ -177,7 +177,7 @@ def test_ignoring_the_lissajous_orbit_biases_the_fit():
     (Jupiter and Neptune, autumn 2008): with the right orbit the least
     squares find the truth; with the L2 point psi_ref0 and alpha_frp0 move
     by many formal errors."""
-    from planck_bayes.mission.config import Config
+    from planck_bayes.config import Config
 
     compare = runpy.run_path(str(SCRIPT.with_name("orbit_matters.py")), run_name="example")["compare"]
     rows = {r["parameter"]: r for r in compare(

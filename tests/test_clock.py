@@ -16,7 +16,7 @@ from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve
 from planck_bayes.mission.attitude import AttitudeTable, write_attitude
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.config import Config, load_config
 from planck_bayes.mission.rings import MJD_TO_JD, mission_days
 from planck_bayes.model.clock import MissionClock
 from planck_bayes.model.drift import DriftModel

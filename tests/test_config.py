@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.config import Config, load_config
 from planck_bayes.errors import InputError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -99,7 +99,7 @@ def test_brightness_scales_the_simulated_amplitudes():
 
 
 def test_beams_section():
-    from planck_bayes.mission.config import BeamsConfig
+    from planck_bayes.config import BeamsConfig
 
     c = Config()
     assert c.beams == BeamsConfig() and c.beams.is_default and "beams" not in c.to_dict()
@@ -117,7 +117,7 @@ def test_beams_section():
 
 
 def test_a_toml_file_with_a_byte_order_mark_loads(tmp_path):
-    from planck_bayes.mission.config import load_config
+    from planck_bayes.config import load_config
 
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf[mission]\nn_rings = 1234\n")

@@ -21,7 +21,7 @@ from _tod_fake import make_fake  # noqa: E402
 
 from planck_bayes.cli import main  # noqa: E402
 from planck_bayes.errors import InputError  # noqa: E402
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.model.photometry import disc_beam_response  # noqa: E402
 from planck_bayes.model.quaternions import boresight_attitude, slerp, spin_and_phase  # noqa: E402
 from planck_bayes.tod.detect import DETECT_COLUMNS, Profile, detect, write_detections  # noqa: E402

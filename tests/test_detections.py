@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.detections.files import read_detections
 from planck_bayes.errors import InputError
 from planck_bayes.simulation.simulator import simulate

@@ -80,7 +80,7 @@ def test_a_simulated_list_through_csv_is_the_same_list(tmp_path):
     and read back with its ring table, are its ECSV table, and join the ring
     table as the original does."""
     from planck_bayes.detections.observations import Observations
-    from planck_bayes.mission.config import Config
+    from planck_bayes.config import Config
     from planck_bayes.simulation.simulator import simulate
 
     cfg = Config().override(mission__n_rings=2400, mission__planets=["jupiter"],

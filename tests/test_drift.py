@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.config import Config, load_config
 from planck_bayes.model.drift import DriftModel, calibration_at
 from planck_bayes.model.clock import MissionClock
 from planck_bayes.model.geometry import CalibrationParameters

@@ -52,7 +52,7 @@ def test_planck_2009_preset_is_the_flown_cycloid():
     import numpy as np
 
     from planck_bayes.mission import ephemeris as eph
-    from planck_bayes.mission.config import load_config
+    from planck_bayes.config import load_config
     from planck_bayes.model.geometry import lonlat_to_vector, vector_to_lonlat
     from planck_bayes.simulation.simulator import mission_geometry
 
@@ -81,7 +81,7 @@ def test_realistic_toml_switches_on_every_effect():
     model's knowledge matching the simulation's, and the drift inside the
     default mission it is written for."""
     from planck_bayes.errors import InputError
-    from planck_bayes.mission.config import Config, load_config
+    from planck_bayes.config import Config, load_config
 
     cfg, default = load_config(EXAMPLES / "realistic.toml"), Config()
     # the mission is the built-in one

@@ -6,7 +6,7 @@ import pytest
 
 from planck_bayes.lsq.figures import bias_by_channel
 from planck_bayes.lsq.montecarlo import run_monte_carlo
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 SHORT = Config().override(mission__start="2008-09-15", mission__n_rings=1500)
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.flown import flown_offsets, read_flown_focal_plane
 from planck_bayes.mission.focalplane import default_focal_plane
 from planck_bayes.simulation.truth import make_truth

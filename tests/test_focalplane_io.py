@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from planck_bayes.errors import InputError
 from planck_bayes.mission import focalplane_io as fio
-from planck_bayes.mission.config import load_config
+from planck_bayes.config import load_config
 from planck_bayes.mission.focalplane import FocalPlane, default_focal_plane
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.units import ARCMIN, DEG

@@ -26,7 +26,7 @@ from planck_bayes.bayes.forecast_plots import plot_gaps, plot_sd_vs_start
 from planck_bayes.bayes.posterior import Posterior
 from planck_bayes.cli import main
 from planck_bayes.detections.observations import Observations
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.model.photometry import phase_error
 from planck_bayes.simulation.simulator import mission_geometry, simulate, uniform_ring_epochs
 from planck_bayes.units import ARCSEC
@@ -260,7 +260,7 @@ def test_cli_forecast_bad_input_no_traceback(tmp_path):
 def _drift_config():
     from pathlib import Path
 
-    from planck_bayes.mission.config import load_config
+    from planck_bayes.config import load_config
 
     return load_config(Path(__file__).resolve().parents[1] / "examples" / "drift.toml")
 

@@ -14,7 +14,7 @@ from planck_bayes.bayes.posterior import Posterior
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.simulation.simulator import simulate
 from planck_bayes.units import ARCSEC
 

@@ -648,7 +648,7 @@ def test_a_file_toast_writes_is_read_and_detected(tmp_path):
     from _tod_fake import make_fake
     from test_tod_toast import _unix, toast_attitude
 
-    from planck_bayes.mission.config import Config
+    from planck_bayes.config import Config
     from planck_bayes.tod.detect import detect
     from planck_bayes.tod.toast3 import open_toast
 

@@ -14,7 +14,7 @@ from astropy.table import Table
 
 from planck_bayes.bayes.job import chain_identity, sample_posterior
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.simulation.simulator import simulate
 
 SHIPPED_FOCAL_PLANE = Path(__file__).resolve().parents[1] / "planck_bayes" / "data" / "focalplane.ecsv"

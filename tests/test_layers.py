@@ -33,7 +33,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "planck_bayes"
 LAYERS = {
     "errors": 0, "units": 0, "_io": 0, "_threads": 0, "_executors": 0, "_figure": 0,
     "model": 1,
-    "mission": 2,
+    "mission": 2, "config": 2,
     "detections": 3, "tod": 3,
     "simulation": 4, "tod.simulate": 4,  # time streams from the simulator's truth
     "lsq": 4, "bayes": 4,

@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.lsq.method import (
     NotConstrainedError,

@@ -6,7 +6,7 @@ import emcee
 import numpy as np
 import pytest
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.bayes.marginal import MarginalOffsets
 from planck_bayes.bayes.posterior import Posterior
 from planck_bayes.lsq.method import solve

@@ -7,7 +7,7 @@ from astropy.time import Time
 
 from planck_bayes.errors import InputError
 from planck_bayes.mission import ephemeris as eph
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.config import Config, load_config
 from planck_bayes.mission.orbit import (
     LissajousObserver, SPKObserver, observer_of, read_orbit_table, write_orbit_table,
 )

@@ -48,7 +48,7 @@ import pytest
 
 from planck_bayes.bayes import surrogate
 from planck_bayes.bayes.validate import ValidationOptions, realisation
-from planck_bayes.mission.config import load_config
+from planck_bayes.config import load_config
 from planck_bayes.model.beams import (BeamResponse, beam_covariance, compress, detection_response,
                                       time_constant_peak)
 from planck_bayes.model.photometry import disc_beam_response

@@ -595,7 +595,7 @@ def test_companion_names_one_rule(tmp_path):
 
 def test_tables_headings_name_their_mission():
     from planck_bayes.lsq.tables import table_missions, to_markdown
-    from planck_bayes.mission.config import Config
+    from planck_bayes.config import Config
 
     config = Config().override(mission__start="2008-09-15", mission__n_rings=3000)
     missions = table_missions(config)
@@ -750,7 +750,7 @@ def test_tables_use_and_name_the_mission(tmp_path, capsys, monkeypatch):
 
 def test_compare_runs_its_monte_carlo_on_the_scheduler(tmp_path, monkeypatch):
     """`compare --scheduler` hands the least-squares Monte Carlo to that
-    executor (it used to run local processes whatever the option said)."""
+    executor, not to local processes."""
     from contextlib import contextmanager
 
     import planck_bayes._executors as executors
@@ -763,14 +763,14 @@ def test_compare_runs_its_monte_carlo_on_the_scheduler(tmp_path, monkeypatch):
         seen["scheduler"] = scheduler
         yield sentinel
 
-    def fake_rows(nc_path, realisations, workers, progress, executor=None):
+    def fake_rows(nc_path, *, realisations, workers, progress, executor=None):
         seen["executor"] = executor
         return []
 
     monkeypatch.setattr(executors, "open_executor", fake_open_executor)
     import planck_bayes.cli.compare as compare
 
-    monkeypatch.setattr(compare, "_compare_rows", fake_rows)
+    monkeypatch.setattr(compare, "posterior_against_lsq", fake_rows)
     nc = tmp_path / "run.nc"
     nc.write_bytes(b"")
     assert cli.main(["compare", str(nc), "--scheduler", "tcp://127.0.0.1:8786"]) == 0

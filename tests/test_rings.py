@@ -13,7 +13,7 @@ from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve
 from planck_bayes.mission import ephemeris as eph
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.rings import MJD_TO_JD, RingTable
 from planck_bayes.simulation.simulator import prepare, simulate, uniform_ring_epochs
 from planck_bayes.units import ARCSEC, DEG

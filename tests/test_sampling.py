@@ -17,7 +17,7 @@ from planck_bayes.bayes.backend import ChainFile, Checkpoint
 from planck_bayes.bayes.inference import load_netcdf, save_netcdf, summary
 from planck_bayes.bayes.sampling import ConvergenceWarning, sample
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config, SamplingConfig
+from planck_bayes.config import Config, SamplingConfig
 
 MEAN = np.array([1.0, -2.0, 0.5])
 SD = np.array([0.1, 2.0, 0.01])

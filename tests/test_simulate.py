@@ -5,7 +5,7 @@ likelihood)."""
 import numpy as np
 import pytest
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.errors import InputError
 from planck_bayes.model.geometry import lonlat_to_vector, transit
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response

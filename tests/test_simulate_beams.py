@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.simulation.simulator import read_simulation, simulate
 from planck_bayes.simulation.truth import beam_stream, seeds
 from planck_bayes.units import ARCSEC, DEG

@@ -11,7 +11,7 @@ import pytest
 
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.config import Config, load_config
 from planck_bayes.model.geometry import transit
 from planck_bayes.simulation.simulator import ar1_series, prepare, simulate
 from planck_bayes.units import ARCSEC

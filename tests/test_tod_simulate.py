@@ -9,7 +9,7 @@ import pytest
 
 from planck_bayes.cli import main
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.rings import planet_geometry, planets_at_epochs
 from planck_bayes.model.geometry import transit
 from planck_bayes.model.photometry import disc_beam_response

@@ -26,7 +26,7 @@ from _tod_fake import make_fake  # noqa: E402
 
 from planck_bayes.cli import main  # noqa: E402
 from planck_bayes.errors import InputError  # noqa: E402
-from planck_bayes.mission.config import Config  # noqa: E402
+from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.mission.focalplane import default_focal_plane  # noqa: E402
 from planck_bayes.mission.focalplane_io import to_quaternions  # noqa: E402
 from planck_bayes.model.quaternions import conjugate, multiply, rotation_z  # noqa: E402

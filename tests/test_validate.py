@@ -16,7 +16,7 @@ from planck_bayes.bayes.validate import ValidationOptions, realisation, realisat
 from planck_bayes.bayes.validation_run import RECORDS, RecordFileWarning, run_validation
 from planck_bayes.cli import main
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.units import ARCSEC
 
@@ -423,7 +423,7 @@ def _drifting():
     drift prior."""
     from pathlib import Path
 
-    from planck_bayes.mission.config import load_config
+    from planck_bayes.config import load_config
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "examples" / "drift_validation.toml")
     assert cfg == SHORT.override(drift__model="piecewise", drift__breakpoints_days=[30.0],

@@ -50,7 +50,7 @@ from planck_bayes.detections.observations import Observations
 from planck_bayes.lsq.method import solve
 from planck_bayes.mission import ephemeris as eph
 from planck_bayes.mission.attitude import AttitudeTable, read_attitude, write_attitude
-from planck_bayes.mission.config import load_config
+from planck_bayes.config import load_config
 from planck_bayes.mission.focalplane import load_focal_plane
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.focalplane_io import write_rimo

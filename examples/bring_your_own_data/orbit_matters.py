@@ -15,7 +15,7 @@ import argparse
 
 from planck_bayes.detections.observations import Observations
 from planck_bayes.lsq.method import solve
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.simulation.simulator import simulate
 from planck_bayes.units import ARCSEC
 

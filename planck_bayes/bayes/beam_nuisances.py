@@ -2,7 +2,7 @@
 each detector's beam that the instrument model does not know exactly.
 
 Three per-detector nuisances, each Gaussian with the width that
-``[priors.beams]`` (:class:`~planck_bayes.mission.config.BeamPriorsConfig`)
+``[priors.beams]`` (:class:`~planck_bayes.config.BeamPriorsConfig`)
 gives, each entering the residuals linearly at the reference point and
 marginalised with the groups' amplitudes by the noise operator
 (:class:`~planck_bayes.bayes.noise.RingNoise`, ``extra_*``):

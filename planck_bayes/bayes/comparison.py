@@ -40,7 +40,7 @@ def posterior_against_lsq(nc_path, *, realisations: int, workers: int | None = N
     from planck_bayes.bayes.inference import load_netcdf, summary
     from planck_bayes.lsq.montecarlo import NAMES, run_monte_carlo
     from planck_bayes.lsq.tables import PAPER_TABLE3
-    from planck_bayes.mission.config import Config
+    from planck_bayes.config import Config
     from planck_bayes.units import ARCSEC
 
     idata = load_netcdf(nc_path, require=("config", "lsq_covariance_arcsec2"))

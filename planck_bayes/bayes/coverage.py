@@ -25,7 +25,7 @@ import numpy as np
 from scipy.stats import norm
 
 from planck_bayes.bayes.job import build_posterior, truth_arcsec
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.lsq.montecarlo import _prepared, map_realisations
 from planck_bayes.bayes.sampling import initial_walkers
 from planck_bayes.simulation.simulator import simulate

@@ -47,7 +47,7 @@ from planck_bayes.detections.observations import Observations
 from planck_bayes.detections.transits import find_transits
 from planck_bayes.errors import InputError
 from planck_bayes.mission import ephemeris as _eph
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.ephemeris import PLANETS
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.orbit import observer_of

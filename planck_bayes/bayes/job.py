@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from planck_bayes._threads import with_fixed_blas_threads
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data, transit_groups
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior, noise_options

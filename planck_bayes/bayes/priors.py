@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planck_bayes.mission.config import PriorsConfig
+from planck_bayes.config import PriorsConfig
 
 __all__ = ["Priors", "log_prior", "prior_precision", "gauge_matrix"]
 

@@ -51,7 +51,7 @@ import numpy as np
 
 from planck_bayes.bayes.backend import ChainFile, Checkpoint, identity_difference
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import SamplingConfig
+from planck_bayes.config import SamplingConfig
 
 log = logging.getLogger(__name__)
 

@@ -33,7 +33,7 @@ the scan by ``kappa eta`` (``kappa = Sigma_ac / Sigma_cc``), a time
 constant delays it by a constant; both enter the phase exactly, as a
 constant plus a term linear in the ordinate. The nonlinearity is not
 modelled (the posterior leaves the affected detections out:
-:class:`~planck_bayes.mission.config.BeamPriorsConfig`). ``width_scale``
+:class:`~planck_bayes.config.BeamPriorsConfig`). ``width_scale``
 scales each detector's beam (the cross-scan width the data fit,
 :class:`~planck_bayes.bayes.posterior.Posterior`).
 """

@@ -41,7 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from planck_bayes.bayes.priors import gauge_matrix
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
 from planck_bayes.model.drift import DriftModel
 from planck_bayes.model.geometry import CalibrationParameters

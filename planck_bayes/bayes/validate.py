@@ -70,7 +70,7 @@ from planck_bayes.bayes.sampling import initial_walkers
 from planck_bayes.bayes.truth_prior import draw_truth, draw_widths
 from planck_bayes.errors import FitError, InputError
 from planck_bayes.lsq.montecarlo import per_config
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.simulation.simulator import mission_geometry, prepare, simulate
 from planck_bayes.units import ARCSEC

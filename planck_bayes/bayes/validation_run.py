@@ -33,7 +33,7 @@ from planck_bayes._io import atomic_path
 from planck_bayes._threads import blas_threads, fixed_blas_threads
 from planck_bayes.bayes.validate import ValidationOptions, config_digest, realisation, summarise
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 __all__ = ["RecordFile", "RecordFileWarning", "run_validation", "RECORDS", "summary_markdown"]
 

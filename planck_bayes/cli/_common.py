@@ -14,7 +14,7 @@ from pathlib import Path
 
 from planck_bayes._io import atomic_path, companion
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config, load_config
+from planck_bayes.config import Config, load_config
 
 __all__ = ["EXIT_NOT_CONVERGED"]
 

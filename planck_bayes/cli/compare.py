@@ -16,7 +16,7 @@ from planck_bayes.cli._common import (_check_realisations, _convergence_status, 
 from planck_bayes.bayes.comparison import posterior_against_lsq
 from planck_bayes.cli.render import _compare_markdown, _loo_markdown
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import load_config
+from planck_bayes.config import load_config
 
 __all__ = []
 

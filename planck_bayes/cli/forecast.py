@@ -14,7 +14,7 @@ from planck_bayes.cli._common import (_FORECAST_OUTPUTS, _config_from, _detector
                                       _write_png, _write_text_atomic)
 from planck_bayes.cli.render import _forecast_markdown, _number
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 __all__ = []
 
@@ -60,7 +60,7 @@ def _start_dates(spec: str) -> list:
     """``FROM:TO:STEP_DAYS`` (inclusive) or a comma-separated list of dates."""
     import astropy.units as u
 
-    from planck_bayes.mission.config import _parse_date
+    from planck_bayes.config.loader import _parse_date
 
     if ":" not in spec:
         dates = [v.strip() for v in spec.split(",") if v.strip()]

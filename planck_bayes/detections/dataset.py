@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from astropy.table import Table
 
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 
 __all__ = ["Dataset"]
 

@@ -18,7 +18,7 @@ from astropy.table import Table
 
 from planck_bayes.detections.transits import transit_labels
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.orbit import observer_of

@@ -11,7 +11,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from planck_bayes._figure import axes_grid
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import default_focal_plane
 from planck_bayes.lsq.montecarlo import run_monte_carlo
 from planck_bayes.units import ARCMIN, ARCSEC

@@ -22,7 +22,7 @@ import numpy as np
 
 from planck_bayes._executors import executor_workers, process_pool
 from planck_bayes._threads import blas_threads, fixed_blas_threads
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.lsq.method import solve, solve_single_transit
 from planck_bayes.detections.observations import Observations

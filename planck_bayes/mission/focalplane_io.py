@@ -725,7 +725,7 @@ def focal_plane_of(config) -> FocalPlane:
 
     Parameters
     ----------
-    config : planck_bayes.mission.config.Config
+    config : planck_bayes.config.Config
         Uses ``[focal_plane] file`` and ``format`` (a RIMO, Level-S or
         table file, :mod:`planck_bayes.mission.focalplane_io`), else
         ``mission.focal_plane`` (a file, or "" for the shipped table), then

@@ -445,7 +445,7 @@ def observer_of(config):
 
     Parameters
     ----------
-    config : planck_bayes.mission.config.Config
+    config : planck_bayes.config.Config
 
     Raises
     ------

@@ -39,7 +39,7 @@ Section 5:
 * selection: detections with observed SNR below ``noise.snr_min`` are
   dropped, as a pipeline would.
 
-Beams (``[beams]``, :class:`~planck_bayes.mission.config.BeamsConfig`):
+Beams (``[beams]``, :class:`~planck_bayes.config.BeamsConfig`):
 with the defaults, circular beams of the table's FWHM and instantaneous,
 linear detectors, exactly as above. Otherwise the true beams of the
 realisation (:func:`~planck_bayes.simulation.truth.true_beams`, scatter
@@ -78,7 +78,7 @@ from planck_bayes.detections.transits import find_transits, transit_labels
 from planck_bayes.errors import InputError
 from planck_bayes.mission import ephemeris as _eph
 from planck_bayes.mission.attitude import read_attitude
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.mission.orbit import observer_of

@@ -22,7 +22,7 @@ from planck_bayes import __version__
 from planck_bayes._io import atomic_path, companion
 from planck_bayes.detections.dataset import Dataset
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.rings import RING_COLUMNS
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.simulation.truth import TrueBeams, Truth

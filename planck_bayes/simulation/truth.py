@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planck_bayes.errors import InputError
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
 from planck_bayes.model.beams import nominal_beams
 from planck_bayes.model.geometry import CalibrationParameters

@@ -63,7 +63,7 @@ from numpy.polynomial import chebyshev
 
 from planck_bayes.errors import InputError
 from planck_bayes.mission.attitude import read_attitude
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import planet_geometry
 from planck_bayes.model.drift import DriftModel, calibration_at
