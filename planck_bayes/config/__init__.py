@@ -154,14 +154,13 @@ The TOML layout (every key optional)::
 from planck_bayes.config.inference import (FULL_TURN_ARCSEC, HYPER_WIDTHS, MAX_WALKERS,
                                            BeamPriorsConfig, PriorsConfig, SamplingConfig,
                                            ValidationConfig)
-from planck_bayes.config.instrument import (BEAM_MODELS, GAIN_DRIFT_PER, TOD_TIME_SCALES,
-                                            BeamsConfig, DriftConfig, NoiseConfig, TodConfig,
-                                            TruthConfig)
+from planck_bayes.config.instrument import (BEAM_MODELS, GAIN_DRIFT_PER, OFFSETS_FORMATS,
+                                            TOD_TIME_SCALES, BeamsConfig, DriftConfig, NoiseConfig,
+                                            TodConfig, TruthConfig)
 from planck_bayes.config.loader import Config, load_config
 from planck_bayes.config.mission import (DE421_END, DE421_START, FOCAL_PLANE_FORMATS,
-                                         OFFSETS_FORMATS, AttitudeConfig, BrightnessConfig,
-                                         FocalPlaneConfig, MissionConfig, OrbitConfig,
-                                         ScanningConfig)
+                                         AttitudeConfig, BrightnessConfig, FocalPlaneConfig,
+                                         MissionConfig, OrbitConfig, ScanningConfig)
 
 __all__ = [
     "MissionConfig", "ScanningConfig", "NoiseConfig", "TruthConfig", "FocalPlaneConfig",

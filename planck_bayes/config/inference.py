@@ -6,6 +6,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from planck_bayes.config.constraints import (at_least, at_most, between, each, non_negative,
+                                             one_of, positive, setting)
+from planck_bayes.mission.ephemeris import PLANETS
+
 __all__ = ["PriorsConfig", "BeamPriorsConfig", "SamplingConfig", "ValidationConfig", "HYPER_WIDTHS",
            "FULL_TURN_ARCSEC", "MAX_WALKERS"]
 
@@ -14,6 +18,9 @@ FULL_TURN_ARCSEC = 1296000
 #: The most walkers ``[sampling] n_walkers`` accepts.
 MAX_WALKERS = 10000
 HYPER_WIDTHS = ("star_tracker", "nutation")
+_PRIOR_WIDTH = between(0, FULL_TURN_ARCSEC, high_open=False, reason=(
+    f"must be positive and at most a full turn, {FULL_TURN_ARCSEC} arcsec"))
+_OFF_OR_POSITIVE = non_negative(reason="must be zero (off) or positive")
 
 
 @dataclass(frozen=True)
@@ -39,12 +46,13 @@ class BeamPriorsConfig:
     none).
     """
 
-    fwhm_frac_sd: float = 0.0
-    ellipticity_sd: float = 0.0
-    angle_sd_deg: float = 0.0
-    tau_frac_sd: float = 0.0
-    exclude_planets: tuple = ()
-    exclude_above_ghz: int = 0
+    fwhm_frac_sd: float = setting(0.0, _OFF_OR_POSITIVE)
+    ellipticity_sd: float = setting(0.0, _OFF_OR_POSITIVE)
+    angle_sd_deg: float = setting(0.0, _OFF_OR_POSITIVE)
+    tau_frac_sd: float = setting(0.0, _OFF_OR_POSITIVE)
+    exclude_planets: tuple = setting((), each(one_of(
+        PLANETS, reason=f"not a planet of the package ({', '.join(PLANETS)})")))
+    exclude_above_ghz: int = setting(0, _OFF_OR_POSITIVE)
 
 
 @dataclass(frozen=True)
@@ -64,15 +72,16 @@ class PriorsConfig:
     ``hypot(sigma_A, f A)``; ``ring_gain_percent``: a gain common to each
     ring's amplitudes, a ring nuisance of that prior sd (0: none)."""
 
-    global_sd_arcsec: float = 600.0
-    offset_sd_arcsec: float = 60.0
-    gauge_sd_arcsec: float = 0.01
-    drift_sd_arcsec: float = 600.0
-    hyper_widths: tuple = ()
-    width_log_sd: float = 0.5
-    width_nodes: int = 3
-    amplitude_floor_percent: float = 0.0
-    ring_gain_percent: float = 0.0
+    global_sd_arcsec: float = setting(600.0, _PRIOR_WIDTH)
+    offset_sd_arcsec: float = setting(60.0, _PRIOR_WIDTH)
+    gauge_sd_arcsec: float = setting(0.01, _PRIOR_WIDTH)
+    drift_sd_arcsec: float = setting(600.0, _PRIOR_WIDTH)
+    hyper_widths: tuple = setting((), each(one_of(
+        HYPER_WIDTHS, reason=f"unknown width; known: {', '.join(HYPER_WIDTHS)}")))
+    width_log_sd: float = setting(0.5, positive())
+    width_nodes: int = setting(3, at_least(1, reason="must be positive"))
+    amplitude_floor_percent: float = setting(0.0, non_negative("0: off"))
+    ring_gain_percent: float = setting(0.0, non_negative("0: off"))
     beams: BeamPriorsConfig = BeamPriorsConfig()
 
 
@@ -87,13 +96,14 @@ class SamplingConfig:
     proposal, ``"de"`` (differential evolution, emcee's ``DEMove``: a tau
     three times shorter than the stretch move's on the six globals) or ``"stretch"`` (emcee's default)."""
 
-    n_walkers: int = 32
-    tau_factor: float = 50.0
-    tau_rtol: float = 0.05
-    min_ess: float = 1000.0
-    move: str = "de"
-    max_steps: int = 20000
-    check_every: int = 250
+    n_walkers: int = setting(32, positive(), at_most(MAX_WALKERS, (
+        f"must be at most {MAX_WALKERS} (the chain keeps walkers x parameters numbers per step)")))
+    tau_factor: float = setting(50.0, positive())
+    tau_rtol: float = setting(0.05, positive())
+    min_ess: float = setting(1000.0, positive())
+    move: str = setting("de", one_of(("de", "stretch"), reason='must be "de" or "stretch"'))
+    max_steps: int = setting(20000, positive())
+    check_every: int = setting(250, positive())
 
 
 @dataclass(frozen=True)
@@ -121,11 +131,11 @@ class ValidationConfig:
     false-alarm rate of each family of tests of the verdict.
     """
 
-    global_halfwidth_arcsec: float = 60.0
-    offset_sd_arcsec: float = 1.0
-    n_draws: int = 99
+    global_halfwidth_arcsec: float = setting(60.0, positive())
+    offset_sd_arcsec: float = setting(1.0, positive())
+    n_draws: int = setting(99, at_least(10))
     emcee_steps: int = 400
     emcee_burn: int = 100
-    alpha: float = 0.01
+    alpha: float = setting(0.01, between(0, 0.5))
 
 

@@ -6,10 +6,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from planck_bayes.config.constraints import between, non_negative, one_of, positive, setting
+
 __all__ = ["NoiseConfig", "TruthConfig", "BeamsConfig", "DriftConfig", "TodConfig", "BEAM_MODELS",
-           "GAIN_DRIFT_PER", "TOD_TIME_SCALES"]
+           "GAIN_DRIFT_PER", "TOD_TIME_SCALES", "OFFSETS_FORMATS", "DETECTOR_OFFSETS"]
 
 GAIN_DRIFT_PER = ("ring", "transit", "detection")
+TOD_TIME_SCALES = ("tdb", "tt", "utc", "tai")
+OFFSETS_FORMATS = ("auto", "flown-j12", "flown-j34", "table", "rimo", "levels")
+"""Formats of ``[truth] offsets_file``."""
+DETECTOR_OFFSETS = ("focal-length", "focal-length+random", "none", "random")
+"""Modes of ``[truth] detector_offsets``."""
+BEAM_MODELS = ("circular", "elliptical")
+"""Beam models of the simulator: ``circular`` (the table's FWHM, no
+orientation) and ``elliptical`` (FWHM, ellipticity and orientation)."""
 
 
 @dataclass(frozen=True)
@@ -42,17 +52,17 @@ class NoiseConfig:
     byte for byte (:meth:`Config.to_dict` leaves them out).
     """
 
-    sigma_nu_arcsec: float = 1.0
-    star_tracker_arcsec: float = 1.0
-    nutation_arcsec: float = 1.0
-    snr_min: float = 30.0
-    n_circles: float = 60.0
-    spin_rpm: float = 1.0
-    phase_coefficient: float = 1.7
-    star_tracker_corr_arcsec: float = 0.0
-    star_tracker_corr_rings: float = 24.0
-    gain_drift_percent: float = 0.0
-    gain_drift_per: str = "ring"
+    sigma_nu_arcsec: float = setting(1.0, non_negative())
+    star_tracker_arcsec: float = setting(1.0, non_negative())
+    nutation_arcsec: float = setting(1.0, non_negative())
+    snr_min: float = setting(30.0, positive())
+    n_circles: float = setting(60.0, positive())
+    spin_rpm: float = setting(1.0, positive())
+    phase_coefficient: float = setting(1.7, positive())
+    star_tracker_corr_arcsec: float = setting(0.0, non_negative("0: off"))
+    star_tracker_corr_rings: float = setting(24.0, positive("a correlation length in rings"))
+    gain_drift_percent: float = setting(0.0, non_negative("0: off"))
+    gain_drift_per: str = setting("ring", one_of(GAIN_DRIFT_PER))
     planet_at_crossing: bool = False
 
 
@@ -90,19 +100,16 @@ class TruthConfig:
     alpha_frp1_arcsec: float = -10.0
     rho0_arcsec: float = 60.0
     rho1_arcsec: float = 30.0
-    detector_offsets: str = "none"
+    detector_offsets: str = setting("none", one_of(DETECTOR_OFFSETS))
     focal_length_fraction: float = 1e-4
-    offset_sigma_arcsec: float = 0.0
+    offset_sigma_arcsec: float = setting(0.0, non_negative())
     offsets: tuple = ()
     offsets_file: str = ""
-    offsets_format: str = "auto"
+    offsets_format: str = setting("auto", one_of(OFFSETS_FORMATS))
     drift_arcsec: tuple = ()
 
 
 
-BEAM_MODELS = ("circular", "elliptical")
-"""Beam models of the simulator: ``circular`` (the table's FWHM, no
-orientation) and ``elliptical`` (FWHM, ellipticity and orientation)."""
 
 
 @dataclass(frozen=True)
@@ -130,14 +137,15 @@ class BeamsConfig:
       TOML), each A_sat > 0 K. Default: none, linear.
     """
 
-    model: str = "circular"
+    model: str = setting("circular", one_of(
+        BEAM_MODELS, reason=f"unknown beam model; known: {', '.join(BEAM_MODELS)}"))
     ellipticity: tuple = ()
-    fwhm_scatter_percent: float = 0.0
-    ellipticity_scatter: float = 0.0
-    angle_scatter_deg: float = 0.0
+    fwhm_scatter_percent: float = setting(0.0, non_negative())
+    ellipticity_scatter: float = setting(0.0, non_negative())
+    angle_scatter_deg: float = setting(0.0, non_negative())
     time_constants: bool = False
     tau_bol_s: tuple = ()
-    tau_scatter_percent: float = 0.0
+    tau_scatter_percent: float = setting(0.0, non_negative())
     saturation_k: tuple = ()
 
     @property
@@ -198,18 +206,18 @@ class TodConfig:
       (litebird_sim's); the package's own files state theirs.
     """
 
-    rate_hz: float = 0.0
-    window_fwhm: float = 5.0
+    rate_hz: float = setting(0.0, non_negative())
+    window_fwhm: float = setting(5.0, between(1, float("inf"), low_open=False, reason=(
+        "must be at least 1 (beam FWHM on each side of the crossing)")))
     white_noise: bool = True
-    knee_hz: float = 0.0
-    slope: float = 1.0
-    baseline_k: float = 0.0
-    flagged_fraction: float = 0.0
-    glitch_rate_hz: float = 0.0
-    glitch_sigma: float = 30.0
-    attitude_step_s: float = 10.0
-    time_scale: str = "tdb"
+    knee_hz: float = setting(0.0, non_negative())
+    slope: float = setting(1.0, positive())
+    baseline_k: float = setting(0.0, non_negative())
+    flagged_fraction: float = setting(0.0, between(0, 1, low_open=False))
+    glitch_rate_hz: float = setting(0.0, non_negative())
+    glitch_sigma: float = setting(30.0, positive())
+    attitude_step_s: float = setting(10.0, positive())
+    time_scale: str = setting("tdb", one_of(TOD_TIME_SCALES))
 
 
-TOD_TIME_SCALES = ("tdb", "tt", "utc", "tai")
 

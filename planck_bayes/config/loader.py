@@ -15,16 +15,13 @@ import astropy.units as u
 import erfa
 from astropy.time import Time
 
-from planck_bayes.config.inference import (FULL_TURN_ARCSEC, HYPER_WIDTHS, MAX_WALKERS,
-                                           BeamPriorsConfig, PriorsConfig, SamplingConfig,
-                                           ValidationConfig)
-from planck_bayes.config.instrument import (BEAM_MODELS, GAIN_DRIFT_PER, TOD_TIME_SCALES,
-                                            BeamsConfig, DriftConfig, NoiseConfig, TodConfig,
+from planck_bayes.config.inference import PriorsConfig, SamplingConfig, ValidationConfig
+from planck_bayes.config.instrument import (BeamsConfig, DriftConfig, NoiseConfig, TodConfig,
                                             TruthConfig)
-from planck_bayes.config.mission import (DE421_END, DE421_START, FOCAL_PLANE_FORMATS,
-                                         OFFSETS_FORMATS, AttitudeConfig, BrightnessConfig,
+from planck_bayes.config.mission import (DE421_END, DE421_START, AttitudeConfig, BrightnessConfig,
                                          FocalPlaneConfig, MissionConfig, OrbitConfig,
                                          ScanningConfig)
+from planck_bayes.config.constraints import check_section
 from planck_bayes.errors import InputError
 from planck_bayes.mission.ephemeris import PLANETS
 
@@ -165,17 +162,16 @@ class Config:
         return Config.from_dict(data, source="override")
 
     def validate(self, *, source: str = "configuration") -> None:
-        """Check ranges and names; raise InputError naming the field."""
-        m, n, t = self.mission, self.noise, self.truth
+        """Check every value against its section's constraints
+        (:mod:`planck_bayes.config.constraints`), then the sections against
+        each other; raise InputError naming the field."""
+        m = self.mission
         if not 0 <= self.seed < 2**63:
             raise InputError(f"{source}: seed", self.seed,
                              "must be a non-negative integer below 2**63 (it is stored as a 64-bit "
                              "integer in the chains and records)")
-        if m.n_rings < 2:
-            raise InputError(f"{source}: mission.n_rings", m.n_rings,
-                             "must be at least 2 (a drift over the mission needs two rings)")
-        if m.ring_hours <= 0:
-            raise InputError(f"{source}: mission.ring_hours", m.ring_hours, "must be positive")
+        for name in _SECTIONS:
+            check_section(getattr(self, name), f"{source}: {name}")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", erfa.ErfaWarning)  # "dubious year" far from now
             start = _parse_date(f"{source}: mission.start", m.start)
@@ -190,101 +186,24 @@ class Config:
                     f"{m.ring_hours:g} h) {side}: it must lie within the DE421 ephemeris, "
                     f"{DE421_START} .. {DE421_END}",
                 )
-        if m.strategy not in ("sinusoidal", "precessional"):
-            raise InputError(
-                f"{source}: mission.strategy", m.strategy, "must be 'sinusoidal' or 'precessional'"
-            )
-        for p in m.planets:
-            if str(p).lower() not in PLANETS:
-                raise InputError(
-                    f"{source}: mission.planets", p, f"unknown planet; known: {', '.join(PLANETS)}"
-                )
-        if not m.planets:
-            raise InputError(f"{source}: mission.planets", [], "at least one planet is needed")
-        seen = [str(p).lower() for p in m.planets]
-        for p in seen:
-            if seen.count(p) > 1:
-                raise InputError(f"{source}: mission.planets", p,
-                                 "listed more than once (each planet's detections would be doubled)")
-        if not 0 < m.boresight_deg < 180:
-            raise InputError(f"{source}: mission.boresight_deg", m.boresight_deg, "must be in (0, 180)")
-        if m.observer_distance_km < 0:
-            raise InputError(
-                f"{source}: mission.observer_distance_km", m.observer_distance_km, "must be >= 0"
-            )
-        for name in ("sigma_nu_arcsec", "star_tracker_arcsec", "nutation_arcsec"):
-            if getattr(n, name) < 0:
-                raise InputError(f"{source}: noise.{name}", getattr(n, name), "must be >= 0")
-        for name in ("snr_min", "n_circles", "spin_rpm", "phase_coefficient"):
-            if getattr(n, name) <= 0:
-                raise InputError(f"{source}: noise.{name}", getattr(n, name), "must be positive")
-        _validate_noise_model(self, source)
-        modes = {"none", "focal-length", "random", "focal-length+random"}
-        if t.detector_offsets not in modes:
-            raise InputError(
-                f"{source}: truth.detector_offsets", t.detector_offsets,
-                f"must be one of {', '.join(sorted(modes))}",
-            )
+        for w in self.priors.hyper_widths:
+            value = getattr(self.noise, f"{w}_arcsec")
+            if not value > 0:
+                raise InputError(f"{source}: noise.{w}_arcsec", value,
+                                 "must be positive when its width is a hyperparameter "
+                                 "(priors.hyper_widths)")
         _validate_drift(self, source)
-        for name in ("global_sd_arcsec", "offset_sd_arcsec", "gauge_sd_arcsec", "drift_sd_arcsec"):
-            value = getattr(self.priors, name)
-            if not 0 < value <= FULL_TURN_ARCSEC:
-                raise InputError(f"{source}: priors.{name}", value,
-                                 f"must be positive and at most a full turn, {FULL_TURN_ARCSEC} arcsec")
-        bp = self.priors.beams
-        for name in ("fwhm_frac_sd", "ellipticity_sd", "angle_sd_deg", "tau_frac_sd",
-                     "exclude_above_ghz"):
-            if getattr(bp, name) < 0:
-                raise InputError(f"{source}: priors.beams.{name}", getattr(bp, name),
-                                 "must be zero (off) or positive")
-        for planet in bp.exclude_planets:
-            if planet not in PLANETS:
-                raise InputError(f"{source}: priors.beams.exclude_planets", planet,
-                                 f"not a planet of the package ({', '.join(PLANETS)})")
-        sp = self.sampling
-        for name in ("n_walkers", "max_steps", "check_every", "tau_factor", "tau_rtol", "min_ess"):
-            if getattr(sp, name) <= 0:
-                raise InputError(f"{source}: sampling.{name}", getattr(sp, name), "must be positive")
-        if sp.n_walkers > MAX_WALKERS:
-            raise InputError(f"{source}: sampling.n_walkers", sp.n_walkers,
-                             f"must be at most {MAX_WALKERS} (the chain keeps walkers x parameters "
-                             f"numbers per step)")
-        if sp.move not in ("de", "stretch"):
-            raise InputError(f"{source}: sampling.move", sp.move, 'must be "de" or "stretch"')
-        _validate_validation(self.validation, source)
-        _validate_inputs(self.attitude, self.orbit, source)
-        _validate_tod(self.tod, source)
-        if t.offsets_format not in OFFSETS_FORMATS:
-            raise InputError(f"{source}: truth.offsets_format", t.offsets_format,
-                             f"must be one of {', '.join(OFFSETS_FORMATS)}")
-        if self.focal_plane.format not in FOCAL_PLANE_FORMATS:
-            raise InputError(f"{source}: focal_plane.format", self.focal_plane.format,
-                             f"must be one of {', '.join(FOCAL_PLANE_FORMATS)}")
+        v = self.validation
+        if v.emcee_burn < 0 or v.emcee_steps <= v.emcee_burn:
+            raise InputError(f"{source}: validation.emcee_steps", v.emcee_steps,
+                             f"must exceed validation.emcee_burn = {v.emcee_burn} (>= 0)")
+        o = self.orbit
+        if o.kind in ("table", "spk") and not o.file:
+            raise InputError(f"{source}: orbit.file", o.file, f'orbit.kind = "{o.kind}" needs a file')
         if self.focal_plane.file and m.focal_plane:
             raise InputError(f"{source}: focal_plane.file", self.focal_plane.file,
                              "give the focal plane once: mission.focal_plane is also set")
-        if t.offset_sigma_arcsec < 0:
-            raise InputError(f"{source}: truth.offset_sigma_arcsec", t.offset_sigma_arcsec, "must be >= 0")
-        b = self.beams
-        if b.model not in BEAM_MODELS:
-            raise InputError(f"{source}: beams.model", b.model, f"unknown beam model; known: {', '.join(BEAM_MODELS)}")
-        for name in ("fwhm_scatter_percent", "ellipticity_scatter", "angle_scatter_deg",
-                     "tau_scatter_percent"):
-            if getattr(b, name) < 0:
-                raise InputError(f"{source}: beams.{name}", getattr(b, name), "must be >= 0")
-        for c, e in b.ellipticity:
-            if c == 0:
-                raise InputError(f"{source}: beams.ellipticity", "all", "give the channels one by one")
-            if not e >= 1.0:
-                raise InputError(f"{source}: beams.ellipticity.{c}", e, "must be >= 1 (max FWHM / min FWHM)")
-        for c, tau in b.tau_bol_s:
-            if c == 0:
-                raise InputError(f"{source}: beams.tau_bol_s", "all", "give the channels one by one")
-            if not tau >= 0.0:
-                raise InputError(f"{source}: beams.tau_bol_s.{c}", tau, "must be >= 0 (seconds)")
-        for c, a in b.saturation_k:
-            if not a > 0.0:
-                raise InputError(f"{source}: beams.saturation_k.{c or 'all'}", a, "must be positive [K]")
+        _validate_beam_tables(self.beams, source)
 
     def brightness_table(self) -> dict:
         """Table 1 with this configuration's replacements, ``{planet: {GHz: K}}``."""
@@ -343,87 +262,21 @@ def _validate_drift(config: "Config", source: str) -> None:
                              f"{config.drift.model!r}")
 
 
-def _validate_noise_model(config: Config, source: str) -> None:
-    """The correlated star tracker, gain drift and the noise hyperparameters."""
-    n, p = config.noise, config.priors
-    for name in ("star_tracker_corr_arcsec", "gain_drift_percent"):
-        if getattr(n, name) < 0:
-            raise InputError(f"{source}: noise.{name}", getattr(n, name), "must be >= 0 (0: off)")
-    if not n.star_tracker_corr_rings > 0:
-        raise InputError(f"{source}: noise.star_tracker_corr_rings", n.star_tracker_corr_rings,
-                         "must be positive (a correlation length in rings)")
-    if n.gain_drift_per not in GAIN_DRIFT_PER:
-        raise InputError(f"{source}: noise.gain_drift_per", n.gain_drift_per,
-                         f"must be one of {', '.join(GAIN_DRIFT_PER)}")
-    if not p.width_log_sd > 0:
-        raise InputError(f"{source}: priors.width_log_sd", p.width_log_sd, "must be positive")
-    if p.width_nodes < 1:
-        raise InputError(f"{source}: priors.width_nodes", p.width_nodes, "must be positive")
-    for name in ("amplitude_floor_percent", "ring_gain_percent"):
-        if getattr(p, name) < 0:
-            raise InputError(f"{source}: priors.{name}", getattr(p, name), "must be >= 0 (0: off)")
-    for w in p.hyper_widths:
-        if w not in HYPER_WIDTHS:
-            raise InputError(f"{source}: priors.hyper_widths", w,
-                             f"unknown width; known: {', '.join(HYPER_WIDTHS)}")
-        value = getattr(n, f"{w}_arcsec")
-        if not value > 0:
-            raise InputError(f"{source}: noise.{w}_arcsec", value,
-                             "must be positive when its width is a hyperparameter (priors.hyper_widths)")
-
-
-def _validate_tod(d: TodConfig, source: str) -> None:
-    for name in ("rate_hz", "knee_hz", "baseline_k", "glitch_rate_hz"):
-        if not getattr(d, name) >= 0:
-            raise InputError(f"{source}: tod.{name}", getattr(d, name), "must be >= 0")
-    for name in ("slope", "glitch_sigma", "attitude_step_s"):
-        if not getattr(d, name) > 0:
-            raise InputError(f"{source}: tod.{name}", getattr(d, name), "must be positive")
-    if not d.window_fwhm >= 1:
-        raise InputError(f"{source}: tod.window_fwhm", d.window_fwhm,
-                         "must be at least 1 (beam FWHM on each side of the crossing)")
-    if not 0 <= d.flagged_fraction < 1:
-        raise InputError(f"{source}: tod.flagged_fraction", d.flagged_fraction, "must be in [0, 1)")
-    if d.time_scale not in TOD_TIME_SCALES:
-        raise InputError(f"{source}: tod.time_scale", d.time_scale,
-                         f"must be one of {', '.join(TOD_TIME_SCALES)}")
-
-
-def _validate_validation(v: ValidationConfig, source: str) -> None:
-    for name in ("global_halfwidth_arcsec", "offset_sd_arcsec"):
-        if not getattr(v, name) > 0:
-            raise InputError(f"{source}: validation.{name}", getattr(v, name), "must be positive")
-    if v.n_draws < 10:
-        raise InputError(f"{source}: validation.n_draws", v.n_draws, "must be at least 10")
-    if v.emcee_burn < 0 or v.emcee_steps <= v.emcee_burn:
-        raise InputError(f"{source}: validation.emcee_steps", v.emcee_steps,
-                         f"must exceed validation.emcee_burn = {v.emcee_burn} (>= 0)")
-    if not 0 < v.alpha < 0.5:
-        raise InputError(f"{source}: validation.alpha", v.alpha, "must be in (0, 0.5)")
-
-
-def _validate_inputs(a: AttitudeConfig, o: OrbitConfig, source: str) -> None:
-    from planck_bayes.mission.attitude import TIME_SCALES
-    from planck_bayes.mission.orbit import ORBIT_CENTERS, ORBIT_FRAMES, ORBIT_KINDS
-
-    if a.time_scale not in TIME_SCALES:
-        raise InputError(f"{source}: attitude.time_scale", a.time_scale,
-                         f"must be one of {', '.join(TIME_SCALES)}")
-    if o.kind not in ORBIT_KINDS:
-        raise InputError(f"{source}: orbit.kind", o.kind, f"must be one of {', '.join(ORBIT_KINDS)}")
-    if o.kind in ("table", "spk") and not o.file:
-        raise InputError(f"{source}: orbit.file", o.file, f'orbit.kind = "{o.kind}" needs a file')
-    if o.frame not in ORBIT_FRAMES:
-        raise InputError(f"{source}: orbit.frame", o.frame, f"must be one of {', '.join(ORBIT_FRAMES)}")
-    if o.center not in ORBIT_CENTERS:
-        raise InputError(f"{source}: orbit.center", o.center,
-                         f"must be one of {', '.join(ORBIT_CENTERS)}")
-    for name in ("amplitude_x_km", "amplitude_y_km", "amplitude_z_km"):
-        if getattr(o, name) < 0:
-            raise InputError(f"{source}: orbit.{name}", getattr(o, name), "must be >= 0 km")
-    for name in ("period_xy_days", "period_z_days"):
-        if not getattr(o, name) > 0:
-            raise InputError(f"{source}: orbit.{name}", getattr(o, name), "must be positive (days)")
+def _validate_beam_tables(b: BeamsConfig, source: str) -> None:
+    """[beams]' per-channel tables: channels one by one, values in range."""
+    for c, e in b.ellipticity:
+        if c == 0:
+            raise InputError(f"{source}: beams.ellipticity", "all", "give the channels one by one")
+        if not e >= 1.0:
+            raise InputError(f"{source}: beams.ellipticity.{c}", e, "must be >= 1 (max FWHM / min FWHM)")
+    for c, tau in b.tau_bol_s:
+        if c == 0:
+            raise InputError(f"{source}: beams.tau_bol_s", "all", "give the channels one by one")
+        if not tau >= 0.0:
+            raise InputError(f"{source}: beams.tau_bol_s.{c}", tau, "must be >= 0 (seconds)")
+    for c, a in b.saturation_k:
+        if not a > 0.0:
+            raise InputError(f"{source}: beams.saturation_k.{c or 'all'}", a, "must be positive [K]")
 
 
 def _resolve_inputs(data: dict, base: Path, source: str) -> dict:

@@ -7,10 +7,14 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from planck_bayes.config.constraints import (at_least, between, each, non_negative, no_repeats,
+                                             not_empty, one_of, positive, setting)
+from planck_bayes.mission.attitude import TIME_SCALES
 from planck_bayes.mission.ephemeris import PLANETS
+from planck_bayes.mission.orbit import ORBIT_CENTERS, ORBIT_FRAMES, ORBIT_KINDS
 
 __all__ = ["MissionConfig", "ScanningConfig", "AttitudeConfig", "OrbitConfig", "FocalPlaneConfig",
-           "BrightnessConfig", "OFFSETS_FORMATS", "FOCAL_PLANE_FORMATS", "DE421_START", "DE421_END"]
+           "BrightnessConfig", "FOCAL_PLANE_FORMATS", "DE421_START", "DE421_END"]
 
 DE421_START = "1899-07-30"  # the first day is kept free for the light time
 DE421_END = "2053-10-09"
@@ -28,15 +32,19 @@ class MissionConfig:
     """
 
     start: str = "2008-07-01"
-    n_rings: int = 10950
-    strategy: str = "sinusoidal"
-    ring_hours: float = 1.0
-    planets: tuple = PLANETS
+    n_rings: int = setting(10950, at_least(2, "a drift over the mission needs two rings"))
+    strategy: str = setting("sinusoidal", one_of(("sinusoidal", "precessional"),
+                                                  reason="must be 'sinusoidal' or 'precessional'"))
+    ring_hours: float = setting(1.0, positive())
+    planets: tuple = setting(
+        PLANETS, each(one_of(PLANETS, reason=f"unknown planet; known: {', '.join(PLANETS)}")),
+        not_empty("at least one planet is needed"),
+        no_repeats("listed more than once (each planet's detections would be doubled)"))
     detectors: object = "all"
     channels: object = "all"
     focal_plane: str = ""
-    boresight_deg: float = 85.0
-    observer_distance_km: float = 1.5e6
+    boresight_deg: float = setting(85.0, between(0, 180))
+    observer_distance_km: float = setting(1.5e6, non_negative())
     aberration: bool = True
 
 
@@ -59,7 +67,7 @@ class AttitudeConfig:
     ``time_scale``: the scale of its string or numeric epochs."""
 
     file: str = ""
-    time_scale: str = "utc"
+    time_scale: str = setting("utc", one_of(TIME_SCALES))
 
 
 @dataclass(frozen=True)
@@ -73,24 +81,22 @@ class OrbitConfig:
     against time, in ``frame`` about ``center``) or ``"spk"`` (``file``:
     an SPK kernel, segment ``spk_center`` -> ``spk_target``, NAIF ids)."""
 
-    kind: str = "l2"
+    kind: str = setting("l2", one_of(ORBIT_KINDS))
     file: str = ""
-    frame: str = "ecliptic"
-    center: str = "ssb"
+    frame: str = setting("ecliptic", one_of(ORBIT_FRAMES))
+    center: str = setting("ssb", one_of(ORBIT_CENTERS))
     spk_target: int = 0
     spk_center: int = 0
-    amplitude_x_km: float = 9.0e4
-    amplitude_y_km: float = 2.9e5
-    amplitude_z_km: float = 2.6e5
-    period_xy_days: float = 178.0
-    period_z_days: float = 181.0
+    amplitude_x_km: float = setting(9.0e4, non_negative(reason="must be >= 0 km"))
+    amplitude_y_km: float = setting(2.9e5, non_negative(reason="must be >= 0 km"))
+    amplitude_z_km: float = setting(2.6e5, non_negative(reason="must be >= 0 km"))
+    period_xy_days: float = setting(178.0, positive("days"))
+    period_z_days: float = setting(181.0, positive("days"))
     phase_xy_deg: float = 0.0
     phase_z_deg: float = 0.0
 
 
 
-OFFSETS_FORMATS = ("auto", "flown-j12", "flown-j34", "table", "rimo", "levels")
-"""Formats of ``[truth] offsets_file``."""
 FOCAL_PLANE_FORMATS = ("auto", "table", "rimo", "levels")
 """Formats of ``[focal_plane] file`` (planck_bayes/mission/focalplane_io.py)."""
 
@@ -105,7 +111,7 @@ class FocalPlaneConfig:
     ``mission.channels`` then select from it."""
 
     file: str = ""
-    format: str = "auto"
+    format: str = setting("auto", one_of(FOCAL_PLANE_FORMATS))
 
     @property
     def is_default(self) -> bool:
