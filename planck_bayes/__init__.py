@@ -35,7 +35,7 @@ _API = {
     "run_monte_carlo": "lsq.montecarlo",
     "Posterior": "bayes.posterior", "MarginalOffsets": "bayes.marginal",
     "build_posterior": "bayes.job", "ForwardExpansion": "bayes.surrogate",
-    "RingNoise": "bayes.noise", "corner_plot": "bayes.plots", "trace_plot": "bayes.plots",
+    "RingNoise": "bayes.noise.operator", "corner_plot": "bayes.plots", "trace_plot": "bayes.plots",
     "sample": "bayes.sampling", "ChainFile": "bayes.backend",
     "sample_posterior": "bayes.job", "to_posterior_gauge": "bayes.gauge",
     "coverage": "bayes.coverage",

@@ -82,13 +82,13 @@ def test_uncorrelated_ar1_is_the_white_star_tracker(short_mission):
     white = Posterior(obs, reference=ref, sigma_star_tracker_arcsec=np.hypot(1.0, 0.8))
     ar1 = Posterior(obs, reference=ref, sigma_star_tracker_arcsec=1.0,
                     star_tracker_corr=(0.8, 0.01))
-    assert ar1.noise._rho.max() < 1e-40  # exp(-1 / 0.01) between consecutive rings
+    assert ar1.noise._factor.rho.max() < 1e-40  # exp(-1 / 0.01) between consecutive rings
     p = white.reference_params + 0.3 * np.random.default_rng(2).standard_normal((4, 6))
     assert np.allclose(ar1.log_likelihood(p), white.log_likelihood(p), rtol=1e-8, atol=1e-6)
     assert np.isclose(ar1.noise.logdet(), white.noise.logdet(), rtol=1e-10)
     slow = Posterior(obs, reference=ref, sigma_star_tracker_arcsec=1.0,
                      star_tracker_corr=(0.8, 50.0))
-    assert slow.noise._rho.max() > 0.9
+    assert slow.noise._factor.rho.max() > 0.9
     assert abs(slow.noise.logdet() - white.noise.logdet()) > 10.0
 
 
@@ -147,7 +147,7 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
     assert np.ptp(lp - target(x)) < 1e-4
     white = Posterior(post._obs_input, post.options.replace(star_tracker_corr=None),
                       reference=post.reference)
-    assert white.noise._segments is None and post.noise._segments is not None
+    assert not white.noise.coupled_rings and post.noise.coupled_rings
     white_target = WidthMarginal(white, pr.hyper_widths, log_sd=pr.width_log_sd,
                                  nodes=pr.width_nodes)
     assert np.ptp(lp - white_target(x)) > 1.0
@@ -186,7 +186,7 @@ def test_amplitude_floor_and_ring_gain(short_mission):
     g = 0.01
     plain = Posterior(obs, reference=lsq.calibration, amplitude_iterations=0)
     gain = Posterior(obs, reference=lsq.calibration, amplitude_iterations=0, ring_gain=g)
-    assert gain.noise._m == plain.noise._m + 1
+    assert gain.noise._factor.m == plain.noise._factor.m + 1
     assert np.array_equal(gain.peak_amplitudes, plain.peak_amplitudes)
     # U: (rings, N) amplitude columns, zero in phase
     n = len(plain.obs)

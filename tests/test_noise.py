@@ -245,7 +245,7 @@ def test_ar1_operator_matches_dense_algebra(amplitudes, extra, gap):
     (gap 2000: correlation exp(-500)) and not cut (gap 30), with and
     without amplitudes and Gaussian-prior nuisances."""
     op, c, s, rng, n = _ar1_problem(amplitudes=amplitudes, gap=gap, extra=extra)
-    assert len(op._segments) == (2 if gap == 2000 else 1)
+    assert len(op._factor.segments) == (2 if gap == 2000 else 1)
     _check_against_dense(op, c, s, rng, n, amplitudes, extra, rtol=1e-8, atol=1e-10,
                          logdet_tol=(1e-8, 1e-8))
 
@@ -303,7 +303,7 @@ def test_hot_path_matches_the_sum_of_positive_terms_on_a_mission(short_mission, 
     x0, cov = post.mode()
     rng = np.random.default_rng(2)
     op = post.noise
-    assert op.has_hot_path and (op._extra is not None) == (beams != "circular")
+    assert op.has_hot_path and (op._linear.n_extra > 0) == (beams != "circular")
     assert op.coupled_rings == beams.endswith("+ar1")
     for scale in (0.0, 1.0, 3.0, 10.0):
         p = rng.multivariate_normal(x0, scale**2 * cov, size=8)

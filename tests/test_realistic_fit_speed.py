@@ -367,31 +367,20 @@ def test_c_inv_of_the_amplitudes_alone(realistic_posterior):
         assert np.array_equal(u_amp, noise._c_inv(r_psi, r_amp)[1])
 
 
-def _build_extra_before(self, e_psi, e_amp, var):
-    """RingNoise._build_extra as it was before (commit fe1a1c4): the data
+def _add_extra_before(self, d, m_t, var):
+    """LinearNuisances.add_extra as it was before (commit fe1a1c4): the data
     part's eigenvalues always clipped."""
     from scipy import sparse
 
-    q = len(var)
-    e_psi = sparse.csr_matrix((self.n, q)) if e_psi is None else sparse.csr_matrix(e_psi)
-    e_amp = None if not self.use_amplitudes else (
-        sparse.csr_matrix((self.n, q)) if e_amp is None else sparse.csr_matrix(e_amp))
-    f_psi = e_psi.T.toarray()
-    f_amp = None if e_amp is None else e_amp.T.toarray()
-    m_t = None
-    if self._blocks is not None:
-        m_t = self._block_solve(self._group_sums(self._c_inv(f_psi, f_amp)[1]))
-        f_amp = f_amp - m_t[:, self._g] * self._s0
-    u_psi, u_amp = self._c_inv(f_psi, f_amp)
-    d = f_psi @ u_psi.T
-    if f_amp is not None:
-        d = d + f_amp @ u_amp.T
     w, v = np.linalg.eigh(0.5 * (d + d.T))
     d = (v * np.clip(w, 0.0, None)) @ v.T + np.diag(1.0 / var)
     d = 0.5 * (d + d.T)
     chol = np.linalg.cholesky(d)
-    self._extra = (e_psi, e_amp, var, m_t, np.linalg.inv(chol))
-    self._extra_logdet = 2.0 * np.sum(np.log(np.diag(chol))) + np.sum(np.log(var))
+    self.var, self._linv = var, np.linalg.inv(chol)
+    self.logdet += 2.0 * np.sum(np.log(np.diag(chol))) + np.sum(np.log(var))
+    if m_t is not None:
+        self._m_t = sparse.csr_matrix(m_t)
+        self._m = self._m_t.T.tocsr()
 
 
 def test_schur_complement_as_with_the_eigenvalues_clipped(realistic_posterior):
@@ -402,32 +391,39 @@ def test_schur_complement_as_with_the_eigenvalues_clipped(realistic_posterior):
     factor) the two are the same, bit for bit."""
     from scipy import sparse
 
-    from planck_bayes.bayes.noise import RingNoise
+    from planck_bayes.bayes.noise.linear import LinearNuisances, extra_schur
 
-    bn = realistic_posterior.beam_nuisances
-    old, noise = copy.copy(realistic_posterior.noise), copy.copy(realistic_posterior.noise)
-    _build_extra_before(old, bn.e_psi, bn.e_amp, bn.var)
-    noise._build_extra(bn.e_psi, bn.e_amp, bn.var)
-    a, b = old._extra[4], noise._extra[4]
+    noise, bn = realistic_posterior.noise, realistic_posterior.beam_nuisances
+    n = len(realistic_posterior.obs)
+    s = sparse.csr_matrix((noise._s0, (np.arange(n), noise._g)), shape=(n, noise.n_groups))
+
+    def both(e_psi, e_amp, var):
+        old, new = (copy.deepcopy(noise._linear) for _ in range(2))
+        old.logdet = new.logdet = 0.0  # the Gaussian-prior nuisances' part alone
+        d, m_t = extra_schur(noise._c_inv, s, noise._linear.solve_groups, sparse.csr_matrix(e_psi),
+                             sparse.csr_matrix(e_amp))
+        _add_extra_before(old, d, m_t, var)
+        LinearNuisances.add_extra(new, d, m_t, var)
+        return old, new
+
+    old, new = both(bn.e_psi, bn.e_amp, bn.var)
+    a, b = old._linv, new._linv
     assert np.max(np.abs(a - b)) < 1e-8 * np.max(np.abs(a))
-    assert noise._extra_logdet == pytest.approx(old._extra_logdet, rel=1e-12)
+    assert new.logdet == pytest.approx(old.logdet, rel=1e-12)
     # a nuisance no detection sees: a zero column
-    e_psi = sparse.hstack([bn.e_psi, sparse.csr_matrix((len(realistic_posterior.obs), 1))])
-    e_amp = sparse.hstack([bn.e_amp, sparse.csr_matrix((len(realistic_posterior.obs), 1))])
-    var = np.append(bn.var, 1e-4)
-    _build_extra_before(old, e_psi, e_amp, var)
-    noise._build_extra(e_psi, e_amp, var)
-    assert np.array_equal(old._extra[4], noise._extra[4])
-    assert isinstance(noise, RingNoise)
+    e_psi = sparse.hstack([bn.e_psi, sparse.csr_matrix((n, 1))])
+    e_amp = sparse.hstack([bn.e_amp, sparse.csr_matrix((n, 1))])
+    old, new = both(e_psi, e_amp, np.append(bn.var, 1e-4))
+    assert np.array_equal(old._linv, new._linv)
 
 
 def test_realistic_records_with_the_eigenvalues_clipped(records_now, monkeypatch):
     """The realistic validation's records with the earlier Schur
     complement: the ranks and coverage flags the same, the rest within
     :data:`FLOOR`."""
-    from planck_bayes.bayes.noise import RingNoise
+    from planck_bayes.bayes.noise.linear import LinearNuisances
 
-    monkeypatch.setattr(RingNoise, "_build_extra", _build_extra_before)
+    monkeypatch.setattr(LinearNuisances, "add_extra", _add_extra_before)
     before = [realisation(REALISTIC, i, LAPLACE) for i in (0, 1)]
     for b, n in zip(before, records_now):
         for key in ("names", "truth", "rank", "in68", "in95", "n_detections"):

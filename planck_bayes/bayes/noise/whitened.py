@@ -1,0 +1,100 @@
+"""The linear nuisances' fit and the quadratic form in the whitened, stacked
+layout: the residuals times ``N^-1/2``, the phases' rows then the
+amplitudes' (detections down, walkers across), the layout of the sparse
+products (no strided arrays enter the element-wise work)."""
+
+import numpy as np
+from scipy import sparse
+
+__all__ = ["Whitened"]
+
+
+class Whitened:
+    """The whitened operators: ``P = J^T N^-1/2`` (the ring sums),
+    ``N^-1/2 K`` (the linear nuisances' responses) and ``K``'s image in
+    the ring factor's coordinates, built once.
+
+    Parameters
+    ----------
+    root_w : ndarray, shape (N,) or (2N,)
+        ``N^-1/2`` of the stacked residuals.
+    responses : RingResponses, or None
+        ``J`` (None: no ring nuisances).
+    factor : RingBlocks or AR1Chain, or None
+        The ring nuisances' latent precision.
+    k : sparse matrix, shape (N or 2N, G + Q)
+        ``K = [S, E]`` of the stacked residuals (unwhitened).
+    amplitudes_only : bool
+        ``K`` has no phase rows (no Gaussian-prior nuisances): its products
+        take the amplitudes' rows alone.
+    """
+
+    def __init__(self, root_w, responses, factor, k, amplitudes_only):
+        n = len(root_w) // 2 if amplitudes_only else 0
+        self.root_w, self.factor = root_w, factor
+        self.rows = slice(n, None)
+        self._ones = np.ones(len(root_w))
+        self.k_stacked = k = sparse.csr_matrix(k)  # K, unwhitened
+        kw = (sparse.diags(root_w[n:]) @ k[n:]).tocsr()
+        self.k, self.k_t = kw, kw.T.tocsr()
+        self.p = self.z = self.image = None
+        if responses is not None:
+            p = responses.stacked()
+            self.p = (p @ sparse.diags(1.0 / root_w)).tocsr()  # J^T N^-1/2
+            #: K's image in the ring factor's coordinates, (rings * m, G + Q)
+            self.image = factor.image((p @ k).tocsr())
+            # formed for the products where it is no denser than P: always for
+            # the ring blocks (the factored form would add their triangular
+            # products); for the AR(1) chain, whose image is J^T N^-1 K itself,
+            # not where the Gaussian-prior nuisances span all of a detector's
+            # transits -- its products then go through P
+            formed = not factor.coupled or self.image.nnz <= self.p.nnz
+            self.z = self.image if formed else None
+            if self.z is None:
+                self.p_t = self.p.T.tocsr()
+            else:
+                self.z_t = self.z.T.tocsr()
+
+    def fit(self, x):
+        """``K^T C^-1 r`` for whitened, stacked residuals ``x`` (N or 2N, W),
+        shape (G + Q, W), and the ring side ``s`` of ``b = P x`` (None without
+        ring nuisances).
+
+        With ``(s, t)`` the ring factor's coordinates of ``b`` and ``z`` its
+        image of ``K``: ``K^T C^-1 r = (N^-1/2 K)^T x - z^T t``, or, where the
+        image is not formed, ``(N^-1/2 K)^T (x - P^T t)``."""
+        if self.p is None:
+            return self.k_t @ x[self.rows], None
+        s, t = self.factor.coords(self.p @ x)
+        if self.z is None:
+            u = self.p_t @ t
+            np.subtract(x, u, out=u)  # N^1/2 C^-1 r
+            return self.k_t @ u[self.rows], s
+        kc = self.k_t @ x[self.rows]
+        kc -= self.z_t @ t
+        return kc, s
+
+    def quad(self, x, linear):
+        """``r^T Pi r`` for whitened, stacked residuals ``x``, shape (W,);
+        overwrites ``x``.
+
+        The linear nuisances (``linear``, a LinearNuisances) are fitted
+        first and the chi-square is evaluated at that fit (``x' = x - N^-1/2
+        K g``, ``s' = s - z g``), so an error ``d`` in the fit moves it by
+        ``d^T H d`` only (``s'`` formed afresh, ``P x'``, where the image is
+        not formed). The ring nuisances are then minimised in closed
+        form, ``|x'|^2 - b'^T Q^-1 b'`` (the ring factor's ``close``): the
+        terms are up to 1e5 times the result (the ring errors' signature in
+        Jupiter's amplitudes), and the form agrees with the sum of positive
+        terms (:meth:`~planck_bayes.bayes.noise.RingNoise.quad`'s general
+        route) to 1e-6 in the chi-square across the posterior of the
+        default and the real-beam missions (tests/test_noise.py)."""
+        kc, s = self.fit(x)
+        g, penalty = linear.fit(kc)
+        x[self.rows] -= self.k @ g
+        if self.z is None:
+            s = self.p @ x
+        else:
+            s -= self.z @ g
+        x *= x
+        return self._ones @ x - self.factor.close(s) + penalty
