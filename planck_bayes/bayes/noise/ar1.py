@@ -145,11 +145,17 @@ class AR1Chain:
             out += np.einsum("iw,iw->w", y, y)
         return out
 
-    def coords(self, b):
-        """The hot path's coordinates of ``b``: ``b`` itself (what is
-        reduced, by :meth:`close`) and ``Q^-1 b`` (what meets the linear
-        nuisances' image, :meth:`image`)."""
-        return b, self.solve(b)
+    @staticmethod
+    def half(b):
+        """The coordinates the closed form reduces (:meth:`close`): ``b`` itself."""
+        return b
+
+    def dual(self, s):
+        """``Q^-1 b`` from :meth:`half`'s coordinates: :meth:`solve`."""
+        return self.solve(s)
+
+    #: :meth:`image` pairs with :meth:`dual`'s vectors
+    image_pairs_with_half = False
 
     @staticmethod
     def image(pk):

@@ -43,23 +43,23 @@ class RingBlocks:
         self._p_inv = np.tile(1.0 / prior_var, self.n_rings)[:, None]
 
     def half(self, b):
-        """``L^-1 b``, ring by ring."""
+        """``s = L^-1 b``, ring by ring: the coordinates the closed form
+        reduces (:meth:`close`), in which :meth:`image` is formed."""
         return np.matmul(self.linv, b.reshape(-1, self.m, b.shape[1])).reshape(b.shape)
+
+    def dual(self, s):
+        """``M^-1 b`` from ``s = L^-1 b``: ``L^-T s``."""
+        return np.matmul(np.swapaxes(self.linv, 1, 2), s.reshape(-1, self.m, s.shape[1])
+                         ).reshape(s.shape)
 
     def solve(self, b):
         """``M^-1 b`` as ``L^-T (L^-1 b)``: an explicit ``M^-1`` loses digits
         that the cancellations in ``C^-1 r`` (terms 1e7 times the result)
         expose."""
-        lb = np.matmul(self.linv, b.reshape(-1, self.m, b.shape[1]))
-        return np.matmul(np.swapaxes(self.linv, 1, 2), lb).reshape(b.shape)
+        return self.dual(self.half(b))
 
-    def coords(self, b):
-        """The hot path's coordinates of ``b = J^T N^-1/2 x`` (see
-        :meth:`~planck_bayes.bayes.noise.whitened.Whitened.fit`): ``h = L^-1
-        b``, twice -- what is reduced, and what meets the linear nuisances'
-        image (:meth:`image`)."""
-        h = self.half(b)
-        return h, h
+    #: :meth:`image` pairs with :meth:`half`'s coordinates
+    image_pairs_with_half = True
 
     def image(self, pk):
         """The linear nuisances' image ``L^-1 J^T N^-1 K`` in those
@@ -81,7 +81,7 @@ class RingBlocks:
 
     @staticmethod
     def close(s):
-        """``b^T M^-1 b`` from ``s = L^-1 b`` (:meth:`coords`), shape (W,); overwrites ``s``."""
+        """``b^T M^-1 b`` from ``s = L^-1 b`` (:meth:`half`), shape (W,); overwrites ``s``."""
         s *= s
         return np.ones(s.shape[0]) @ s
 

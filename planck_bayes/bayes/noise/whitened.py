@@ -43,35 +43,33 @@ class Whitened:
             self.p = (p @ sparse.diags(1.0 / root_w)).tocsr()  # J^T N^-1/2
             #: K's image in the ring factor's coordinates, (rings * m, G + Q)
             self.image = factor.image((p @ k).tocsr())
-            # formed for the products where it is no denser than P: always for
-            # the ring blocks (the factored form would add their triangular
-            # products); for the AR(1) chain, whose image is J^T N^-1 K itself,
-            # not where the Gaussian-prior nuisances span all of a detector's
-            # transits -- its products then go through P
-            formed = not factor.coupled or self.image.nnz <= self.p.nnz
-            self.z = self.image if formed else None
-            if self.z is None:
-                self.p_t = self.p.T.tocsr()
+            # formed for the products where it is no denser than P (the
+            # amplitudes, each within its transit); not where the
+            # Gaussian-prior nuisances span all of a detector's transits --
+            # the products then go through P
+            if self.image.nnz <= self.p.nnz:
+                self.z, self.z_t = self.image, self.image.T.tocsr()
             else:
-                self.z_t = self.z.T.tocsr()
+                self.p_t = self.p.T.tocsr()
 
     def fit(self, x):
         """``K^T C^-1 r`` for whitened, stacked residuals ``x`` (N or 2N, W),
-        shape (G + Q, W), and the ring side ``s`` of ``b = P x`` (None without
-        ring nuisances).
+        shape (G + Q, W), and the ring side ``s``: ``b = P x`` in the ring
+        factor's ``half`` coordinates (None without ring nuisances).
 
-        With ``(s, t)`` the ring factor's coordinates of ``b`` and ``z`` its
-        image of ``K``: ``K^T C^-1 r = (N^-1/2 K)^T x - z^T t``, or, where the
-        image is not formed, ``(N^-1/2 K)^T (x - P^T t)``."""
+        With ``z`` the factor's image of ``K``, ``K^T C^-1 r = (N^-1/2 K)^T
+        x - z^T t``, ``t`` the vectors it pairs with (``s``, or ``Q^-1 b``);
+        where the image is not formed, ``(N^-1/2 K)^T (x - P^T Q^-1 b)``."""
         if self.p is None:
             return self.k_t @ x[self.rows], None
-        s, t = self.factor.coords(self.p @ x)
+        factor = self.factor
+        s = factor.half(self.p @ x)
         if self.z is None:
-            u = self.p_t @ t
+            u = self.p_t @ factor.dual(s)
             np.subtract(x, u, out=u)  # N^1/2 C^-1 r
             return self.k_t @ u[self.rows], s
         kc = self.k_t @ x[self.rows]
-        kc -= self.z_t @ t
+        kc -= self.z_t @ (s if factor.image_pairs_with_half else factor.dual(s))
         return kc, s
 
     def quad(self, x, linear):
@@ -81,8 +79,8 @@ class Whitened:
         The linear nuisances (``linear``, a LinearNuisances) are fitted
         first and the chi-square is evaluated at that fit (``x' = x - N^-1/2
         K g``, ``s' = s - z g``), so an error ``d`` in the fit moves it by
-        ``d^T H d`` only (``s'`` formed afresh, ``P x'``, where the image is
-        not formed). The ring nuisances are then minimised in closed
+        ``d^T H d`` only (``s'`` formed afresh from ``P x'`` where the image
+        is not formed). The ring nuisances are then minimised in closed
         form, ``|x'|^2 - b'^T Q^-1 b'`` (the ring factor's ``close``): the
         terms are up to 1e5 times the result (the ring errors' signature in
         Jupiter's amplitudes), and the form agrees with the sum of positive
@@ -93,7 +91,7 @@ class Whitened:
         g, penalty = linear.fit(kc)
         x[self.rows] -= self.k @ g
         if self.z is None:
-            s = self.p @ x
+            s = self.factor.half(self.p @ x)
         else:
             s -= self.z @ g
         x *= x
