@@ -51,8 +51,15 @@ The modules follow the parts: :mod:`.responses` (``J``), :mod:`.ring_blocks`
 and :mod:`.ar1` (the latent precision: independent rings, or the AR(1)
 chain), :mod:`.linear` (the amplitudes and the Gaussian-prior nuisances),
 :mod:`.whitened` (the linear nuisances' fit and the closed-form quadratic
-form in the stacked layout of the likelihood's hot path), :mod:`.operator`
-(:class:`RingNoise`, which composes them) and :mod:`.second_order`.
+form in the stacked layout of the likelihood's hot path), :mod:`.covariance`
+and :mod:`.operator` (``C``, then :class:`RingNoise`, which composes them)
+and :mod:`.second_order`. The two latent factors offer the same operations:
+``solve`` (``Q^-1 b``), ``half`` (the coordinates ``s`` of ``b`` that the
+closed form reduces, ``close(s) = b^T Q^-1 b``: ``L^-1 b`` for the ring
+blocks, ``b`` itself for the chain), ``dual`` (``Q^-1 b`` from ``s``),
+``image`` (the linear nuisances' ``J^T N^-1 K`` in those coordinates),
+``gram`` (``K^T N^-1 J Q^-1 J^T N^-1 K`` from it), ``prior_quad`` and
+``logdet``: the hot path and the general path call the same ones.
 """
 
 from planck_bayes.bayes.noise.operator import RingNoise
