@@ -20,14 +20,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import emcee
 import numpy as np
 from scipy.stats import norm
 
 from planck_bayes.bayes.job import build_posterior, truth_arcsec
 from planck_bayes.config import Config
 from planck_bayes.lsq.montecarlo import _prepared, map_realisations
-from planck_bayes.bayes.sampling import initial_walkers
+from planck_bayes.bayes.sampling import run_steps
 from planck_bayes.simulation.simulator import simulate
 
 __all__ = ["CoverageResult", "coverage", "binomial_band"]
@@ -61,11 +60,8 @@ def _one(config: Config, seed, detectors, ring_errors, n_walkers, steps, burn, m
     n = post.ndim
     rng = np.random.default_rng(seed)
     walkers = max(n_walkers, 2 * n + 2)
-    p0 = initial_walkers(center, cov, walkers, rng, post)
-    sampler = emcee.EnsembleSampler(walkers, n, post, vectorize=True)
-    sampler.random_state = np.random.RandomState(int(rng.integers(2**32 - 1))).get_state()
-    sampler.run_mcmc(p0, steps, progress=False)
-    x = sampler.get_chain(discard=burn, flat=True)
+    chain = run_steps(post, center, cov, steps=steps, walkers=walkers, rng=rng, move="stretch")
+    x = chain[burn:].reshape(-1, n)
     for level in (0.68, 0.95):
         lo, hi = np.quantile(x, [(1 - level) / 2, (1 + level) / 2], axis=0)
         inside[level] = (lo <= truth) & (truth <= hi)

@@ -55,8 +55,8 @@ from planck_bayes.config import SamplingConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SamplerResult", "sample", "initial_walkers", "ConvergenceWarning",
-           "settings_difference", "burn_thin"]
+__all__ = ["SamplerResult", "sample", "run_steps", "autocorrelation_time", "initial_walkers",
+           "ConvergenceWarning", "settings_difference", "burn_thin"]
 
 settings_difference = identity_difference
 
@@ -334,6 +334,40 @@ def sample(log_prob, start, cov, *, names=None, settings: SamplingConfig | None 
                          tau=tau, converged=point.converged, burn=burn, thin=thin, names=names,
                          path=None if backend is None else backend.path, history=point.history,
                          ess=_ess(tau, len(chain), walkers))
+
+
+def run_steps(log_prob, start, cov, *, steps: int, walkers: int, rng, move: str = "de",
+              scale: float = 0.5) -> np.ndarray:
+    """A fixed number of emcee steps, no convergence rule and no file: the
+    short chains of ``validate`` and the coverage benchmark.
+
+    The walkers start from N(start, scale^2 cov) (:func:`initial_walkers`),
+    then emcee's random state is seeded from the next draw of ``rng``.
+
+    Returns
+    -------
+    ndarray, shape (steps, walkers, ndim)
+    """
+    p0 = initial_walkers(start, cov, walkers, rng, log_prob, scale=scale)
+    state = emcee.State(p0, random_state=np.random.RandomState(
+        int(rng.integers(2**32 - 1))).get_state())
+    sampler = emcee.EnsembleSampler(walkers, p0.shape[1], log_prob, vectorize=True,
+                                    moves=_moves(move))
+    sampler.run_mcmc(state, steps, progress=False)
+    return sampler.get_chain()
+
+
+def autocorrelation_time(chain) -> np.ndarray:
+    """emcee's integrated autocorrelation time of each parameter, without
+    its warning that a short chain's estimate is rough (for a chain whose
+    tau is a check on record, not a convergence test)."""
+    emcee_log = logging.getLogger("emcee")
+    level = emcee_log.level
+    emcee_log.setLevel(logging.ERROR)
+    try:
+        return emcee.autocorr.integrated_time(chain, quiet=True)
+    finally:
+        emcee_log.setLevel(level)
 
 
 def _warn_unconverged(settings, tau, point, walkers):

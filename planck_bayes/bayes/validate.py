@@ -55,18 +55,16 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import logging
 import time
 from dataclasses import dataclass
 
-import emcee
 import numpy as np
 from scipy.stats import norm
 
 from planck_bayes.bayes import sbc
 from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.bayes.job import build_posterior
-from planck_bayes.bayes.sampling import initial_walkers
+from planck_bayes.bayes.sampling import autocorrelation_time, run_steps
 from planck_bayes.bayes.truth_prior import draw_truth, draw_widths
 from planck_bayes.errors import FitError, InputError
 from planck_bayes.lsq.montecarlo import per_config
@@ -218,21 +216,10 @@ def _laplace(post, truth, checked, options, rng, n_draws, offsets_idx, widths=No
 
 def _run_emcee(target, centre, cov, config, rng):
     v = config.validation
-    ndim = len(centre)
-    walkers = max(config.sampling.n_walkers, 2 * ndim + 2)
-    p0 = initial_walkers(centre, cov, walkers, rng, target, scale=1.0)
-    state = emcee.State(p0, random_state=np.random.RandomState(int(rng.integers(2**32 - 1))).get_state())
-    sampler = emcee.EnsembleSampler(walkers, ndim, target, vectorize=True, moves=emcee.moves.DEMove())
-    sampler.run_mcmc(state, v.emcee_steps, progress=False)
-    chain = sampler.get_chain()[v.emcee_burn:]
-    log = logging.getLogger("emcee")
-    level = log.level
-    log.setLevel(logging.ERROR)  # a short chain's tau is only a check, recorded
-    try:
-        tau = emcee.autocorr.integrated_time(chain, quiet=True)
-    finally:
-        log.setLevel(level)
-    return chain, float(np.max(tau))
+    walkers = max(config.sampling.n_walkers, 2 * len(centre) + 2)
+    chain = run_steps(target, centre, cov, steps=v.emcee_steps, walkers=walkers, rng=rng,
+                      move="de", scale=1.0)[v.emcee_burn:]
+    return chain, float(np.max(autocorrelation_time(chain)))
 
 
 def _emcee(post, truth, checked, options, rng, config, offsets_idx, widths=None):
