@@ -17,7 +17,7 @@ import astropy.units as u
 import numpy as np
 from astropy.time import Time
 
-from planck_bayes.bayes.forecast import Grid, SharedPlanets, forecast
+from planck_bayes.studies.forecast import Grid, SharedPlanets, forecast
 from planck_bayes.config import Config
 
 

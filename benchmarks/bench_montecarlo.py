@@ -17,7 +17,7 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from planck_bayes.config import Config  # noqa: E402
-from planck_bayes.lsq.montecarlo import run_monte_carlo  # noqa: E402
+from planck_bayes.studies.montecarlo import run_monte_carlo  # noqa: E402
 
 
 def main():

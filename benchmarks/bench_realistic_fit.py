@@ -3,7 +3,7 @@
     planck-bayes validate --config examples/realistic_beams.toml --start 2008-09-15 \\
         --rings 1500 --method laplace --realisations 100 --workers 2
 
-does, per realisation, :func:`planck_bayes.bayes.validate.realisation`:
+does, per realisation, :func:`planck_bayes.studies.validate.realisation`:
 draw the truth and the true beams, simulate the mission, the least
 squares, the extended posterior (beam nuisances) rebuilt at its mode, and
 the Laplace record. This benchmark runs that function for a few
@@ -91,7 +91,7 @@ WORKER = r"""
 import json, sys, time
 import planck_bayes
 from planck_bayes.config import load_config
-from planck_bayes.bayes.validate import ValidationOptions, realisation
+from planck_bayes.studies.validate import ValidationOptions, realisation
 spec = json.loads(sys.argv[1])
 config = load_config(spec["config"]).override(**spec["mission"])
 options = ValidationOptions(method="laplace")
@@ -207,7 +207,7 @@ def per_realisation(times) -> tuple[float, float]:
 
 def profile(index: int, top: int, mission: dict) -> None:
     sys.path.insert(0, str(ROOT))
-    from planck_bayes.bayes.validate import ValidationOptions, realisation
+    from planck_bayes.studies.validate import ValidationOptions, realisation
     from planck_bayes.config import load_config
 
     config = load_config(CONFIG).override(**mission)

@@ -36,8 +36,8 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planck_bayes.bayes.validate import ValidationOptions  # noqa: E402
-from planck_bayes.bayes.validation_run import run_validation  # noqa: E402
+from planck_bayes.studies.validate import ValidationOptions  # noqa: E402
+from planck_bayes.studies.validation_run import run_validation  # noqa: E402
 from planck_bayes.config import load_config  # noqa: E402
 
 TARGETS = {"laplace": (1000, 5 * 60.0), "emcee": (200, 15 * 60.0)}

@@ -29,7 +29,7 @@ from planck_bayes.bayes.job import build_posterior
 from planck_bayes.bayes.posterior import GLOBAL_NAMES
 from planck_bayes.detections.observations import Observations
 from planck_bayes.lsq.method import solve
-from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,
+from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,
                                          simulate_realisation)
 from planck_bayes.errors import FitError
 from planck_bayes.config import load_config

@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from planck_bayes.bayes.forecast import fisher_covariance, noise_free_simulation
+from planck_bayes.studies.forecast import fisher_covariance, noise_free_simulation
 from planck_bayes.bayes.job import build_posterior, truth_arcsec
 from planck_bayes.config import Config
 from planck_bayes.mission.flown import read_flown_focal_plane

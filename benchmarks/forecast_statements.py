@@ -17,8 +17,8 @@ import numpy as np
 from astropy.time import Time
 
 from planck_bayes._io import atomic_path
-from planck_bayes.bayes.forecast import Grid, end_anchor, forecast
-from planck_bayes.bayes.forecast_plots import plot_drift_anchor, plot_gaps, plot_sd_vs_start
+from planck_bayes.studies.forecast import Grid, end_anchor, forecast
+from planck_bayes.studies.forecast_plots import plot_drift_anchor, plot_gaps, plot_sd_vs_start
 from planck_bayes.config import Config
 from planck_bayes.mission.ephemeris import PLANETS
 

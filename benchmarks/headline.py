@@ -45,8 +45,8 @@ sys.path.insert(0, str(ROOT))
 
 from planck_bayes.bayes.job import build_posterior, extended_model  # noqa: E402
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior  # noqa: E402
-from planck_bayes.lsq.montecarlo import run_monte_carlo  # noqa: E402
-from planck_bayes.lsq.tables import PAPER_TABLE3  # noqa: E402
+from planck_bayes.studies.montecarlo import run_monte_carlo  # noqa: E402
+from planck_bayes.studies.tables import PAPER_TABLE3  # noqa: E402
 from planck_bayes.config import load_config  # noqa: E402
 from planck_bayes.mission.focalplane import TOP_FOUR_CHANNELS  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402

@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planck_bayes.bayes.job import build_posterior, truth_arcsec  # noqa: E402
 from planck_bayes.errors import FitError  # noqa: E402
-from planck_bayes.lsq.montecarlo import _prepared, map_realisations  # noqa: E402
+from planck_bayes.studies.montecarlo import _prepared, map_realisations  # noqa: E402
 from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 

@@ -20,7 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import numpy as np  # noqa: E402
 
 from planck_bayes.config import Config  # noqa: E402
-from planck_bayes.bayes.coverage import coverage  # noqa: E402
+from planck_bayes.studies.coverage import coverage  # noqa: E402
 
 
 def main():

@@ -26,8 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = """
 import json, sys
 from concurrent.futures import ThreadPoolExecutor
-from planck_bayes.bayes.validate import ValidationOptions
-from planck_bayes.bayes.validation_run import run_validation
+from planck_bayes.studies.validate import ValidationOptions
+from planck_bayes.studies.validation_run import run_validation
 from planck_bayes.config import Config
 cfg = Config().override(mission__start="2008-09-15", mission__n_rings=1500)
 _, records = run_validation(cfg, ValidationOptions(method="laplace"), int(sys.argv[1]),

@@ -17,10 +17,10 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 
 from planck_bayes.config import Config  # noqa: E402
-from planck_bayes.lsq.montecarlo import run_monte_carlo  # noqa: E402
+from planck_bayes.studies.montecarlo import run_monte_carlo  # noqa: E402
 from planck_bayes.detections.transits import find_transits  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
-from planck_bayes.lsq.tables import PAPER_TABLE2, PLANET_ORDER  # noqa: E402
+from planck_bayes.studies.tables import PAPER_TABLE2, PLANET_ORDER  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 VARIANTS = {

@@ -3,7 +3,7 @@ against its truth (docs/validation.md, "The star tracker's width unknown").
 
     python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
 
-Each realisation is the validation's own (planck_bayes/bayes/validate.py:
+Each realisation is the validation's own (planck_bayes/studies/validate.py:
 the truth, the true width from its log-normal prior, the noise, the
 posterior with the offsets of the four default detectors), on the short
 mission (1500 rings from 2008-09-15, Jupiter-dominated) or with --full the
@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 
 from planck_bayes.bayes.hyper import WidthMarginal  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
-from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
+from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
                                          simulate_realisation)
 from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402

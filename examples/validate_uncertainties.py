@@ -15,8 +15,8 @@ and resumable records, is ``planck-bayes validate`` (docs/validation.md).
 
 import argparse
 
-from planck_bayes.bayes.validate import ValidationOptions
-from planck_bayes.bayes.validation_run import run_validation, summary_markdown
+from planck_bayes.studies.validate import ValidationOptions
+from planck_bayes.studies.validation_run import run_validation, summary_markdown
 from planck_bayes.config import Config
 
 

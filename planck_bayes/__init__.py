@@ -32,15 +32,15 @@ _API = {
     "simulate": "simulation.simulator", "read_simulation": "simulation.storage",
     "Observations": "detections.observations",
     "solve": "lsq.method", "solve_single_transit": "lsq.method",
-    "run_monte_carlo": "lsq.montecarlo",
+    "run_monte_carlo": "studies.montecarlo",
     "Posterior": "bayes.posterior", "MarginalOffsets": "bayes.marginal",
     "build_posterior": "bayes.job", "ForwardExpansion": "bayes.surrogate",
     "RingNoise": "bayes.noise.operator", "corner_plot": "bayes.plots", "trace_plot": "bayes.plots",
     "sample": "bayes.sampling", "ChainFile": "bayes.backend",
     "sample_posterior": "bayes.job", "to_posterior_gauge": "bayes.gauge",
-    "coverage": "bayes.coverage",
-    "run_validation": "bayes.validation_run", "ValidationOptions": "bayes.validate",
-    "forecast": "bayes.forecast", "Grid": "bayes.forecast",
+    "coverage": "studies.coverage",
+    "run_validation": "studies.validation_run", "ValidationOptions": "studies.validate",
+    "forecast": "studies.forecast", "Grid": "studies.forecast",
 }
 
 __all__ = ["__version__", *_API]

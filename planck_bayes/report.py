@@ -350,7 +350,7 @@ def reproduce_figures(*, sim, lsq, posterior, corner_png, trace_png, bias_rows,
     corner_png, trace_png : path
         The corner and trace plots the run wrote (embedded as they are).
     bias_rows : list of dict
-        :func:`planck_bayes.lsq.figures.bias_by_channel`'s rows.
+        :func:`planck_bayes.studies.figures.bias_by_channel`'s rows.
     tau_factor : float
         The run's ``sampling.tau_factor``.
 
@@ -361,7 +361,7 @@ def reproduce_figures(*, sim, lsq, posterior, corner_png, trace_png, bias_rows,
         cross-scan bias.
     """
     from planck_bayes.bayes.plots import tau_history_plot
-    from planck_bayes.lsq.figures import plot_bias
+    from planck_bayes.studies.figures import plot_bias
     from planck_bayes.mission.focalplane_io import focal_plane_of
     from planck_bayes.report_plots import offsets_quiver, transit_timeline
     from planck_bayes.units import ARCSEC

@@ -1,11 +1,11 @@
-"""planck_bayes/lsq/figures.py's Monte Carlo side (its plots are in
+"""planck_bayes/studies/figures.py's Monte Carlo side (its plots are in
 tests/test_plots.py)."""
 
 import numpy as np
 import pytest
 
-from planck_bayes.lsq.figures import bias_by_channel
-from planck_bayes.lsq.montecarlo import run_monte_carlo
+from planck_bayes.studies.figures import bias_by_channel
+from planck_bayes.studies.montecarlo import run_monte_carlo
 from planck_bayes.config import Config
 
 SHORT = Config().override(mission__start="2008-09-15", mission__n_rings=1500)

@@ -1,4 +1,4 @@
-"""The forecast (planck_bayes/bayes/forecast.py, forecast_plots.py and the
+"""The forecast (planck_bayes/studies/forecast.py, forecast_plots.py and the
 ``forecast`` command): the noise-free list sits on the model, the shared
 planets are the simulator's, the gaps, and the forecast sd against the
 Monte Carlo dispersion of the posterior's means (with a negative control)."""
@@ -12,7 +12,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from conftest import SHORT
-from planck_bayes.bayes.forecast import (
+from planck_bayes.studies.forecast import (
     Grid,
     SharedPlanets,
     end_anchor,
@@ -22,7 +22,7 @@ from planck_bayes.bayes.forecast import (
     noise_free_simulation,
     transit_gaps,
 )
-from planck_bayes.bayes.forecast_plots import plot_gaps, plot_sd_vs_start
+from planck_bayes.studies.forecast_plots import plot_gaps, plot_sd_vs_start
 from planck_bayes.bayes.posterior import Posterior
 from planck_bayes.cli import main
 from planck_bayes.detections.observations import Observations

@@ -13,7 +13,7 @@ import pytest
 from planck_bayes.bayes.gauge import to_posterior_gauge
 from planck_bayes.bayes.job import build_posterior, sample_posterior, truth_arcsec
 from planck_bayes.bayes.priors import gauge_matrix
-from planck_bayes.bayes.truth_prior import draw_truth
+from planck_bayes.studies.truth_prior import draw_truth
 from planck_bayes.config import Config
 from planck_bayes.model.drift import DriftModel, calibration_at
 from planck_bayes.model.geometry import NOMINAL_BORESIGHT, CalibrationParameters, transit

@@ -37,10 +37,7 @@ LAYERS = {
     "detections": 3, "tod": 3,
     "simulation": 4, "tod.simulate": 4,  # time streams from the simulator's truth
     "lsq": 4, "bayes": 4,
-    "lsq.montecarlo": 5, "lsq.tables": 5, "lsq.figures": 5,
-    "bayes.validate": 5, "bayes.validation_run": 5, "bayes.coverage": 5,
-    "bayes.sbc": 5, "bayes.sbc_plots": 5, "bayes.truth_prior": 5,
-    "bayes.forecast": 5, "bayes.forecast_plots": 5, "bayes.comparison": 5,
+    "studies": 5,
     "report": 6, "report_plots": 6, "cli": 6, "_entry": 6, "__main__": 6,
     # The package's root re-exports the public API from every layer.
     "__init__": 6,
@@ -216,7 +213,9 @@ def test_an_estimator_reading_the_simulator_is_caught(tmp_path):
     (pkg / "bayes").mkdir(parents=True)
     (pkg / "bayes" / "__init__.py").write_text("")
     (pkg / "bayes" / "posterior.py").write_text("import planck_bayes.simulation.truth\n")
-    (pkg / "bayes" / "validate.py").write_text("import planck_bayes.simulation.truth\n")
+    (pkg / "studies").mkdir()
+    (pkg / "studies" / "__init__.py").write_text("")
+    (pkg / "studies" / "validate.py").write_text("import planck_bayes.simulation.truth\n")
     bad = violations(module_names(pkg), pkg)
     assert len(bad) == 1 and "bayes.posterior (layer 4) imports simulation.truth (layer 4)" in bad[0]
 

@@ -18,7 +18,7 @@ from planck_bayes.lsq.method import (
     solve,
     solve_single_transit,
 )
-from planck_bayes.lsq.montecarlo import run_monte_carlo
+from planck_bayes.studies.montecarlo import run_monte_carlo
 from planck_bayes.detections.observations import Observations
 from planck_bayes.simulation.simulator import prepare, simulate
 from planck_bayes.units import ARCSEC

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from planck_bayes.config import Config
-from planck_bayes.lsq.montecarlo import run_monte_carlo
+from planck_bayes.studies.montecarlo import run_monte_carlo
 
 CONFIG = Config().override(mission__start="2008-09-15", mission__n_rings=1500)
 

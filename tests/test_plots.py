@@ -12,7 +12,7 @@ from matplotlib.patches import Ellipse
 
 from planck_bayes.bayes.inference import to_inference_data
 from planck_bayes.bayes.plots import LSQ_COLOR, TRUTH_COLOR, corner_plot, trace_plot
-from planck_bayes.lsq.figures import plot_bias, plot_figure2, plot_figure3
+from planck_bayes.studies.figures import plot_bias, plot_figure2, plot_figure3
 
 NAMES = ["psi_ref0", "rho0", "dx[217-1]", "dy[217-1]"]
 TRUTH = {"psi_ref0": 0.5, "rho0": -1.0, "dx[217-1]": 2.0}  # no truth for dy[217-1]
@@ -168,7 +168,7 @@ import matplotlib
 matplotlib.use("svg")
 import numpy as np
 from planck_bayes.bayes.plots import corner_plot, trace_plot
-from planck_bayes.lsq.figures import plot_bias
+from planck_bayes.studies.figures import plot_bias
 corner_plot(np.random.default_rng(0).normal(size=(200, 2)), lsq_estimate=[0, 0], lsq_cov=np.eye(2))
 trace_plot(np.zeros((10, 4, 2)))
 print(matplotlib.get_backend())

@@ -47,7 +47,7 @@ import numpy as np
 import pytest
 
 from planck_bayes.bayes import surrogate
-from planck_bayes.bayes.validate import ValidationOptions, realisation
+from planck_bayes.studies.validate import ValidationOptions, realisation
 from planck_bayes.config import load_config
 from planck_bayes.model.beams import (BeamResponse, beam_covariance, compress, detection_response,
                                       time_constant_peak)
@@ -296,7 +296,7 @@ def test_with_width_scale_is_the_stand_in_built_again():
     path's stacked residuals, bit for bit."""
     from planck_bayes.bayes.posterior import Posterior
     from planck_bayes.bayes.surrogate import ForwardExpansion
-    from planck_bayes.bayes.validate import simulate_realisation
+    from planck_bayes.studies.validate import simulate_realisation
     from planck_bayes.detections.observations import Observations
     from planck_bayes.model.beams import nominal_beams
 
@@ -342,7 +342,7 @@ def test_realistic_records_with_the_stand_in_built_again(records_now, monkeypatc
 @pytest.fixture(scope="module")
 def realistic_posterior():
     """The realistic posterior of realisation 1, as validate builds it."""
-    from planck_bayes.bayes import validate
+    from planck_bayes.studies import validate
 
     sim, truth, _, _ = validate.simulate_realisation(REALISTIC, 1)
     fp = validate._geometry(REALISTIC).focal_plane

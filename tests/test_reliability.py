@@ -309,7 +309,7 @@ def test_unwritable_chains_dir_and_json(sim, tmp_path, capsys, no_sampling, kind
     ["simulate", "-o", "{d}"],
 ])
 def test_json_naming_a_directory(sim, tmp_path, capsys, monkeypatch, no_sampling, argv):
-    import planck_bayes.lsq.tables as tables
+    import planck_bayes.studies.tables as tables
 
     monkeypatch.setattr(tables, "run_tables", lambda *a, **k: pytest.fail("computed first"))
     argv = [a.format(d=tmp_path, sim=sim) for a in argv]
@@ -594,7 +594,7 @@ def test_companion_names_one_rule(tmp_path):
 # --- tables, help, Ctrl-C --------------------------------------------------------------------
 
 def test_tables_headings_name_their_mission():
-    from planck_bayes.lsq.tables import table_missions, to_markdown
+    from planck_bayes.studies.tables import table_missions, to_markdown
     from planck_bayes.config import Config
 
     config = Config().override(mission__start="2008-09-15", mission__n_rings=3000)
@@ -727,7 +727,7 @@ def test_killed_run_resumed_leaves_nothing_behind(tmp_path, umask022):
 
 @pytest.mark.slow
 def test_tables_use_and_name_the_mission(tmp_path, capsys, monkeypatch):
-    import planck_bayes.lsq.montecarlo as montecarlo
+    import planck_bayes.studies.montecarlo as montecarlo
 
     used = []
     real = montecarlo.run_monte_carlo

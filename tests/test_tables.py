@@ -8,7 +8,7 @@ import pytest
 
 from planck_bayes.cli import main
 from planck_bayes.model.geometry import NOMINAL_BORESIGHT
-from planck_bayes.lsq.tables import los_errors
+from planck_bayes.studies.tables import los_errors
 from planck_bayes.units import ARCSEC, DEG
 
 

@@ -13,8 +13,8 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from planck_bayes._threads import BLAS_THREADS_ENV, blas_thread_counts, blas_threads, fixed_blas_threads
-from planck_bayes.bayes import validation_run
-from planck_bayes.bayes.validate import ValidationOptions
+from planck_bayes.studies import validation_run
+from planck_bayes.studies.validate import ValidationOptions
 from planck_bayes.errors import InputError
 
 from conftest import SHORT
@@ -77,8 +77,8 @@ def test_records_are_the_same_bytes_under_any_outer_thread_setting():
 _SCRIPT = """
 import json, sys
 from concurrent.futures import ProcessPoolExecutor
-from planck_bayes.bayes.validate import ValidationOptions
-from planck_bayes.bayes.validation_run import run_validation
+from planck_bayes.studies.validate import ValidationOptions
+from planck_bayes.studies.validation_run import run_validation
 sys.path.insert(0, {tests!r})
 from conftest import SHORT
 with ProcessPoolExecutor(2) as ex:

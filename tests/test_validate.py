@@ -1,4 +1,4 @@
-"""planck_bayes/bayes/validate.py, sbc.py, truth_prior.py, validation_run.py
+"""planck_bayes/studies/validate.py, sbc.py, truth_prior.py, validation_run.py
 and the ``validate`` command: the validation passes for the posterior as
 it is and fails when its sd is scaled by 0.7 or 1.4."""
 
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from planck_bayes.bayes import sbc
+from planck_bayes.studies import sbc
 from planck_bayes.bayes.priors import gauge_matrix
-from planck_bayes.bayes.truth_prior import draw_truth
-from planck_bayes.bayes.validate import ValidationOptions, realisation, realisation_seed
-from planck_bayes.bayes.validation_run import RECORDS, RecordFileWarning, run_validation
+from planck_bayes.studies.truth_prior import draw_truth
+from planck_bayes.studies.validate import ValidationOptions, realisation, realisation_seed
+from planck_bayes.studies.validation_run import RECORDS, RecordFileWarning, run_validation
 from planck_bayes.cli import main
 from planck_bayes.errors import InputError
 from planck_bayes.config import Config
@@ -387,7 +387,7 @@ def test_widths_drawn_from_their_prior_and_marginalised():
     draws its true width from the model's log-normal prior, simulates with
     it and fits with the width marginalised; without, the records are those
     of before (the fourth seed stream leaves the first three alone)."""
-    from planck_bayes.bayes.truth_prior import draw_widths
+    from planck_bayes.studies.truth_prior import draw_widths
 
     assert draw_widths(SHORT, np.random.default_rng(0)) == {}
     draws = np.log([draw_widths(HYPER, np.random.default_rng(k))["star_tracker"] for k in range(400)])
@@ -524,7 +524,7 @@ def test_far_starts_reach_the_truth_whatever_the_rounding(roll_arcmin, jitter):
     of freedom within its limit. benchmarks/far_starts.py runs the wider
     set and prints the fraction rescued."""
     from planck_bayes.bayes.job import build_posterior, chi2_limit
-    from planck_bayes.bayes.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,
+    from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,
                                              simulate_realisation)
 
     cfg = DRIFTING.override(priors__drift_sd_arcsec=120.0)

@@ -13,7 +13,7 @@ import numpy as np
 
 from planck_bayes.cli._common import (_check_realisations, _convergence_status, _detector_list,
                                       _executor, _sample, _say, _write_text_atomic)
-from planck_bayes.bayes.comparison import posterior_against_lsq
+from planck_bayes.studies.comparison import posterior_against_lsq
 from planck_bayes.cli.render import _compare_markdown, _loo_markdown
 from planck_bayes.errors import InputError
 from planck_bayes.config import load_config

@@ -84,8 +84,8 @@ def _start_dates(spec: str) -> list:
 
 
 def _cmd_forecast(args) -> int:
-    from planck_bayes.bayes.forecast import Grid, forecast
-    from planck_bayes.bayes.forecast_plots import plot_gaps, plot_sd_vs_start
+    from planck_bayes.studies.forecast import Grid, forecast
+    from planck_bayes.studies.forecast_plots import plot_gaps, plot_sd_vs_start
 
     base = _config_from(args)
     detectors = _detector_list(args.detectors)

@@ -27,7 +27,7 @@ def _cmd_tables(args) -> int:
 
 
 def _cmd_bias(args) -> int:
-    from planck_bayes.lsq.figures import bias_by_channel, plot_bias
+    from planck_bayes.studies.figures import bias_by_channel, plot_bias
 
     config = _config_from(args)
     _check_realisations(args.realisations)
@@ -43,7 +43,7 @@ def _cmd_bias(args) -> int:
 
 
 def _cmd_figures(args) -> int:
-    from planck_bayes.lsq.figures import figure2_data, figure3_data, plot_figure2, plot_figure3
+    from planck_bayes.studies.figures import figure2_data, figure3_data, plot_figure2, plot_figure3
 
     config = _config_from(args)
     _check_realisations(args.realisations)

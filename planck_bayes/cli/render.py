@@ -27,7 +27,7 @@ def _markdown_transits(transits) -> str:
 
 
 def _tables_text(config, args):
-    from planck_bayes.lsq.tables import run_tables, table_missions, to_markdown
+    from planck_bayes.studies.tables import run_tables, table_missions, to_markdown
 
     _check_realisations(args.realisations)
     t0 = time.perf_counter()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from planck_bayes import __version__
 from planck_bayes.cli._common import _config_from, _executor, _sample, _say, _write_corner_and_trace
-from planck_bayes.bayes.comparison import posterior_against_lsq
+from planck_bayes.studies.comparison import posterior_against_lsq
 from planck_bayes.cli.render import (_bias_markdown, _compare_markdown, _markdown_transits,
                                      _summary_markdown, _tables_text)
 
@@ -57,7 +57,7 @@ def _reproduce(args, report=None) -> int:
     print()
     run = _reproduce_lsq(config, sim, args)
     if report is not None:
-        from planck_bayes.lsq.figures import bias_by_channel
+        from planck_bayes.studies.figures import bias_by_channel
 
         print("\n## Cross-scan bias against beam size (least squares)\n")
         with _executor(args) as ex:  # the paper's method is Tables 3-5's Monte Carlo

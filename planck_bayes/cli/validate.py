@@ -19,10 +19,10 @@ __all__ = []
 
 def _cmd_validate(args) -> int:
     from planck_bayes._executors import open_executor
-    from planck_bayes.bayes import sbc
-    from planck_bayes.bayes.sbc_plots import ecdf_plot, rank_histogram_plot
-    from planck_bayes.bayes.validate import DEFAULT_DETECTORS, ValidationOptions
-    from planck_bayes.bayes.validation_run import (RecordFileWarning, run_validation,
+    from planck_bayes.studies import sbc
+    from planck_bayes.studies.sbc_plots import ecdf_plot, rank_histogram_plot
+    from planck_bayes.studies.validate import DEFAULT_DETECTORS, ValidationOptions
+    from planck_bayes.studies.validation_run import (RecordFileWarning, run_validation,
                                                    summary_markdown)
 
     config = _config_from(args).override(validation__n_draws=args.draws)

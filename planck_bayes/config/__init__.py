@@ -142,7 +142,7 @@ The TOML layout (every key optional)::
     attitude_step_s = 10.0        # spacing of the attitude quaternions written [s]; > 0
     time_scale = "tdb"            # the scale of TOD time stamps when a file does not state it
 
-    [validation]                  # planck-bayes validate (planck_bayes/bayes/validate.py)
+    [validation]                  # planck-bayes validate (planck_bayes/studies/validate.py)
     global_halfwidth_arcsec = 60.0
     offset_sd_arcsec = 1.0
     n_draws = 99

@@ -109,7 +109,7 @@ class SamplingConfig:
 @dataclass(frozen=True)
 class ValidationConfig:
     """The truth prior and the settings of ``planck-bayes validate``
-    (planck_bayes/bayes/validate.py).
+    (planck_bayes/studies/validate.py).
 
     The prior each realisation's truth is drawn from:
 
@@ -127,7 +127,7 @@ class ValidationConfig:
     (L + 1 = 100 rank values). ``emcee_steps = 400``, ``emcee_burn = 100``:
     each emcee chain, started from the Laplace approximation; the L draws
     are spread evenly over the kept steps of every walker (see
-    :func:`planck_bayes.bayes.validate.thinned_draws`). ``alpha = 0.01``: the
+    :func:`planck_bayes.studies.validate.thinned_draws`). ``alpha = 0.01``: the
     false-alarm rate of each family of tests of the verdict.
     """
 

@@ -218,7 +218,7 @@ def mission_geometry(config: Config, *, focal_plane: FocalPlane | None = None,
     planets : PlanetGeometry, optional
         The mission's planets already computed at these ring epochs (e.g.
         a slice of one computed for many missions,
-        :mod:`planck_bayes.bayes.forecast`); default: computed here.
+        :mod:`planck_bayes.studies.forecast`); default: computed here.
 
     Raises
     ------
@@ -314,7 +314,7 @@ def simulate(config: Config, *, prepared: PreparedMission | None = None,
         errors are still those the noise would have (from the noise-free
         SNR), and so is the selection (noise-free SNR >= ``snr_min``): the
         list at which the Fisher information is evaluated
-        (:mod:`planck_bayes.bayes.forecast`). The truth then records zero
+        (:mod:`planck_bayes.studies.forecast`). The truth then records zero
         star-tracker errors and NaN nutation phases.
 
     Returns

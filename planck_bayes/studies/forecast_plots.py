@@ -1,8 +1,8 @@
-"""Plots of a forecast (:mod:`planck_bayes.bayes.forecast`): the expected
+"""Plots of a forecast (:mod:`planck_bayes.studies.forecast`): the expected
 sd against the start date with the transit calendar beneath, and the
 longest transit-free gap against the start date.
 
-Each function takes the list of :class:`~planck_bayes.bayes.forecast.PointForecast`
+Each function takes the list of :class:`~planck_bayes.studies.forecast.PointForecast`
 and returns the :class:`matplotlib.figure.Figure` it drew; saving it is the
 caller's business.
 """
@@ -127,7 +127,7 @@ def plot_gaps(points, *, fig=None):
 def plot_drift_anchor(points, sigmas_arcsec, *, parameters=("psi_ref1", "alpha_frp1", "rho1"),
                       fig=None):
     """The drifts' expected sd with one more measurement of the angles at
-    the mission's end (:func:`~planck_bayes.bayes.forecast.end_anchor`),
+    the mission's end (:func:`~planck_bayes.studies.forecast.end_anchor`),
     against that measurement's error, for a few missions.
 
     Parameters
@@ -141,7 +141,7 @@ def plot_drift_anchor(points, sigmas_arcsec, *, parameters=("psi_ref1", "alpha_f
     -------
     matplotlib.figure.Figure
     """
-    from planck_bayes.bayes.forecast import end_anchor
+    from planck_bayes.studies.forecast import end_anchor
 
     sigmas = np.asarray(sigmas_arcsec, dtype=float)
     fig, axes = axes_grid(fig, 1, len(parameters), figsize=(4.0 * len(parameters), 3.8))

@@ -5,7 +5,7 @@ all records.
 ``OUTPUT_DIR/realisations.jsonl`` starts with one line
 ``{"identity": {...}}`` (the digest of the configuration and options, and
 both in full), then one record per realisation
-(:func:`~planck_bayes.bayes.validate.realisation`), in the order they
+(:func:`~planck_bayes.studies.validate.realisation`), in the order they
 finished. A rerun into the same directory reads the records, skips the
 realisations already there, and appends the missing ones: an interrupted
 validation resumes, and a rerun with more realisations extends it. A
@@ -15,7 +15,7 @@ last line cut short by a kill (no newline) is dropped with a warning, and
 truncated away before appending.
 
 Realisation ``k`` depends only on the configuration, the options and
-``k`` (:func:`~planck_bayes.bayes.validate.realisation_seed`), so the
+``k`` (:func:`~planck_bayes.studies.validate.realisation_seed`), so the
 records, and the summary, are the same for any number of workers and any
 chunking.
 """
@@ -31,7 +31,7 @@ from pathlib import Path
 from planck_bayes._executors import executor_workers, process_pool
 from planck_bayes._io import atomic_path
 from planck_bayes._threads import blas_threads, fixed_blas_threads
-from planck_bayes.bayes.validate import ValidationOptions, config_digest, realisation, summarise
+from planck_bayes.studies.validate import ValidationOptions, config_digest, realisation, summarise
 from planck_bayes.errors import InputError
 from planck_bayes.config import Config
 
@@ -201,7 +201,7 @@ def run_validation(config: Config, options: ValidationOptions, realisations: int
     Returns
     -------
     summary : dict
-        :func:`~planck_bayes.bayes.validate.summarise` of realisations
+        :func:`~planck_bayes.studies.validate.summarise` of realisations
         ``0 .. R-1``.
     records : list of dict
         Their records, by index.

@@ -1,6 +1,6 @@
 """The paper's Figures 2 and 3, and the cross-scan bias against beam size,
 from Monte Carlo runs of the least-squares method: ``*_data`` functions
-run the Monte Carlo (:mod:`planck_bayes.lsq.montecarlo`), ``plot_*``
+run the Monte Carlo (:mod:`planck_bayes.studies.montecarlo`), ``plot_*``
 functions draw their result and return the
 :class:`matplotlib.figure.Figure`; saving it is the caller's business.
 """
@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from planck_bayes._figure import axes_grid
 from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import default_focal_plane
-from planck_bayes.lsq.montecarlo import run_monte_carlo
+from planck_bayes.studies.montecarlo import run_monte_carlo
 from planck_bayes.units import ARCMIN, ARCSEC
 
 __all__ = ["FIGURE2_DETECTORS", "figure2_data", "plot_figure2", "figure3_data", "plot_figure3",
@@ -184,11 +184,11 @@ def bias_by_channel(config: Config, *, realisations=100, paper_method=None,
     paper_method : MonteCarloResult, optional
         A Monte Carlo of ``config`` by the paper's method (whole mission,
         no diameter correction) that was already run, e.g. the one behind
-        Tables 3-5 (:func:`planck_bayes.lsq.tables.run_tables`): used
+        Tables 3-5 (:func:`planck_bayes.studies.tables.run_tables`): used
         instead of running it again. Only the diameter-corrected Monte
         Carlo is then run.
     **mc_kwargs
-        Passed to :func:`~planck_bayes.lsq.montecarlo.run_monte_carlo`.
+        Passed to :func:`~planck_bayes.studies.montecarlo.run_monte_carlo`.
 
     Returns
     -------

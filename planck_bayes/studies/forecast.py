@@ -598,12 +598,12 @@ def monte_carlo_means(config: Config, realisations: int, *, max_workers: int = 1
     :func:`forecast_point` forecasts.
 
     ``max_workers > 1`` runs them in a process pool
-    (:func:`~planck_bayes.lsq.montecarlo.map_realisations`).
+    (:func:`~planck_bayes.studies.montecarlo.map_realisations`).
     """
     if realisations < 2:
         raise InputError("realisations", realisations, "must be at least 2")
     if max_workers > 1:
-        from planck_bayes.lsq.montecarlo import map_realisations
+        from planck_bayes.studies.montecarlo import map_realisations
 
         return np.array(map_realisations(posterior_mean, config, realisations, options,
                                          max_workers=max_workers, progress=progress,

@@ -28,7 +28,7 @@ def posterior_against_lsq(nc_path, *, realisations: int, workers: int | None = N
     realisations : int
         Of the least-squares Monte Carlo on the run's mission.
     workers, executor, progress
-        As :func:`planck_bayes.lsq.montecarlo.run_monte_carlo` takes them.
+        As :func:`planck_bayes.studies.montecarlo.run_monte_carlo` takes them.
 
     Returns
     -------
@@ -38,8 +38,8 @@ def posterior_against_lsq(nc_path, *, realisations: int, workers: int | None = N
         drifts' over the mission).
     """
     from planck_bayes.bayes.inference import load_netcdf, summary
-    from planck_bayes.lsq.montecarlo import NAMES, run_monte_carlo
-    from planck_bayes.lsq.tables import PAPER_TABLE3
+    from planck_bayes.studies.montecarlo import NAMES, run_monte_carlo
+    from planck_bayes.studies.tables import PAPER_TABLE3
     from planck_bayes.config import Config
     from planck_bayes.units import ARCSEC
 

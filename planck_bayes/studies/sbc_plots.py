@@ -1,7 +1,7 @@
 """Plots of a simulation-based calibration: rank histograms against the
 binomial band, and ECDF differences against the simultaneous band.
 
-Each function takes arrays (:mod:`planck_bayes.bayes.sbc`) and returns the
+Each function takes arrays (:mod:`planck_bayes.studies.sbc`) and returns the
 :class:`matplotlib.figure.Figure` it drew; saving it is the caller's
 business.
 """
@@ -36,7 +36,7 @@ def rank_histogram_plot(counts, probs, names, *, band=None, title="", fig=None) 
     names : list of str, length P
     band : (ndarray, ndarray), each shape (B,), optional
         Low and high counts of the band (e.g. the binomial 99 % band of
-        :func:`~planck_bayes.bayes.sbc.binomial_band`), drawn in grey.
+        :func:`~planck_bayes.studies.sbc.binomial_band`), drawn in grey.
     """
     counts = np.asarray(counts)
     b, p = counts.shape
@@ -68,7 +68,7 @@ def ecdf_plot(grid, diff, names, *, band=None, title="", fig=None) -> Figure:
     diff : ndarray, shape (L, P)
     names : list of str, length P
     band : (ndarray, ndarray), each shape (L,), optional
-        Simultaneous band (:func:`~planck_bayes.bayes.sbc.ecdf_band`).
+        Simultaneous band (:func:`~planck_bayes.studies.sbc.ecdf_band`).
     """
     diff = np.asarray(diff)
     p = diff.shape[1]

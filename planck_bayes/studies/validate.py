@@ -7,7 +7,7 @@ itself split into truth, noise and posterior streams, so a realisation
 does not depend on how many ran or where):
 
 1. the truth is drawn from the ``[validation]`` prior
-   (:func:`~planck_bayes.bayes.truth_prior.draw_truth`): the six globals,
+   (:func:`~planck_bayes.studies.truth_prior.draw_truth`): the six globals,
    every detector's offsets and, for a non-linear ``[drift]`` model, its
    coefficients (from the posterior's own prior on them), all checked;
 2. the mission is simulated with it (the geometry is shared between
@@ -61,13 +61,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import norm
 
-from planck_bayes.bayes import sbc
+from planck_bayes.studies import sbc
 from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.bayes.job import build_posterior
 from planck_bayes.bayes.sampling import autocorrelation_time, run_steps
-from planck_bayes.bayes.truth_prior import draw_truth, draw_widths
+from planck_bayes.studies.truth_prior import draw_truth, draw_widths
 from planck_bayes.errors import FitError, InputError
-from planck_bayes.lsq.montecarlo import per_config
+from planck_bayes.studies.montecarlo import per_config
 from planck_bayes.config import Config
 from planck_bayes.mission.focalplane_io import focal_plane_of
 from planck_bayes.simulation.simulator import mission_geometry, prepare, simulate
@@ -279,7 +279,7 @@ def simulate_realisation(config: Config, index: int):
         reports the nominal widths (the truth's are unknown to the fit).
     truth : Truth
     true_widths : dict
-        :func:`~planck_bayes.bayes.truth_prior.draw_widths`'s ({} without
+        :func:`~planck_bayes.studies.truth_prior.draw_widths`'s ({} without
         hyperparameters).
     posterior_seed : SeedSequence
         The realisation's stream for the posterior's draws.

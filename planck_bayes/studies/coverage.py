@@ -1,7 +1,7 @@
 """The coverage of the posterior over noise realisations of one fixed
 truth (the configuration's): what benchmarks/posterior_bias_switch.py
 uses to compare model switches. The validation proper, with the truth
-drawn from a prior, is :mod:`planck_bayes.bayes.validate`
+drawn from a prior, is :mod:`planck_bayes.studies.validate`
 (``planck-bayes validate``).
 
 For each realisation (seeded by ``SeedSequence(config.seed).spawn(R)``,
@@ -25,7 +25,7 @@ from scipy.stats import norm
 
 from planck_bayes.bayes.job import build_posterior, truth_arcsec
 from planck_bayes.config import Config
-from planck_bayes.lsq.montecarlo import _prepared, map_realisations
+from planck_bayes.studies.montecarlo import _prepared, map_realisations
 from planck_bayes.bayes.sampling import run_steps
 from planck_bayes.simulation.simulator import simulate
 

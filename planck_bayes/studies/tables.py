@@ -31,7 +31,7 @@ import numpy as np
 
 from planck_bayes.mission.ephemeris import PLANETS
 from planck_bayes.model.geometry import detector_expansion, roll_offsets
-from planck_bayes.lsq.montecarlo import NAMES, SINGLE_NAMES, MonteCarloResult
+from planck_bayes.studies.montecarlo import NAMES, SINGLE_NAMES, MonteCarloResult
 from planck_bayes.units import ARCSEC
 
 __all__ = [
@@ -268,7 +268,7 @@ def run_tables(config, *, realisations: int = 500, executor=None, max_workers=No
     mcs : dict
         ``{"table2": MonteCarloResult, "sinusoidal": ..., "precessional": ...}``
     """
-    from planck_bayes.lsq.montecarlo import run_monte_carlo
+    from planck_bayes.studies.montecarlo import run_monte_carlo
 
     kw = dict(realisations=realisations, executor=executor, max_workers=max_workers,
               progress=progress)
