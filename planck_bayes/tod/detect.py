@@ -21,7 +21,9 @@ What a Level-2 pipeline does with the time streams (the paper's Sections
    interpolated linearly in time -- exactly slerp's phase when the axis
    is still between knots (tests/test_detect.py measures it with a
    moving axis).
-5. The numerical core, :func:`fit_crossing`: a straight baseline per
+5. The numerical core, :mod:`planck_bayes.tod.profile_fit`'s
+   :func:`~planck_bayes.tod.profile_fit.fit_crossings` (the crossings of
+   several periods at once, :data:`_FIT_BUDGET` samples): a straight baseline per
    circle fitted off the source (sigma-clipped), the noise measured there
    (median absolute deviation), the circles binned in phase, and the
    forward model's along-scan profile (the table's circular Gaussian beam
@@ -32,8 +34,9 @@ What a Level-2 pipeline does with the time streams (the paper's Sections
    the fit repeated. Errors: the fit's covariance plus the baseline's,
    propagated.
 
-Only :func:`fit_crossing` and :class:`Profile` are numerics; the
-driver :func:`detect` reads sources and returns tables.
+The numerics are in :mod:`planck_bayes.tod.profile_fit` (:func:`fit_crossing`,
+:class:`Profile` and :class:`CrossingFit` are re-exported here); the driver
+:func:`detect` reads sources, gathers the crossings' samples and returns tables.
 """
 
 from __future__ import annotations
@@ -52,8 +55,10 @@ from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.rings import MJD_TO_JD, RingTable, planet_geometry
 from planck_bayes.model.geometry import transit, vector_to_lonlat
 from planck_bayes.model.photometry import disc_beam_response
-from planck_bayes.tod.periods import (EDGE_S, period_attitude, period_axis, pointing_periods,
-                                      sample_phase)
+from planck_bayes.tod.periods import (EDGE_S, period_attitude, period_axes, period_axis,
+                                      pointing_periods, sample_phase)
+from planck_bayes.tod.profile_fit import (CLIP_SIGMA, CrossingFit, Profile, Profiles, fit_crossing,
+                                          fit_crossings)
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
 __all__ = ["CrossingFit", "Profile", "fit_crossing", "detect", "Detections", "mission_ends",
@@ -70,27 +75,19 @@ CANDIDATE_FWHM = 3.0
 ON_SOURCE_FWHM = 3.0
 #: Width of a phase bin [beam FWHM along the scan].
 BIN_FWHM = 1.0 / 8.0
-#: Samples this many noise sd from the baseline (off source) or the model
-#: (on source) are glitches, dropped.
-CLIP_SIGMA = 5.0
-#: On the source a sample is a glitch only if it is also this fraction of
-#: the peak from its circle's profile (what the forward model may miss: a
-#: beam's shape), whatever the noise (:func:`_circle_residuals`).
-MODEL_FLOOR = 1e-3
 # Added to the coarse band about the FRP's circle (the roll and the
 # boresight's offset move a detector by arcmin at most) [rad].
 _COARSE_MARGIN = 0.5 * DEG
-#: Least samples off the source on each side of a circle for its baseline.
-_MIN_SIDE = 3
-_MAD_TO_SD = 1.482602218505602
-#: Chebyshev nodes of the disc's correction to the profile.
-_PROFILE_NODES = 16
 #: Ephemeris epochs per pointing period for the planets' motion over it.
 _MOTION_NODES = 5
-#: Points of its table, uniform in x^2.
-_PROFILE_TABLE = 4096
 #: Samples held in memory by the reader, over all detectors.
 _READ_BUDGET = 4_000_000
+#: Samples of the crossings fitted at once (:func:`fit_crossings`).
+_FIT_BUDGET = 100_000
+#: Attitude knots whose phases are kept from the first pass over the periods.
+_KNOT_BUDGET = 1_000_000
+#: Periods whose axes are computed together in the first pass.
+_AXIS_GROUP = 32
 
 #: The detection list's columns: the simulator's
 #: (:data:`planck_bayes.simulation.storage.DETECTION_COLUMNS`), then the
@@ -103,363 +100,6 @@ DETECT_COLUMNS = (
     "phase_deg", "phase_err_arcsec", "amplitude_k", "amplitude_err_k", "snr",
     "phase_fit_err_arcsec", "chi2_red", "n_samples", "n_circles", "flagged_fraction", "noise_k",
 )
-
-
-@dataclass(frozen=True)
-class CrossingFit:
-    """The fit of one ring's profile.
-
-    Attributes
-    ----------
-    delta : float
-        Phase of the crossing minus the predicted phase [rad].
-    amplitude : float
-        Peak of the profile [signal units].
-    cov : ndarray, shape (2, 2)
-        Covariance of ``(amplitude, delta)``, the baselines' errors included.
-    chi2_red : float
-        Reduced chi-square of the binned profile fit.
-    n_samples : int
-        Samples in the fit (on the source, unflagged, not clipped).
-    n_circles : int
-        Circles used (each with a baseline on both sides).
-    flagged_fraction : float
-        Fraction of the window's samples flagged (or not finite).
-    n_clipped : int
-        Samples dropped as glitches.
-    noise : float
-        Per-sample noise sd measured off the source.
-    converged : bool
-    """
-
-    delta: float
-    amplitude: float
-    cov: np.ndarray
-    chi2_red: float
-    n_samples: int
-    n_circles: int
-    flagged_fraction: float
-    n_clipped: int
-    noise: float
-    converged: bool
-
-    @property
-    def delta_err(self) -> float:
-        return float(np.sqrt(self.cov[1, 1]))
-
-    @property
-    def amplitude_err(self) -> float:
-        return float(np.sqrt(self.cov[0, 0]))
-
-
-class Profile:
-    """The forward model's profile of a ring along the scan, in phase.
-
-    The planet's disc convolved with the circular Gaussian beam
-    (:func:`~planck_bayes.model.photometry.disc_beam_response`) at the
-    sky distance ``d = sqrt(scale^2 x^2 + eta^2)`` of a detector ``x`` of
-    phase from the crossing (``scale = sqrt(sin(alpha_d) sin(alpha_p))``,
-    the detector's and the planet's angles from the spin axis; exact to
-    ``x^2``), divided by its peak::
-
-        g(x) = exp(-scale^2 x^2 / 2 sigma^2) c(x),
-
-    the Gaussian of a point source times the disc's correction ``c``
-    (1 at 0, within ``(R / sigma)^2`` of 1 everywhere). ``c`` is a smooth
-    (analytic) function of ``w = x^2``: a Chebyshev series in ``w`` over
-    ``[0, halfwidth^2]`` fitted on :data:`_PROFILE_NODES` nodes (the disc
-    computed at 17 distances), tabulated with its derivatives on
-    :data:`_PROFILE_TABLE` points uniform in ``w`` and interpolated
-    linearly there (error below 1e-8 of the peak for a disc up to a
-    quarter of the beam's sigma: tests/test_detect.py); beyond
-    ``halfwidth`` ``c`` is held at its last value.
-
-    Parameters
-    ----------
-    eta, radius, sigma_beam : float [rad]
-        Ordinate, disc radius, beam sigma.
-    scale : float
-        Sky angle per phase angle along the scan.
-    halfwidth : float
-        Largest ``|x|`` of the series [rad].
-    """
-
-    def __init__(self, eta, radius, sigma_beam, scale, halfwidth):
-        xn, to_table = _chebyshev_tables()
-        self.a = 0.5 * (scale / sigma_beam) ** 2  # g = exp(-a x^2) c(x^2)
-        w_max = float(halfwidth) ** 2
-        w = 0.5 * (xn + 1.0) * w_max
-        d = np.sqrt(scale * scale * np.concatenate([[0.0], w]) + eta * eta)
-        s = disc_beam_response(d, radius, sigma_beam, 1.0)
-        # the series' values and derivatives (in xn) on the table, from its
-        # values at the nodes: one matrix (interpolation, then evaluation)
-        c, c_x, c_xx = to_table @ (s[1:] / s[0] * np.exp(self.a * w))
-        k = 2.0 / w_max  # d(xn) / dw
-        self.w = 0.5 * (np.linspace(-1.0, 1.0, _PROFILE_TABLE) + 1.0) * w_max
-        self.c, self.cw, self.cww = c, c_x * k, c_xx * k * k
-        self.cw[-1] = self.cww[-1] = 0.0  # beyond the table: c held
-
-    def value(self, x):
-        """``g(x)``."""
-        x = np.asarray(x, dtype=float)
-        w = x * x
-        return np.exp(-self.a * w) * np.interp(w, self.w, self.c)
-
-    def derivatives(self, x):
-        """``g, g', g''`` at ``x``."""
-        x = np.asarray(x, dtype=float)
-        w = x * x
-        e = np.exp(-self.a * w)
-        c = np.interp(w, self.w, self.c)
-        cw = np.interp(w, self.w, self.cw)
-        cww = np.interp(w, self.w, self.cww)
-        c1 = 2.0 * x * cw  # dc/dx
-        c2 = 2.0 * cw + 4.0 * w * cww
-        q = -2.0 * self.a * x  # (exp)' / exp
-        g = e * c
-        g1 = e * (q * c + c1)
-        g2 = e * ((q * q - 2.0 * self.a) * c + 2.0 * q * c1 + c2)
-        return g, g1, g2
-
-
-_TABLES = []
-
-
-def _chebyshev_tables():
-    """The Chebyshev nodes on [-1, 1] and the matrix (3, table, nodes) that
-    takes a function's values at the nodes to its interpolating series'
-    values, first and second derivatives on the table's points (computed
-    once)."""
-    if not _TABLES:
-        from numpy.polynomial import chebyshev
-
-        n = _PROFILE_NODES
-        xn = np.cos(np.pi * (np.arange(n) + 0.5) / n)
-        fit = np.linalg.inv(chebyshev.chebvander(xn, n - 1))  # values -> coefficients
-        xt = np.linspace(-1.0, 1.0, _PROFILE_TABLE)
-        eye = np.eye(n)
-        ev = [chebyshev.chebvander(xt, n - 1)]
-        for order in (1, 2):
-            ev.append(np.stack([chebyshev.chebval(xt, chebyshev.chebder(eye[i], order))
-                                for i in range(n)], axis=1))
-        _TABLES.append((xn, np.stack([e @ fit for e in ev])))
-    return _TABLES[0]
-
-
-def _robust_sd(r):
-    return _MAD_TO_SD * float(np.median(np.abs(r))) if len(r) else np.nan
-
-
-def fit_crossing(u, circle, signal, good, *, profile, on_halfwidth, bin_width,
-                 max_shift, clip=CLIP_SIGMA, rounds=2, gain=None) -> CrossingFit | None:
-    """Fit one ring's crossing: baselines, noise, binning, profile.
-
-    Parameters
-    ----------
-    u : ndarray, shape (n,)
-        Each sample's on-board phase minus the predicted crossing phase on
-        its circle [rad], within the window.
-    circle : ndarray of int, shape (n,)
-        Circle of each sample, 0 ... n_c - 1.
-    signal : ndarray, shape (n,)
-    good : ndarray of bool, shape (n,)
-        False where flagged.
-    profile : Profile
-        The along-scan profile of the crossing.
-    on_halfwidth : float
-        ``|u|`` below which a sample is on the source [rad].
-    bin_width : float
-        Phase bin [rad].
-    max_shift : float
-        The fit's phase is refused (not converged) beyond this of the
-        prediction [rad].
-    clip : float
-        Glitch threshold [noise sd].
-    rounds : int
-        Clipping rounds at most, each on the previous fit's model (then a
-        last fit).
-    gain : ndarray, shape (n,), optional
-        Each sample's circle's peak relative to the ring's reference (the
-        planet's distance from the circle changes over the ring): the
-        samples, baselines removed, are divided by it.
-
-    Returns
-    -------
-    CrossingFit, or None when no circle has a baseline on both sides or
-    nothing is on the source.
-    """
-    u = np.asarray(u, dtype=float)
-    y = np.asarray(signal, dtype=float)
-    circle = np.asarray(circle, dtype=np.int64)
-    n_total = len(u)
-    if n_total == 0:
-        return None
-    ok = np.asarray(good, dtype=bool) & np.isfinite(y)
-    flagged = 1.0 - np.count_nonzero(ok) / n_total
-    n_c = int(circle.max()) + 1
-    off = ok & (np.abs(u) > on_halfwidth)
-    left = np.bincount(circle[off & (u < 0)], minlength=n_c)
-    right = np.bincount(circle[off & (u > 0)], minlength=n_c)
-    use = (left >= _MIN_SIDE) & (right >= _MIN_SIDE)
-    if not use.any():
-        return None
-    off &= use[circle]
-
-    # baselines: a straight line per circle off the source, clipped
-    keep = off.copy()
-    sigma = np.nan
-    for _ in range(3):
-        a, b, m = _lines(u[keep], y[keep], circle[keep], n_c)
-        r_off = y[off] - a[circle[off]] - b[circle[off]] * u[off]
-        n_fit = np.count_nonzero(keep)
-        dof = n_fit - 2 * np.count_nonzero(m[:, 0, 0] > 0)
-        if dof <= 0:
-            return None
-        sigma = _robust_sd(r_off) * np.sqrt(n_fit / dof)
-        new = off.copy()
-        new[off] = np.abs(r_off) < clip * sigma
-        if np.array_equal(new, keep):
-            break
-        keep = new
-    if not sigma > 0:
-        return None
-    m_inv = np.linalg.inv(np.where(m[:, :1, :1] > 0, m, np.eye(2)))
-
-    on = ok & ~(np.abs(u) > on_halfwidth) & use[circle]
-    if not on.any():
-        return None
-    uo, co = u[on], circle[on]
-    zo = y[on] - a[co] - b[co] * uo
-    if gain is not None:
-        zo = zo / np.asarray(gain, dtype=float)[on]
-    n_bins = int(np.ceil(2 * on_halfwidth / bin_width))
-    bo = np.clip(((uo + on_halfwidth) / bin_width).astype(np.int64), 0, n_bins - 1)
-
-    sel = np.ones(len(uo), dtype=bool)
-    amp, delta = 0.0, 0.0
-    converged = False
-    for round_ in range(rounds + 1):  # the last fit is always on the final selection
-        nb = np.bincount(bo[sel], minlength=n_bins).astype(float)
-        filled = nb > 0
-        su = np.bincount(bo[sel], uo[sel], n_bins)[filled]
-        suu = np.bincount(bo[sel], uo[sel] ** 2, n_bins)[filled]
-        sz = np.bincount(bo[sel], zo[sel], n_bins)[filled]
-        n_b = nb[filled]
-        ub = su / n_b
-        vb = np.maximum(suu / n_b - ub * ub, 0.0)
-        zb = sz / n_b
-        amp, delta, converged, jac = _profile_fit(ub, vb, zb, n_b, profile, delta, max_shift)
-        if round_ == rounds:
-            break
-        r = _circle_residuals(zo, uo - delta, co, n_c, amp, profile, sel)
-        new = np.abs(r) < clip * max(sigma, MODEL_FLOOR * abs(amp))
-        if np.array_equal(new, sel):
-            break
-        sel = new
-    # the final binned model, chi-square and covariance
-    x = ub - delta
-    g, _, g2 = profile.derivatives(x)
-    mb = amp * (g + 0.5 * g2 * vb)
-    w = n_b / sigma**2
-    chi2 = float(np.sum(w * (zb - mb) ** 2))
-    h = (jac.T * w) @ jac
-    h_inv = np.linalg.inv(h)
-    # the baselines' errors, propagated: each circle's line (a, b) moves
-    # the fit by -H^-1 / sigma^2 G_c (a, b), G_c = sum over the circle's
-    # samples of J_bin(i) (1, u_i)
-    filled_idx = np.flatnonzero(filled)
-    pos = np.full(n_bins, -1)
-    pos[filled_idx] = np.arange(len(filled_idx))
-    ji = jac[pos[bo[sel]]]
-    cs, us = co[sel], uo[sel]
-    gmat = np.zeros((n_c, 2, 2))
-    for p in range(2):
-        gmat[:, p, 0] = np.bincount(cs, ji[:, p], n_c)
-        gmat[:, p, 1] = np.bincount(cs, ji[:, p] * us, n_c)
-    inner = np.einsum("cij,cjk,clk->il", gmat, m_inv * use[:, None, None], gmat) / sigma**2
-    cov = h_inv + h_inv @ inner @ h_inv
-    n_used = int(np.count_nonzero(sel))
-    return CrossingFit(delta=float(delta), amplitude=float(amp), cov=cov,
-                       chi2_red=chi2 / max(len(n_b) - 2, 1), n_samples=n_used,
-                       n_circles=int(np.count_nonzero(use)), flagged_fraction=float(flagged),
-                       n_clipped=int(len(sel) - n_used + np.count_nonzero(off & ~keep)),
-                       noise=float(sigma), converged=bool(converged))
-
-
-def _circle_residuals(z, x, c, n_c, amp, profile, sel):
-    """Residuals of each sample from its own circle's profile: the ring's
-    model ``A g(x)`` plus, per circle, a least-squares ``a_c g(x) + b_c
-    g'(x)`` (fitted on the samples ``sel``): a circle's crossing differs
-    from the ring's mean by the planet's motion over the ring (arcsec of
-    phase, percent of the peak on a bright source's flanks), and a glitch
-    is an outlier from its circle, not from the ring's mean profile."""
-    g, g1, _ = profile.derivatives(x)
-    r = z - amp * g
-    w = sel.astype(float)
-    s_gg = np.bincount(c, w * g * g, n_c)
-    s_g1 = np.bincount(c, w * g * g1, n_c)
-    s_11 = np.bincount(c, w * g1 * g1, n_c)
-    s_gr = np.bincount(c, w * g * r, n_c)
-    s_1r = np.bincount(c, w * g1 * r, n_c)
-    det = s_gg * s_11 - s_g1 * s_g1
-    ok = det > 1e-12 * np.maximum(s_gg * s_11, 1e-300)
-    safe = np.where(ok, det, 1.0)
-    a = np.where(ok, (s_11 * s_gr - s_g1 * s_1r) / safe, 0.0)
-    b = np.where(ok, (s_gg * s_1r - s_g1 * s_gr) / safe, 0.0)
-    return r - a[c] * g - b[c] * g1
-
-
-def _lines(u, y, c, n_c):
-    """Least-squares lines ``a + b u`` per circle; their normal matrices."""
-    s0 = np.bincount(c, minlength=n_c).astype(float)
-    su = np.bincount(c, u, n_c)
-    suu = np.bincount(c, u * u, n_c)
-    sy = np.bincount(c, y, n_c)
-    suy = np.bincount(c, u * y, n_c)
-    det = s0 * suu - su * su
-    ok = det > 0
-    safe = np.where(ok, det, 1.0)
-    a = np.where(ok, (suu * sy - su * suy) / safe, 0.0)
-    b = np.where(ok, (s0 * suy - su * sy) / safe, 0.0)
-    m = np.stack([np.stack([s0, su], -1), np.stack([su, suu], -1)], -2)
-    m[~ok] = 0.0
-    return a, b, m
-
-
-def _profile_fit(ub, vb, zb, n_b, profile, delta, max_shift, iterations=30):
-    """Gauss-Newton for (amplitude, delta) on the binned profile.
-
-    Each bin's model is the profile averaged over its samples, to second
-    order: ``A [g(u_b - delta) + g''(u_b - delta) v_b / 2]`` with ``u_b``
-    and ``v_b`` the mean and variance of the bin's phases. The amplitude
-    is solved exactly at each step (the model is linear in it).
-    """
-    converged = False
-
-    def at(delta):
-        g, g1, g2 = profile.derivatives(ub - delta)
-        shape = g + 0.5 * g2 * vb
-        amp = float(np.sum(n_b * shape * zb) / np.sum(n_b * shape * shape))
-        return amp, np.stack([shape, -amp * g1], axis=1)
-
-    for _ in range(iterations):
-        amp, jac = at(delta)
-        r = zb - amp * jac[:, 0]
-        h = (jac.T * n_b) @ jac
-        try:
-            step = np.linalg.solve(h, (jac.T * n_b) @ r)
-        except np.linalg.LinAlgError:
-            return amp, delta, False, jac
-        d = float(np.clip(step[1], -0.25 * max_shift, 0.25 * max_shift))
-        delta += d
-        if abs(delta) > max_shift:
-            return amp, delta, False, jac
-        if abs(d) < 1e-7 * max_shift:
-            converged = True
-            break
-    amp, jac = at(delta)
-    return amp, delta, converged, jac
-
 
 # ---------------------------------------------------------------------------
 # The driver: sources in, tables out.
@@ -570,25 +210,28 @@ def _checked(det, t, y, ok):
 
 
 def _windows(t_knots, phi_knots, t0, t1, psi_c, half):
-    """Circles whose window ``psi_c + 2 pi n +- half`` lies in ``[t0, t1]``:
-    their ``n`` and their windows' times."""
+    """The circles whose window ``psi_c + 2 pi n +- half`` lies in ``[t0, t1]``,
+    of every crossing (``psi_c``, ``half``: shape (m,)): each circle's
+    crossing, its ``n`` and its window's times, by crossing and ``n``."""
     phi0, phi1 = np.interp([t0, t1], t_knots, phi_knots)
-    n_lo = int(np.ceil((phi0 - psi_c + half) / (2 * np.pi)))
-    n_hi = int(np.floor((phi1 - psi_c - half) / (2 * np.pi)))
-    n = np.arange(n_lo, n_hi + 1)
-    centre = psi_c + 2 * np.pi * n
-    return n, np.interp(centre - half, phi_knots, t_knots), np.interp(centre + half, phi_knots, t_knots)
+    n_lo = np.ceil((phi0 - psi_c + half) / (2 * np.pi)).astype(np.int64)
+    n_hi = np.floor((phi1 - psi_c - half) / (2 * np.pi)).astype(np.int64)
+    count = np.maximum(n_hi - n_lo + 1, 0)
+    of = np.repeat(np.arange(len(psi_c)), count)
+    n = n_lo[of] + np.arange(len(of)) - np.repeat(np.cumsum(count) - count, count)
+    centre = psi_c[of] + 2 * np.pi * n
+    return (of, n, np.interp(centre - half[of], phi_knots, t_knots),
+            np.interp(centre + half[of], phi_knots, t_knots))
 
 
 def _select(t, t_lo, t_hi):
-    """Indices of ``t`` inside each window, and each one's window."""
+    """Indices of ``t`` inside each window, window after window, and each
+    window's count."""
     lo = np.searchsorted(t, t_lo, side="left")
     hi = np.searchsorted(t, t_hi, side="right")
     lens = np.maximum(hi - lo, 0)
-    total = int(lens.sum())
-    which = np.repeat(np.arange(len(lo)), lens)
     start = np.repeat(lo - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-    return start + np.arange(total), which
+    return start + np.arange(int(lens.sum())), lens
 
 
 def mission_ends(config) -> RingTable:
@@ -709,11 +352,18 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     det_idx = _check_detectors(source, fp)
     periods = pointing_periods(source, config, boresight=boresight)
     n_p = len(periods)
-    # pass 1: each period's reported axis
+    # pass 1: each period's reported axis, and its knots' phases while
+    # they fit in _KNOT_BUDGET (else computed again where needed)
     axes = np.empty((n_p, 3))
-    for k in range(n_p):
-        att = period_attitude(source, float(periods.t_start[k]), float(periods.t_stop[k]))
-        axes[k] = period_axis(att, periods.t_start[k], periods.t_stop[k], boresight=boresight)[0]
+    knots, held = {}, 0
+    for group in np.array_split(np.arange(n_p), max(-(-n_p // _AXIS_GROUP), 1)):
+        t0s, t1s = periods.t_start[group], periods.t_stop[group]
+        atts = (period_attitude(source, float(a), float(b)) for a, b in zip(t0s, t1s))
+        for k, (axes[k], t_knots, phi_knots, _, still) in zip(group, period_axes(
+                atts, t0s, t1s, boresight=boresight)):
+            if still and held + len(t_knots) <= _KNOT_BUDGET:
+                knots[k] = (t_knots, phi_knots)
+                held += len(t_knots)
     jd1, jd2 = _mid_jd(source, periods.t_mid)
     jd_mid = jd1 + jd2
     planets = tuple(str(p).lower() for p in config.mission.planets)
@@ -738,96 +388,149 @@ def _detect_source(source, config, fp, boresight, window_fwhm, counts, progress)
     P, D, Q, psi_c, eta = _detectable(P, D, Q, psi_c, eta, det_idx, fp, geo, planets, config,
                                       boresight, window_fwhm, counts)
     counts["candidates"] += len(P)
+    knots = {k: knots[k] for k in np.unique(P).tolist() if k in knots}
     motion = _PlanetMotion(source, periods, np.unique(P), planets, config)
     spin_hz = config.noise.spin_rpm / 60.0
     sigma_nu = float(config.noise.sigma_nu_arcsec)  # eq. (9)'s floor [arcsec]
     reader = _Reader(source)
     first_done = set()
     rows = []
+    batch = _Batch(rows, counts, sigma_nu, config.noise.snr_min, source.detectors, planets)
     by_period = np.split(np.arange(len(P)), np.flatnonzero(np.diff(P)) + 1) if len(P) else []
     loop = by_period if progress is None else progress(by_period, total=len(by_period),
                                                           desc=f"detect {Path(name).name}")
     for cand in loop:
         k = int(P[cand[0]])
         t0, t1 = float(periods.t_start[k]), float(periods.t_stop[k])
-        att = period_attitude(source, t0, t1)
-        _, t_knots, phi_knots, _, still = period_axis(att, t0, t1, boresight=boresight)
-        for d in np.unique(D[cand]):
-            mine = cand[D[cand] == d]
-            det = str(source.detectors[d])
-            jj = int(det_idx[d])
-            fwhm = float(fp.fwhm[jj])
-            plan = []
-            for c in mine:
-                q = geo.vectors[Q[c], k]
-                alpha_p = float(np.arccos(np.clip(np.dot(q, axes[k]), -1.0, 1.0)))
-                alpha_d = alpha_p - float(eta[c])
-                scale = float(np.sqrt(np.sin(alpha_d) * np.sin(alpha_p)))
-                half = window_fwhm * fwhm / scale
-                n, lo, hi = _windows(t_knots, phi_knots, t0 + EDGE_S, t1 - EDGE_S,
-                                     float(psi_c[c]), half)
-                plan.append((c, scale, half, n, lo, hi))
-            plan = [p for p in plan if len(p[3])]
-            counts["empty"] += len(mine) - len(plan)
-            if not plan:
-                continue
-            t, y, ok = reader.read(det, np.concatenate([p[4] for p in plan]),
-                                   np.concatenate([p[5] for p in plan]))
-            n_used = 0
-            for c, scale, half, n, lo, hi in plan:
-                idx, which = _select(t, lo, hi)
-                n_used += len(idx)
-                counts["samples"] += len(idx)
-                if not len(idx):
-                    counts["empty"] += 1
-                    continue
-                ts = t[idx]
-                phi = sample_phase(att, t_knots, phi_knots, ts, boresight=boresight, still=still)
-                # each circle's own predicted crossing, the planet where it is then
-                # (it moves arcsec over a ring); the reference: the ring's middle,
-                # or with noise.planet_at_crossing the circles' mean crossing
-                t_ref = float(periods.t_mid[k])
-                if config.noise.planet_at_crossing:
-                    t_ref += (np.mod(psi_c[c], 2 * np.pi) / (2 * np.pi) - 0.5) / spin_hz
-                t_circle = np.concatenate([0.5 * (lo + hi), [t_ref]])
-                q_k, radius_k = motion.at(int(Q[c]), k, t_circle)
-                psi_k, eta_k = transit(np.broadcast_to(axes[k], q_k.shape), q_k, fp.x[jj], fp.y[jj],
-                                       boresight=boresight)
-                dpsi = np.mod(psi_k[:-1] - psi_c[c] + np.pi, 2 * np.pi) - np.pi
-                u = phi - float(psi_c[c]) - 2 * np.pi * n[which] - dpsi[which]
-                sigma_b = fwhm * FWHM_TO_SIGMA
-                peak_k = disc_beam_response(np.abs(eta_k), radius_k, sigma_b, 1.0)
-                gain = (peak_k[:-1] / peak_k[-1])[which]  # each circle's peak over the reference's
-                shift = fwhm / scale
-                profile = Profile(float(eta_k[-1]), float(radius_k[-1]), sigma_b, scale,
-                                  (ON_SOURCE_FWHM + 2.0) * shift)
-                fit = fit_crossing(u, which, y[idx], ok[idx], profile=profile,
-                                   on_halfwidth=ON_SOURCE_FWHM * fwhm / scale,
-                                   bin_width=BIN_FWHM * fwhm / scale, max_shift=shift, gain=gain)
-                psi_ref_epoch = psi_c[c] + (np.mod(psi_k[-1] - psi_c[c] + np.pi, 2 * np.pi) - np.pi)
-                if fit is None:
-                    counts["no_baseline"] += 1
-                    continue
-                if not fit.converged or not np.all(np.isfinite(fit.cov)) or fit.cov[0, 0] <= 0:
-                    counts["not_converged"] += 1
-                    continue
-                snr = fit.amplitude / fit.amplitude_err
-                if not snr >= config.noise.snr_min:
-                    counts["below_snr"] += 1
-                    continue
-                fit_err = fit.delta_err / ARCSEC
-                rows.append((int(periods.ring[k]), float(jd_mid[k] - MJD_TO_JD), det,
-                             int(fp.channel_ghz[jj]), planets[Q[c]],
-                             float(np.mod(psi_ref_epoch + fit.delta, 2 * np.pi) / DEG),
-                             float(np.hypot(fit_err, sigma_nu)), fit.amplitude, fit.amplitude_err,
-                             float(snr), fit_err, fit.chi2_red, fit.n_samples, fit.n_circles,
-                             fit.flagged_fraction,
-                             fit.noise))
+        if k in knots:  # a still axis: the phases need only the knots
+            att, still = None, True
+            t_knots, phi_knots = knots.pop(k)
+        else:
+            att = period_attitude(source, t0, t1)
+            _, t_knots, phi_knots, _, still = period_axis(att, t0, t1, boresight=boresight)
+        # the period's candidates, by detector: their circles' windows
+        cand = cand[np.argsort(D[cand], kind="stable")]
+        jj = det_idx[D[cand]]
+        fwhm = fp.fwhm[jj]
+        psi = psi_c[cand]
+        alpha_p = np.arccos(np.clip(geo.vectors[Q[cand], k] @ axes[k], -1.0, 1.0))
+        scale = np.sqrt(np.sin(alpha_p - eta[cand]) * np.sin(alpha_p))
+        half = window_fwhm * fwhm / scale
+        of, n, lo, hi = _windows(t_knots, phi_knots, t0 + EDGE_S, t1 - EDGE_S, psi, half)
+        n_c = np.bincount(of, minlength=len(cand))
+        counts["empty"] += int(np.count_nonzero(n_c == 0))
+        # one read per detector, every window of the period in it
+        t_s, y_s, ok_s, per_circle = [], [], [], np.zeros(len(of), dtype=np.int64)
+        bounds = np.searchsorted(D[cand][of], np.unique(D[cand][of]))
+        for a, b in zip(bounds, np.append(bounds[1:], len(of))):
+            det = str(source.detectors[D[cand[of[a]]]])
+            t, y, ok = reader.read(det, lo[a:b], hi[a:b])
+            idx, lens = _select(t, lo[a:b], hi[a:b])
+            per_circle[a:b] = lens
+            t_s.append(t[idx])
+            y_s.append(y[idx])
+            ok_s.append(ok[idx])
             if det not in first_done and len(t):
-                reader.first_use(det, len(t), n_used)
+                reader.first_use(det, len(t), len(idx))
                 first_done.add(det)
+        per_cand = np.bincount(of, per_circle, len(cand)).astype(np.int64)
+        counts["empty"] += int(np.count_nonzero((n_c > 0) & (per_cand == 0)))
+        counts["samples"] += int(per_cand.sum())
+        if not per_cand.any():
+            continue
+        ts = np.concatenate(t_s)
+        phi = sample_phase(att, t_knots, phi_knots, ts, boresight=boresight, still=still)
+        # each circle's own predicted crossing, the planet where it is then
+        # (it moves arcsec over a ring); the reference: the ring's middle,
+        # or with noise.planet_at_crossing the circles' mean crossing
+        full = per_circle > 0
+        of, n, lo, hi, per_circle = of[full], n[full], lo[full], hi[full], per_circle[full]
+        live = per_cand > 0
+        where = np.cumsum(live) - 1  # a candidate's place among those with samples
+        t_ref = np.full(len(cand), float(periods.t_mid[k]))
+        if config.noise.planet_at_crossing:
+            t_ref += (np.mod(psi, 2 * np.pi) / (2 * np.pi) - 0.5) / spin_hz
+        pts = np.concatenate([of, np.arange(len(cand))])  # the circles', then the references'
+        q_k, radius_k = motion.at(Q[cand][pts], k, np.concatenate([0.5 * (lo + hi), t_ref]))
+        psi_k, eta_k = transit(np.broadcast_to(axes[k], q_k.shape), q_k, fp.x[jj][pts],
+                               fp.y[jj][pts], boresight=boresight)
+        sigma_b = fwhm * FWHM_TO_SIGMA
+        peak_k = disc_beam_response(np.abs(eta_k), radius_k, sigma_b[pts], 1.0)
+        m_c = len(of)
+        dpsi = np.mod(psi_k[:m_c] - psi[of] + np.pi, 2 * np.pi) - np.pi
+        which = np.repeat(np.arange(m_c), per_circle)
+        u = phi - psi[of][which] - 2 * np.pi * n[which] - dpsi[which]
+        gain = (peak_k[:m_c] / peak_k[m_c:][of])[which]  # each circle's peak over the reference's
+        shift = fwhm / scale
+        ref = slice(m_c, None)
+        batch.add(u, np.concatenate(y_s), np.concatenate(ok_s), gain, per_circle,
+                  np.bincount(where[of], minlength=int(live.sum())),
+                  eta=eta_k[ref][live], radius=radius_k[ref][live], sigma_b=sigma_b[live],
+                  scale=scale[live], shift=shift[live],
+                  psi_ref=(psi + (np.mod(psi_k[ref] - psi + np.pi, 2 * np.pi) - np.pi))[live],
+                  ring=int(periods.ring[k]), mjd=float(jd_mid[k] - MJD_TO_JD), d=D[cand][live],
+                  channel=fp.channel_ghz[jj][live], planet=Q[cand][live])
+        if batch.n_samples >= _FIT_BUDGET:
+            batch.fit()
+    batch.fit()
     lon, lat = vector_to_lonlat(axes)
     return rows, (periods.ring, jd_mid, lon, lat)
+
+
+class _Batch:
+    """Crossings gathered for one call of :func:`fit_crossings` (at most
+    about :data:`_FIT_BUDGET` samples), and the rows of their detections."""
+
+    def __init__(self, rows, counts, sigma_nu, snr_min, detectors, planets):
+        self.rows, self.counts, self.sigma_nu, self.snr_min = rows, counts, sigma_nu, snr_min
+        self.detectors, self.planets = detectors, planets
+        self.parts, self.n_samples = [], 0
+
+    def add(self, u, y, ok, gain, circle_len, circles, **per_crossing):
+        """One period's crossings: their samples (circle after circle), each
+        circle's count of samples, each crossing's count of circles, and
+        per crossing ``eta``, ``radius``, ``sigma_b``, ``scale``, ``shift``
+        (a FWHM along the scan), ``psi_ref`` (the prediction at the
+        reference epoch), ``ring``, ``mjd``, ``d``, ``channel``, ``planet``."""
+        self.parts.append((u, y, ok, gain, circle_len, circles, per_crossing))
+        self.n_samples += len(u)
+
+    def fit(self):
+        if not self.parts:
+            return
+        u, y, ok, gain, circle_len, circles = (np.concatenate([p[i] for p in self.parts])
+                                               for i in range(6))
+        per = {key: np.concatenate([np.broadcast_to(p[6][key], p[6]["d"].shape) for p in self.parts])
+               for key in self.parts[0][6]}
+        self.parts, self.n_samples = [], 0
+        shift = per["shift"]
+        profiles = Profiles(per["eta"], per["radius"], per["sigma_b"], per["scale"],
+                            (ON_SOURCE_FWHM + 2.0) * shift)
+        fits = fit_crossings(u, np.cumsum(circle_len) - circle_len, np.cumsum(circles) - circles,
+                             y, ok, profiles=profiles, on_halfwidth=ON_SOURCE_FWHM * shift,
+                             bin_width=BIN_FWHM * shift, max_shift=shift, gain=gain)
+        counts = self.counts
+        with np.errstate(invalid="ignore", divide="ignore"):
+            amp_err = np.sqrt(fits.cov[:, 0, 0])
+            fit_err = np.sqrt(fits.cov[:, 1, 1]) / ARCSEC
+            snr = fits.amplitude / amp_err
+        for i in range(len(shift)):
+            if not fits.fitted[i]:
+                counts["no_baseline"] += 1
+                continue
+            if not fits.converged[i] or not np.all(np.isfinite(fits.cov[i])) or fits.cov[i, 0, 0] <= 0:
+                counts["not_converged"] += 1
+                continue
+            if not snr[i] >= self.snr_min:
+                counts["below_snr"] += 1
+                continue
+            self.rows.append((int(per["ring"][i]), float(per["mjd"][i]), str(self.detectors[per["d"][i]]),
+                              int(per["channel"][i]), self.planets[per["planet"][i]],
+                              float(np.mod(per["psi_ref"][i] + fits.delta[i], 2 * np.pi) / DEG),
+                              float(np.hypot(fit_err[i], self.sigma_nu)), float(fits.amplitude[i]),
+                              float(amp_err[i]), float(snr[i]), float(fit_err[i]),
+                              float(fits.chi2_red[i]), int(fits.n_samples[i]), int(fits.n_circles[i]),
+                              float(fits.flagged_fraction[i]), float(fits.noise[i])))
 
 
 class _PlanetMotion:
@@ -839,7 +542,6 @@ class _PlanetMotion:
     def __init__(self, source, periods, which, planets, config):
         from numpy.polynomial import chebyshev
 
-        self.cheb = chebyshev
         n = _MOTION_NODES
         self.nodes = np.cos(np.pi * (np.arange(n) + 0.5) / n)
         self.which = {int(k): i for i, k in enumerate(which)}
@@ -859,12 +561,23 @@ class _PlanetMotion:
         self.coef_v = np.einsum("ij,pkjc->pkic", fit, v)
         self.coef_r = np.einsum("ij,pkj->pki", fit, r)
 
-    def at(self, planet: int, period: int, t):
-        """Directions (m, 3) and radii (m,) of ``planet`` at ``t`` [s] in ``period``."""
+    def at(self, planet, period: int, t):
+        """Directions (m, 3) and radii (m,) of ``planet`` (m,) at ``t`` (m,) [s] in ``period``."""
         i = self.which[period]
         x = (2.0 * np.asarray(t, dtype=float) - (self.t0[i] + self.t1[i])) / (self.t1[i] - self.t0[i])
-        v = self.cheb.chebval(x, self.coef_v[planet, i]).T
-        return v / np.linalg.norm(v, axis=-1, keepdims=True), self.cheb.chebval(x, self.coef_r[planet, i])
+        planet = np.asarray(planet, dtype=np.int64)
+        v = _chebval(x[:, None], self.coef_v[planet, i])
+        return v / np.linalg.norm(v, axis=-1, keepdims=True), _chebval(x, self.coef_r[planet, i])
+
+
+def _chebval(x, c):
+    """numpy's ``chebval`` (Clenshaw) with a series per point: ``c`` of
+    shape (m, n, ...), the point's coefficients along axis 1."""
+    x2 = 2 * x
+    c0, c1 = c[:, -2], c[:, -1]
+    for i in range(3, c.shape[1] + 1):
+        c0, c1 = c[:, -i] - c1, c0 + c1 * x2
+    return c0 + c1 * x
 
 
 def _detectable(P, D, Q, psi_c, eta, det_idx, fp, geo, planets, config, boresight, window_fwhm,

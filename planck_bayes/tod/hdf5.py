@@ -335,7 +335,9 @@ class HDF5Tod:
     def __init__(self, path):
         self.path = Path(path)
         try:
-            self._h5 = h5py.File(self.path, "r")
+            # no chunk cache: every dataset is held open (a cache each), and each
+            # chunk range is read once
+            self._h5 = h5py.File(self.path, "r", rdcc_nbytes=0)
         except FileNotFoundError:
             raise InputError("TOD file", str(self.path), "no such file") from None
         except OSError as exc:
@@ -449,7 +451,8 @@ class HDF5Tod:
             last = float(t[n - 1])
             if not np.isfinite(last) or last < index[-1]:
                 raise self._err(f"{field}/t[{n - 1}]", last, "time stamps must be finite and increasing")
-            self._det[name] = (g, index, chunk, n)
+            # the datasets held: a group's lookup by name costs more than a small read
+            self._det[name] = ((t, sig, flags), index, chunk, n)
             starts.append(index[0])
             stops.append(last)
         self.detectors = tuple(self._det)
@@ -474,12 +477,12 @@ class HDF5Tod:
             raise self._err("detector", detector,
                             f"not in the file (it holds {', '.join(self.detectors[:8])}"
                             f"{' ...' if len(self.detectors) > 8 else ''})")
-        g, index, chunk, n = self._det[detector]
+        (ds_t, ds_signal, ds_flags), index, chunk, n = self._det[detector]
         k0 = max(int(np.searchsorted(index, t0, side="right")) - 1, 0)
         k1 = max(int(np.searchsorted(index, t1, side="right")) - 1, 0)
         lo, hi = k0 * chunk, min((k1 + 1) * chunk, n)
         field = f"detectors/{detector}"
-        t = g["t"][lo:hi]
+        t = ds_t[lo:hi]
         bad = ~np.isfinite(t)
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
@@ -494,9 +497,9 @@ class HDF5Tod:
                             f"disagrees with {field}/t at the chunk starts")
         i0 = int(np.searchsorted(t, t0, side="left"))
         i1 = int(np.searchsorted(t, t1, side="right"))
-        signal = np.asarray(g["signal"][lo + i0:lo + i1], dtype=np.float64)
-        if "flags" in g:
-            good = g["flags"][lo + i0:lo + i1] == 0
+        signal = np.asarray(ds_signal[lo + i0:lo + i1], dtype=np.float64)
+        if ds_flags is not None:
+            good = ds_flags[lo + i0:lo + i1] == 0
         else:
             good = np.ones(i1 - i0, dtype=bool)
         return Window(detector=detector, t=t[i0:i1].copy(), signal=signal, good=good)
@@ -526,11 +529,11 @@ class HDF5Tod:
         time stamps and the quaternions; raises InputError at the first fault."""
         for j in range(0, len(self._att_t), DEFAULT_CHUNK):
             _unit_quaternions(self.path, "attitude/quat", self._quat[j:j + DEFAULT_CHUNK], first_row=j)
-        for name, (g, index, chunk, n) in self._det.items():
+        for name, ((ds_t, _, _), index, chunk, n) in self._det.items():
             field = f"detectors/{name}"
             previous = -np.inf
             for k in range(len(index)):
-                t = g["t"][k * chunk:(k + 1) * chunk]
+                t = ds_t[k * chunk:(k + 1) * chunk]
                 bad = ~np.isfinite(t)
                 if bad.any():
                     j = int(np.flatnonzero(bad)[0])

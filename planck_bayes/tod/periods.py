@@ -30,8 +30,8 @@ from planck_bayes.model.quaternions import spin_and_phase
 from planck_bayes.units import ARCSEC
 
 __all__ = ["PointingPeriods", "pointing_periods", "segment_attitude", "period_attitude",
-           "period_axis", "sample_phase", "STILL_STEP_ARCSEC", "EDGE_S", "REPOINT_RATE_ARCSEC_S",
-           "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S", "KNOT_S"]
+           "period_axis", "period_axes", "sample_phase", "STILL_STEP_ARCSEC", "EDGE_S",
+           "REPOINT_RATE_ARCSEC_S", "MAX_SPREAD_ARCSEC", "MIN_PERIOD_S", "KNOT_S"]
 
 #: A spin axis moving faster than this between two attitude knots is
 #: being repointed [arcsec/s] (Planck: 2 arcmin in a few minutes,
@@ -283,6 +283,43 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
         (half a turn or more between knots), or a spin that runs
         backwards.
     """
+    return period_axes([attitude], [t0], [t1], boresight=boresight)[0]
+
+
+def period_axes(attitudes, t0s, t1s, *, boresight: float) -> list:
+    """:func:`period_axis` of several periods, their knots' spin axes and
+    phases in one call (the same numbers: the arithmetic is per knot).
+
+    Parameters
+    ----------
+    attitudes : iterable of AttitudeStream
+        Each period's (:func:`period_attitude`); only the knots it uses
+        are held (a generator keeps one stream in memory at a time).
+    t0s, t1s : sequence of float
+        The periods ``[t0, t1)`` [s].
+    boresight : float
+        Nominal boresight angle [rad].
+
+    Returns
+    -------
+    list of :func:`period_axis`'s tuples, one per period.
+
+    Raises
+    ------
+    InputError
+        As :func:`period_axis`, for the first period at fault.
+    """
+    picks = [_knots(att, float(t0), float(t1)) for att, t0, t1 in zip(attitudes, t0s, t1s)]
+    if not picks:
+        return []
+    s_all, phase_all = spin_and_phase(np.concatenate([p[2] for p in picks]), boresight=boresight)
+    ends = np.cumsum([len(p[0]) for p in picks])
+    return [_axis_and_phases(t, inside, s, phase) for (t, inside, _), s, phase in
+            zip(picks, np.split(s_all, ends[:-1]), np.split(phase_all, ends[:-1]))]
+
+
+def _knots(attitude, t0, t1):
+    """The knots of a period: their times, whether inside ``[t0, t1)``, quaternions."""
     t = np.asarray(attitude.t, dtype=float)
     inside = (t >= t0) & (t < t1)
     use = inside.copy()
@@ -300,9 +337,10 @@ def period_axis(attitude, t0: float, t1: float, *, boresight: float):
         m = int(KNOT_S // step_s) if step_s > 0 else 1
         if m > 1:
             idx = np.unique(np.concatenate([idx[::m], idx[-1:]]))
-    t = t[idx]
-    inside = inside[idx]
-    s, phase = spin_and_phase(attitude.quat[idx], boresight=boresight)
+    return t[idx], inside[idx], np.asarray(attitude.quat, dtype=float)[idx]
+
+
+def _axis_and_phases(t, inside, s, phase):
     sel = s[inside] if inside.any() else s
     axis = sel.mean(axis=0)
     axis /= np.linalg.norm(axis)
@@ -335,16 +373,18 @@ def sample_phase(attitude, t_knots, phase_knots, t, *, boresight: float, still=N
     this is exact there. Otherwise the phase of the slerped attitude
     itself at each sample (``spin_and_phase(slerp(...))``, about 1
     microsecond a sample). ``still``: :func:`period_axis`'s verdict, if
-    known.
+    known (``attitude`` is then not read when it is True).
     """
     t = np.asarray(t, dtype=float)
     approx = np.interp(t, t_knots, phase_knots)
+    if still:
+        return approx
     keep = np.isin(attitude.t, t_knots)
     if still is None:
         s, _ = spin_and_phase(attitude.quat[keep], boresight=boresight)
         still = len(s) < 2 or _angle(s[1:], s[:-1]).max() < STILL_STEP_ARCSEC * ARCSEC
-    if still:
-        return approx
+        if still:
+            return approx
     from planck_bayes.model.quaternions import slerp
 
     _, exact = spin_and_phase(slerp(attitude.t[keep], attitude.quat[keep], t), boresight=boresight)
