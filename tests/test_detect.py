@@ -486,7 +486,8 @@ def test_noise_free_crossings_are_exact(eta_arcmin):
 @pytest.mark.slow
 def test_memory_is_bounded_by_the_reader_not_the_files(simulated, monkeypatch):
     """detect on the 43 MiB of streams with the reader's budget cut to
-    2e5 samples allocates at its peak less than a third of the files."""
+    2e5 samples (and the fits' to 2e4) allocates at its peak less than a
+    third of the files."""
     import tracemalloc
 
     from planck_bayes.tod import detect as module
@@ -495,6 +496,7 @@ def test_memory_is_bounded_by_the_reader_not_the_files(simulated, monkeypatch):
     files = simulated[3]
     size = sum(Path(f).stat().st_size for f in files)
     monkeypatch.setattr(module, "_READ_BUDGET", 200_000)
+    monkeypatch.setattr(module, "_FIT_BUDGET", 20_000)
     config = Config().override(mission__n_rings=TOD_RINGS)
     sources = [open_tod(f) for f in files]
     try:
@@ -508,6 +510,45 @@ def test_memory_is_bounded_by_the_reader_not_the_files(simulated, monkeypatch):
             s.close()
     assert len(result.detections) == len(simulated[1].detections)
     assert peak < size / 3, (peak / 2**20, size / 2**20)
+
+
+def test_a_file_larger_than_the_memory_it_is_allowed_is_streamed(tmp_path):
+    """A full stream (every sample of 20 ten-minute rings at 200 Hz: 41 MB
+    on disk, the crossings' windows 0.5 % of it) detected under
+    tracemalloc with the package's budgets: the peak allocated is a fifth
+    of the file at most (measured 3.9 MB), and every ring is detected."""
+    import tracemalloc
+
+    from planck_bayes.tod.hdf5 import TodWriter, open_tod
+
+    period_s, rate_hz = 600.0, 200.0
+    fake = make_fake(n_periods=20, period_s=period_s, rate_hz=rate_hz)
+    det = fake.detectors[0]
+    t_win, clean = fake.data[det]
+    rng = np.random.default_rng(5)
+    ring, starts, stops = fake.pointing_periods
+    path = tmp_path / "full.h5"
+    with TodWriter(path, epoch=fake.epoch, boresight_deg=85.0, spin_rpm=1.0) as w:
+        w.append_attitude(fake.att_t, fake.att_q)
+        w.pointing_periods(ring, starts, stops)
+        for start in starts:  # the fake's grid of sample times, the planet where it keeps samples
+            t = start + (np.arange(int(period_s * rate_hz)) + 0.37) / rate_hz
+            y = 1e-3 * rng.standard_normal(len(t))
+            i0, i1 = np.searchsorted(t_win, [t[0], t[-1] + 1e-9])
+            y[np.searchsorted(t, t_win[i0:i1])] += clean[i0:i1]
+            w.append(det, t, y)
+    size = path.stat().st_size
+    assert size > 40e6
+    with open_tod(path) as source:
+        detect([source], Config())  # warm-up: ephemeris, focal plane
+        tracemalloc.start()
+        try:
+            result = detect([source], Config())
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    assert len(result.detections) == len(starts)
+    assert peak < size / 5, (peak / 1e6, size / 1e6)
 
 
 @pytest.mark.parametrize("apart_deg, kept", [(0.3, ["jupiter"]), (30.0, ["jupiter", "neptune"])])
