@@ -13,7 +13,7 @@ noise, one file per transit), then runs the detection step on them:
 core; the least is printed, the machine being shared), once under
 tracemalloc (the peak it allocates). Prints the samples in the windows,
 samples per second per core, the peak memory, the process's maximum
-resident set size, and the detections. Goal (issue 19 item 7): >= 2e7
+resident set size, and the detections. Goal: >= 2e7
 samples/s/core.
 
 ``--against COMMIT`` times that commit's package (``git archive`` into a
@@ -57,7 +57,7 @@ from planck_bayes.tod.hdf5 import open_tod  # noqa: E402
 _CHILD = """
 import sys, time
 from pathlib import Path
-from planck_bayes.mission.config import Config
+from planck_bayes.config import Config
 from planck_bayes.tod.detect import detect
 from planck_bayes.tod.hdf5 import open_tod
 files = [Path(f) for f in sys.argv[2:]]
