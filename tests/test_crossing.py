@@ -149,3 +149,62 @@ def test_a_guess_on_the_far_side_is_refused():
     with pytest.raises(RuntimeError, match="farthest approach"):
         closest_approach(attitude, lambda t: c["planet"], c["t_star"] + 30.0, c["x"], c["y"],
                          c["cal"], nominal_boresight=NOMINAL)
+
+
+# -- the scan law that makes such an attitude (planck_bayes/mission/scanning.py) ---------------
+
+
+def test_spinning_scan_has_its_published_geometry():
+    from planck_bayes.mission.scanning import SpinningScan
+
+    scan = SpinningScan()  # LiteBIRD's: 45 deg, 192.348 min, 0.05 rpm, 50 deg
+    t = np.linspace(0.0, 2 * 86400.0, 5001)
+    lam = 2 * np.pi * t / (365.25 * 86400.0) + 0.3
+    anti_sun = np.stack([np.cos(lam), np.sin(lam), np.zeros_like(lam)], axis=1)
+    s = scan.spin_axis(t, lam)
+    f = rotate(scan.attitude(t, lam), Z)
+    assert np.allclose(np.degrees(np.arccos(np.sum(s * anti_sun, axis=1))), 45.0, atol=1e-10)
+    assert np.allclose(np.degrees(np.arccos(np.sum(s * f, axis=1))), 50.0, atol=1e-10)
+    # without the precession, one spin period (20 min) later the attitude is the same
+    still = SpinningScan(precession_period_s=1e30)
+    q0, q1 = still.attitude(np.array([1000.0]), 0.3), still.attitude(np.array([2200.0]), 0.3)
+    assert min(np.max(np.abs(q0 - q1)), np.max(np.abs(q0 + q1))) < 1e-13
+    q2 = still.attitude(np.array([1600.0]), 0.3)  # half a turn: the boresight mirrored
+    assert np.degrees(np.arccos(np.sum(rotate(q0, Z) * rotate(q2, Z)))) == pytest.approx(100.0)
+    with pytest.raises(Exception, match="spin_sun_angle"):
+        SpinningScan(spin_sun_angle=100 * DEG)
+    with pytest.raises(Exception, match="spin_period_s"):
+        SpinningScan(spin_period_s=0.0)
+
+
+def test_the_crossing_on_a_spinning_scan_law():
+    """The crossing model on SpinningScan's attitude: planets placed at a
+    known closest approach are found there."""
+    from planck_bayes.mission.scanning import SpinningScan
+
+    scan = SpinningScan()
+    rng = np.random.default_rng(8)
+    n = 30
+    fp = default_focal_plane()
+    k = rng.integers(len(fp), size=n)
+    x, y = fp.x[k], fp.y[k]
+    cal = calibration_rotation(*(rng.uniform(-60, 60, (3, n)) * ARCSEC),
+                               nominal_boresight=scan.boresight)
+    t_star = rng.uniform(0, 86400.0, n)
+
+    def attitude(t):
+        return scan.attitude(t, 1.1)
+
+    q = detector_attitude(attitude(t_star), cal, x, y)
+    los = rotate(q, Z)
+    v = (rotate(detector_attitude(attitude(t_star + 1e-3), cal, x, y), Z)
+         - rotate(detector_attitude(attitude(t_star - 1e-3), cal, x, y), Z)) / 2e-3
+    across = _unit(np.cross(los, v))  # perpendicular to the scan at the line of sight
+    eta0 = rng.uniform(-10, 10, n) * ARCMIN
+    p = np.cos(eta0)[:, None] * los + np.sin(eta0)[:, None] * across
+    t_c, eta, _ = closest_approach(attitude, lambda t: p, t_star + rng.uniform(-30, 30, n), x, y,
+                                   cal, nominal_boresight=scan.boresight)
+    speed = np.linalg.norm(v, axis=1)
+    # the scan's path curves, so the closest approach is the perpendicular's foot to second order
+    assert np.max(np.abs(t_c - t_star) * speed) / ARCSEC < 0.05
+    assert np.max(np.abs(np.abs(eta) - np.abs(eta0))) / ARCSEC < 0.05

@@ -690,3 +690,27 @@ def test_a_file_toast_writes_is_read_and_detected(tmp_path):
     assert len(found) == len(want) == 2
     dphase = (np.asarray(found["phase_deg"]) - np.asarray(want["phase_deg"])) * 3600.0
     assert np.all(np.abs(dphase) <= 2 * half_ulp * 360.0 * 3600.0 / 60.0)
+
+
+def test_spinning_scan_is_litebird_sims_scanning_strategy():
+    """planck_bayes.mission.scanning.SpinningScan (LiteBIRD's published
+    scan) against litebird_sim's own SpinningScanningStrategy: its
+    spin-to-ecliptic quaternions times the boresight's R_y are the
+    package's attitude, given litebird_sim's anti-Sun longitude."""
+    lbs = pytest.importorskip("litebird_sim")
+    from litebird_sim.scanning import calculate_sun_earth_angles_rad
+
+    from planck_bayes.mission.scanning import SpinningScan
+
+    scan = SpinningScan()
+    strategy = lbs.SpinningScanningStrategy(spin_sun_angle_rad=scan.spin_sun_angle,
+                                            precession_rate_hz=1.0 / scan.precession_period_s,
+                                            spin_rate_hz=1.0 / scan.spin_period_s)
+    rq = strategy.generate_spin2ecl_quaternions(start_time=0.0, time_span_s=2 * 86400.0,
+                                                delta_time_s=7.0)
+    spin2ecl = np.asarray(rq.quats).reshape(-1, 4)
+    t = np.arange(len(spin2ecl)) * 7.0
+    theirs = qt.multiply(spin2ecl, qt.rotation_y(np.full(len(t), scan.boresight)))
+    ours = scan.attitude(t, calculate_sun_earth_angles_rad(t))
+    worst = np.minimum(np.abs(ours - theirs).max(axis=1), np.abs(ours + theirs).max(axis=1))
+    assert len(t) > 20000 and worst.max() < 1e-12

@@ -1,10 +1,13 @@
-"""Scanning strategies: the spin-axis position on each ring.
+"""Scanning strategies: the spin-axis position on each ring, or the
+attitude of a scan that never stops.
 
 The paper's two laws (Section 4.1) are here, behind one small interface:
 a scanning law is any object with a ``spin_axis(rings, lambda0)`` method
 returning the ecliptic longitude and latitude [rad] of the nominal spin
 axis on each ring. :func:`get_law` finds a law by name; :class:`TableLaw`
-takes a user's table of spin-axis positions.
+takes a user's table of spin-axis positions. :class:`SpinningScan` is a
+scan without rings (LiteBIRD's kind): spin and precession together, its
+attitude at any time.
 
 Defaults are the paper's: ``theta = 2.5 arcmin`` between rings,
 ``n_s = 2``, ``n_p = 2.05``, ``A = 10 deg``, ``lambda0 = lambda_sun + pi``
@@ -19,6 +22,7 @@ from typing import Protocol
 import numpy as np
 
 from planck_bayes.errors import InputError
+from planck_bayes.model.quaternions import multiply, rotate, rotation_x, rotation_y, rotation_z
 from planck_bayes.units import ARCMIN, DEG
 
 __all__ = [
@@ -26,6 +30,7 @@ __all__ = [
     "SinusoidalLaw",
     "PrecessionalLaw",
     "TableLaw",
+    "SpinningScan",
     "STRATEGIES",
     "get_law",
 ]
@@ -111,6 +116,78 @@ class TableLaw:
                 f"the spin-axis table has only {len(self.lon)} rings",
             )
         return np.asarray(self.lon)[rings], np.asarray(self.lat)[rings]
+
+
+@dataclass(frozen=True)
+class SpinningScan:
+    """A scan that spins about an axis that precesses about the anti-Sun
+    line, with no rings: LiteBIRD's kind, litebird_sim's
+    ``SpinningScanningStrategy`` and its chain::
+
+        bore2ecl(t) = R_z(lambda(t)) R_x(2 pi t / T_prec + phi_prec) R_y(pi/2 - kappa)
+                      R_z(2 pi f_spin t + phi_spin) R_y(boresight)
+
+    ``lambda(t)`` is the anti-Sun line's ecliptic longitude (the caller's:
+    the package's is the geometric one from the observer,
+    :func:`~planck_bayes.mission.ephemeris.sun_longitude` plus pi;
+    litebird_sim's is the Earth's longitude about the barycentre, which
+    the Sun's motion about the barycentre puts up to 32 arcmin from the
+    Sun-Earth line, 14 arcmin rms over 2000-2040 with DE421). The attitude is the reconstructed one of
+    :mod:`planck_bayes.model.quaternions` (the nominal boresight angle, no
+    roll): :mod:`planck_bayes.model.crossing` adds the calibration.
+
+    The defaults are LiteBIRD's published scan (LiteBIRD collaboration,
+    PTEP 2023, 042F01, Sect. 3.1 and Table 3): the spin axis 45 deg from
+    the anti-Sun line, precessing once every 192.348 min, the spin 0.05 rpm
+    and the boresight 50 deg from the spin axis.
+
+    Parameters
+    ----------
+    spin_sun_angle, boresight : float [rad]
+        ``kappa``, in (0, pi/2]; the boresight angle, in (0, pi).
+    precession_period_s, spin_period_s : float [s]
+        Positive.
+    precession_phase, spin_phase : float [rad]
+        At ``t = 0``.
+    """
+
+    spin_sun_angle: float = 45.0 * DEG
+    precession_period_s: float = 192.348 * 60.0
+    spin_period_s: float = 60.0 / 0.05
+    boresight: float = 50.0 * DEG
+    precession_phase: float = 0.0
+    spin_phase: float = 0.0
+
+    def __post_init__(self):
+        if not 0 < self.spin_sun_angle <= 0.5 * np.pi:
+            raise InputError("scan: spin_sun_angle", f"{self.spin_sun_angle / DEG:g} deg",
+                             "must be in (0, 90] deg (the spin axis's angle from the anti-Sun line)")
+        if not 0 < self.boresight < np.pi:
+            raise InputError("scan: boresight", f"{self.boresight / DEG:g} deg",
+                             "must be in (0, 180) deg")
+        for name in ("precession_period_s", "spin_period_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise InputError(f"scan: {name}", value, "must be a positive number of seconds")
+
+    def _spin_frame(self, t, anti_sun_lon):
+        t = np.asarray(t, dtype=float)
+        lam = np.broadcast_to(np.asarray(anti_sun_lon, dtype=float), t.shape)
+        q = multiply(rotation_z(lam), rotation_x(2 * np.pi * t / self.precession_period_s
+                                                 + self.precession_phase))
+        return multiply(q, rotation_y(np.full(t.shape, 0.5 * np.pi - self.spin_sun_angle)))
+
+    def attitude(self, t, anti_sun_lon):
+        """Boresight-to-ecliptic quaternions (..., 4) at times ``t`` [s],
+        the anti-Sun line at ecliptic longitude ``anti_sun_lon`` [rad]."""
+        t = np.asarray(t, dtype=float)
+        q = multiply(self._spin_frame(t, anti_sun_lon),
+                     rotation_z(2 * np.pi * t / self.spin_period_s + self.spin_phase))
+        return multiply(q, rotation_y(np.full(t.shape, self.boresight)))
+
+    def spin_axis(self, t, anti_sun_lon):
+        """Unit spin axes (..., 3) at times ``t`` [s] (ecliptic)."""
+        return rotate(self._spin_frame(t, anti_sun_lon), np.array([0.0, 0.0, 1.0]))
 
 
 STRATEGIES = {"sinusoidal": SinusoidalLaw, "precessional": PrecessionalLaw}
