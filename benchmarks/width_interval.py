@@ -9,9 +9,12 @@ posterior with the offsets of the four default detectors), on the short
 mission (1500 rings from 2008-09-15, Jupiter-dominated) or with --full the
 default mission. It prints, over the realisations, mean and rms of
 
-* z = (log true width - h_hat) / sd, for the width's Laplace posterior as
-  `WidthMarginal` gives it: the mode and curvature of the widths' evidence
-  with the calibration held at its mode (``cond``);
+* z = (log true width - h_hat) / sd, for the width's interval as
+  `WidthMarginal` reports it: the mode of the widths' evidence with the
+  calibration held at its mode, and the sandwich sd (``H^-1 J H^-1``,
+  planck_bayes/bayes/hyper.py; ``sandwich``);
+* the same with the Laplace sd, the curvature of that evidence alone
+  (``cond``: the interval reported before the sandwich);
 * the same with the calibration marginalised in the Laplace approximation
   at each width (its mode found again, plus half the log-determinant of its
   covariance; ``marg``), fitted by a parabola through 5 widths 1 sd apart;
@@ -70,6 +73,7 @@ def one(args):
     wm = WidthMarginal(post, ["star_tracker"], log_sd=0.5, nodes=2)
     h_true = np.log(widths["star_tracker"] * ARCSEC / wm.sigma0[0])
     hc, sdc = wm.h_hat[0], float(np.sqrt(wm.h_cov[0, 0]))
+    z_sandwich = (h_true - hc) / float(np.sqrt(wm.h_cov_sandwich[0, 0]))
 
     def marginal(h):
         node = wm._at(wm.sigma0 * np.exp([h]))
@@ -94,7 +98,7 @@ def one(args):
         a, b, _ = np.polyfit(hs - hc, [f(h) for h in hs], 2)
         hm, sdm = hc - b / (2 * a), float(np.sqrt(-1 / (2 * a)))
         out.append((h_true - hm) / sdm)
-    return out[0], out[1], out[2], sdm / sdc
+    return z_sandwich, out[0], out[1], out[2], sdm / sdc
 
 
 def main(argv=None):
@@ -109,12 +113,13 @@ def main(argv=None):
     cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
     with ProcessPoolExecutor(args.workers) as ex:
         out = np.array(list(ex.map(one, [(cfg, k) for k in range(args.realisations)])))
-    zc, zm, zr, ratio = out.T
+    zs, zc, zm, zr, ratio = out.T
     err = 1 / np.sqrt(2 * len(out))
     print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"
           f"{', no Jupiter' if args.no_jupiter else ''}{', no nutation' if args.no_nutation else ''}"
           f"{f', {args.circles:g} circles a ring' if args.circles else ''}): "
-          f"width z with the calibration held at its mode: mean {zc.mean():+.2f}, rms "
+          f"width z with the sandwich sd (as reported): mean {zs.mean():+.2f}, rms "
+          f"{np.sqrt(np.mean(zs**2)):.2f}; with the Laplace sd, the calibration held at its mode: mean {zc.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zc**2)):.2f}; with it marginalised: mean {zm.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zm**2)):.2f}; with the posterior rebuilt at each width (its peak "
           f"amplitudes refitted): mean {zr.mean():+.2f}, rms {np.sqrt(np.mean(zr**2)):.2f} "

@@ -32,6 +32,29 @@ them only through the second-order terms and the nutation's fixed
 amplitude. With both widths free the log-evidence is a curved ridge in
 ``h`` (not concave away from it: the mode is found by Nelder-Mead), and
 the quadrature needs more nodes than along one width (docs/noise.md).
+
+The widths' own interval is not the Laplace curvature's. The ring errors'
+second-order effect on the amplitudes is a sum of squares, ``c
+(deta^2 - E deta^2)``, which the model takes as Gaussian nuisances of the
+same covariance (:func:`~planck_bayes.bayes.noise.second_order_columns`):
+right for the calibration, whose information is in the first and second
+moments, but not for the widths, whose information in those terms is in
+the fourth moments, and the sum of squares' exceed the Gaussian's
+(docs/validation.md: the Laplace interval of the log-width 1.4 times too
+narrow). The reported covariance is the sandwich (Godambe) one,
+
+    cov(h) = H^-1 J H^-1,
+
+``H`` the curvature above (the prior's included) and ``J`` the covariance
+of the log-likelihood's score in ``h`` over replicates of the data drawn
+at ``(theta_hat, h_hat)`` with the ring errors' exact quadratic effect
+(Gaussian star tracker, white and AR(1); the nutation of fixed amplitude
+and random phase; the white noise, the ring gain and the beam nuisances as
+the model has them): :meth:`WidthMarginal.score_covariance`. The score's
+variance cannot be read off the data's own rings: a ring's score goes as
+the fourth power of its ring error, so the sum of its squares over the
+rings of one data set is far from its expectation (its median 0.5 of its
+mean on the short mission).
 """
 
 from __future__ import annotations
@@ -68,6 +91,11 @@ class WidthMarginal(LogPosterior):
         per iteration).
     step : float
         Finite-difference step in log width, for the Hessian at the mode.
+    replicates : int
+        Replicates of the data for the score's covariance ``J`` (module
+        notes); 0: no sandwich (``h_cov_sandwich`` is ``h_cov``).
+    seed : int
+        Seeds the replicates (the same data give the same interval).
 
     Call it with (W, ndim) parameters [arcsec] (as ``post``); it returns
     the log-posterior, shape (W,).
@@ -77,13 +105,16 @@ class WidthMarginal(LogPosterior):
     h_hat : ndarray, shape (d,)
         Mode of the log widths ``log(sigma / sigma0)``.
     h_cov : ndarray, shape (d, d)
-        Their Laplace covariance.
+        Their Laplace covariance (the quadrature's).
+    h_cov_sandwich : ndarray, shape (d, d)
+        Their sandwich covariance ``H^-1 J H^-1`` (module notes): the
+        reported interval's.
     node_widths : ndarray, shape (K, d) [rad]
     log_weights : ndarray, shape (K,)
     """
 
     def __init__(self, post: Posterior, widths=("star_tracker",), *, log_sd=0.5, nodes=3,
-                 iterations=4, step=0.1):
+                 iterations=4, step=0.1, replicates=256, seed=0):
         widths = tuple(widths)
         for w in widths:
             if w not in WIDTHS:
@@ -99,6 +130,13 @@ class WidthMarginal(LogPosterior):
             raise InputError("hyper_widths", list(widths), "a free width needs a positive prior median")
         self.theta_hat = post.mode()[0]
         self.h_hat, self.h_cov = self._laplace(int(iterations), float(step))
+        self.h_cov_sandwich = self.h_cov
+        if replicates:
+            h_inv = np.linalg.inv(self.h_cov)
+            j = self.score_covariance(int(replicates), np.random.default_rng(seed))
+            self.h_cov_sandwich = self.h_cov @ j @ self.h_cov
+            self.h_cov_sandwich = 0.5 * (self.h_cov_sandwich + self.h_cov_sandwich.T)
+            self.score_ratio = np.diag(j) / np.diag(h_inv)  # J / H per width (1: Gaussian)
         x, w = np.polynomial.hermite.hermgauss(int(nodes))
         d = len(widths)
         root = np.linalg.cholesky(self.h_cov)
@@ -190,10 +228,104 @@ class WidthMarginal(LogPosterior):
         cov = np.einsum("k,kij->ij", p, np.array(covs)) + (dev * p[:, None]).T @ dev
         return mean, cov
 
-    def width_summary(self) -> dict:
-        """``{width: (median, sd)}`` of each free width's Laplace posterior
-        [arcsec] (log-normal: median ``sigma0 exp(h_hat)``, sd of log)."""
+    # ------------------------------------------------------------------
+    def replicate_residuals(self, rng, size: int):
+        """Replicates of the residuals at ``(theta_hat, h_hat)``, drawn with
+        the ring errors' exact quadratic effect on the amplitudes (module
+        notes; the third and higher orders left out).
+
+        Returns
+        -------
+        node : Posterior
+            The posterior at ``h_hat``.
+        d_psi, d_amp : ndarray, shape (size, N)
+            Phase [rad] and amplitude [K] errors about that node's model
+            (its blur, ``E deta^2``, subtracted; the amplitude's None
+            without amplitudes).
+        """
+        node = self._at(self.sigma0 * np.exp(self.h_hat))
+        obs, n = node.obs, len(node.obs.ring)
+        d_psi = rng.standard_normal((size, n)) * obs.phase_err
+        d_amp = rng.standard_normal((size, n)) * obs.amp_err if node.use_amplitudes else None
+        peak = node.peak_amplitudes[node.groups] if node.use_amplitudes else None
+        if node.responses is not None:
+            j_psi, j_eta, prior_var, nutation = node.responses
+            rings, r = np.unique(obs.ring, return_inverse=True)
+            z = np.empty((size, len(rings), len(prior_var)))
+            st = ~nutation
+            z[:, :, st] = rng.standard_normal((size, len(rings), int(st.sum()))) * np.sqrt(prior_var[st])
+            if nutation.any():  # a tilt of fixed amplitude towards a random direction
+                amp = np.sqrt(2.0 * prior_var[nutation][0])
+                phi = rng.uniform(0.0, 2.0 * np.pi, (size, len(rings)))
+                z[:, :, nutation] = amp * np.stack([np.cos(phi), np.sin(phi)], axis=2)
+            total = prior_var.copy()
+            if node.star_tracker_corr is not None:  # the AR(1) part, over the ring numbers
+                sd, length = node.star_tracker_corr
+                rho = np.exp(-np.diff(rings) / length)
+                c = rng.standard_normal((size, len(rings), int(st.sum()))) * sd
+                for i in range(1, len(rings)):
+                    c[:, i] = rho[i - 1] * c[:, i - 1] + np.sqrt(1.0 - rho[i - 1]**2) * c[:, i]
+                z[:, :, st] += c
+                total[st] += sd**2
+            zd = z[:, r]  # (size, N, m)
+            d_psi += np.einsum("nm,snm->sn", j_psi, zd)
+            if d_amp is not None:
+                deta = np.einsum("nm,snm->sn", j_eta, zd)
+                e_deta2 = j_eta**2 @ total
+                d_amp += peak * (node.expansion.s1 * deta + 0.5 * node.expansion.s2 * (deta**2 - e_deta2))
+        if node.ring_gain > 0 and d_amp is not None:
+            rings, r = np.unique(obs.ring, return_inverse=True)
+            d_amp += rng.standard_normal((size, len(rings)))[:, r] * node.ring_gain * peak * node.expansion.s0
+        bn = node.beam_nuisances
+        if bn is not None:
+            y = rng.standard_normal((size, len(bn.var))) * np.sqrt(bn.var)
+            d_psi += np.asarray(bn.e_psi @ y.T).T
+            if d_amp is not None:
+                d_amp += np.asarray(bn.e_amp @ y.T).T
+        return node, d_psi, d_amp
+
+    def score_covariance(self, replicates: int, rng, *, step=0.02) -> np.ndarray:
+        """``J``: the covariance of the log-likelihood's score in ``h``
+        over replicates of the data (:meth:`replicate_residuals`), shape
+        (d, d); central differences of ``-r^T Pi_h r / 2`` (the
+        log-determinant, the same for every replicate, left out)."""
+        node, d_psi, d_amp = self.replicate_residuals(rng, replicates)
+        scores = []
+        for e in np.eye(len(self.widths)) * step:
+            quads = []
+            for h in (self.h_hat + e, self.h_hat - e):
+                at = self._at(self.sigma0 * np.exp(h))
+                # the residuals at that node: the data's model is the node's at h_hat
+                r_psi = d_psi + (node._shift[0] - at._shift[0])
+                r_amp = None
+                if d_amp is not None:
+                    r_amp = d_amp + node.peak_amplitudes[node.groups] * (node.blur - at.blur) + (
+                        node._shift[1] - at._shift[1])
+                quads.append(at.noise.quad(r_psi, r_amp))
+            scores.append(-0.25 * (quads[0] - quads[1]) / step)
+        return np.atleast_2d(np.cov(np.array(scores)))
+
+    def width_summary(self, *, sandwich=True) -> dict:
+        """``{width: (median, sd)}`` of each free width's posterior [arcsec]
+        (log-normal: median ``sigma0 exp(h_hat)``, sd of log; the sandwich
+        covariance's, or with ``sandwich=False`` the Laplace curvature's)."""
         from planck_bayes.units import ARCSEC
 
+        cov = self.h_cov_sandwich if sandwich else self.h_cov
         return {w: (float(s0 * np.exp(h) / ARCSEC), float(np.sqrt(c)))
-                for w, s0, h, c in zip(self.widths, self.sigma0, self.h_hat, np.diag(self.h_cov))}
+                for w, s0, h, c in zip(self.widths, self.sigma0, self.h_hat, np.diag(cov))}
+
+    def width_posterior(self) -> dict:
+        """Each free width's posterior as reported [arcsec]: ``{width:
+        {"median", "mean", "sd", "low_68", "high_68", "sd_log", "sd_log_laplace",
+        "method"}}`` of the log-normal of the sandwich covariance (the
+        68 % interval central, ``median exp(-+sd_log)``)."""
+        out = {}
+        laplace = self.width_summary(sandwich=False)
+        for w, (med, sd) in self.width_summary().items():
+            out[w] = {"median": med, "mean": med * float(np.exp(0.5 * sd**2)),
+                      "sd": med * float(np.sqrt(np.expm1(sd**2)) * np.exp(0.5 * sd**2)),
+                      "low_68": med * float(np.exp(-sd)), "high_68": med * float(np.exp(sd)),
+                      "sd_log": sd, "sd_log_laplace": laplace[w][1],
+                      "method": "sandwich" if self.h_cov_sandwich is not self.h_cov else "laplace"}
+        return out
