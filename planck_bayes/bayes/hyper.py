@@ -114,7 +114,7 @@ class WidthMarginal(LogPosterior):
     """
 
     def __init__(self, post: Posterior, widths=("star_tracker",), *, log_sd=0.5, nodes=3,
-                 iterations=4, step=0.1, replicates=256, seed=0):
+                 iterations=4, step=0.1, replicates=1024, seed=0):
         widths = tuple(widths)
         for w in widths:
             if w not in WIDTHS:
@@ -229,10 +229,12 @@ class WidthMarginal(LogPosterior):
         return mean, cov
 
     # ------------------------------------------------------------------
-    def replicate_residuals(self, rng, size: int):
+    def replicate_residuals(self, rng, size: int, *, node=None):
         """Replicates of the residuals at ``(theta_hat, h_hat)``, drawn with
         the ring errors' exact quadratic effect on the amplitudes (module
         notes; the third and higher orders left out).
+
+        ``node``: the posterior at ``h_hat``, when already built.
 
         Returns
         -------
@@ -243,7 +245,7 @@ class WidthMarginal(LogPosterior):
             (its blur, ``E deta^2``, subtracted; the amplitude's None
             without amplitudes).
         """
-        node = self._at(self.sigma0 * np.exp(self.h_hat))
+        node = self._at(self.sigma0 * np.exp(self.h_hat)) if node is None else node
         obs, n = node.obs, len(node.obs.ring)
         d_psi = rng.standard_normal((size, n)) * obs.phase_err
         d_amp = rng.standard_normal((size, n)) * obs.amp_err if node.use_amplitudes else None
@@ -284,25 +286,55 @@ class WidthMarginal(LogPosterior):
                 d_amp += np.asarray(bn.e_amp @ y.T).T
         return node, d_psi, d_amp
 
-    def score_covariance(self, replicates: int, rng, *, step=0.02) -> np.ndarray:
+    @staticmethod
+    def _quad_at(at, node, d_psi, d_amp):
+        """``r^T Pi r`` at the node ``at`` of errors ``d`` about ``node``'s
+        model: the residuals there differ by the blur's and the prior
+        means' shift between the two."""
+        r_psi = d_psi + (node._shift[0] - at._shift[0])
+        r_amp = None
+        if d_amp is not None:
+            r_amp = d_amp + node.peak_amplitudes[node.groups] * (node.blur - at.blur) + (
+                node._shift[1] - at._shift[1])
+        return at.noise.quad(r_psi, r_amp)
+
+    def score_covariance(self, replicates: int, rng, *, step=0.02, draws=None,
+                         chunk=128) -> np.ndarray:
         """``J``: the covariance of the log-likelihood's score in ``h``
-        over replicates of the data (:meth:`replicate_residuals`), shape
-        (d, d); central differences of ``-r^T Pi_h r / 2`` (the
-        log-determinant, the same for every replicate, left out)."""
-        node, d_psi, d_amp = self.replicate_residuals(rng, replicates)
+        over replicates of the data, shape (d, d); central differences of
+        ``-r^T Pi_h r / 2`` (the log-determinant, the same for every
+        replicate, left out).
+
+        Parameters
+        ----------
+        replicates : int
+        rng : numpy.random.Generator
+        step : float
+            Finite-difference step in log width.
+        draws : (d_psi, d_amp), optional
+            The replicates' errors about the model at ``(theta_hat,
+            h_hat)``, each (replicates, N); default
+            :meth:`replicate_residuals`'s (the exact quadratic effect). The
+            model's own Gaussian, ``node.noise.draw``, gives ``J`` equal to
+            the curvature on average (the test's control).
+        chunk : int
+            Replicates drawn at a time.
+        """
+        node = self._at(self.sigma0 * np.exp(self.h_hat))
+        pairs = [(self._at(self.sigma0 * np.exp(self.h_hat + e)), self._at(self.sigma0 * np.exp(self.h_hat - e)))
+                 for e in np.eye(len(self.widths)) * step]
         scores = []
-        for e in np.eye(len(self.widths)) * step:
-            quads = []
-            for h in (self.h_hat + e, self.h_hat - e):
-                at = self._at(self.sigma0 * np.exp(h))
-                # the residuals at that node: the data's model is the node's at h_hat
-                r_psi = d_psi + (node._shift[0] - at._shift[0])
-                r_amp = None
-                if d_amp is not None:
-                    r_amp = d_amp + node.peak_amplitudes[node.groups] * (node.blur - at.blur) + (
-                        node._shift[1] - at._shift[1])
-                quads.append(at.noise.quad(r_psi, r_amp))
-            scores.append(-0.25 * (quads[0] - quads[1]) / step)
+        for start in range(0, replicates, chunk):  # memory: chunk x N x (ring errors)
+            size = min(chunk, replicates - start)
+            if draws is None:
+                _, d_psi, d_amp = self.replicate_residuals(rng, size, node=node)
+            else:
+                d_psi = draws[0][start:start + size]
+                d_amp = None if draws[1] is None else draws[1][start:start + size]
+            scores.append(np.array([-0.25 * (self._quad_at(at[0], node, d_psi, d_amp)
+                                             - self._quad_at(at[1], node, d_psi, d_amp)) / step
+                                    for at in pairs]))
+        scores = np.concatenate(scores, axis=1)  # (d, replicates)
         return np.atleast_2d(np.cov(np.array(scores)))
 
     def width_summary(self, *, sandwich=True) -> dict:

@@ -6,7 +6,10 @@ log_likelihood, the log-likelihood per ring (``az.loo``, ``az.compare``:
 (their errors) on a ``detection`` dimension with ring, detector, planet
 and transit coordinates; truth, lsq_estimate and lsq_sd, the truth, the
 least-squares estimate and its sd in the posterior's variables and
-dimensions. Every variable has ``attrs["units"]``.
+dimensions; with the ring-error widths marginalised, width_posterior,
+each width's reported posterior (:func:`width_rows`; a summary, not
+draws: the widths are integrated over, never sampled). Every variable has
+``attrs["units"]``.
 
 Works with the arviz that installs on Python 3.11 (0.2x, InferenceData)
 and with arviz 1.x (DataTree): the two differ in ``from_dict`` (groups as
@@ -40,7 +43,8 @@ _TAIL = (0.05, 0.95)  # quantiles of the tail ESS
 
 __all__ = ["HDI_PROB", "to_inference_data", "save_netcdf", "load_netcdf", "summary",
            "summary_frame", "parameter_names_from", "compare_loo", "LOG_LIKELIHOOD",
-           "LOG_LIKELIHOOD_TRANSIT", "transit_groups", "loo_pit"]
+           "LOG_LIKELIHOOD_TRANSIT", "transit_groups", "loo_pit", "WIDTH_GROUP", "WIDTH_STATISTICS",
+           "width_rows"]
 
 HDI_PROB = 0.68
 """Probability of the summary's highest-density interval (1 sigma)."""
@@ -53,6 +57,16 @@ LOG_LIKELIHOOD_TRANSIT = "transits"
 """The log_likelihood group's second variable: the same summed over each
 transit's rings (dimension ``transit``) [nat], for leave-one-transit-out
 (``az.loo(idata, var_name="transits")``)."""
+
+
+WIDTH_GROUP = "width_posterior"
+"""The group of the marginalised ring-error widths' posterior: one variable
+per width, ``sigma_star_tracker``, ``sigma_nutation`` [arcsec], on the
+``statistic`` dimension (:data:`WIDTH_STATISTICS`)."""
+
+WIDTH_STATISTICS = ("median", "mean", "sd", "low_68", "high_68")
+"""The ``statistic`` coordinate of :data:`WIDTH_GROUP`: the log-normal's
+median, mean, sd and central 68 % interval [arcsec]."""
 
 
 def _split_name(name):
@@ -82,7 +96,7 @@ def _per_variable(samples, names):
 def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, attrs=None,
                       tau=None, log_likelihood=None, rings=None, constant=None,
                       detection_coords=None, parameter_data=None, units=None, steps=None,
-                      ring_transit=None, transits=None, posterior_predictive=None):
+                      ring_transit=None, transits=None, posterior_predictive=None, widths=None):
     """Posterior samples (draws, walkers, ndim) [arcsec] -> InferenceData.
 
     Globals become scalar variables; detector offsets the variables ``dx``
@@ -136,6 +150,10 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         The emcee step of each draw (after burn-in and thinning:
         ``range(burn, n_steps, thin)``), the ``draw`` coordinate. Default
         0 .. draws - 1.
+    widths : dict, optional
+        The marginalised ring-error widths' posterior
+        (:meth:`~planck_bayes.bayes.hyper.WidthMarginal.width_posterior`):
+        group :data:`WIDTH_GROUP`.
     """
     samples = np.asarray(samples)
     post, detectors = _per_variable(samples, list(names))
@@ -178,6 +196,8 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
             posterior_predictive, coords.get("draw", np.arange(samples.shape[0])),
             data.get("observed_data"))
     data.update(_parameter_groups(parameter_data, list(names)))
+    if widths:
+        data[WIDTH_GROUP] = _width_group(widths)
     if ARVIZ_1:
         # the posterior's attributes are where readers look for them
         idata = az.from_dict(groups, coords=coords, dims=dims,
@@ -256,6 +276,42 @@ def _parameter_groups(parameter_data, names):
                      for var, x in post.items()}
         out[group] = xr.Dataset(variables, coords={"detector": detectors} if detectors else None)
     return out
+
+
+def _width_group(widths):
+    """:data:`WIDTH_GROUP` as a Dataset: per width ``sigma_<width>``
+    [arcsec] on ``statistic``, with the sd of its log (the reported one and
+    the Laplace curvature's) and how the interval was found in its attrs."""
+    import xarray as xr
+
+    variables = {}
+    for w, rec in widths.items():
+        variables[f"sigma_{w}"] = xr.Variable(
+            ("statistic",), np.array([rec[k] for k in WIDTH_STATISTICS], dtype=float),
+            attrs={"units": "arcsec", "sd_log": float(rec["sd_log"]),
+                   "sd_log_laplace": float(rec["sd_log_laplace"]), "method": str(rec["method"]),
+                   "long_name": f"ring-error width, {w.replace('_', ' ')}: marginalised, "
+                                f"its log-normal posterior (a summary, not draws)"})
+    return xr.Dataset(variables, coords={"statistic": list(WIDTH_STATISTICS)})
+
+
+def width_rows(idata) -> list[dict]:
+    """The marginalised widths' posterior as summary rows, one per width
+    (none without :data:`WIDTH_GROUP`): ``parameter`` (``sigma_<width>``),
+    ``hyperparameter`` (True), :data:`WIDTH_STATISTICS` [arcsec],
+    ``sd_log``, ``sd_log_laplace``, ``method``, ``units``."""
+    if WIDTH_GROUP not in _groups(idata):
+        return []
+    rows = []
+    ds = idata[WIDTH_GROUP]
+    for var in ds.data_vars:
+        da = ds[var]
+        row = {"parameter": str(var), "hyperparameter": True}
+        row.update({k: float(da.sel(statistic=k)) for k in WIDTH_STATISTICS})
+        row.update(sd_log=float(da.attrs["sd_log"]), sd_log_laplace=float(da.attrs["sd_log_laplace"]),
+                   method=str(da.attrs["method"]), units=str(da.attrs["units"]))
+        rows.append(row)
+    return rows
 
 
 def _set_units(idata, units):

@@ -20,7 +20,8 @@ import numpy as np
 from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.config import Config
 from planck_bayes.mission.focalplane_io import focal_plane_of
-from planck_bayes.bayes.inference import save_netcdf, summary, to_inference_data, transit_groups
+from planck_bayes.bayes.inference import (save_netcdf, summary, to_inference_data, transit_groups,
+                                         width_rows)
 from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior, noise_options
 from planck_bayes.errors import FitError, FitWarning, InputError
 from planck_bayes.model.beams import nominal_beams
@@ -94,9 +95,14 @@ class PosteriorRun:
     h5_path: Path
     nc_path: Path
     truth: dict | None
+    #: The marginalised ring-error widths' posterior
+    #: (:meth:`~planck_bayes.bayes.hyper.WidthMarginal.width_posterior`), or None.
+    widths: dict | None = None
 
     def summary(self) -> list[dict]:
-        return summary(self.idata, truth=self.truth)
+        """One row per parameter (:func:`~planck_bayes.bayes.inference.summary`),
+        then one per marginalised width (:func:`~planck_bayes.bayes.inference.width_rows`)."""
+        return summary(self.idata, truth=self.truth) + width_rows(self.idata)
 
 
 def truth_arcsec(sim, names, drift=None, *, posterior=None) -> dict | None:
@@ -649,6 +655,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     mode, laplace = post.mode()
     target, t_names, t_center, t_cov = post, post.names, mode, laplace
     pr = config.priors
+    widths = None
     if pr.hyper_widths:  # the ring-error widths marginalised (planck_bayes/bayes/hyper.py)
         from planck_bayes.bayes.hyper import WidthMarginal
 
@@ -657,6 +664,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
                              "not with the offsets marginalised (sample them instead)")
         target = WidthMarginal(post, pr.hyper_widths, log_sd=pr.width_log_sd, nodes=pr.width_nodes)
         t_center, t_cov = target.laplace()
+        widths = target.width_posterior()
     if marginalise_offsets and detectors:
         from planck_bayes.bayes.marginal import MarginalOffsets
 
@@ -714,7 +722,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
                               parameter_data={"truth": truth,
                                               "lsq_estimate": dict(zip(post.names, center)),
                                               "lsq_sd": lsq_sd},
-                              **detection_data(post.obs))
+                              widths=widths, **detection_data(post.obs))
     nc = save_netcdf(idata, chains_dir / f"{run}.nc")
     return PosteriorRun(idata=idata, result=result, lsq=setup.lsq, posterior=post, h5_path=h5,
-                        nc_path=nc, truth=truth)
+                        nc_path=nc, truth=truth, widths=widths)

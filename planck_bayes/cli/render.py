@@ -55,6 +55,8 @@ def _bias_markdown(rows) -> str:
 
 
 def _summary_markdown(rows) -> str:
+    widths = [r for r in rows if r.get("hyperparameter")]
+    rows = [r for r in rows if not r.get("hyperparameter")]
     has_truth = any("truth" in r for r in rows)
     head = ("| parameter | mean | sd | 68% HDI | ESS bulk | ESS tail | R-hat | tau (steps) |"
             + (" truth |" if has_truth else ""))
@@ -67,7 +69,22 @@ def _summary_markdown(rows) -> str:
         if has_truth:
             line += f" {r['truth']:.4f} |" if "truth" in r else " |"
         lines.append(line)
-    return "All in arcsec.\n\n" + "\n".join(lines) + "\n"
+    return "All in arcsec.\n\n" + "\n".join(lines) + "\n" + _widths_markdown(widths)
+
+
+def _widths_markdown(rows) -> str:
+    """The marginalised ring-error widths (``[priors] hyper_widths``): empty without them."""
+    if not rows:
+        return ""
+    lines = ["", "Ring-error widths, marginalised (log-normal posterior: not sampled; "
+             "the interval of its log by the sandwich of docs/noise.md where `method` says so):", "",
+             "| width | median | mean | sd | 68% interval | sd of log | sd of log (Laplace) | method |",
+             "|---|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['parameter']} | {r['median']:.4f} | {r['mean']:.4f} | {r['sd']:.4f} | "
+                     f"[{r['low_68']:.4f}, {r['high_68']:.4f}] | {r['sd_log']:.4f} | "
+                     f"{r['sd_log_laplace']:.4f} | {r['method']} |")
+    return "\n".join(lines) + "\n"
 
 
 def _compare_markdown(rows) -> str:

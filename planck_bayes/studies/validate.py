@@ -339,6 +339,8 @@ def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
         record["true_widths_arcsec"] = true_widths
         record["width_z"] = {w: (np.log(true_widths[w] / med) / sd)
                              for w, (med, sd) in widths.width_summary().items()}
+        record["width_z_laplace"] = {w: (np.log(true_widths[w] / med) / sd) for w, (med, sd)
+                                     in widths.width_summary(sandwich=False).items()}
     record.update(out)
     record["n_detections"] = len(sim.detections)
     record["fit_chi2_per_dof"] = setup.chi2_per_dof  # about 1; far more: a mode far from the truth
@@ -384,7 +386,8 @@ def summarise(records: list, *, n_draws: int, alpha: float = 0.01, bins: int | N
     _, diff = sbc.ecdf_difference(ranks, n_draws)
     low, high = sbc.ecdf_band(r, n_draws, level=0.99)
     inside = sbc.ecdf_inside(diff, low, high)
-    threshold = alpha / (5 * len(names))
+    widths = sorted(records[0].get("width_z", {}))
+    threshold = alpha / (5 * (len(names) + len(widths)))
     rows = []
     for k, name in enumerate(names):
         p = [p_rank[k], zt["p_mean"][k], zt["p_rms"][k], p68[k], p95[k]]
@@ -403,8 +406,38 @@ def summarise(records: list, *, n_draws: int, alpha: float = 0.01, bins: int | N
                 "passed": bool(sbc.chi2_total_pvalue(s, dof) >= alpha)}
 
     joint, offsets = total("chi2", "dof"), total("chi2_offsets", "dof_offsets")
-    passed = all(row["passed"] for row in rows) and all(
+    width_rows = _width_rows(records, widths, threshold)
+    passed = all(row["passed"] for row in rows + width_rows) and all(
         t is None or t["passed"] for t in (joint, offsets))
-    return {"realisations": r, "n_draws": n_draws, "bins": bins, "alpha": alpha,
-            "threshold": threshold, "rows": rows, "joint": joint, "offsets": offsets,
-            "passed": bool(passed), "counts": counts.tolist(), "probs": probs.tolist()}
+    out = {"realisations": r, "n_draws": n_draws, "bins": bins, "alpha": alpha,
+           "threshold": threshold, "rows": rows, "joint": joint, "offsets": offsets,
+           "passed": bool(passed), "counts": counts.tolist(), "probs": probs.tolist()}
+    if width_rows:
+        out["widths"] = width_rows
+    return out
+
+
+def _width_rows(records, widths, threshold) -> list:
+    """The marginalised widths' check: per width the z of its log against
+    the realisation's true width (``width_z``: the reported interval's;
+    ``width_z_laplace``: the Laplace curvature's, shown beside it), the
+    68 % and 95 % coverage of the reported interval, and ``passed`` when
+    none of the four p-values (mean z, rms z, both coverages) is below
+    ``threshold``. No draws of the widths exist, so no rank."""
+    rows = []
+    for w in widths:
+        z = np.array([[rec["width_z"][w]] for rec in records], dtype=float)
+        zt = sbc.z_tests(z)
+        in68, in95 = np.abs(z) < 1.0, np.abs(z) < norm.ppf(0.975)
+        p68, p95 = sbc.coverage_pvalue(in68, 0.68)[0], sbc.coverage_pvalue(in95, 0.95)[0]
+        p = [zt["p_mean"][0], zt["p_rms"][0], p68, p95]
+        row = {"width": w, "coverage_68": float(in68.mean()), "p_68": float(p68),
+               "coverage_95": float(in95.mean()), "p_95": float(p95),
+               "mean_z": float(zt["mean"][0]), "p_mean_z": float(zt["p_mean"][0]),
+               "rms_z": float(zt["rms"][0]), "p_rms_z": float(zt["p_rms"][0]),
+               "passed": bool(min(p) >= threshold)}
+        if all("width_z_laplace" in rec for rec in records):
+            row["rms_z_laplace"] = float(np.sqrt(np.mean([rec["width_z_laplace"][w]**2
+                                                          for rec in records])))
+        rows.append(row)
+    return rows

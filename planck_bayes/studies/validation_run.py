@@ -289,5 +289,17 @@ def summary_markdown(summary: dict, *, title: str = "") -> str:
             lines.append(f"Summed chi-square of {label}: {t['chi2']:.0f} for {t['dof']} degrees of "
                          f"freedom (ratio {t['ratio']:.3f}, p = {t['p']:.3g})"
                          f"{'' if t['passed'] else ' FAIL'}.")
+    if s.get("widths"):
+        lines += ["", "The marginalised ring-error widths (`[priors] hyper_widths`; not sampled, "
+                  "so no rank): z of the log-width against each realisation's true width, with "
+                  "the reported (sandwich) sd, and the Laplace curvature's sd beside it; a width "
+                  "fails when any of its four p-values is below alpha / (5 P).", "",
+                  "| width | in 68 % | in 95 % | mean z | rms z | rms z (Laplace sd) | |",
+                  "|---|---:|---:|---:|---:|---:|---|"]
+        for r in s["widths"]:
+            lap = f"{r['rms_z_laplace']:.3f}" if "rms_z_laplace" in r else ""
+            lines.append(f"| {r['width']} | {r['coverage_68']:.3f} | {r['coverage_95']:.3f} | "
+                         f"{r['mean_z']:+.3f} | {r['rms_z']:.3f} | {lap} | "
+                         f"{'' if r['passed'] else 'FAIL'} |")
     lines.append(f"\n**Verdict: {'passed' if s['passed'] else 'FAILED'}** (alpha = {s['alpha']}).\n")
     return "\n".join(lines)
