@@ -65,6 +65,66 @@ def test_width_recovered_and_posterior_widened(wide):
     assert np.all(ratio > 0.98)
 
 
+def test_width_posterior_reported_near_the_true_width(wide):
+    """The reported posterior of the width (data simulated with 1.5 arcsec,
+    the prior's median 1.0, log-sd 1): its median within 4 of its log-sd
+    of 1.5 and more than 2 above 1.0 (the data, not the prior, put it
+    there; the short mission fixes it to 13 %); the log-normal's mean above its
+    median and the central 68 % interval about it; the interval the
+    sandwich's, wider than the Laplace curvature's (the second-order terms'
+    fourth moments, module notes)."""
+    _, wm = wide
+    rec = wm.width_posterior()["star_tracker"]
+    assert rec["method"] == "sandwich"
+    assert abs(np.log(rec["median"] / 1.5)) < 4 * rec["sd_log"], rec
+    assert np.log(rec["median"] / 1.0) > 2 * rec["sd_log"], rec
+    assert rec["low_68"] < rec["median"] < rec["mean"] < rec["high_68"]
+    assert rec["sd"] == pytest.approx(rec["mean"] * np.sqrt(np.expm1(rec["sd_log"]**2)))
+    assert np.sqrt(wm.h_cov_sandwich[0, 0]) == pytest.approx(rec["sd_log"])
+    assert rec["sd_log"] > 1.2 * rec["sd_log_laplace"]
+    assert wm.width_summary(sandwich=False)["star_tracker"][1] == pytest.approx(rec["sd_log_laplace"])
+
+
+def test_score_covariance_is_the_curvature_under_the_models_own_gaussian(wide):
+    """The sandwich's ``J`` against a known answer: replicates drawn from the
+    model's own Gaussian (``noise.draw``: the second-order terms Gaussian,
+    as the model takes them) give a score covariance equal to the
+    likelihood's curvature, within 4 of its sampling error (the score nearly
+    Gaussian then: relative sd sqrt(2 / M)); the replicates with the exact
+    sum of squares give twice that and more (the 1.4 times too narrow
+    Laplace interval of docs/validation.md, squared)."""
+    _, wm = wide
+    h_lik = 1.0 / wm.h_cov[0, 0] - 1.0 / wm.log_sd**2
+    node = wm._at(wm.sigma0 * np.exp(wm.h_hat))
+    rng = np.random.default_rng(3)
+    m = 600
+    j_gauss = wm.score_covariance(m, rng, draws=node.noise.draw(rng, m))[0, 0]
+    assert abs(j_gauss / h_lik - 1.0) < 4 * np.sqrt(2.0 / m), j_gauss / h_lik
+    j_exact = wm.score_covariance(1024, np.random.default_rng(4))[0, 0]
+    assert j_exact / h_lik > 2.0, j_exact / h_lik
+    # the interval is a function of the data and the seed, not of chance
+    again = WidthMarginal(wm.post, ("star_tracker",), log_sd=1.0, nodes=3)
+    assert np.array_equal(again.h_cov_sandwich, wm.h_cov_sandwich)
+
+
+def test_replicates_have_the_models_covariance(wide):
+    """The exact quadratic replicates and the model's Gaussian share their
+    first two moments (the model's second-order columns match the sum of
+    squares' covariance): per detection the amplitude errors' variance
+    agrees within 5 sampling sd (heavy tails allowed for: the fourth moment
+    estimated from the draws), and the mean is zero (the blur takes
+    ``E deta^2`` out)."""
+    _, wm = wide
+    node, d_psi, d_amp = wm.replicate_residuals(np.random.default_rng(5), 4000)
+    g_psi, g_amp = node.noise.draw(np.random.default_rng(6), 4000)
+    jup = np.argsort(np.var(g_amp, axis=0))[-20:]  # the amplitudes the ring errors move most
+    for d, g in ((d_psi, g_psi), (d_amp[:, jup], g_amp[:, jup])):
+        v_d, v_g = d.var(axis=0), g.var(axis=0)
+        sd = np.sqrt((np.mean(d**4, axis=0) - v_d**2 + 2 * v_g**2) / len(d))
+        assert np.all(np.abs(v_d - v_g) < 5 * sd)
+        assert np.all(np.abs(d.mean(axis=0)) < 5 * np.sqrt(v_d / len(d)))
+
+
 def test_bad_hyperparameters(wide):
     post, _ = wide
     with pytest.raises(InputError, match="hyper_widths"):

@@ -437,3 +437,35 @@ def test_older_layout_refused_as_such(tmp_path):
                                              r"planck_bayes \(layout 1, this version reads "
                                              "layout 2, whose rows carry checksums\\)"):
             refuse()
+
+
+def test_width_posterior_group_written_read_and_rendered(tmp_path):
+    """The marginalised widths' posterior in RUN.nc: a ``width_posterior``
+    group, one variable per width on ``statistic`` in arcsec, its values
+    and attributes back from the file as written, and rows for the summary
+    (Markdown: a table of its own); without widths no group, no rows and
+    the summary's Markdown as before."""
+    from planck_bayes.bayes.inference import WIDTH_GROUP, _groups, to_inference_data, width_rows
+    from planck_bayes.cli.render import _summary_markdown
+
+    rng = np.random.default_rng(0)
+    samples = rng.standard_normal((50, 8, 3))
+    args = (samples, rng.standard_normal((50, 8)), np.full(8, 0.4), NAMES)
+    widths = {"star_tracker": {"median": 1.2, "mean": 1.21, "sd": 0.15, "low_68": 1.06,
+                               "high_68": 1.36, "sd_log": 0.12, "sd_log_laplace": 0.08,
+                               "method": "sandwich"}}
+    idata = load_netcdf(save_netcdf(to_inference_data(*args, widths=widths), tmp_path / "w.nc"))
+    da = idata[WIDTH_GROUP]["sigma_star_tracker"]
+    assert da.attrs["units"] == "arcsec" and da.attrs["method"] == "sandwich"
+    assert float(da.sel(statistic="median")) == 1.2 and float(da.sel(statistic="high_68")) == 1.36
+    rows = width_rows(idata)
+    assert rows == [{"parameter": "sigma_star_tracker", "hyperparameter": True, "median": 1.2,
+                     "mean": 1.21, "sd": 0.15, "low_68": 1.06, "high_68": 1.36, "sd_log": 0.12,
+                     "sd_log_laplace": 0.08, "method": "sandwich", "units": "arcsec"}]
+    plain = load_netcdf(save_netcdf(to_inference_data(*args), tmp_path / "p.nc"))
+    assert WIDTH_GROUP not in _groups(plain) and width_rows(plain) == []
+    params = summary(plain)
+    text = _summary_markdown(params + rows)
+    assert text.startswith(_summary_markdown(params))
+    assert "| sigma_star_tracker | 1.2000 | 1.2100 | 0.1500 | [1.0600, 1.3600] | 0.1200 | 0.0800 | sandwich |" in text
+    assert "sigma_star_tracker" not in _summary_markdown(params)

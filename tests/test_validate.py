@@ -401,6 +401,44 @@ def test_widths_drawn_from_their_prior_and_marginalised():
     assert np.allclose(rec["truth"], plain["truth"])
 
 
+def _width_records(scale, n=200, seed=0):
+    """Records of a calibrated parameter and a width whose z are ``scale``
+    times N(0, 1): its interval ``1 / scale`` times the honest one."""
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal(n)
+    return [{"index": k, "names": ["a"], "rank": [int(rng.integers(0, 100))], "z": [float(z[k])],
+             "in68": [bool(abs(z[k]) < 1)], "in95": [bool(abs(z[k]) < 1.96)],
+             "width_z": {"star_tracker": float(scale * rng.standard_normal())},
+             "width_z_laplace": {"star_tracker": float(1.4 * scale * rng.standard_normal())}}
+            for k in range(n)]
+
+
+def test_width_check_passes_honest_and_fails_too_narrow_or_too_wide():
+    """The summary's check of a marginalised width, on records of a known
+    answer (200 realisations: an rms z's sampling sd 0.05; at the level
+    alpha / 10 = 0.001 an rms z outside 0.84-1.17 fails): honest z pass, an
+    interval 1.4 times too narrow (rms z 1.4) fails, as does one 1.4 times
+    too wide (0.71), and the verdict follows the width; without
+    widths the summary has no width rows and its threshold is unchanged."""
+    from planck_bayes.bayes.validate import summarise
+    from planck_bayes.bayes.validation_run import summary_markdown
+
+    out = {k: summarise(_width_records(k), n_draws=99) for k in (1.0, 1.4, 1 / 1.4)}
+    row = out[1.0]["widths"][0]
+    assert row["width"] == "star_tracker" and row["passed"] and out[1.0]["passed"]
+    assert abs(row["rms_z"] - 1) < 0.2 and abs(row["rms_z_laplace"] - 1.4) < 0.3
+    assert out[1.0]["threshold"] == pytest.approx(0.01 / 10)  # the width one of P = 2 checked
+    for k in (1.4, 1 / 1.4):
+        assert not out[k]["widths"][0]["passed"] and not out[k]["passed"], out[k]["widths"]
+        assert out[k]["rows"][0]["passed"]  # the calibration itself passes
+    text = summary_markdown(out[1.4])
+    assert "| star_tracker |" in text and "FAIL |" in text.split("| star_tracker |")[1].splitlines()[0]
+    plain = [{k: v for k, v in r.items() if not k.startswith("width")} for r in _width_records(1.0)]
+    s = summarise(plain, n_draws=99)
+    assert "widths" not in s and s["threshold"] == pytest.approx(0.01 / 5)
+    assert "star_tracker" not in summary_markdown(s)
+
+
 def test_widths_with_the_focal_plane_free_refused():
     with pytest.raises(InputError, match="hyper_widths"):
         realisation(HYPER, 0, ValidationOptions(method="laplace", focal_plane="free"))
