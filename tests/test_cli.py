@@ -163,6 +163,40 @@ def test_sample_corner_compare(tmp_path, capsys):
     assert r.returncode == 2 and "ring_errors" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
+def test_sample_reports_the_marginalised_width(tmp_path, capsys):
+    """`sample` with `[priors] hyper_widths`: the summary's Markdown has
+    the widths' table and `--json` a row for the star tracker's width after
+    the parameters' rows, in arcsec, its median within 4 of its sd of log
+    of the simulated 1.6 arcsec, the interval about it, the sandwich's;
+    RUN.nc's width_posterior group holds the same. (Without widths the rows
+    are the parameters' alone: test_sample_corner_compare.)"""
+    from planck_bayes.bayes.inference import WIDTH_GROUP, load_netcdf
+
+    toml = tmp_path / "m.toml"
+    toml.write_text('[noise]\nstar_tracker_arcsec = 1.6\n\n[priors]\nhyper_widths = ["star_tracker"]\n'
+                    'width_nodes = 2\n')
+    sim = tmp_path / "s.ecsv"
+    assert main(["simulate", "--config", str(toml), "--start", "2008-09-15", "--rings", "1500",
+                 "-o", str(sim)]) == 0
+    out = tmp_path / "summary.json"
+    chains = tmp_path / "chains"
+    # 150 steps: not converged (a warning, exit status 0)
+    assert main(["sample", str(sim), "--config", str(toml), "--max-steps", "150", "--chains-dir",
+                 str(chains), "--json", str(out), "--no-progress"]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["parameter"] for r in rows] == ["psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1",
+                                              "rho0", "rho1", "sigma_star_tracker"]
+    w = rows[-1]
+    assert w["hyperparameter"] and w["units"] == "arcsec" and w["method"] == "sandwich"
+    assert abs(__import__("math").log(w["median"] / 1.6)) < 4 * w["sd_log"], w
+    assert w["low_68"] < w["median"] < w["high_68"] and w["sd"] > 0
+    text = capsys.readouterr().out
+    assert "Ring-error widths, marginalised" in text and "| sigma_star_tracker |" in text
+    stored = load_netcdf(chains / "s.nc")[WIDTH_GROUP]["sigma_star_tracker"]
+    assert float(stored.sel(statistic="median")) == pytest.approx(w["median"])
+
+
 def test_sample_refuses_bad_detection_file(tmp_path):
     sim = tmp_path / "s.ecsv"
     assert main(["simulate", "--start", "2008-09-20", "--rings", "200", "-o", str(sim)]) == 0

@@ -221,6 +221,19 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
     truth = np.array([run.truth[name] for name in post.names])
     assert np.all(np.abs(x.mean(axis=0) - truth) < 4 * sd)
     assert '"hyper_widths"' in run.idata.attrs["identity"]
+    # the width's posterior reported: in the run, its summary rows and RUN.nc
+    from planck_bayes.bayes.inference import WIDTH_GROUP, load_netcdf
+
+    rec = run.widths["star_tracker"]
+    assert rec["median"] == pytest.approx(median) and rec["method"] == "sandwich"
+    assert rec["sd_log"] == pytest.approx(log_sd) and rec["sd_log"] > rec["sd_log_laplace"]
+    assert abs(np.log(rec["median"] / 2.0)) < 4 * rec["sd_log"], rec
+    row = run.summary()[-1]
+    assert row["parameter"] == "sigma_star_tracker" and row["median"] == pytest.approx(rec["median"])
+    assert [r["parameter"] for r in run.summary()[:-1]] == post.names
+    stored = load_netcdf(run.nc_path)[WIDTH_GROUP]["sigma_star_tracker"]
+    assert stored.attrs["units"] == "arcsec"
+    assert float(stored.sel(statistic="low_68")) == pytest.approx(rec["low_68"])
 
 
 def test_amplitude_floor_and_ring_gain(short_mission):
