@@ -467,5 +467,6 @@ def test_width_posterior_group_written_read_and_rendered(tmp_path):
     params = summary(plain)
     text = _summary_markdown(params + rows)
     assert text.startswith(_summary_markdown(params))
-    assert "| sigma_star_tracker | 1.2000 | 1.2100 | 0.1500 | [1.0600, 1.3600] | 0.1200 | 0.0800 | sandwich |" in text
+    assert ("| sigma_star_tracker | 1.2000 | 1.2100 | 0.1500 | [1.0600, 1.3600] | 0.1200 | 0.0800 "
+            "| sandwich |") in text
     assert "sigma_star_tracker" not in _summary_markdown(params)

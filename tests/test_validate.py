@@ -439,6 +439,32 @@ def test_width_check_passes_honest_and_fails_too_narrow_or_too_wide():
     assert "star_tracker" not in summary_markdown(s)
 
 
+@pytest.mark.slow
+def test_width_interval_honest_on_the_short_mission():
+    """100 Laplace realisations of the short mission, each with its own true
+    star-tracker width (log-normal, median 1 arcsec, log-sd 0.5) and the
+    width marginalised (docs/validation.md): the reported (sandwich)
+    interval of the width passes the summary's check (at alpha / (5 P):
+    rms z within about 0.75-1.27 at 100), and the calibration with it; the
+    Laplace curvature's interval (rms z 1.39), or the sandwich's made 1.4
+    times narrower or wider, fail the same check."""
+    from planck_bayes.bayes.validate import summarise
+
+    with ThreadPoolExecutor(1) as ex:
+        summary, records = run_validation(HYPER, LAPLACE, 100, executor=ex, chunk_size=100)
+    row = summary["widths"][0]
+    assert row["passed"] and summary["passed"], (row, summary["joint"])
+    assert abs(row["rms_z"] - 1) < 0.2 and row["rms_z_laplace"] > 1.25, row
+
+    def check(z_of):
+        recs = [{**r, "width_z": {"star_tracker": z_of(r)}} for r in records]
+        return summarise(recs, n_draws=HYPER.validation.n_draws)["widths"][0]
+
+    assert not check(lambda r: r["width_z_laplace"]["star_tracker"])["passed"]
+    assert not check(lambda r: 1.4 * r["width_z"]["star_tracker"])["passed"]
+    assert not check(lambda r: r["width_z"]["star_tracker"] / 1.4)["passed"]
+
+
 def test_widths_with_the_focal_plane_free_refused():
     with pytest.raises(InputError, match="hyper_widths"):
         realisation(HYPER, 0, ValidationOptions(method="laplace", focal_plane="free"))

@@ -321,7 +321,7 @@ class WidthMarginal(LogPosterior):
             Replicates drawn at a time.
         """
         node = self._at(self.sigma0 * np.exp(self.h_hat))
-        pairs = [(self._at(self.sigma0 * np.exp(self.h_hat + e)), self._at(self.sigma0 * np.exp(self.h_hat - e)))
+        pairs = [tuple(self._at(self.sigma0 * np.exp(self.h_hat + sign * e)) for sign in (1, -1))
                  for e in np.eye(len(self.widths)) * step]
         scores = []
         for start in range(0, replicates, chunk):  # memory: chunk x N x (ring errors)
