@@ -27,6 +27,8 @@ and the median ratio of the rebuilt and the held sds. ``--no-jupiter`` leaves Ju
 the planets (with --full: the short mission then has one transit only),
 ``--no-nutation`` switches the nutation off, ``--circles N`` bins N
 circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
+A realisation whose fit is refused (its mode lost: ``FitError``, where
+validate stops) is left out and named.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
                                          simulate_realisation)
 from planck_bayes.config import Config  # noqa: E402
+from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 
@@ -68,8 +71,11 @@ def one(args):
     cfg, index = args
     sim, truth, widths, _ = simulate_realisation(cfg, index)
     fp = _geometry(cfg).focal_plane
-    post = build_posterior(sim, detectors=DEFAULT_DETECTORS,
-                           focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
+    try:
+        post = build_posterior(sim, detectors=DEFAULT_DETECTORS,
+                               focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
+    except FitError:  # the mode lost (validate stops there): left out, and counted
+        return None
     wm = WidthMarginal(post, ["star_tracker"], log_sd=0.5, nodes=2)
     h_true = np.log(widths["star_tracker"] * ARCSEC / wm.sigma0[0])
     hc, sdc = wm.h_hat[0], float(np.sqrt(wm.h_cov[0, 0]))
@@ -112,7 +118,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
     with ProcessPoolExecutor(args.workers) as ex:
-        out = np.array(list(ex.map(one, [(cfg, k) for k in range(args.realisations)])))
+        out = list(ex.map(one, [(cfg, k) for k in range(args.realisations)]))
+    refused = [k for k, o in enumerate(out) if o is None]
+    out = np.array([o for o in out if o is not None])
     zs, zc, zm, zr, ratio = out.T
     err = 1 / np.sqrt(2 * len(out))
     print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"
@@ -124,7 +132,9 @@ def main(argv=None):
           f"{np.sqrt(np.mean(zm**2)):.2f}; with the posterior rebuilt at each width (its peak "
           f"amplitudes refitted): mean {zr.mean():+.2f}, rms {np.sqrt(np.mean(zr**2)):.2f} "
           f"(statistical error of an rms about {err:.2f}); median sd ratio rebuilt / held "
-          f"{np.median(ratio):.3f}", flush=True)
+          f"{np.median(ratio):.3f}"
+          f"{f'; refused (the mode lost), left out: realisations {refused}' if refused else ''}",
+          flush=True)
 
 
 if __name__ == "__main__":
