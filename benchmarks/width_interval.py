@@ -1,7 +1,7 @@
 """Where the star tracker's width, marginalised as a hyperparameter, lands
 against its truth (docs/validation.md, "The star tracker's width unknown").
 
-    python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
+    python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation] [--reported-only]
 
 Each realisation is the validation's own (planck_bayes/studies/validate.py:
 the truth, the true width from its log-normal prior, the noise, the
@@ -27,7 +27,8 @@ and the median ratio of the rebuilt and the held sds. ``--no-jupiter`` leaves Ju
 the planets (with --full: the short mission then has one transit only),
 ``--no-nutation`` switches the nutation off, ``--circles N`` bins N
 circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
-A realisation whose fit is refused (its mode lost: ``FitError``, where
+``--reported-only`` skips the last two (a third of the time). A
+realisation whose fit is refused (its mode lost: ``FitError``, where
 validate stops) is left out and named.
 """
 
@@ -68,7 +69,7 @@ def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None)
 
 
 def one(args):
-    cfg, index = args
+    cfg, index, variants = args
     sim, truth, widths, _ = simulate_realisation(cfg, index)
     fp = _geometry(cfg).focal_plane
     try:
@@ -98,6 +99,8 @@ def one(args):
         return (wm._log_hprior(np.array([h])) + node.log_likelihood(wm.theta_hat[None])[0]
                 - 0.5 * node.noise.logdet())
 
+    if not variants:  # the reported interval and the Laplace one only
+        return z_sandwich, (h_true - hc) / sdc, np.nan, np.nan, np.nan
     hs = hc + sdc * np.arange(-2.0, 3.0)
     out = [(h_true - hc) / sdc]
     for f in (marginal, rebuilt):
@@ -115,10 +118,12 @@ def main(argv=None):
     ap.add_argument("--no-jupiter", action="store_true")
     ap.add_argument("--no-nutation", action="store_true")
     ap.add_argument("--circles", type=float, help="circles a ring (default 60)")
+    ap.add_argument("--reported-only", action="store_true",
+                    help="the sandwich and the Laplace z only (not the marginalised and rebuilt ones)")
     args = ap.parse_args(argv)
     cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
     with ProcessPoolExecutor(args.workers) as ex:
-        out = list(ex.map(one, [(cfg, k) for k in range(args.realisations)]))
+        out = list(ex.map(one, [(cfg, k, not args.reported_only) for k in range(args.realisations)]))
     refused = [k for k, o in enumerate(out) if o is None]
     out = np.array([o for o in out if o is not None])
     zs, zc, zm, zr, ratio = out.T
