@@ -1,7 +1,8 @@
 """Where the star tracker's width, marginalised as a hyperparameter, lands
 against its truth (docs/validation.md, "The star tracker's width unknown").
 
-    python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation] [--reported-only]
+    python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
+                                        [--circles N] [--reported-only]
 
 Each realisation is the validation's own (planck_bayes/studies/validate.py:
 the truth, the true width from its log-normal prior, the noise, the
@@ -132,7 +133,8 @@ def main(argv=None):
           f"{', no Jupiter' if args.no_jupiter else ''}{', no nutation' if args.no_nutation else ''}"
           f"{f', {args.circles:g} circles a ring' if args.circles else ''}): "
           f"width z with the sandwich sd (as reported): mean {zs.mean():+.2f}, rms "
-          f"{np.sqrt(np.mean(zs**2)):.2f}; with the Laplace sd, the calibration held at its mode: mean {zc.mean():+.2f}, rms "
+          f"{np.sqrt(np.mean(zs**2)):.2f}; with the Laplace sd, the calibration held at its mode: "
+          f"mean {zc.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zc**2)):.2f}; with it marginalised: mean {zm.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zm**2)):.2f}; with the posterior rebuilt at each width (its peak "
           f"amplitudes refitted): mean {zr.mean():+.2f}, rms {np.sqrt(np.mean(zr**2)):.2f} "
