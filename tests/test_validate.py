@@ -420,8 +420,8 @@ def test_width_check_passes_honest_and_fails_too_narrow_or_too_wide():
     interval 1.4 times too narrow (rms z 1.4) fails, as does one 1.4 times
     too wide (0.71), and the verdict follows the width; without
     widths the summary has no width rows and its threshold is unchanged."""
-    from planck_bayes.bayes.validate import summarise
-    from planck_bayes.bayes.validation_run import summary_markdown
+    from planck_bayes.studies.validate import summarise
+    from planck_bayes.studies.validation_run import summary_markdown
 
     out = {k: summarise(_width_records(k), n_draws=99) for k in (1.0, 1.4, 1 / 1.4)}
     row = out[1.0]["widths"][0]
@@ -448,7 +448,7 @@ def test_width_interval_honest_on_the_short_mission():
     rms z within about 0.75-1.27 at 100), and the calibration with it; the
     Laplace curvature's interval (rms z 1.39), or the sandwich's made 1.4
     times narrower or wider, fail the same check."""
-    from planck_bayes.bayes.validate import summarise
+    from planck_bayes.studies.validate import summarise
 
     with ThreadPoolExecutor(1) as ex:
         summary, records = run_validation(HYPER, LAPLACE, 100, executor=ex, chunk_size=100)
