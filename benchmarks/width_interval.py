@@ -2,6 +2,7 @@
 against its truth (docs/validation.md, "The star tracker's width unknown").
 
     python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
+                                        [--circles N] [--reported-only]
 
 Each realisation is the validation's own (planck_bayes/studies/validate.py:
 the truth, the true width from its log-normal prior, the noise, the
@@ -9,9 +10,12 @@ posterior with the offsets of the four default detectors), on the short
 mission (1500 rings from 2008-09-15, Jupiter-dominated) or with --full the
 default mission. It prints, over the realisations, mean and rms of
 
-* z = (log true width - h_hat) / sd, for the width's Laplace posterior as
-  `WidthMarginal` gives it: the mode and curvature of the widths' evidence
-  with the calibration held at its mode (``cond``);
+* z = (log true width - h_hat) / sd, for the width's interval as
+  `WidthMarginal` reports it: the mode of the widths' evidence with the
+  calibration held at its mode, and the sandwich sd (``H^-1 J H^-1``,
+  planck_bayes/bayes/hyper.py; ``sandwich``);
+* the same with the Laplace sd, the curvature of that evidence alone
+  (``cond``: the interval reported before the sandwich);
 * the same with the calibration marginalised in the Laplace approximation
   at each width (its mode found again, plus half the log-determinant of its
   covariance; ``marg``), fitted by a parabola through 5 widths 1 sd apart;
@@ -24,6 +28,9 @@ and the median ratio of the rebuilt and the held sds. ``--no-jupiter`` leaves Ju
 the planets (with --full: the short mission then has one transit only),
 ``--no-nutation`` switches the nutation off, ``--circles N`` bins N
 circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
+``--reported-only`` skips the last two (a third of the time). A
+realisation whose fit is refused (its mode lost: ``FitError``, where
+validate stops) is left out and named.
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
                                          simulate_realisation)
 from planck_bayes.config import Config  # noqa: E402
+from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 
@@ -62,14 +70,18 @@ def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None)
 
 
 def one(args):
-    cfg, index = args
+    cfg, index, variants = args
     sim, truth, widths, _ = simulate_realisation(cfg, index)
     fp = _geometry(cfg).focal_plane
-    post = build_posterior(sim, detectors=DEFAULT_DETECTORS,
-                           focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
+    try:
+        post = build_posterior(sim, detectors=DEFAULT_DETECTORS,
+                               focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
+    except FitError:  # the mode lost (validate stops there): left out, and counted
+        return None
     wm = WidthMarginal(post, ["star_tracker"], log_sd=0.5, nodes=2)
     h_true = np.log(widths["star_tracker"] * ARCSEC / wm.sigma0[0])
     hc, sdc = wm.h_hat[0], float(np.sqrt(wm.h_cov[0, 0]))
+    z_sandwich = (h_true - hc) / float(np.sqrt(wm.h_cov_sandwich[0, 0]))
 
     def marginal(h):
         node = wm._at(wm.sigma0 * np.exp([h]))
@@ -88,13 +100,15 @@ def one(args):
         return (wm._log_hprior(np.array([h])) + node.log_likelihood(wm.theta_hat[None])[0]
                 - 0.5 * node.noise.logdet())
 
+    if not variants:  # the reported interval and the Laplace one only
+        return z_sandwich, (h_true - hc) / sdc, np.nan, np.nan, np.nan
     hs = hc + sdc * np.arange(-2.0, 3.0)
     out = [(h_true - hc) / sdc]
     for f in (marginal, rebuilt):
         a, b, _ = np.polyfit(hs - hc, [f(h) for h in hs], 2)
         hm, sdm = hc - b / (2 * a), float(np.sqrt(-1 / (2 * a)))
         out.append((h_true - hm) / sdm)
-    return out[0], out[1], out[2], sdm / sdc
+    return z_sandwich, out[0], out[1], out[2], sdm / sdc
 
 
 def main(argv=None):
@@ -105,21 +119,29 @@ def main(argv=None):
     ap.add_argument("--no-jupiter", action="store_true")
     ap.add_argument("--no-nutation", action="store_true")
     ap.add_argument("--circles", type=float, help="circles a ring (default 60)")
+    ap.add_argument("--reported-only", action="store_true",
+                    help="the sandwich and the Laplace z only (not the marginalised and rebuilt ones)")
     args = ap.parse_args(argv)
     cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
     with ProcessPoolExecutor(args.workers) as ex:
-        out = np.array(list(ex.map(one, [(cfg, k) for k in range(args.realisations)])))
-    zc, zm, zr, ratio = out.T
+        out = list(ex.map(one, [(cfg, k, not args.reported_only) for k in range(args.realisations)]))
+    refused = [k for k, o in enumerate(out) if o is None]
+    out = np.array([o for o in out if o is not None])
+    zs, zc, zm, zr, ratio = out.T
     err = 1 / np.sqrt(2 * len(out))
     print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"
           f"{', no Jupiter' if args.no_jupiter else ''}{', no nutation' if args.no_nutation else ''}"
           f"{f', {args.circles:g} circles a ring' if args.circles else ''}): "
-          f"width z with the calibration held at its mode: mean {zc.mean():+.2f}, rms "
+          f"width z with the sandwich sd (as reported): mean {zs.mean():+.2f}, rms "
+          f"{np.sqrt(np.mean(zs**2)):.2f}; with the Laplace sd, the calibration held at its mode: "
+          f"mean {zc.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zc**2)):.2f}; with it marginalised: mean {zm.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zm**2)):.2f}; with the posterior rebuilt at each width (its peak "
           f"amplitudes refitted): mean {zr.mean():+.2f}, rms {np.sqrt(np.mean(zr**2)):.2f} "
           f"(statistical error of an rms about {err:.2f}); median sd ratio rebuilt / held "
-          f"{np.median(ratio):.3f}", flush=True)
+          f"{np.median(ratio):.3f}"
+          f"{f'; refused (the mode lost), left out: realisations {refused}' if refused else ''}",
+          flush=True)
 
 
 if __name__ == "__main__":
