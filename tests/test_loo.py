@@ -290,7 +290,9 @@ def _pit_data(rng, scale_rep, n_rings=40, per_ring=5, chains=4, draws=100):
     coords = {"ring": np.arange(n_rings), "detection": np.arange(n)}
     data = (az.from_dict(groups, dims=dims, coords=coords) if ARVIZ_1
             else az.from_dict(**groups, dims=dims, coords=coords))
-    data.observed_data["ring"] = ("detection", ring)
+    import xarray as xr
+
+    data.observed_data["ring"] = xr.DataArray(ring, dims=["detection"])  # as RUN.nc holds it
     return data
 
 
