@@ -5,9 +5,9 @@
 Simulates the default mission, builds the posterior of the six globals
 (as planck_bayes/bayes/job.py does) and, in one process, runs N steps
 (default 1000, checks every 250 as by default, the convergence rule
-disabled so both runs do all N) with :func:`planck_bayes.bayes.sampling.sample`
+disabled so both runs do all N) with :func:`planck_bayes.bayes.sampling.driver.sample`
 in memory, then the same N steps with a
-:class:`~planck_bayes.bayes.backend.ChainFile`, twice, alternated. Prints
+:class:`~planck_bayes.bayes.sampling.backend.ChainFile`, twice, alternated. Prints
 the best time of each, their
 ratio (target: the file within 10 % of memory), whether the chains are
 identical, the time spent inside the file's reads and appends (what the
@@ -27,9 +27,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.bayes.backend import ChainFile  # noqa: E402
+from planck_bayes.bayes.sampling.backend import ChainFile  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
-from planck_bayes.bayes.sampling import ConvergenceWarning, sample  # noqa: E402
+from planck_bayes.bayes.sampling.driver import ConvergenceWarning, sample  # noqa: E402
 from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 

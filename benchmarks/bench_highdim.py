@@ -9,7 +9,7 @@ chunks of 250 steps until every parameter's bulk ESS reaches 200; prints
 the wall time, the smallest ESS of the globals and of the offsets, the
 offsets' pulls against the truth in the posterior's gauge (the summary's
 truth: its own mean and rotation moved into the globals,
-planck_bayes/bayes/gauge.py) and against the truth as simulated, their
+planck_bayes/bayes/model/gauge.py) and against the truth as simulated, their
 chi-square in the Laplace covariance of all 154 parameters, and the
 largest distance of an emcee mean from the Laplace mode. Target: under 15 minutes on this 2-core machine.
 """
@@ -51,7 +51,7 @@ def main():
     sd = np.array([r["sd"] for r in rows[6:]])
     # the gauge prior sets the offsets' mean and rotation to zero: the
     # summary's truth is already carried into that gauge (its mean and
-    # rotation moved into the globals: planck_bayes/bayes/gauge.py); the
+    # rotation moved into the globals: planck_bayes/bayes/model/gauge.py); the
     # truth as simulated beside it
     gauged = np.array([r["truth"] for r in rows[6:]])
     raw = truth_arcsec(sim, run.posterior.names)

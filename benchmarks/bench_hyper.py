@@ -9,9 +9,9 @@ white one (``[noise] star_tracker_corr_arcsec = 1``, correlation length
 operator and the ring-error widths ``WIDTHS`` (comma-separated, default
 ``star_tracker``; ``star_tracker,nutation`` for both) as hyperparameters
 (log-normal priors of log-sd 1, Gauss-Hermite quadrature on ``NODES``
-nodes per width, default 3: planck_bayes/bayes/hyper.py), and samples it
+nodes per width, default 3: planck_bayes/bayes/posterior/hyper.py), and samples it
 in memory with the default ``[sampling]`` settings until the convergence
-rule of planck_bayes/bayes/sampling.py holds. Prints the wall and CPU
+rule of planck_bayes/bayes/sampling/driver.py holds. Prints the wall and CPU
 time (the machine is shared), the steps, the ESS and the widths found.
 Target: under 2 minutes on this 2-core machine.
 """
@@ -26,10 +26,10 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.bayes.hyper import WidthMarginal  # noqa: E402
-from planck_bayes.bayes.inference import az  # noqa: E402
+from planck_bayes.bayes.posterior.hyper import WidthMarginal  # noqa: E402
+from planck_bayes.bayes.sampling.inference import az  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
-from planck_bayes.bayes.sampling import sample  # noqa: E402
+from planck_bayes.bayes.sampling.driver import sample  # noqa: E402
 from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 

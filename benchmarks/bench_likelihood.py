@@ -17,7 +17,7 @@ detection-evaluations per second per core, 100 times the direct
 implementation.
 
 ``--chunks`` times instead one call of 64 walkers for several values of
-:data:`planck_bayes.bayes.posterior.CHUNK_ELEMENTS` (the walkers are split
+:data:`planck_bayes.bayes.posterior.density.CHUNK_ELEMENTS` (the walkers are split
 into equal chunks of at most that many detection-evaluations), interleaved
 in one process: the figure behind the default.
 
@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 from scipy.linalg import cho_factor, cho_solve  # noqa: E402
 
-from planck_bayes.bayes import posterior as posterior_module  # noqa: E402
+from planck_bayes.bayes.posterior import density as posterior_module  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import prepare, simulate  # noqa: E402

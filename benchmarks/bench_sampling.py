@@ -5,7 +5,7 @@
 Simulates the default mission, solves it by least squares, and samples the
 posterior of the six global parameters in memory with the default
 ``[sampling]`` settings (32 walkers, checks every 250 steps) until the
-convergence criterion of planck_bayes/bayes/sampling.py holds (50 tau,
+convergence criterion of planck_bayes/bayes/sampling/driver.py holds (50 tau,
 ESS >= 1000 per parameter, tau stable to 5 %); prints the wall time, the
 steps, and the ESS (the criterion's and arviz's bulk ESS after burn-in).
 Target: under 2 minutes on this 2-core machine.
@@ -20,9 +20,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.bayes.inference import az  # noqa: E402
+from planck_bayes.bayes.sampling.inference import az  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
-from planck_bayes.bayes.sampling import sample  # noqa: E402
+from planck_bayes.bayes.sampling.driver import sample  # noqa: E402
 from planck_bayes.config import Config  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 

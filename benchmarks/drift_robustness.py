@@ -17,7 +17,7 @@ the offsets of 217-1 and LFI-27M sampled as in benchmarks/robustness.py):
 * z of the drift's value ``gamma(ring) = B(ring) @ c`` of each of psi_ref,
   alpha_frp and rho at three epochs within the transits (days 14 and 19,
   either side of the jump, and day 53.5), sd ``sqrt(b^T Sigma b)``;
-* the evidence ranking (planck_bayes/bayes/evidence.py): how often each
+* the evidence ranking (planck_bayes/bayes/posterior/evidence.py): how often each
   model ranks first, and its mean log evidence against the best.
 """
 
@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planck_bayes.bayes.evidence import laplace_evidence  # noqa: E402
+from planck_bayes.bayes.posterior.evidence import laplace_evidence  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.studies.montecarlo import _prepared, map_realisations  # noqa: E402

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from planck_bayes.bayes.job import build_posterior
-from planck_bayes.bayes.posterior import GLOBAL_NAMES
+from planck_bayes.bayes.posterior.density import GLOBAL_NAMES
 from planck_bayes.detections.observations import Observations
 from planck_bayes.lsq.method import solve
 from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,

@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from planck_bayes.bayes import job  # noqa: E402
-from planck_bayes.bayes.posterior import Posterior  # noqa: E402
+from planck_bayes.bayes.posterior.density import Posterior  # noqa: E402
 from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
                                          simulate_realisation)
 from planck_bayes.config import Config, load_config  # noqa: E402

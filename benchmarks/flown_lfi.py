@@ -12,7 +12,7 @@ between the two pairs of Jupiter transits measurable?
    reach 150 arcsec), the HFI detectors stay nominal and fix the gauge (no
    gauge prior: the truth is compared as flown; ``truth_arcsec(...,
    posterior=post)`` would carry it into the posterior's gauge,
-   planck_bayes/bayes/gauge.py, were every detector free).
+   planck_bayes/bayes/model/gauge.py, were every detector free).
    ``build_posterior`` (least squares, then the posterior rebuilt at its
    mode until it stops moving) and its Laplace covariance; then emcee on
    the six globals with the offsets marginalised (``MarginalOffsets``),
@@ -74,8 +74,8 @@ def recover(config, emcee_steps=0, rng=None):
 def _emcee(post, mode, cov, steps, rng):
     import emcee
 
-    from planck_bayes.bayes.marginal import MarginalOffsets
-    from planck_bayes.bayes.sampling import initial_walkers
+    from planck_bayes.bayes.posterior.marginal import MarginalOffsets
+    from planck_bayes.bayes.sampling.driver import initial_walkers
 
     marg = MarginalOffsets(post)
     walkers = 24

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from planck_bayes.studies.forecast import forecast_point, monte_carlo_means
-from planck_bayes.bayes.posterior import GLOBAL_NAMES
+from planck_bayes.bayes.posterior.density import GLOBAL_NAMES
 from planck_bayes.config import Config
 
 POINTS = {

@@ -44,7 +44,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planck_bayes.bayes.job import build_posterior, extended_model  # noqa: E402
-from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior  # noqa: E402
+from planck_bayes.bayes.posterior.density import GLOBAL_NAMES, Posterior  # noqa: E402
 from planck_bayes.studies.montecarlo import run_monte_carlo  # noqa: E402
 from planck_bayes.studies.tables import PAPER_TABLE3  # noqa: E402
 from planck_bayes.config import load_config  # noqa: E402

@@ -141,8 +141,8 @@ def mission_toml(truth: dict) -> str:
 def gauged_truth(config, truth: dict) -> dict:
     """The truth in the posterior's gauge [arcsec]: its globals and
     offsets as ``sample --detectors all`` compares them (module notes)."""
-    from planck_bayes.bayes.gauge import to_posterior_gauge
-    from planck_bayes.bayes.priors import gauge_matrix
+    from planck_bayes.bayes.model.gauge import to_posterior_gauge
+    from planck_bayes.bayes.model.priors import gauge_matrix
     from planck_bayes.mission.focalplane_io import focal_plane_of
     from planck_bayes.model.geometry import CalibrationParameters
     from planck_bayes.units import ARCSEC, DEG

@@ -10,7 +10,7 @@ Rows (the data's [noise]; today's model -> the extended model):
 
 0. star tracker 1.5 arcsec: the width fixed at the nominal 1.0 arcsec ->
    the width a hyperparameter, log-normal prior of median 1.0 arcsec and
-   log-sd 1 (a factor e: broad), marginalised (planck_bayes/bayes/hyper.py);
+   log-sd 1 (a factor e: broad), marginalised (planck_bayes/bayes/posterior/hyper.py);
 1. a correlated star tracker, 1 arcsec AR(1), 24 rings, on top of the
    white 1 arcsec: white ring errors only -> the AR(1) in the noise operator;
 2. gain drift 1 % per ring: none -> a per-ring gain nuisance of 1 %;
@@ -80,7 +80,7 @@ def fit(sim, model: Config, detectors=()):
     sim = dataclasses.replace(sim, config=model)  # the detection file's noise model
     post = build_posterior(sim, detectors=detectors, misfit="warn").posterior
     if model.priors.hyper_widths:
-        from planck_bayes.bayes.hyper import WidthMarginal
+        from planck_bayes.bayes.posterior.hyper import WidthMarginal
 
         p = model.priors
         mean, cov = WidthMarginal(post, p.hyper_widths, log_sd=p.width_log_sd,

@@ -22,7 +22,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from conftest import SHORT  # noqa: E402
 
-from planck_bayes.bayes.inference import LOG_LIKELIHOOD_TRANSIT, az, loo_pit  # noqa: E402
+from planck_bayes.bayes.sampling.inference import LOG_LIKELIHOOD_TRANSIT, az, loo_pit  # noqa: E402
 from planck_bayes.bayes.job import sample_posterior  # noqa: E402
 from planck_bayes.simulation.simulator import simulate  # noqa: E402
 

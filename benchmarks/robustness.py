@@ -97,7 +97,7 @@ def one_emcee(config, seed):
     the [sampling] defaults, started from the Laplace Gaussian)."""
     import warnings
 
-    from planck_bayes.bayes.sampling import sample
+    from planck_bayes.bayes.sampling.driver import sample
 
     sim = simulate(config, prepared=_prepared(config), noise_seed=seed)
     s = build_posterior(sim, detectors=DETECTORS, beams="extended")

@@ -13,7 +13,7 @@ default mission. It prints, over the realisations, mean and rms of
 * z = (log true width - h_hat) / sd, for the width's interval as
   `WidthMarginal` reports it: the mode of the widths' evidence with the
   calibration held at its mode, and the sandwich sd (``H^-1 J H^-1``,
-  planck_bayes/bayes/hyper.py; ``sandwich``);
+  planck_bayes/bayes/posterior/hyper.py; ``sandwich``);
 * the same with the Laplace sd, the curvature of that evidence alone
   (``cond``: the interval reported before the sandwich);
 * the same with the calibration marginalised in the Laplace approximation
@@ -47,7 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from planck_bayes.bayes.hyper import WidthMarginal  # noqa: E402
+from planck_bayes.bayes.posterior.hyper import WidthMarginal  # noqa: E402
 from planck_bayes.bayes.job import build_posterior  # noqa: E402
 from planck_bayes.studies.validate import (DEFAULT_DETECTORS, _geometry, _known_positions,  # noqa: E402
                                          simulate_realisation)
@@ -91,7 +91,7 @@ def one(args):
                 + 0.5 * np.linalg.slogdet(cov)[1])
 
     def rebuilt(h):  # the posterior built anew at that width: its peak amplitudes refitted
-        from planck_bayes.bayes.posterior import Posterior
+        from planck_bayes.bayes.posterior.density import Posterior
 
         width = float(wm.sigma0[0] * np.exp(h)) / ARCSEC
         node = Posterior(post._obs_input, post.options.replace(sigma_star_tracker_arcsec=width),

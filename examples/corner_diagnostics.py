@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 
 from planck_bayes._io import atomic_path
-from planck_bayes.bayes.inference import load_netcdf, summary
-from planck_bayes.bayes.plots import corner_plot, trace_plot
+from planck_bayes.bayes.sampling.inference import load_netcdf, summary
+from planck_bayes.bayes.sampling.plots import corner_plot, trace_plot
 
 
 def save_png(fig, path):

@@ -360,7 +360,7 @@ def reproduce_figures(*, sim, lsq, posterior, corner_png, trace_png, bias_rows,
         Transits, focal-plane offsets, corner, traces, tau history,
         cross-scan bias.
     """
-    from planck_bayes.bayes.plots import tau_history_plot
+    from planck_bayes.bayes.sampling.plots import tau_history_plot
     from planck_bayes.studies.figures import plot_bias
     from planck_bayes.mission.focalplane_io import focal_plane_of
     from planck_bayes.report_plots import offsets_quiver, transit_timeline

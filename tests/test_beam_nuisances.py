@@ -5,9 +5,9 @@ rule, and the fit of a realistic mission that today's model gets wrong."""
 import numpy as np
 import pytest
 
-from planck_bayes.bayes.beam_nuisances import beam_prior_sd
+from planck_bayes.bayes.model.beam_nuisances import beam_prior_sd
 from planck_bayes.bayes.job import build_posterior, excluded, truth_arcsec
-from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.bayes.posterior.density import Posterior
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import FitError, InputError
 from planck_bayes.mission.focalplane_io import focal_plane_of

@@ -171,7 +171,7 @@ def test_sample_reports_the_marginalised_width(tmp_path, capsys):
     of the simulated 1.6 arcsec, the interval about it, the sandwich's;
     RUN.nc's width_posterior group holds the same. (Without widths the rows
     are the parameters' alone: test_sample_corner_compare.)"""
-    from planck_bayes.bayes.inference import WIDTH_GROUP, load_netcdf
+    from planck_bayes.bayes.sampling.inference import WIDTH_GROUP, load_netcdf
 
     toml = tmp_path / "m.toml"
     toml.write_text('[noise]\nstar_tracker_arcsec = 1.6\n\n[priors]\nhyper_widths = ["star_tracker"]\n'

@@ -10,8 +10,8 @@ import pytest
 from astropy.time import Time
 from test_attitude import _law_attitude  # the scanning law's hourly periods as an attitude table
 
-from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
-from planck_bayes.bayes.priors import Priors
+from planck_bayes.bayes.posterior.density import GLOBAL_NAMES, Posterior
+from planck_bayes.bayes.model.priors import Priors
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve

@@ -1,6 +1,6 @@
 """The drift models (planck_bayes/model/drift.py): their bases, the
 [drift] section's bad values, the simulator's and the posterior's use of
-the same basis, and the evidence that ranks them (planck_bayes/bayes/evidence.py)."""
+the same basis, and the evidence that ranks them (planck_bayes/bayes/posterior/evidence.py)."""
 
 import subprocess
 import sys
@@ -207,7 +207,7 @@ def test_posterior_linear_model_is_unchanged(piecewise_sim):
     """drift=linear is the posterior without a drift model, bit for bit;
     the piecewise model at zero non-linear coefficients gives the same
     residuals through its own code path."""
-    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.bayes.posterior.density import Posterior
     from planck_bayes.detections.observations import Observations
 
     obs = Observations.from_simulation(piecewise_sim)
@@ -230,7 +230,7 @@ def test_posterior_linear_model_is_unchanged(piecewise_sim):
 
 
 def test_posterior_drift_stand_in_matches_exact(piecewise_sim):
-    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.bayes.posterior.density import Posterior
     from planck_bayes.detections.observations import Observations
 
     obs = Observations.from_simulation(piecewise_sim)
@@ -250,7 +250,7 @@ def test_posterior_drift_log_likelihood_by_the_hot_route(piecewise_sim):
     on its general evaluation: within 3 posterior sd of the mode the
     log-likelihood equals the general operations' to 1e-5 (measured 3e-7;
     1e-10 of it at chi-squares of 7e5, hundreds of sd out)."""
-    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.bayes.posterior.density import Posterior
     from planck_bayes.detections.observations import Observations
 
     obs = Observations.from_simulation(piecewise_sim)
@@ -287,9 +287,9 @@ def test_laplace_evidence_against_importance_sampling(piecewise_sim):
     """log Z by importance sampling from the Laplace Gaussian, against the
     Laplace value: they agree to a few 0.01 when the posterior is near
     Gaussian, which checks the normalisations of evidence.py."""
-    from planck_bayes.bayes.evidence import laplace_evidence
+    from planck_bayes.bayes.posterior.evidence import laplace_evidence
     from planck_bayes.bayes.job import build_posterior
-    from planck_bayes.bayes.priors import prior_precision
+    from planck_bayes.bayes.model.priors import prior_precision
 
     post = build_posterior(piecewise_sim, detectors=()).posterior
     mode, cov = post.mode()
@@ -316,7 +316,7 @@ def test_compare_ranks_the_right_model_first(piecewise_sim):
     """Piecewise data: piecewise first, far ahead of the linear model.
     Linear data (the same noise): the linear model first (could fail: the
     evidence of the others is not far behind when the prior is narrow)."""
-    from planck_bayes.bayes.evidence import compare_drift_models
+    from planck_bayes.bayes.posterior.evidence import compare_drift_models
     from planck_bayes.simulation.simulator import simulate
 
     models = {k: model(k) for k in ("linear", "piecewise", "bspline")}

@@ -132,7 +132,7 @@ def test_flown_offsets_recovered_lfi_and_217():
 def test_flown_offsets_all_free_compared_in_the_posterior_gauge():
     """The same mission with every detector's offsets free (the gauge
     prior on): the flown LFI offsets, a mean of tens of arcsec, carried
-    into the posterior's gauge (planck_bayes/bayes/gauge.py) are inside the
+    into the posterior's gauge (planck_bayes/bayes/model/gauge.py) are inside the
     posterior; as flown, the globals miss by tens of sd."""
     names, mode, sd, t, raw = _recovery_z(detectors="all", mission__channels=[30, 44, 70, 217])
     z, z_raw = (mode - t) / sd, (mode - raw) / sd

@@ -23,7 +23,7 @@ from planck_bayes.studies.forecast import (
     transit_gaps,
 )
 from planck_bayes.studies.forecast_plots import plot_gaps, plot_sd_vs_start
-from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.bayes.posterior.density import Posterior
 from planck_bayes.cli import main
 from planck_bayes.detections.observations import Observations
 from planck_bayes.config import Config

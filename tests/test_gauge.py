@@ -1,4 +1,4 @@
-"""A truth carried into the posterior's gauge (planck_bayes/bayes/gauge.py):
+"""A truth carried into the posterior's gauge (planck_bayes/bayes/model/gauge.py):
 the mapped truth predicts the very detections of the truth it came from
 (the test that the mapping is exact), satisfies the gauge, and is where
 the posterior with every offset free puts the parameters -- the unmapped
@@ -10,9 +10,9 @@ import warnings
 import numpy as np
 import pytest
 
-from planck_bayes.bayes.gauge import to_posterior_gauge
+from planck_bayes.bayes.model.gauge import to_posterior_gauge
 from planck_bayes.bayes.job import build_posterior, sample_posterior, truth_arcsec
-from planck_bayes.bayes.priors import gauge_matrix
+from planck_bayes.bayes.model.priors import gauge_matrix
 from planck_bayes.studies.truth_prior import draw_truth
 from planck_bayes.config import Config
 from planck_bayes.model.drift import DriftModel, calibration_at

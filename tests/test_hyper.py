@@ -1,4 +1,4 @@
-"""The ring-error widths as hyperparameters (planck_bayes/bayes/hyper.py):
+"""The ring-error widths as hyperparameters (planck_bayes/bayes/posterior/hyper.py):
 the quadrature against a brute-force integral over the width, the width
 recovered, and the posterior widened where the data's star tracker is
 worse than the nominal one."""
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from planck_bayes.bayes.hyper import WidthMarginal
-from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.bayes.posterior.hyper import WidthMarginal
+from planck_bayes.bayes.posterior.density import Posterior
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve
@@ -153,7 +153,7 @@ def test_uncorrelated_ar1_is_the_white_star_tracker(short_mission):
 
 
 def test_noise_options_follow_the_configuration():
-    from planck_bayes.bayes.posterior import noise_options
+    from planck_bayes.bayes.posterior.density import noise_options
 
     assert noise_options(Config()) == {}
     c = Config().override(noise__star_tracker_corr_arcsec=0.5, noise__star_tracker_corr_rings=10.0,
@@ -181,9 +181,9 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
       truth."""
     from dataclasses import replace
 
-    from planck_bayes.bayes.inference import az
+    from planck_bayes.bayes.sampling.inference import az
     from planck_bayes.bayes.job import sample_posterior
-    from planck_bayes.bayes.sampling import ConvergenceWarning
+    from planck_bayes.bayes.sampling.driver import ConvergenceWarning
 
     nominal = Config().override(mission__start="2008-09-15", mission__n_rings=1500,
                                 noise__star_tracker_corr_arcsec=0.7,
@@ -222,7 +222,7 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
     assert np.all(np.abs(x.mean(axis=0) - truth) < 4 * sd)
     assert '"hyper_widths"' in run.idata.attrs["identity"]
     # the width's posterior reported: in the run, its summary rows and RUN.nc
-    from planck_bayes.bayes.inference import WIDTH_GROUP, load_netcdf
+    from planck_bayes.bayes.sampling.inference import WIDTH_GROUP, load_netcdf
 
     rec = run.widths["star_tracker"]
     assert rec["median"] == pytest.approx(median) and rec["method"] == "sandwich"

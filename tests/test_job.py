@@ -46,7 +46,7 @@ def test_unchanged_inputs_resume_bit_identically(sim, tmp_path):
 def test_draws_are_the_steps_kept(sim, tmp_path):
     """RUN.nc's ``draw`` is the step of each kept draw (burn-in, then
     thinning), and each draw is the chain's at that step."""
-    from planck_bayes.bayes.inference import load_netcdf
+    from planck_bayes.bayes.sampling.inference import load_netcdf
 
     run = sampled(sim, tmp_path, 60)
     r = run.result

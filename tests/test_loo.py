@@ -9,14 +9,14 @@ import warnings
 import numpy as np
 import pytest
 
-from planck_bayes.bayes.inference import (ARVIZ_1, LOG_LIKELIHOOD, LOG_LIKELIHOOD_TRANSIT, az,
+from planck_bayes.bayes.sampling.inference import (ARVIZ_1, LOG_LIKELIHOOD, LOG_LIKELIHOOD_TRANSIT, az,
                                           load_netcdf, save_netcdf, summary, summary_frame,
                                           loo_pit, to_inference_data, transit_groups)
-from planck_bayes.bayes.inference import _groups  # InferenceData's groups, or a DataTree's children
+from planck_bayes.bayes.sampling.inference import _groups  # InferenceData's groups, or a DataTree's children
 from planck_bayes.bayes.job import (detection_data, posterior_predictive, ring_loglike_draws,
                                    truth_arcsec)
 from planck_bayes.bayes.noise import RingNoise
-from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.bayes.posterior.density import Posterior
 from planck_bayes.units import ARCSEC
 
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from planck_bayes.config import Config
-from planck_bayes.bayes.marginal import MarginalOffsets
-from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.bayes.posterior.marginal import MarginalOffsets
+from planck_bayes.bayes.posterior.density import Posterior
 from planck_bayes.lsq.method import solve
 from planck_bayes.detections.observations import Observations
-from planck_bayes.bayes.sampling import initial_walkers
+from planck_bayes.bayes.sampling.driver import initial_walkers
 from planck_bayes.simulation.simulator import prepare, simulate
 from planck_bayes.units import ARCSEC
 

@@ -128,7 +128,7 @@ def test_second_order_nuisances_absorb_the_beam_curvature(short_mission):
     second-order nuisances to a small fraction of the amplitude noise, for
     ring errors drawn as the simulator draws them (Gaussian star tracker,
     fixed-amplitude nutation); without them it is many sigma."""
-    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.bayes.posterior.density import Posterior
 
     _, obs, lsq = short_mission
     post = Posterior(obs, reference=lsq.calibration)

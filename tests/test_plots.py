@@ -10,8 +10,8 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
-from planck_bayes.bayes.inference import to_inference_data
-from planck_bayes.bayes.plots import LSQ_COLOR, TRUTH_COLOR, corner_plot, trace_plot
+from planck_bayes.bayes.sampling.inference import to_inference_data
+from planck_bayes.bayes.sampling.plots import LSQ_COLOR, TRUTH_COLOR, corner_plot, trace_plot
 from planck_bayes.studies.figures import plot_bias, plot_figure2, plot_figure3
 
 NAMES = ["psi_ref0", "rho0", "dx[217-1]", "dy[217-1]"]
@@ -167,7 +167,7 @@ def test_backend_not_switched():
 import matplotlib
 matplotlib.use("svg")
 import numpy as np
-from planck_bayes.bayes.plots import corner_plot, trace_plot
+from planck_bayes.bayes.sampling.plots import corner_plot, trace_plot
 from planck_bayes.studies.figures import plot_bias
 corner_plot(np.random.default_rng(0).normal(size=(200, 2)), lsq_estimate=[0, 0], lsq_cov=np.eye(2))
 trace_plot(np.zeros((10, 4, 2)))
@@ -178,7 +178,7 @@ print(matplotlib.get_backend())
 
 
 def test_tau_history_plot_draws_each_check_and_the_rule():
-    from planck_bayes.bayes.plots import tau_history_plot
+    from planck_bayes.bayes.sampling.plots import tau_history_plot
 
     history = [(100, np.array([5.0, 8.0])), (200, np.array([7.0, 9.0])),
                (300, np.array([7.5, 9.2]))]

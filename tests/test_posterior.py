@@ -4,7 +4,7 @@ Laplace covariance, the peak amplitudes, bad input."""
 import numpy as np
 import pytest
 
-from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.bayes.posterior.density import Posterior
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve
@@ -84,7 +84,7 @@ def test_one_options_object_in_arcsec(short_mission):
     star tracker's sd too; keywords are its fields (a misspelt one is
     refused); recentred keeps the same options; the reference offsets go in
     and come out in arcsec."""
-    from planck_bayes.bayes.options import PosteriorOptions
+    from planck_bayes.bayes.model.options import PosteriorOptions
     from planck_bayes.units import ARCSEC
 
     _, obs, lsq = short_mission

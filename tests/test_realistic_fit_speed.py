@@ -16,7 +16,7 @@ times both and compares whole records against an older commit).
 * :func:`~planck_bayes.model.photometry.disc_beam_response` evaluates
   ``i0e`` only where the Gaussian factor has not underflowed (most of the
   simulator's candidate crossings are far from the beam): the same bits.
-* :class:`~planck_bayes.bayes.posterior.Posterior` refits the beams' widths
+* :class:`~planck_bayes.bayes.posterior.density.Posterior` refits the beams' widths
   on one stand-in's geometry (:meth:`ForwardExpansion.with_width_scale`)
   instead of building the stand-in again: the same bits.
 * the stand-in's exact profile of some detections (those beyond the
@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planck_bayes.bayes import surrogate
+from planck_bayes.bayes.model import surrogate
 from planck_bayes.studies.validate import ValidationOptions, realisation
 from planck_bayes.config import load_config
 from planck_bayes.model.beams import (BeamResponse, beam_covariance, compress, detection_response,
@@ -280,7 +280,7 @@ def test_disc_beam_response_as_before():
 def _expand_before(self):
     """Posterior._expand as it was before (commit fe1a1c4): the stand-in
     built again at every refit of the widths."""
-    from planck_bayes.bayes.surrogate import ForwardExpansion
+    from planck_bayes.bayes.model.surrogate import ForwardExpansion
 
     self.expansion = ForwardExpansion(
         self.obs, sampled=self.sampled, reference=self.reference,
@@ -294,8 +294,8 @@ def test_with_width_scale_is_the_stand_in_built_again():
     """The stand-in at other widths by with_width_scale against one built
     at those widths: its series, phase shift, beam responses and the hot
     path's stacked residuals, bit for bit."""
-    from planck_bayes.bayes.posterior import Posterior
-    from planck_bayes.bayes.surrogate import ForwardExpansion
+    from planck_bayes.bayes.posterior.density import Posterior
+    from planck_bayes.bayes.model.surrogate import ForwardExpansion
     from planck_bayes.studies.validate import simulate_realisation
     from planck_bayes.detections.observations import Observations
     from planck_bayes.model.beams import nominal_beams
@@ -326,7 +326,7 @@ def test_realistic_records_with_the_stand_in_built_again(records_now, monkeypatc
     """The realistic validation's records with the stand-in built again at
     every refit of the widths, and the earlier disc_beam_response in the
     simulator and the stand-in: the same, bit for bit."""
-    from planck_bayes.bayes.posterior import Posterior
+    from planck_bayes.bayes.posterior.density import Posterior
     from planck_bayes.model import beams, photometry
     from planck_bayes.simulation import simulator
 
@@ -469,7 +469,7 @@ def test_mode_from_afar_as_with_the_subset_solved_again(realistic_posterior, mon
     """The posterior's mode and Laplace covariance from an arcmin-off start
     (the series' range exceeded for many detections): the same bits with
     the far detections' responses solved again."""
-    from planck_bayes.bayes.surrogate import ForwardExpansion
+    from planck_bayes.bayes.model.surrogate import ForwardExpansion
 
     post = realistic_posterior
     start = post.reference_params + np.r_[30.0, 0.0, -20.0, 0.0, 60.0, 0.0, np.zeros(post.ndim - 6)]

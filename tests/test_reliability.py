@@ -188,7 +188,7 @@ def test_unrelated_hdf5_as_chain_file(sim, tmp_path, capsys, no_sampling):
 
 def _toy_chain(path, chunks=3, rows=10):
     """A chain file of ``chunks`` committed chunks of ``rows`` steps (4 walkers, 2 parameters)."""
-    from planck_bayes.bayes.backend import ChainFile, Checkpoint
+    from planck_bayes.bayes.sampling.backend import ChainFile, Checkpoint
 
     cf = ChainFile(path, {"x": 1})
     cf.read({"check_every": rows})
@@ -537,8 +537,8 @@ def test_files_honour_the_umask(tmp_path, umask022):
     import matplotlib.pyplot as plt
 
     from planck_bayes._io import atomic_path
-    from planck_bayes.bayes.backend import ChainFile, Checkpoint
-    from planck_bayes.bayes.inference import save_netcdf, to_inference_data
+    from planck_bayes.bayes.sampling.backend import ChainFile, Checkpoint
+    from planck_bayes.bayes.sampling.inference import save_netcdf, to_inference_data
     from planck_bayes.cli._common import _write_png
 
     assert main(["simulate", "--start", "2008-09-20", "--rings", "200", "-o",

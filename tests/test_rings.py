@@ -7,8 +7,8 @@ import pytest
 from astropy.table import Table
 from astropy.time import Time
 
-from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
-from planck_bayes.bayes.priors import Priors
+from planck_bayes.bayes.posterior.density import GLOBAL_NAMES, Posterior
+from planck_bayes.bayes.model.priors import Priors
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.lsq.method import solve

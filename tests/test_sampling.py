@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 import planck_bayes
-from planck_bayes.bayes.backend import ChainFile, Checkpoint
-from planck_bayes.bayes.inference import load_netcdf, save_netcdf, summary
-from planck_bayes.bayes.sampling import ConvergenceWarning, sample
+from planck_bayes.bayes.sampling.backend import ChainFile, Checkpoint
+from planck_bayes.bayes.sampling.inference import load_netcdf, save_netcdf, summary
+from planck_bayes.bayes.sampling.driver import ConvergenceWarning, sample
 from planck_bayes.errors import InputError
 from planck_bayes.config import Config, SamplingConfig
 
@@ -390,7 +390,7 @@ def test_flipped_resume_state_refused(tmp_path):
 def _rewrite(path, dataset, row, value):
     """Write ``value`` into ``row`` of ``dataset`` and the checksums after it,
     as a sampler that wrote a NaN itself would have: only the values are wrong."""
-    from planck_bayes.bayes.backend import _rows_crc32, _state_crc32
+    from planck_bayes.bayes.sampling.backend import _rows_crc32, _state_crc32
 
     with h5py.File(path, "r+") as f:
         g = f["mcmc"]
@@ -426,7 +426,7 @@ def test_nan_or_inf_in_the_last_row_refused(tmp_path, dataset, value, kind):
 
 
 def test_older_layout_refused_as_such(tmp_path):
-    from planck_bayes.bayes.backend import check_chain_file
+    from planck_bayes.bayes.sampling.backend import check_chain_file
 
     path = tmp_path / "a.h5"
     _stopped_run(path)
@@ -445,7 +445,7 @@ def test_width_posterior_group_written_read_and_rendered(tmp_path):
     and attributes back from the file as written, and rows for the summary
     (Markdown: a table of its own); without widths no group, no rows and
     the summary's Markdown as before."""
-    from planck_bayes.bayes.inference import WIDTH_GROUP, _groups, to_inference_data, width_rows
+    from planck_bayes.bayes.sampling.inference import WIDTH_GROUP, _groups, to_inference_data, width_rows
     from planck_bayes.cli.render import _summary_markdown
 
     rng = np.random.default_rng(0)

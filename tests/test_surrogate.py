@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from planck_bayes.bayes.posterior import Posterior
-from planck_bayes.bayes.surrogate import PROFILE_RANGE
+from planck_bayes.bayes.posterior.density import Posterior
+from planck_bayes.bayes.model.surrogate import PROFILE_RANGE
 from planck_bayes.model.photometry import disc_beam_response
 from planck_bayes.units import ARCSEC
 

@@ -10,7 +10,7 @@ import pytest
 from scipy import stats
 
 from planck_bayes.studies import sbc
-from planck_bayes.bayes.priors import gauge_matrix
+from planck_bayes.bayes.model.priors import gauge_matrix
 from planck_bayes.studies.truth_prior import draw_truth
 from planck_bayes.studies.validate import ValidationOptions, realisation, realisation_seed
 from planck_bayes.studies.validation_run import RECORDS, RecordFileWarning, run_validation

@@ -1,7 +1,7 @@
 """The Bayesian job, end to end: a detection list in, chains and arviz data
 out. Least squares gives the sampler's start and the first reference
 point of the posterior, which is then rebuilt about its own mode; emcee
-samples it (planck_bayes/sampling.py); the result is saved as
+samples it (planck_bayes/bayes/sampling/driver.py); the result is saved as
 ``chains/RUN.h5`` (the emcee chain) and ``chains/RUN.nc`` (arviz).
 """
 
@@ -20,16 +20,16 @@ import numpy as np
 from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.config import Config
 from planck_bayes.mission.focalplane_io import focal_plane_of
-from planck_bayes.bayes.inference import (save_netcdf, summary, to_inference_data, transit_groups,
+from planck_bayes.bayes.sampling.inference import (save_netcdf, summary, to_inference_data, transit_groups,
                                          width_rows)
-from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior, noise_options
+from planck_bayes.bayes.posterior.density import GLOBAL_NAMES, Posterior, noise_options
 from planck_bayes.errors import FitError, FitWarning, InputError
 from planck_bayes.model.beams import nominal_beams
 from planck_bayes.model.drift import DriftModel
 from planck_bayes.lsq.method import LSQResult, solve
 from planck_bayes.detections.observations import Observations
-from planck_bayes.bayes.backend import ChainFile
-from planck_bayes.bayes.sampling import SamplerResult, sample
+from planck_bayes.bayes.sampling.backend import ChainFile
+from planck_bayes.bayes.sampling.driver import SamplerResult, sample
 from planck_bayes.units import ARCSEC
 
 log = logging.getLogger(__name__)
@@ -96,12 +96,12 @@ class PosteriorRun:
     nc_path: Path
     truth: dict | None
     #: The marginalised ring-error widths' posterior
-    #: (:meth:`~planck_bayes.bayes.hyper.WidthMarginal.width_posterior`), or None.
+    #: (:meth:`~planck_bayes.bayes.posterior.hyper.WidthMarginal.width_posterior`), or None.
     widths: dict | None = None
 
     def summary(self) -> list[dict]:
-        """One row per parameter (:func:`~planck_bayes.bayes.inference.summary`),
-        then one per marginalised width (:func:`~planck_bayes.bayes.inference.width_rows`)."""
+        """One row per parameter (:func:`~planck_bayes.bayes.sampling.inference.summary`),
+        then one per marginalised width (:func:`~planck_bayes.bayes.sampling.inference.width_rows`)."""
         return summary(self.idata, truth=self.truth) + width_rows(self.idata)
 
 
@@ -111,10 +111,10 @@ def truth_arcsec(sim, names, drift=None, *, posterior=None) -> dict | None:
     :class:`~planck_bayes.model.drift.DriftModel`) is the simulation's
     model (another model's coefficients are not comparable).
 
-    With ``posterior`` (the :class:`~planck_bayes.bayes.posterior.Posterior`
+    With ``posterior`` (the :class:`~planck_bayes.bayes.posterior.density.Posterior`
     the truth is compared with) under the gauge prior (every detector
     sampled: ``posterior.gauge`` not None), the truth is carried into its
-    gauge first (:func:`~planck_bayes.bayes.gauge.to_posterior_gauge`):
+    gauge first (:func:`~planck_bayes.bayes.model.gauge.to_posterior_gauge`):
     the sampled offsets' mean and rotation moved into the globals, as the
     posterior's globals describe the mean focal plane. Without a gauge
     prior (the detectors not sampled fix the gauge) the truth is as
@@ -125,7 +125,7 @@ def truth_arcsec(sim, names, drift=None, *, posterior=None) -> dict | None:
     calibration, extra = truth.calibration, truth.drift
     offsets = truth.offsets_arcsec()
     if posterior is not None and posterior.gauge is not None:
-        from planck_bayes.bayes.gauge import to_posterior_gauge
+        from planck_bayes.bayes.model.gauge import to_posterior_gauge
 
         index = {str(n): k for k, n in enumerate(truth.detectors)}
         k = [index.get(d) for d in posterior.detectors]
@@ -181,7 +181,7 @@ def build_posterior(sim, *, detectors=(), ring_errors=True, model_diameter=True,
     The posterior is built at the least-squares solution, then rebuilt at
     its own mode (:meth:`Posterior.mode`), where its ring-error responses
     and the groups' amplitudes are accurate enough for the roll
-    (see :class:`~planck_bayes.bayes.posterior.Posterior`), by
+    (see :class:`~planck_bayes.bayes.posterior.density.Posterior`), by
     :func:`find_mode`: from the least-squares start, or, where that start
     is beyond the fit's reach, from the mode of the phases alone.
 
@@ -500,7 +500,7 @@ def detection_data(obs) -> dict:
     [arcsec], the unit of every angle in RUN.nc; amplitude [K]),
     ``constant`` (their errors [arcsec], [K]),
     ``detection_coords`` (ring, detector, planet, transit of each) and the
-    ``units`` (keywords of :func:`~planck_bayes.bayes.inference.to_inference_data`)."""
+    ``units`` (keywords of :func:`~planck_bayes.bayes.sampling.inference.to_inference_data`)."""
     fp_names = np.asarray(obs.focal_plane.names).astype(str)
     return dict(
         observed={"phase": obs.phase / ARCSEC, "amplitude": np.asarray(obs.amp, dtype=float)},
@@ -569,7 +569,7 @@ def _mission_digest(mission: Config) -> str:
 def chain_identity(sim, config: Config, post, *, detectors, ring_errors, model_diameter,
                    marginalise_offsets, beams) -> dict:
     """What the posterior of :func:`sample_posterior` depends on, as a chain
-    file's identity (:class:`~planck_bayes.bayes.backend.ChainFile`; the
+    file's identity (:class:`~planck_bayes.bayes.sampling.backend.ChainFile`; the
     sampler adds its settings): digests of the detection list and the
     ring table (every column), of the mission's configuration and of the
     focal plane and beams as used, then the priors and the model options
@@ -608,7 +608,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     detectors : sequence of str
         Detectors whose offsets are sampled.
     ring_errors, model_diameter : bool
-        Model switches (see :class:`~planck_bayes.bayes.posterior.Posterior`).
+        Model switches (see :class:`~planck_bayes.bayes.posterior.density.Posterior`).
     config : Config, optional
         Priors and sampling settings (default: the detection file's).
     seed : int, optional
@@ -656,8 +656,8 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
     target, t_names, t_center, t_cov = post, post.names, mode, laplace
     pr = config.priors
     widths = None
-    if pr.hyper_widths:  # the ring-error widths marginalised (planck_bayes/bayes/hyper.py)
-        from planck_bayes.bayes.hyper import WidthMarginal
+    if pr.hyper_widths:  # the ring-error widths marginalised (planck_bayes/bayes/posterior/hyper.py)
+        from planck_bayes.bayes.posterior.hyper import WidthMarginal
 
         if marginalise_offsets and detectors:
             raise InputError("priors.hyper_widths", list(pr.hyper_widths),
@@ -666,7 +666,7 @@ def sample_posterior(sim, *, run: str = "run", chains_dir="chains", detectors=()
         t_center, t_cov = target.laplace()
         widths = target.width_posterior()
     if marginalise_offsets and detectors:
-        from planck_bayes.bayes.marginal import MarginalOffsets
+        from planck_bayes.bayes.posterior.marginal import MarginalOffsets
 
         if post.n_globals != 6:
             raise InputError("drift.model", post.drift.model,

@@ -99,8 +99,8 @@ def _corner_paths(nc_path, corner_png=None):
 
 def _write_corner_and_trace(nc_path, corner_png=None):
     """The corner and trace plots of RUN.nc (names: :func:`_corner_paths`)."""
-    from planck_bayes.bayes.inference import load_netcdf
-    from planck_bayes.bayes.plots import corner_plot, trace_plot
+    from planck_bayes.bayes.sampling.inference import load_netcdf
+    from planck_bayes.bayes.sampling.plots import corner_plot, trace_plot
 
     idata = load_netcdf(nc_path)
     corner_path, trace_path = _corner_paths(nc_path, corner_png)
@@ -174,7 +174,7 @@ def _sample(sim, args, run, config=None):
     import warnings as _w
 
     from planck_bayes.bayes.job import sample_posterior
-    from planck_bayes.bayes.sampling import ConvergenceWarning
+    from planck_bayes.bayes.sampling.driver import ConvergenceWarning
 
     with _run_lock(args.chains_dir, run), _w.catch_warnings(record=True) as caught:
         _w.simplefilter("always", ConvergenceWarning)

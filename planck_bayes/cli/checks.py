@@ -89,7 +89,7 @@ def _check_outputs(args) -> None:
         run = args.run or Path(args.detections).stem
         for suffix in (".h5", ".nc"):
             check_writable(Path(args.chains_dir) / f"{run}{suffix}", "--run")
-        from planck_bayes.bayes.backend import check_chain_file
+        from planck_bayes.bayes.sampling.backend import check_chain_file
 
         check_chain_file(Path(args.chains_dir) / f"{run}.h5")
     if args.command == "corner":

@@ -33,7 +33,7 @@ def _compare_loo(args):
     PSIS-LOO over rings: each sampled (or resumed from its chain file), then
     ``az.compare``; returns its table as rows, and each run's sampling
     result by run name."""
-    from planck_bayes.bayes.inference import compare_loo
+    from planck_bayes.bayes.sampling.inference import compare_loo
     from planck_bayes.simulation.storage import read_simulation
 
     if not Path(args.run_nc).exists():
@@ -69,7 +69,7 @@ def _cmd_compare_drift(args) -> int:
     """``compare DETECTIONS --drift MODELS``: the drift models ranked by evidence."""
     import dataclasses
 
-    from planck_bayes.bayes.evidence import compare_drift_models
+    from planck_bayes.bayes.posterior.evidence import compare_drift_models
     from planck_bayes.model.drift import DRIFT_MODELS, DriftModel
     from planck_bayes.simulation.storage import read_simulation
 
@@ -98,7 +98,7 @@ def _cmd_compare_drift(args) -> int:
     print(f"# Drift models of {args.run_nc}, ranked by the Laplace evidence\n")
     print("log p(D|M) = log L(mode) + log prior(mode) + (k/2) log 2 pi + log det(Sigma) / 2, "
           "with the ring errors, the groups' amplitudes (flat prior, constant left out) and "
-          "any beam nuisances marginalised (planck_bayes/bayes/evidence.py).\n")
+          "any beam nuisances marginalised (planck_bayes/bayes/posterior/evidence.py).\n")
     print("| rank | model | k | log evidence | delta | log L(mode) | log prior(mode) | Occam |")
     print("|---:|---|---:|---:|---:|---:|---:|---:|")
     for i, r in enumerate(rows, 1):

@@ -122,7 +122,7 @@ def _number(field, text, kind):
 
 
 def _forecast_markdown(points, *, lsq, detectors) -> str:
-    from planck_bayes.bayes.posterior import GLOBAL_NAMES
+    from planck_bayes.bayes.posterior.density import GLOBAL_NAMES
 
     varied = [k for k in points[0].overrides]
     cols = [k.split("__")[1] for k in varied]

@@ -109,7 +109,7 @@ The TOML layout (every key optional)::
     [brightness]                  # replace entries of Table 1 [K]
     jupiter = {"217" = 172.0}
 
-    [priors]                      # the posterior's (planck_bayes/bayes/priors.py)
+    [priors]                      # the posterior's (planck_bayes/bayes/model/priors.py)
     global_sd_arcsec = 600.0
     offset_sd_arcsec = 60.0
     gauge_sd_arcsec = 0.01
@@ -120,7 +120,7 @@ The TOML layout (every key optional)::
     amplitude_floor_percent = 0.0 # fractional amplitude floor, added in quadrature
     ring_gain_percent = 0.0       # a per-ring gain nuisance's prior sd (0: none)
 
-    [sampling]                    # emcee (planck_bayes/bayes/sampling.py)
+    [sampling]                    # emcee (planck_bayes/bayes/sampling/driver.py)
     n_walkers = 32
     tau_factor = 50.0
     tau_rtol = 0.05

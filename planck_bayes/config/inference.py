@@ -26,7 +26,7 @@ _OFF_OR_POSITIVE = non_negative(reason="must be zero (off) or positive")
 @dataclass(frozen=True)
 class BeamPriorsConfig:
     """What the posterior knows of the beams (``[priors.beams]``), for the
-    extended model (planck_bayes/bayes/posterior.py, ``beams=``): each
+    extended model (planck_bayes/bayes/posterior/density.py, ``beams=``): each
     detector's beam is the instrument's nominal one (the table and the
     ``[beams]`` section, without scatter), uncertain by
 
@@ -37,7 +37,7 @@ class BeamPriorsConfig:
 
     Gaussian, independent (0: known exactly; all 0 by default). The
     posterior sees them as per-detector nuisances
-    (planck_bayes/bayes/beam_nuisances.py): the cross-scan width and the
+    (planck_bayes/bayes/model/beam_nuisances.py): the cross-scan width and the
     along-scan drift of the peak, their widths propagated from these, and
     the time constant's phase lag. ``exclude_planets`` and
     ``exclude_above_ghz``: detections of those planets in channels above
@@ -57,7 +57,7 @@ class BeamPriorsConfig:
 
 @dataclass(frozen=True)
 class PriorsConfig:
-    """Gaussian prior widths of the posterior [arcsec] (planck_bayes/bayes/priors.py):
+    """Gaussian prior widths of the posterior [arcsec] (planck_bayes/bayes/model/priors.py):
     10 arcmin on each global offset and drift, 1 arcmin on each sampled
     detector offset, 0.01 arcsec on the gauge combinations when every
     detector is sampled, 10 arcmin on each non-linear drift coefficient
@@ -87,7 +87,7 @@ class PriorsConfig:
 
 @dataclass(frozen=True)
 class SamplingConfig:
-    """emcee settings (planck_bayes/bayes/sampling.py, which takes this
+    """emcee settings (planck_bayes/bayes/sampling/driver.py, which takes this
     object as it is): walkers; convergence when the chain is longer than
     ``tau_factor`` tau, every parameter's effective sample size after
     burn-in is at least ``min_ess`` and tau changes by less than
@@ -117,7 +117,7 @@ class ValidationConfig:
       within +- 60 arcsec of the configured ``[truth]`` value;
     * ``offset_sd_arcsec = 1``: every detector's (dx, dy) normal with 1
       arcsec sd, conditioned on the gauge (mean dx, mean dy, mean rotation:
-      planck_bayes/bayes/priors.py) being that of the posterior's gauge
+      planck_bayes/bayes/model/priors.py) being that of the posterior's gauge
       prior, so that the globals describe the mean focal plane.
 
     The model has no beam or noise hyperparameters to draw (beams and

@@ -18,7 +18,7 @@ mid-epoch in days from the mission's start:
   the rings themselves). So ``gamma0`` is the drift's mean over the
   mission and ``gamma1`` its least-squares slope in every model, and the
   gauge (the detectors' mean offset against ``psi_ref0``, ``alpha_frp0``,
-  ``rho0``: :mod:`planck_bayes.bayes.priors`) is that of the linear model.
+  ``rho0``: :mod:`planck_bayes.bayes.model.priors`) is that of the linear model.
 
 The clock (first and last ring epochs) is the caller's: the simulator's
 ring epochs, the ring table's (``Observations.clock``); without one, the

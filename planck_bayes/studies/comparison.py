@@ -37,7 +37,7 @@ def posterior_against_lsq(nc_path, *, realisations: int, workers: int | None = N
         ``lsq_mc_dispersion`` and ``paper`` (Table 3), all in arcsec (the
         drifts' over the mission).
     """
-    from planck_bayes.bayes.inference import load_netcdf, summary
+    from planck_bayes.bayes.sampling.inference import load_netcdf, summary
     from planck_bayes.studies.montecarlo import NAMES, run_monte_carlo
     from planck_bayes.studies.tables import PAPER_TABLE3
     from planck_bayes.config import Config

@@ -26,7 +26,7 @@ from scipy.stats import norm
 from planck_bayes.bayes.job import build_posterior, truth_arcsec
 from planck_bayes.config import Config
 from planck_bayes.studies.montecarlo import _prepared, map_realisations
-from planck_bayes.bayes.sampling import run_steps
+from planck_bayes.bayes.sampling.driver import run_steps
 from planck_bayes.simulation.simulator import simulate
 
 __all__ = ["CoverageResult", "coverage", "binomial_band"]

@@ -13,7 +13,7 @@ detection errors and the selection those of the noise-free SNR):
   ring errors and the groups' peak amplitudes marginalised, the
   configuration's priors), built with its reference at the truth;
 * its Gauss-Newton Hessian at the truth, ``J^T Pi J + Lambda``
-  (:meth:`~planck_bayes.bayes.posterior.Posterior.mode` with one step
+  (:meth:`~planck_bayes.bayes.posterior.density.Posterior.mode` with one step
   returns its inverse): at noise-free data the residuals vanish, so this
   is the Fisher information plus the prior precision, and its inverse is
   the expected posterior covariance;
@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planck_bayes.bayes.posterior import GLOBAL_NAMES, Posterior
+from planck_bayes.bayes.posterior.density import GLOBAL_NAMES, Posterior
 from planck_bayes.detections.observations import Observations
 from planck_bayes.detections.transits import find_transits
 from planck_bayes.errors import InputError
@@ -257,7 +257,7 @@ def fisher_covariance(sim, *, detectors=(), ring_errors=True, model_diameter=Tru
         Detectors whose offsets are free (the others at nominal); "all"
         frees every detector, under the gauge prior.
     ring_errors, model_diameter : bool
-        The posterior's switches (:class:`~planck_bayes.bayes.posterior.Posterior`).
+        The posterior's switches (:class:`~planck_bayes.bayes.posterior.density.Posterior`).
     config : Config, optional
         Priors (default: the simulation's).
     observations : Observations, optional

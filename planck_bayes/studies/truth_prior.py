@@ -5,17 +5,17 @@
   configured ``[truth]`` values;
 * every detector's offsets (dx, dy): normal with ``offset_sd_arcsec``,
   conditioned on the three gauge combinations (mean dx, mean dy, mean
-  rotation; :func:`~planck_bayes.bayes.priors.gauge_matrix`) being normal
+  rotation; :func:`~planck_bayes.bayes.model.priors.gauge_matrix`) being normal
   with the posterior's ``gauge_sd_arcsec``: the posterior that samples
   the whole focal plane holds the gauge by that prior, so the truth must
   be drawn with the same one (otherwise the mean focal plane's offset
   would be counted twice, in the globals and in the offsets). Such a
   truth is in the posterior's gauge as drawn; a truth from outside is
-  carried into it by :func:`~planck_bayes.bayes.gauge.to_posterior_gauge`.
+  carried into it by :func:`~planck_bayes.bayes.model.gauge.to_posterior_gauge`.
 
 * the ring-error widths the model takes as hyperparameters (``[priors]
   hyper_widths``), from their own prior: log-normal, median the
-  ``[noise]`` value, log-sd ``width_log_sd`` (planck_bayes/bayes/hyper.py);
+  ``[noise]`` value, log-sd ``width_log_sd`` (planck_bayes/bayes/posterior/hyper.py);
   the data are simulated with the drawn widths, the fit is told the
   nominal ones;
 * the beams, where ``[beams]`` scatters them: each realisation's truth
@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planck_bayes.bayes.priors import gauge_matrix
+from planck_bayes.bayes.model.priors import gauge_matrix
 from planck_bayes.config import Config
 from planck_bayes.mission.focalplane import FocalPlane
 from planck_bayes.model.drift import DriftModel

@@ -23,12 +23,12 @@ does not depend on how many ran or where):
    ``"emcee"``, a chain of ``validation.emcee_steps`` steps started from
    that Gaussian, the first ``emcee_burn`` discarded (with the focal plane
    free, emcee samples the globals with the offsets marginalised,
-   :class:`~planck_bayes.bayes.marginal.MarginalOffsets`, and each draw of
+   :class:`~planck_bayes.bayes.posterior.marginal.MarginalOffsets`, and each draw of
    the globals gets a draw of the offsets from their conditional);
 5. recorded per checked parameter (the truth as drawn: with the focal
    plane free its offsets' mean and rotation come from the posterior's
    own gauge prior, so it is in the posterior's gauge, and
-   :func:`~planck_bayes.bayes.gauge.to_posterior_gauge` is not applied --
+   :func:`~planck_bayes.bayes.model.gauge.to_posterior_gauge` is not applied --
    it would move the truth by its gauge draw, which the posterior shares;
    tests/test_gauge.py): the rank of the truth among
    ``L = validation.n_draws`` posterior draws (:func:`thinned_draws` for
@@ -64,7 +64,7 @@ from scipy.stats import norm
 from planck_bayes.studies import sbc
 from planck_bayes._threads import with_fixed_blas_threads
 from planck_bayes.bayes.job import build_posterior
-from planck_bayes.bayes.sampling import autocorrelation_time, run_steps
+from planck_bayes.bayes.sampling.driver import autocorrelation_time, run_steps
 from planck_bayes.studies.truth_prior import draw_truth, draw_widths
 from planck_bayes.errors import FitError, InputError
 from planck_bayes.studies.montecarlo import per_config
@@ -223,7 +223,7 @@ def _run_emcee(target, centre, cov, config, rng):
 
 
 def _emcee(post, truth, checked, options, rng, config, offsets_idx, widths=None):
-    from planck_bayes.bayes.marginal import MarginalOffsets
+    from planck_bayes.bayes.posterior.marginal import MarginalOffsets
 
     n_draws = config.validation.n_draws
     mode, cov = post.mode(post.reference_params) if widths is None else widths.laplace()
@@ -323,8 +323,8 @@ def realisation(config: Config, index: int, options: ValidationOptions) -> dict:
     offsets_idx = list(range(6, post.ndim)) if free else None
     rng = np.random.default_rng(s_post)
     widths = None
-    if hyper:  # the widths marginalised, as sample_posterior does (planck_bayes/bayes/hyper.py)
-        from planck_bayes.bayes.hyper import WidthMarginal
+    if hyper:  # the widths marginalised, as sample_posterior does (planck_bayes/bayes/posterior/hyper.py)
+        from planck_bayes.bayes.posterior.hyper import WidthMarginal
 
         p = config.priors
         widths = WidthMarginal(post, hyper, log_sd=p.width_log_sd, nodes=p.width_nodes)

@@ -3,10 +3,10 @@ ranking of drift models (:mod:`planck_bayes.model.drift`) for one data set
 (``planck-bayes compare DETECTIONS --drift ...``).
 
 With the mode ``x`` and the Laplace covariance ``Sigma`` of
-:meth:`~planck_bayes.bayes.posterior.Posterior.mode` (Gauss-Newton; the
+:meth:`~planck_bayes.bayes.posterior.density.Posterior.mode` (Gauss-Newton; the
 inverse of the Hessian of minus the log posterior there) and the
 Gaussian prior of precision ``Lambda``
-(:func:`~planck_bayes.bayes.priors.prior_precision`), ::
+(:func:`~planck_bayes.bayes.model.priors.prior_precision`), ::
 
     log p(D | M) ~ log L(x) + log pi(x) + (k / 2) log 2 pi + log det(Sigma) / 2
                  = log L(x) - x^T Lambda x / 2 + log det(Lambda) / 2 + log det(Sigma) / 2
@@ -51,7 +51,7 @@ def laplace_evidence(post, mode=None, cov=None) -> dict:
         ``log_prior`` (at the mode, normalised), ``occam``
         (``(k/2) log 2 pi + log det(Sigma) / 2``), ``k``, ``n_data``.
     """
-    from planck_bayes.bayes.priors import prior_precision
+    from planck_bayes.bayes.model.priors import prior_precision
 
     if mode is None or cov is None:
         mode, cov = post.mode()

@@ -152,7 +152,7 @@ def to_inference_data(samples, log_prob, acceptance, names, *, observed=None, at
         0 .. draws - 1.
     widths : dict, optional
         The marginalised ring-error widths' posterior
-        (:meth:`~planck_bayes.bayes.hyper.WidthMarginal.width_posterior`):
+        (:meth:`~planck_bayes.bayes.posterior.hyper.WidthMarginal.width_posterior`):
         group :data:`WIDTH_GROUP`.
     """
     samples = np.asarray(samples)

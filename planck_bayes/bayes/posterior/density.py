@@ -1,5 +1,5 @@
 """The posterior of the calibration given the detections: a thin layer over
-the stand-in of the forward model (:mod:`planck_bayes.bayes.surrogate`) and
+the stand-in of the forward model (:mod:`planck_bayes.bayes.model.surrogate`) and
 the ring-noise operator (:mod:`planck_bayes.bayes.noise`).
 
 Parameters (the user's edge: arcsec): the six globals ``psi_ref0``,
@@ -39,7 +39,7 @@ over rings (AR(1), the ring blocks coupled through a banded precision:
 ``amplitude_floor`` -- each amplitude's error sd in quadrature with that
 fraction of the amplitude; ``ring_gain`` -- a gain common to a ring's
 amplitudes, a ring nuisance of that prior sd. The widths as
-hyperparameters: :mod:`planck_bayes.bayes.hyper` (:meth:`with_widths`).
+hyperparameters: :mod:`planck_bayes.bayes.posterior.hyper` (:meth:`with_widths`).
 
 Switches: ``ring_errors=False`` treats the detections as independent (the
 honesty test shows that the posterior is then far too narrow);
@@ -56,11 +56,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from planck_bayes.bayes.beam_nuisances import beam_nuisances
+from planck_bayes.bayes.model.beam_nuisances import beam_nuisances
 from planck_bayes.bayes.noise import RingNoise, second_order_columns
-from planck_bayes.bayes.options import PosteriorOptions
-from planck_bayes.bayes.priors import Priors, gauge_matrix, log_prior, prior_precision
-from planck_bayes.bayes.surrogate import ForwardExpansion
+from planck_bayes.bayes.model.options import PosteriorOptions
+from planck_bayes.bayes.model.priors import Priors, gauge_matrix, log_prior, prior_precision
+from planck_bayes.bayes.model.surrogate import ForwardExpansion
 from planck_bayes.detections.observations import Observations
 from planck_bayes.errors import InputError
 from planck_bayes.model.geometry import CalibrationParameters
@@ -119,7 +119,7 @@ class Posterior(LogPosterior):
     ----------
     obs : Observations
     options : PosteriorOptions, optional
-        The model's options (:mod:`planck_bayes.bayes.options`: the sampled
+        The model's options (:mod:`planck_bayes.bayes.model.options`: the sampled
         detectors, priors, ring errors and their widths [arcsec], beams,
         drift...); default :class:`PosteriorOptions`'s.
     reference : CalibrationParameters, optional
@@ -328,7 +328,7 @@ class Posterior(LogPosterior):
         unchanged): the responses' prior variances, the blur and the noise
         operator rebuilt, the stand-in of the forward model, the reference
         and the groups' peak amplitudes shared (the hyperparameters'
-        nodes, :mod:`planck_bayes.bayes.hyper`)."""
+        nodes, :mod:`planck_bayes.bayes.posterior.hyper`)."""
         out = copy.copy(self)
         if sigma_star_tracker is not None:
             out.sigma_star_tracker = float(sigma_star_tracker)

@@ -64,7 +64,7 @@ import itertools
 import numpy as np
 from scipy.special import logsumexp
 
-from planck_bayes.bayes.posterior import LogPosterior, Posterior
+from planck_bayes.bayes.posterior.density import LogPosterior, Posterior
 from planck_bayes.errors import InputError
 
 __all__ = ["WidthMarginal", "WIDTHS"]

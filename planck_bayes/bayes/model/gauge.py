@@ -1,7 +1,7 @@
 """A truth in the posterior's gauge.
 
 With every detector's offsets sampled, the gauge prior
-(:func:`~planck_bayes.bayes.priors.gauge_matrix`) ties three linear
+(:func:`~planck_bayes.bayes.model.priors.gauge_matrix`) ties three linear
 combinations of the sampled offsets to zero: their mean ``dx``, their
 mean ``dy`` and their mean rotation ``(x dy - y dx) / r_rms``. The globals
 then describe the mean focal plane. A truth whose offsets have a mean or a

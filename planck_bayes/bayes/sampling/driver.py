@@ -2,12 +2,12 @@
 
 :func:`sample` runs emcee in chunks of ``check_every`` steps, in memory,
 and checks convergence after each chunk. With a
-:class:`~planck_bayes.bayes.backend.ChainFile` every chunk is then appended
+:class:`~planck_bayes.bayes.sampling.backend.ChainFile` every chunk is then appended
 to an HDF5 file with the state a resume needs (emcee's random state, the
 convergence checks), so a run stopped by ``max_steps``, killed, or stopped
 by a full disk resumes where it was and ends at the same step with the same
 chain as an uninterrupted run; a finished run is read back without touching
-the file (its checksums verified: planck_bayes/bayes/backend.py).
+the file (its checksums verified: planck_bayes/bayes/sampling/backend.py).
 Without a backend nothing touches the disk.
 
 Convergence, checked when the step count ``N`` is a multiple of
@@ -49,7 +49,7 @@ from pathlib import Path
 import emcee
 import numpy as np
 
-from planck_bayes.bayes.backend import ChainFile, Checkpoint, identity_difference
+from planck_bayes.bayes.sampling.backend import ChainFile, Checkpoint, identity_difference
 from planck_bayes.errors import InputError
 from planck_bayes.config import SamplingConfig
 
@@ -112,8 +112,8 @@ class SamplerResult:
 
     def to_inference_data(self, **extra):
         """arviz data of :meth:`samples` (``extra``: ``observed``, ``attrs``,
-        see :func:`planck_bayes.bayes.inference.to_inference_data`)."""
-        from planck_bayes.bayes.inference import to_inference_data
+        see :func:`planck_bayes.bayes.sampling.inference.to_inference_data`)."""
+        from planck_bayes.bayes.sampling.inference import to_inference_data
 
         extra.setdefault("tau", self.tau)
         extra.setdefault("steps", np.arange(len(self.chain))[self.burn::self.thin])
@@ -226,7 +226,7 @@ def sample(log_prob, start, cov, *, names=None, settings: SamplingConfig | None 
     ----------
     log_prob : callable
         Vectorised log-probability, (W, ndim) -> (W,), e.g. a
-        :class:`~planck_bayes.bayes.posterior.Posterior`; its ``names`` are
+        :class:`~planck_bayes.bayes.posterior.density.Posterior`; its ``names`` are
         used when ``names`` is not given.
     start : ndarray, shape (ndim,)
         Centre of the walkers' start (e.g. the least-squares solution).

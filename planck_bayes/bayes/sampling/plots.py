@@ -3,7 +3,7 @@ least-squares estimate and its 1 and 2 sigma ellipses overlaid; the
 history of the autocorrelation times over a run's convergence checks.
 
 Each function takes the samples -- an array, or the arviz InferenceData of
-a run (:mod:`planck_bayes.bayes.inference`) -- and returns the
+a run (:mod:`planck_bayes.bayes.sampling.inference`) -- and returns the
 :class:`matplotlib.figure.Figure` it drew; saving it is the caller's
 business (the command line, the examples).
 """
@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
 from planck_bayes._figure import axes_grid
-from planck_bayes.bayes.inference import _draws, parameter_names_from
+from planck_bayes.bayes.sampling.inference import _draws, parameter_names_from
 
 __all__ = ["corner_plot", "trace_plot", "tau_history_plot"]
 
@@ -234,14 +234,14 @@ def tau_history_plot(history, *, names=None, tau_factor=50.0, fig=None) -> Figur
 
     The dashed line is ``steps / tau_factor``: a tau below it satisfies the
     first convergence rule, ``steps > tau_factor * tau``
-    (:mod:`planck_bayes.bayes.sampling`).
+    (:mod:`planck_bayes.bayes.sampling.driver`).
 
     Parameters
     ----------
     history : sequence of (int, array_like of shape (ndim,))
         The step count and the taus [steps] of each check, as
-        :class:`~planck_bayes.bayes.sampling.SamplerResult` ``.history``
-        (read from the chain file, :class:`~planck_bayes.bayes.backend.ChainFile`).
+        :class:`~planck_bayes.bayes.sampling.driver.SamplerResult` ``.history``
+        (read from the chain file, :class:`~planck_bayes.bayes.sampling.backend.ChainFile`).
     names : sequence of str, optional
         The parameters (default ``theta[k]``).
     tau_factor : float

@@ -12,7 +12,7 @@ marginalised with the groups' amplitudes by the noise operator
   (4e5) a 1 % width error moves amplitudes by thousands of sigma, far
   beyond a linearisation about the nominal width; so the posterior fits
   each detector's width at the reference and linearises about that fit
-  (:class:`~planck_bayes.bayes.posterior.Posterior`), the prior staying
+  (:class:`~planck_bayes.bayes.posterior.density.Posterior`), the prior staying
   centred on the nominal width;
 * ``kappa``: the along-scan drift of the peak per unit
   cross-scan distance (``Sigma_ac / Sigma_cc``: a tilted elliptical beam's

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planck_bayes.bayes.posterior import Posterior
+from planck_bayes.bayes.posterior.density import Posterior
 
 __all__ = ["MarginalOffsets"]
 

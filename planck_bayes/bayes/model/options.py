@@ -6,9 +6,9 @@ reference): which offsets are sampled, the priors, the ring errors and
 their widths, the amplitudes, the gauge, the beams and their nuisances, the
 drift model, the amplitude floor and the ring gain. Angles are in arcsec,
 as everywhere at the package's edge; fractions are fractions.
-:class:`~planck_bayes.bayes.posterior.Posterior` takes one (or its fields
+:class:`~planck_bayes.bayes.posterior.density.Posterior` takes one (or its fields
 as keywords, over the defaults) and keeps it as ``options``: rebuilding a
-posterior elsewhere (:meth:`~planck_bayes.bayes.posterior.Posterior.recentred`)
+posterior elsewhere (:meth:`~planck_bayes.bayes.posterior.density.Posterior.recentred`)
 is ``Posterior(obs, post.options, reference=...)``.
 """
 
@@ -36,7 +36,7 @@ class PosteriorOptions:
     priors : Priors or PriorsConfig, optional
         Prior widths (anything with ``global_sd_arcsec``,
         ``offset_sd_arcsec``, ``gauge_sd_arcsec``); default
-        :class:`~planck_bayes.bayes.priors.Priors`.
+        :class:`~planck_bayes.bayes.model.priors.Priors`.
     ring_errors : bool
         Marginalise the ring-common star-tracker and nutation errors.
     model_diameter : bool
@@ -44,7 +44,7 @@ class PosteriorOptions:
     use_amplitudes : bool
         Include the amplitudes (the cross-scan information).
     gauge : {"auto", "on", "off"}
-        The gauge prior (:mod:`planck_bayes.bayes.priors`).
+        The gauge prior (:mod:`planck_bayes.bayes.model.priors`).
     sigma_star_tracker_arcsec, sigma_nutation_arcsec : float, optional
         Ring-error widths [arcsec]; default the observations' (the
         mission's ``[noise]``).

@@ -1,6 +1,6 @@
 """A resumable emcee chain in one HDF5 file.
 
-emcee runs each chunk of steps in memory (planck_bayes/bayes/sampling.py);
+emcee runs each chunk of steps in memory (planck_bayes/bayes/sampling/driver.py);
 :class:`ChainFile` then appends the chunk once to resizable datasets and
 stores, in the same file, everything a resume needs. The file keeps emcee's
 layout, so ``emcee.backends.HDFBackend(path, read_only=True)`` reads it
@@ -290,7 +290,7 @@ class ChainFile:
     identity : dict, optional
         What defines the data and the model (e.g. a digest of the
         detections, the model switches, the priors); the sampler adds its
-        own settings (:func:`planck_bayes.bayes.sampling.sample`).
+        own settings (:func:`planck_bayes.bayes.sampling.driver.sample`).
     group : str
         HDF5 group of the chain (emcee's default ``mcmc``).
     """

@@ -35,7 +35,7 @@ constant plus a term linear in the ordinate. The nonlinearity is not
 modelled (the posterior leaves the affected detections out:
 :class:`~planck_bayes.config.BeamPriorsConfig`). ``width_scale``
 scales each detector's beam (the cross-scan width the data fit,
-:class:`~planck_bayes.bayes.posterior.Posterior`).
+:class:`~planck_bayes.bayes.posterior.density.Posterior`).
 """
 
 from __future__ import annotations
@@ -163,7 +163,7 @@ class ForwardExpansion:
     def with_width_scale(self, width_scale) -> "ForwardExpansion":
         """The same expansion with other beam widths (``width_scale``): the
         geometry shared, the beams' phase shift and profile series
-        evaluated again (:class:`~planck_bayes.bayes.posterior.Posterior`'s
+        evaluated again (:class:`~planck_bayes.bayes.posterior.density.Posterior`'s
         refits of the widths at one reference)."""
         out = copy.copy(self)
         out._stacked_key = None  # the hot path's matrix holds the phase shift
