@@ -56,8 +56,9 @@ from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 
-def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None) -> Config:
-    over = dict(priors__hyper_widths=["star_tracker"], priors__width_log_sd=0.5, priors__width_nodes=2)
+def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None,
+                  widths=("star_tracker",)) -> Config:
+    over = dict(priors__hyper_widths=list(widths), priors__width_log_sd=0.5, priors__width_nodes=2)
     if not full:
         over.update(mission__start="2008-09-15", mission__n_rings=1500)
     if no_jupiter:
@@ -78,10 +79,16 @@ def one(args):
                                focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
     except FitError:  # the mode lost (validate stops there): left out, and counted
         return None
-    wm = WidthMarginal(post, ["star_tracker"], log_sd=0.5, nodes=2)
+    free = list(cfg.priors.hyper_widths)
+    wm = WidthMarginal(post, free, log_sd=0.5, nodes=2)
+    if len(free) > 1:  # per width: the reported z, the Laplace z, the sandwich-at-the-mode z
+        h_true = np.log(np.array([widths[w] for w in free]) * ARCSEC / wm.sigma0)
+        return np.array([(h_true - wm.h_reported) / np.sqrt(np.diag(wm.h_cov_reported)),
+                         (h_true - wm.h_hat) / np.sqrt(np.diag(wm.h_cov)),
+                         (h_true - wm.h_hat) / np.sqrt(np.diag(wm.h_cov_sandwich))])
     h_true = np.log(widths["star_tracker"] * ARCSEC / wm.sigma0[0])
     hc, sdc = wm.h_hat[0], float(np.sqrt(wm.h_cov[0, 0]))
-    z_sandwich = (h_true - hc) / float(np.sqrt(wm.h_cov_sandwich[0, 0]))
+    z_sandwich = (h_true - wm.h_reported[0]) / float(np.sqrt(wm.h_cov_reported[0, 0]))
 
     def marginal(h):
         node = wm._at(wm.sigma0 * np.exp([h]))
@@ -121,12 +128,27 @@ def main(argv=None):
     ap.add_argument("--circles", type=float, help="circles a ring (default 60)")
     ap.add_argument("--reported-only", action="store_true",
                     help="the sandwich and the Laplace z only (not the marginalised and rebuilt ones)")
+    ap.add_argument("--widths", default="star_tracker",
+                    help="the free widths, comma-separated (more than one: the reported, Laplace and "
+                         "sandwich-at-the-mode z per width only)")
     args = ap.parse_args(argv)
-    cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
+    free = args.widths.split(",")
+    cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles, free)
     with ProcessPoolExecutor(args.workers) as ex:
         out = list(ex.map(one, [(cfg, k, not args.reported_only) for k in range(args.realisations)]))
     refused = [k for k, o in enumerate(out) if o is None]
     out = np.array([o for o in out if o is not None])
+    if len(free) > 1:
+        print(f"{len(out)} realisations, widths {', '.join(free)} free (statistical error of an rms "
+              f"about {1 / np.sqrt(2 * len(out)):.2f}, of a mean {1 / np.sqrt(len(out)):.2f})"
+              f"{f'; refused (the mode lost), left out: realisations {refused}' if refused else ''}")
+        for i, w in enumerate(free):
+            print(f"  {w}: " + "; ".join(
+                f"{label} mean {z.mean():+.2f}, rms {np.sqrt(np.mean(z**2)):.2f}, in 68 % "
+                f"{np.mean(np.abs(z) < 1):.2f}" for label, z in zip(
+                    ("reported", "Laplace at the mode", "sandwich at the mode"), out[:, :, i].T)),
+                  flush=True)
+        return
     zs, zc, zm, zr, ratio = out.T
     err = 1 / np.sqrt(2 * len(out))
     print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"

@@ -188,7 +188,7 @@ def test_sample_reports_the_marginalised_width(tmp_path, capsys):
     assert [r["parameter"] for r in rows] == ["psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1",
                                               "rho0", "rho1", "sigma_star_tracker"]
     w = rows[-1]
-    assert w["hyperparameter"] and w["units"] == "arcsec" and w["method"] == "sandwich"
+    assert w["hyperparameter"] and w["units"] == "arcsec" and w["method"] == "adjusted"
     assert abs(__import__("math").log(w["median"] / 1.6)) < 4 * w["sd_log"], w
     assert w["low_68"] < w["median"] < w["high_68"] and w["sd"] > 0
     text = capsys.readouterr().out

@@ -75,12 +75,12 @@ def test_width_posterior_reported_near_the_true_width(wide):
     fourth moments, module notes)."""
     _, wm = wide
     rec = wm.width_posterior()["star_tracker"]
-    assert rec["method"] == "sandwich"
+    assert rec["method"] == "adjusted"
     assert abs(np.log(rec["median"] / 1.5)) < 4 * rec["sd_log"], rec
     assert np.log(rec["median"] / 1.0) > 2 * rec["sd_log"], rec
     assert rec["low_68"] < rec["median"] < rec["mean"] < rec["high_68"]
     assert rec["sd"] == pytest.approx(rec["mean"] * np.sqrt(np.expm1(rec["sd_log"]**2)))
-    assert np.sqrt(wm.h_cov_sandwich[0, 0]) == pytest.approx(rec["sd_log"])
+    assert np.sqrt(wm.h_cov_reported[0, 0]) == pytest.approx(rec["sd_log"])
     assert rec["sd_log"] > 1.2 * rec["sd_log_laplace"]
     assert wm.width_summary(sandwich=False)["star_tracker"][1] == pytest.approx(rec["sd_log_laplace"])
 
@@ -225,7 +225,7 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
     from planck_bayes.bayes.inference import WIDTH_GROUP, load_netcdf
 
     rec = run.widths["star_tracker"]
-    assert rec["median"] == pytest.approx(median) and rec["method"] == "sandwich"
+    assert rec["median"] == pytest.approx(median) and rec["method"] == "adjusted"
     assert rec["sd_log"] == pytest.approx(log_sd) and rec["sd_log"] > rec["sd_log_laplace"]
     assert abs(np.log(rec["median"] / 2.0)) < 4 * rec["sd_log"], rec
     row = run.summary()[-1]

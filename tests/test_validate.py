@@ -465,6 +465,25 @@ def test_width_interval_honest_on_the_short_mission():
     assert not check(lambda r: r["width_z"]["star_tracker"] / 1.4)["passed"]
 
 
+@pytest.mark.slow
+def test_both_width_intervals_honest_on_the_short_mission():
+    """Both widths free (star tracker and nutation, each drawn from its
+    log-normal prior, log-sd 0.5), 100 Laplace realisations of the short
+    mission: the summary's check passes for the calibration and for each
+    width, and each width's z has mean within 3 of its sampling sd (0.1)
+    of 0 and rms within 3 of its (0.07) of 1. The sandwich taken at the
+    widths' mode failed here (the nutation's mean z +0.48, rms 1.23: the
+    calibration held at its mode, and the prior weighed against the
+    unadjusted likelihood; docs/validation.md)."""
+    cfg = HYPER.override(priors__hyper_widths=["star_tracker", "nutation"])
+    with ThreadPoolExecutor(1) as ex:
+        summary, _ = run_validation(cfg, LAPLACE, 100, executor=ex, chunk_size=100)
+    for row in summary["widths"]:
+        assert row["passed"], row
+        assert abs(row["mean_z"]) < 0.3 and abs(row["rms_z"] - 1) < 0.21, row
+    assert summary["passed"], summary["joint"]
+
+
 def test_widths_with_the_focal_plane_free_refused():
     with pytest.raises(InputError, match="hyper_widths"):
         realisation(HYPER, 0, ValidationOptions(method="laplace", focal_plane="free"))

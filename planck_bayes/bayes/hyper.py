@@ -41,20 +41,34 @@ right for the calibration, whose information is in the first and second
 moments, but not for the widths, whose information in those terms is in
 the fourth moments, and the sum of squares' exceed the Gaussian's
 (docs/validation.md: the Laplace interval of the log-width 1.4 times too
-narrow). The reported covariance is the sandwich (Godambe) one,
+narrow). The likelihood's curvature is corrected by the sandwich
+(Godambe) information: with ``H`` the curvature above (the prior's
+``1 / s^2`` included), ``H_l = H - 1 / s^2`` the likelihood's and ``J``
+the covariance of the log-likelihood's score in ``h`` over replicates of
+the data drawn at ``(theta_hat, h_hat)`` with the ring errors' exact
+quadratic effect (Gaussian star tracker, white and AR(1); the nutation of
+fixed amplitude and random phase; the white noise, the ring gain and the
+beam nuisances as the model has them;
+:meth:`WidthMarginal.score_covariance`), the likelihood's Gaussian about
+its maximum ``m`` is given the curvature ``A = H_l J^-1 H_l`` (a
+curvature-adjusted likelihood: its own sandwich ``H_l^-1 J H_l^-1`` as
+covariance), and the reported posterior is that adjusted likelihood times
+the prior,
 
-    cov(h) = H^-1 J H^-1,
+    cov(h) = (A + 1 / s^2)^-1,    mean(h) = cov(h) A m,    H_l m = H h_marg,
 
-``H`` the curvature above (the prior's included) and ``J`` the covariance
-of the log-likelihood's score in ``h`` over replicates of the data drawn
-at ``(theta_hat, h_hat)`` with the ring errors' exact quadratic effect
-(Gaussian star tracker, white and AR(1); the nutation of fixed amplitude
-and random phase; the white noise, the ring gain and the beam nuisances as
-the model has them): :meth:`WidthMarginal.score_covariance`. The score's
-variance cannot be read off the data's own rings: a ring's score goes as
-the fourth power of its ring error, so the sum of its squares over the
-rings of one data set is far from its expectation (its median 0.5 of its
-mean on the short mission).
+``h_marg`` the mode of the widths' posterior with the calibration
+integrated out (its Laplace approximation at each width, one Newton step
+from ``h_hat``: :meth:`WidthMarginal.calibration_marginal_gradient`),
+not held at its mode: holding it there takes the residuals of a fit for
+the errors themselves and puts a weakly fixed width low. Where ``J =
+H_l`` (a Gaussian likelihood) this is ``N(h_marg, H^-1)``. The
+quadrature's nodes keep ``h_hat`` and ``H^-1``: the calibration's
+posterior does not depend on this report. The score's variance cannot be
+read off the data's own rings: a ring's score goes as the fourth power of
+its ring error, so the sum of its squares over the rings of one data set
+is far from its expectation (its median 0.5 of its mean on the short
+mission).
 """
 
 from __future__ import annotations
@@ -93,7 +107,8 @@ class WidthMarginal(LogPosterior):
         Finite-difference step in log width, for the Hessian at the mode.
     replicates : int
         Replicates of the data for the score's covariance ``J`` (module
-        notes); 0: no sandwich (``h_cov_sandwich`` is ``h_cov``).
+        notes); 0: no adjustment (the reported posterior is ``h_hat``,
+        ``h_cov``).
     seed : int
         Seeds the replicates (the same data give the same interval).
 
@@ -107,8 +122,12 @@ class WidthMarginal(LogPosterior):
     h_cov : ndarray, shape (d, d)
         Their Laplace covariance (the quadrature's).
     h_cov_sandwich : ndarray, shape (d, d)
-        Their sandwich covariance ``H^-1 J H^-1`` (module notes): the
-        reported interval's.
+        The sandwich ``H^-1 J H^-1`` at the mode (module notes; not the
+        reported interval's).
+    h_reported, h_cov_reported : ndarray, shape (d,), (d, d)
+        The reported posterior of the log widths: the curvature-adjusted
+        likelihood, the calibration integrated out, times the prior
+        (module notes); ``h_hat`` and ``h_cov`` without replicates.
     node_widths : ndarray, shape (K, d) [rad]
     log_weights : ndarray, shape (K,)
     """
@@ -131,12 +150,14 @@ class WidthMarginal(LogPosterior):
         self.theta_hat = post.mode()[0]
         self.h_hat, self.h_cov = self._laplace(int(iterations), float(step))
         self.h_cov_sandwich = self.h_cov
+        self.h_reported, self.h_cov_reported = self.h_hat, self.h_cov
         if replicates:
             h_inv = np.linalg.inv(self.h_cov)
             j = self.score_covariance(int(replicates), np.random.default_rng(seed))
             self.h_cov_sandwich = self.h_cov @ j @ self.h_cov
             self.h_cov_sandwich = 0.5 * (self.h_cov_sandwich + self.h_cov_sandwich.T)
             self.score_ratio = np.diag(j) / np.diag(h_inv)  # J / H per width (1: Gaussian)
+            self.h_reported, self.h_cov_reported = self._adjusted_posterior(j)
         x, w = np.polynomial.hermite.hermgauss(int(nodes))
         d = len(widths)
         root = np.linalg.cholesky(self.h_cov)
@@ -191,6 +212,39 @@ class WidthMarginal(LogPosterior):
         if np.any(w <= 0):
             raise np.linalg.LinAlgError("the widths' marginal likelihood is not concave at its mode")
         return h, (v / w) @ v.T
+
+    def calibration_marginal_gradient(self, step=0.05) -> np.ndarray:
+        """Gradient at ``h_hat`` of what integrating the calibration out adds
+        to the widths' log-evidence, shape (d,): in the Laplace
+        approximation ``log p(theta_h) + log p(d | theta_h, h) + logdet
+        Sigma_theta(h) / 2 - log p(theta_hat) - log p(d | theta_hat, h)``,
+        ``theta_h`` and ``Sigma_theta(h)`` the calibration's mode and
+        covariance at the widths ``h`` (:meth:`Posterior.mode` from
+        ``theta_hat``); central differences of ``step`` in log width."""
+        def added(h):
+            node = self._at(self.sigma0 * np.exp(h))
+            x, cov = node.mode(self.theta_hat)
+            both = np.vstack([x, self.theta_hat])
+            lp = node.log_prior(both) + node.log_likelihood(both)
+            return float(lp[0] - lp[1] + 0.5 * np.linalg.slogdet(cov)[1])
+
+        return np.array([(added(self.h_hat + e) - added(self.h_hat - e)) / (2 * step)
+                         for e in np.eye(len(self.widths)) * step])
+
+    def _adjusted_posterior(self, j):
+        """The widths' reported posterior (module notes): the log-evidence
+        with the calibration integrated out, its likelihood's curvature
+        adjusted to ``H_l J^-1 H_l``, times the prior; Gaussian, one Newton
+        step from ``h_hat``. Returns its mean (d,) and covariance (d, d)."""
+        hess = np.linalg.inv(self.h_cov)  # H, the prior's 1 / s^2 included
+        h_marg = self.h_hat + self.h_cov @ self.calibration_marginal_gradient()
+        prior = np.eye(len(self.widths)) / self.log_sd**2
+        h_lik = hess - prior
+        # the likelihood ~ N(m, H_l^-1) with H_l m = H h_marg; adjusted: N(m, A^-1)
+        adjusted = h_lik @ np.linalg.solve(j, h_lik)
+        cov = np.linalg.inv(adjusted + prior)
+        cov = 0.5 * (cov + cov.T)
+        return cov @ (h_lik @ np.linalg.solve(j, hess @ h_marg)), cov
 
     # ------------------------------------------------------------------
     def log_likelihood(self, params):
@@ -339,18 +393,19 @@ class WidthMarginal(LogPosterior):
 
     def width_summary(self, *, sandwich=True) -> dict:
         """``{width: (median, sd)}`` of each free width's posterior [arcsec]
-        (log-normal: median ``sigma0 exp(h_hat)``, sd of log; the sandwich
-        covariance's, or with ``sandwich=False`` the Laplace curvature's)."""
+        (log-normal: median ``sigma0 exp(h)``, sd of log; ``h_reported``
+        and ``h_cov_reported``, or with ``sandwich=False`` the Laplace
+        mode ``h_hat`` and curvature ``h_cov``)."""
         from planck_bayes.units import ARCSEC
 
-        cov = self.h_cov_sandwich if sandwich else self.h_cov
-        return {w: (float(s0 * np.exp(h) / ARCSEC), float(np.sqrt(c)))
-                for w, s0, h, c in zip(self.widths, self.sigma0, self.h_hat, np.diag(cov))}
+        h, cov = (self.h_reported, self.h_cov_reported) if sandwich else (self.h_hat, self.h_cov)
+        return {w: (float(s0 * np.exp(hw) / ARCSEC), float(np.sqrt(c)))
+                for w, s0, hw, c in zip(self.widths, self.sigma0, h, np.diag(cov))}
 
     def width_posterior(self) -> dict:
         """Each free width's posterior as reported [arcsec]: ``{width:
         {"median", "mean", "sd", "low_68", "high_68", "sd_log", "sd_log_laplace",
-        "method"}}`` of the log-normal of the sandwich covariance (the
+        "method"}}`` of the log-normal of the reported posterior (the
         68 % interval central, ``median exp(-+sd_log)``)."""
         out = {}
         laplace = self.width_summary(sandwich=False)
@@ -359,5 +414,5 @@ class WidthMarginal(LogPosterior):
                       "sd": med * float(np.sqrt(np.expm1(sd**2)) * np.exp(0.5 * sd**2)),
                       "low_68": med * float(np.exp(-sd)), "high_68": med * float(np.exp(sd)),
                       "sd_log": sd, "sd_log_laplace": laplace[w][1],
-                      "method": "sandwich" if self.h_cov_sandwich is not self.h_cov else "laplace"}
+                      "method": "adjusted" if self.h_cov_reported is not self.h_cov else "laplace"}
         return out
