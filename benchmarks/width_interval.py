@@ -2,7 +2,7 @@
 against its truth (docs/validation.md, "The star tracker's width unknown").
 
     python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
-                                        [--circles N] [--reported-only]
+                                        [--circles N] [--reported-only] [--widths W1,W2]
 
 Each realisation is the validation's own (planck_bayes/studies/validate.py:
 the truth, the true width from its log-normal prior, the noise, the
@@ -10,12 +10,13 @@ posterior with the offsets of the four default detectors), on the short
 mission (1500 rings from 2008-09-15, Jupiter-dominated) or with --full the
 default mission. It prints, over the realisations, mean and rms of
 
-* z = (log true width - h_hat) / sd, for the width's interval as
-  `WidthMarginal` reports it: the mode of the widths' evidence with the
-  calibration held at its mode, and the sandwich sd (``H^-1 J H^-1``,
-  planck_bayes/bayes/hyper.py; ``sandwich``);
-* the same with the Laplace sd, the curvature of that evidence alone
-  (``cond``: the interval reported before the sandwich);
+* z = (log true width - h) / sd, for the width's posterior as
+  `WidthMarginal` reports it (``h_reported``, ``h_cov_reported``: the
+  curvature-adjusted likelihood, the calibration integrated out, times
+  the prior; planck_bayes/bayes/hyper.py);
+* z = (log true width - h_hat) / sd with the Laplace sd, the mode and
+  curvature of the widths' evidence with the calibration held at its mode
+  (``cond``);
 * the same with the calibration marginalised in the Laplace approximation
   at each width (its mode found again, plus half the log-determinant of its
   covariance; ``marg``), fitted by a parabola through 5 widths 1 sd apart;
@@ -28,7 +29,10 @@ and the median ratio of the rebuilt and the held sds. ``--no-jupiter`` leaves Ju
 the planets (with --full: the short mission then has one transit only),
 ``--no-nutation`` switches the nutation off, ``--circles N`` bins N
 circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
-``--reported-only`` skips the last two (a third of the time). A
+``--reported-only`` skips the last two (a third of the time).
+``--widths star_tracker,nutation`` frees both widths (each drawn from its
+prior) and prints per width the reported z, the Laplace z at the mode
+and the sandwich ``H^-1 J H^-1`` at the mode's. A
 realisation whose fit is refused (its mode lost: ``FitError``, where
 validate stops) is left out and named.
 """
@@ -154,7 +158,7 @@ def main(argv=None):
     print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"
           f"{', no Jupiter' if args.no_jupiter else ''}{', no nutation' if args.no_nutation else ''}"
           f"{f', {args.circles:g} circles a ring' if args.circles else ''}): "
-          f"width z with the sandwich sd (as reported): mean {zs.mean():+.2f}, rms "
+          f"width z as reported (the adjusted posterior, planck_bayes/bayes/hyper.py): mean {zs.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zs**2)):.2f}; with the Laplace sd, the calibration held at its mode: "
           f"mean {zc.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zc**2)):.2f}; with it marginalised: mean {zm.mean():+.2f}, rms "
