@@ -443,10 +443,10 @@ def test_width_check_passes_honest_and_fails_too_narrow_or_too_wide():
 def test_width_interval_honest_on_the_short_mission():
     """100 Laplace realisations of the short mission, each with its own true
     star-tracker width (log-normal, median 1 arcsec, log-sd 0.5) and the
-    width marginalised (docs/validation.md): the reported (sandwich)
+    width marginalised (docs/validation.md): the reported (adjusted)
     interval of the width passes the summary's check (at alpha / (5 P):
     rms z within about 0.75-1.27 at 100), and the calibration with it; the
-    Laplace curvature's interval (rms z 1.39), or the sandwich's made 1.4
+    Laplace curvature's interval (rms z 1.39), or the reported one made 1.4
     times narrower or wider, fail the same check."""
     from planck_bayes.studies.validate import summarise
 

@@ -292,8 +292,9 @@ def summary_markdown(summary: dict, *, title: str = "") -> str:
     if s.get("widths"):
         lines += ["", "The marginalised ring-error widths (`[priors] hyper_widths`; not sampled, "
                   "so no rank): z of the log-width against each realisation's true width, with "
-                  "the reported (sandwich) sd, and the Laplace curvature's sd beside it; a width "
-                  "fails when any of its four p-values is below alpha / (5 P).", "",
+                  "the reported posterior (the adjusted likelihood times the prior), and the "
+                  "Laplace curvature's sd beside it; a width fails when any of its four p-values "
+                  "is below alpha / (5 P).", "",
                   "| width | in 68 % | in 95 % | mean z | rms z | rms z (Laplace sd) | |",
                   "|---|---:|---:|---:|---:|---:|---|"]
         for r in s["widths"]:
