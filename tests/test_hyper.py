@@ -291,3 +291,19 @@ def test_amplitude_floor_and_ring_gain(short_mission):
     cost_plain = plain.noise.quad(*shifted)[0] - plain.noise.quad(*base)[0]
     assert abs(cost_gain) < 2 * len(rings)
     assert cost_plain > 10 * len(rings)
+
+
+def test_adjusted_posterior_is_the_laplace_one_for_a_gaussian_likelihood(wide):
+    """The reported posterior against a known answer: with ``J`` equal to
+    the likelihood's curvature ``H_l`` (a Gaussian likelihood) the
+    adjusted likelihood times the prior is the Laplace ``N(h_marg,
+    H^-1)``, ``h_marg`` the mode moved by the calibration's integral; with
+    ``J = 2 H_l`` its sd is wider, and its centre pulled towards the
+    prior's."""
+    _, wm = wide
+    h_lik = np.linalg.inv(wm.h_cov) - np.eye(1) / wm.log_sd**2
+    h_marg = wm.h_hat + wm.h_cov @ wm.calibration_marginal_gradient()
+    mean, cov = wm._adjusted_posterior(h_lik)
+    assert np.allclose(cov, wm.h_cov, rtol=1e-10) and np.allclose(mean, h_marg, rtol=1e-10)
+    mean2, cov2 = wm._adjusted_posterior(2 * h_lik)
+    assert cov2[0, 0] > 1.5 * cov[0, 0] and abs(mean2[0]) < abs(mean[0])
