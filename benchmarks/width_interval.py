@@ -3,6 +3,7 @@ against its truth (docs/validation.md, "The star tracker's width unknown").
 
     python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
                                         [--circles N] [--reported-only] [--widths W1,W2]
+                                        [--first K]
 
 Each realisation is the validation's own (planck_bayes/studies/validate.py:
 the truth, the true width from its log-normal prior, the noise, the
@@ -34,7 +35,8 @@ circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
 prior) and prints per width the reported z, the Laplace z at the mode
 and the sandwich ``H^-1 J H^-1`` at the mode's. A
 realisation whose fit is refused (its mode lost: ``FitError``, where
-validate stops) is left out and named.
+validate stops) is left out and named. ``--first K`` starts at
+realisation K (default 0, as validate).
 """
 
 from __future__ import annotations
@@ -125,6 +127,7 @@ def one(args):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--realisations", type=int, default=40)
+    ap.add_argument("--first", type=int, default=0, help="the first realisation's index")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--full", action="store_true", help="the default mission, not the short one")
     ap.add_argument("--no-jupiter", action="store_true")
@@ -139,8 +142,8 @@ def main(argv=None):
     free = args.widths.split(",")
     cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles, free)
     with ProcessPoolExecutor(args.workers) as ex:
-        out = list(ex.map(one, [(cfg, k, not args.reported_only) for k in range(args.realisations)]))
-    refused = [k for k, o in enumerate(out) if o is None]
+        out = list(ex.map(one, [(cfg, k, not args.reported_only) for k in range(args.first, args.first + args.realisations)]))
+    refused = [args.first + k for k, o in enumerate(out) if o is None]
     out = np.array([o for o in out if o is not None])
     if len(free) > 1:
         print(f"{len(out)} realisations, widths {', '.join(free)} free (statistical error of an rms "
