@@ -2,7 +2,8 @@
 against its truth (docs/validation.md, "The star tracker's width unknown").
 
     python benchmarks/width_interval.py --realisations 40 [--full] [--no-jupiter] [--no-nutation]
-                                        [--circles N] [--reported-only]
+                                        [--circles N] [--reported-only] [--widths W1,W2]
+                                        [--first K]
 
 Each realisation is the validation's own (planck_bayes/studies/validate.py:
 the truth, the true width from its log-normal prior, the noise, the
@@ -10,12 +11,13 @@ posterior with the offsets of the four default detectors), on the short
 mission (1500 rings from 2008-09-15, Jupiter-dominated) or with --full the
 default mission. It prints, over the realisations, mean and rms of
 
-* z = (log true width - h_hat) / sd, for the width's interval as
-  `WidthMarginal` reports it: the mode of the widths' evidence with the
-  calibration held at its mode, and the sandwich sd (``H^-1 J H^-1``,
-  planck_bayes/bayes/posterior/hyper.py; ``sandwich``);
-* the same with the Laplace sd, the curvature of that evidence alone
-  (``cond``: the interval reported before the sandwich);
+* z = (log true width - h) / sd, for the width's posterior as
+  `WidthMarginal` reports it (``h_reported``, ``h_cov_reported``: the
+  curvature-adjusted likelihood, the calibration integrated out, times
+  the prior; planck_bayes/bayes/posterior/hyper.py);
+* z = (log true width - h_hat) / sd with the Laplace sd, the mode and
+  curvature of the widths' evidence with the calibration held at its mode
+  (``cond``);
 * the same with the calibration marginalised in the Laplace approximation
   at each width (its mode found again, plus half the log-determinant of its
   covariance; ``marg``), fitted by a parabola through 5 widths 1 sd apart;
@@ -28,9 +30,13 @@ and the median ratio of the rebuilt and the held sds. ``--no-jupiter`` leaves Ju
 the planets (with --full: the short mission then has one transit only),
 ``--no-nutation`` switches the nutation off, ``--circles N`` bins N
 circles a ring instead of 60 (each detection's noise up by sqrt(60 / N)).
-``--reported-only`` skips the last two (a third of the time). A
+``--reported-only`` skips the last two (a third of the time).
+``--widths star_tracker,nutation`` frees both widths (each drawn from its
+prior) and prints per width the reported z, the Laplace z at the mode
+and the sandwich ``H^-1 J H^-1`` at the mode's. A
 realisation whose fit is refused (its mode lost: ``FitError``, where
-validate stops) is left out and named.
+validate stops) is left out and named. ``--first K`` starts at
+realisation K (default 0, as validate).
 """
 
 from __future__ import annotations
@@ -56,8 +62,9 @@ from planck_bayes.errors import FitError  # noqa: E402
 from planck_bayes.units import ARCSEC  # noqa: E402
 
 
-def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None) -> Config:
-    over = dict(priors__hyper_widths=["star_tracker"], priors__width_log_sd=0.5, priors__width_nodes=2)
+def configuration(full: bool, no_jupiter: bool, no_nutation: bool, circles=None,
+                  widths=("star_tracker",)) -> Config:
+    over = dict(priors__hyper_widths=list(widths), priors__width_log_sd=0.5, priors__width_nodes=2)
     if not full:
         over.update(mission__start="2008-09-15", mission__n_rings=1500)
     if no_jupiter:
@@ -78,10 +85,16 @@ def one(args):
                                focal_plane=_known_positions(fp, truth, DEFAULT_DETECTORS)).posterior
     except FitError:  # the mode lost (validate stops there): left out, and counted
         return None
-    wm = WidthMarginal(post, ["star_tracker"], log_sd=0.5, nodes=2)
+    free = list(cfg.priors.hyper_widths)
+    wm = WidthMarginal(post, free, log_sd=0.5, nodes=2)
+    if len(free) > 1:  # per width: the reported z, the Laplace z, the sandwich-at-the-mode z
+        h_true = np.log(np.array([widths[w] for w in free]) * ARCSEC / wm.sigma0)
+        return np.array([(h_true - wm.h_reported) / np.sqrt(np.diag(wm.h_cov_reported)),
+                         (h_true - wm.h_hat) / np.sqrt(np.diag(wm.h_cov)),
+                         (h_true - wm.h_hat) / np.sqrt(np.diag(wm.h_cov_sandwich))])
     h_true = np.log(widths["star_tracker"] * ARCSEC / wm.sigma0[0])
     hc, sdc = wm.h_hat[0], float(np.sqrt(wm.h_cov[0, 0]))
-    z_sandwich = (h_true - hc) / float(np.sqrt(wm.h_cov_sandwich[0, 0]))
+    z_sandwich = (h_true - wm.h_reported[0]) / float(np.sqrt(wm.h_cov_reported[0, 0]))
 
     def marginal(h):
         node = wm._at(wm.sigma0 * np.exp([h]))
@@ -114,6 +127,7 @@ def one(args):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--realisations", type=int, default=40)
+    ap.add_argument("--first", type=int, default=0, help="the first realisation's index")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--full", action="store_true", help="the default mission, not the short one")
     ap.add_argument("--no-jupiter", action="store_true")
@@ -121,18 +135,33 @@ def main(argv=None):
     ap.add_argument("--circles", type=float, help="circles a ring (default 60)")
     ap.add_argument("--reported-only", action="store_true",
                     help="the sandwich and the Laplace z only (not the marginalised and rebuilt ones)")
+    ap.add_argument("--widths", default="star_tracker",
+                    help="the free widths, comma-separated (more than one: the reported, Laplace and "
+                         "sandwich-at-the-mode z per width only)")
     args = ap.parse_args(argv)
-    cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles)
+    free = args.widths.split(",")
+    cfg = configuration(args.full, args.no_jupiter, args.no_nutation, args.circles, free)
     with ProcessPoolExecutor(args.workers) as ex:
-        out = list(ex.map(one, [(cfg, k, not args.reported_only) for k in range(args.realisations)]))
-    refused = [k for k, o in enumerate(out) if o is None]
+        out = list(ex.map(one, [(cfg, k, not args.reported_only) for k in range(args.first, args.first + args.realisations)]))
+    refused = [args.first + k for k, o in enumerate(out) if o is None]
     out = np.array([o for o in out if o is not None])
+    if len(free) > 1:
+        print(f"{len(out)} realisations, widths {', '.join(free)} free (statistical error of an rms "
+              f"about {1 / np.sqrt(2 * len(out)):.2f}, of a mean {1 / np.sqrt(len(out)):.2f})"
+              f"{f'; refused (the mode lost), left out: realisations {refused}' if refused else ''}")
+        for i, w in enumerate(free):
+            print(f"  {w}: " + "; ".join(
+                f"{label} mean {z.mean():+.2f}, rms {np.sqrt(np.mean(z**2)):.2f}, in 68 % "
+                f"{np.mean(np.abs(z) < 1):.2f}" for label, z in zip(
+                    ("reported", "Laplace at the mode", "sandwich at the mode"), out[:, :, i].T)),
+                  flush=True)
+        return
     zs, zc, zm, zr, ratio = out.T
     err = 1 / np.sqrt(2 * len(out))
     print(f"{len(out)} realisations ({'default' if args.full else 'short'} mission"
           f"{', no Jupiter' if args.no_jupiter else ''}{', no nutation' if args.no_nutation else ''}"
           f"{f', {args.circles:g} circles a ring' if args.circles else ''}): "
-          f"width z with the sandwich sd (as reported): mean {zs.mean():+.2f}, rms "
+          f"width z as reported (the adjusted posterior, planck_bayes/bayes/posterior/hyper.py): mean {zs.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zs**2)):.2f}; with the Laplace sd, the calibration held at its mode: "
           f"mean {zc.mean():+.2f}, rms "
           f"{np.sqrt(np.mean(zc**2)):.2f}; with it marginalised: mean {zm.mean():+.2f}, rms "
