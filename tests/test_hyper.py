@@ -75,12 +75,12 @@ def test_width_posterior_reported_near_the_true_width(wide):
     fourth moments, module notes)."""
     _, wm = wide
     rec = wm.width_posterior()["star_tracker"]
-    assert rec["method"] == "sandwich"
+    assert rec["method"] == "adjusted"
     assert abs(np.log(rec["median"] / 1.5)) < 4 * rec["sd_log"], rec
     assert np.log(rec["median"] / 1.0) > 2 * rec["sd_log"], rec
     assert rec["low_68"] < rec["median"] < rec["mean"] < rec["high_68"]
     assert rec["sd"] == pytest.approx(rec["mean"] * np.sqrt(np.expm1(rec["sd_log"]**2)))
-    assert np.sqrt(wm.h_cov_sandwich[0, 0]) == pytest.approx(rec["sd_log"])
+    assert np.sqrt(wm.h_cov_reported[0, 0]) == pytest.approx(rec["sd_log"])
     assert rec["sd_log"] > 1.2 * rec["sd_log_laplace"]
     assert wm.width_summary(sandwich=False)["star_tracker"][1] == pytest.approx(rec["sd_log_laplace"])
 
@@ -225,7 +225,7 @@ def test_sample_posterior_with_hyperparameters_and_ar1(tmp_path):
     from planck_bayes.bayes.sampling.inference import WIDTH_GROUP, load_netcdf
 
     rec = run.widths["star_tracker"]
-    assert rec["median"] == pytest.approx(median) and rec["method"] == "sandwich"
+    assert rec["median"] == pytest.approx(median) and rec["method"] == "adjusted"
     assert rec["sd_log"] == pytest.approx(log_sd) and rec["sd_log"] > rec["sd_log_laplace"]
     assert abs(np.log(rec["median"] / 2.0)) < 4 * rec["sd_log"], rec
     row = run.summary()[-1]
@@ -291,3 +291,19 @@ def test_amplitude_floor_and_ring_gain(short_mission):
     cost_plain = plain.noise.quad(*shifted)[0] - plain.noise.quad(*base)[0]
     assert abs(cost_gain) < 2 * len(rings)
     assert cost_plain > 10 * len(rings)
+
+
+def test_adjusted_posterior_is_the_laplace_one_for_a_gaussian_likelihood(wide):
+    """The reported posterior against a known answer: with ``J`` equal to
+    the likelihood's curvature ``H_l`` (a Gaussian likelihood) the
+    adjusted likelihood times the prior is the Laplace ``N(h_marg,
+    H^-1)``, ``h_marg`` the mode moved by the calibration's integral; with
+    ``J = 2 H_l`` its sd is wider, and its centre pulled towards the
+    prior's."""
+    _, wm = wide
+    h_lik = np.linalg.inv(wm.h_cov) - np.eye(1) / wm.log_sd**2
+    h_marg = wm.h_hat + wm.h_cov @ wm.calibration_marginal_gradient()
+    mean, cov = wm._adjusted_posterior(h_lik)
+    assert np.allclose(cov, wm.h_cov, rtol=1e-10) and np.allclose(mean, h_marg, rtol=1e-10)
+    mean2, cov2 = wm._adjusted_posterior(2 * h_lik)
+    assert cov2[0, 0] > 1.5 * cov[0, 0] and abs(mean2[0]) < abs(mean[0])
