@@ -858,9 +858,9 @@ def test_a_mission_off_the_ephemeris_says_which_end(capsys, start, side):
 
 
 def test_erfa_s_dubious_years_are_one_line(capsys):
-    """A mission near the ephemeris's end: ERFA warned ten times of a
-    'dubious year' (UTC beyond its leap-second table); now one line says
-    what it means."""
+    """A mission near the ephemeris's end, where ERFA warns of a 'dubious
+    year' (UTC beyond its leap-second table) at every conversion: one line
+    says what it means."""
     assert main(["transits", "--start", "2052-01-01", "--rings", "200"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("planck-bayes: warning:") and "leap-second" in err[0]
@@ -900,7 +900,7 @@ def _children(pid):
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
 def test_a_killed_validate_parent_leaves_no_worker(tmp_path):
     """SIGKILL to `validate --workers 2` while its workers compute: they end
-    too (they kept computing, orphaned, before)."""
+    too, none left computing orphaned."""
     env = dict(os.environ, PYTHONPATH=ROOT, OPENBLAS_NUM_THREADS="1")
     p = subprocess.Popen([sys.executable, "-m", "planck_bayes", "validate", "--start", "2008-09-15",
                           "--rings", "1500", "--method", "laplace", "--realisations", "40",
@@ -951,7 +951,7 @@ def test_sigterm_while_sampling_stops_at_a_checkpoint(tmp_path):
 
 def test_ctrl_c_while_the_modules_load_is_one_line():
     """A Ctrl-C that lands while numpy and astropy load (before main runs):
-    one line and status 130 (16 lines of import traceback before)."""
+    one line and status 130, no import traceback."""
     script = ("import builtins, sys\n"
               "real = builtins.__import__\n"
               "def slow(name, *a, **k):\n"
