@@ -55,6 +55,7 @@ import numpy as np
 from astropy.time import Time, TimeDelta
 
 from planck_bayes.errors import InputError
+from planck_bayes.tod.litebird import _text
 from planck_bayes.tod.streams import AttitudeStream, Epoch, Window
 
 __all__ = ["ToastTod", "open_toast", "is_toast_file", "FORMAT_VERSION", "OBLIQUITY_1976_ARCSEC"]
@@ -79,14 +80,6 @@ def is_toast_file(path) -> bool:
                                                                       h5py.Dataset)
     except (OSError, ValueError):
         return False
-
-
-def _text(value):
-    if isinstance(value, bytes):
-        return value.decode("utf-8", errors="replace")
-    if isinstance(value, np.ndarray) and value.shape == ():
-        return _text(value.item())
-    return value
 
 
 def _frame_rotation(coord: str) -> np.ndarray:
