@@ -163,3 +163,28 @@ def test_marginal_equals_the_full_posterior_with_arcsec_offsets(arcsec_offsets):
         assert np.max(best - at_class) < 1e-3, best - at_class
         assert np.abs(mean - delta).max() < 0.01, np.abs(mean - delta).max()
         assert np.ptp(best - marg(t)) < bound, (scale, np.ptp(best - marg(t)))
+
+
+def test_far_from_the_mode_log_p_falls(arcsec_offsets):
+    """Along eight random directions of the globals, 1 to 300 sd from the
+    mode, the marginal's log p falls at least as 0.9 of the quadratic its
+    1 sd value sets (measured: 0.997 of it or more), and near the mode (2 sd,
+    where the chi-square reached and Gauss-Newton's predicted minimum
+    agree) it is the predicted minimum's. Without the guard the predicted
+    minimum ran below the chi-square reached by up to 741 at 10 sd, and log
+    p rose to +4e14 above the mode's at 30 sd (measured on this fixture)."""
+    post, mode, cov = arcsec_offsets
+    marg = MarginalOffsets(post)
+    sd = np.sqrt(np.diag(cov)[:6])
+    u = np.random.default_rng(1).standard_normal((8, 6))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    at_mode = marg(mode[None, :6])[0]
+    curvature = -2 * (marg(mode[:6] + u * sd) - at_mode)  # per sd^2, along each direction
+    for k in (2, 5, 10, 30, 100, 300):
+        drop = marg(mode[:6] + k * u * sd) - at_mode
+        assert np.all(drop <= -0.9 * k**2 * curvature / 2), (k, drop / (k**2 * curvature / 2))
+    near = mode[:6] + 2 * u * sd
+    point, b, chi2 = marg._conditional(near)
+    predicted = chi2 - np.sum(b * (b @ marg._hinv), axis=1)
+    prior = -0.5 * np.sum((near / post.priors.global_sd_arcsec) ** 2, 1)
+    np.testing.assert_array_equal(marg(near), prior - 0.5 * predicted)

@@ -37,7 +37,12 @@ constant ``H``: the Laplace marginal has ``-log det H(theta) / 2`` more, and
 amplitudes' slopes): that term spreads by 0.042 across the 1 sd draws and
 0.105 across the 2 sd draws, and is left out. The cost: five evaluations of
 the residuals a Gauss-Newton step (0.4 s for 64 walkers of the short
-mission at ``refine=2``, against 0.04 s with the fixed Jacobian).
+mission at ``refine=2``, against 0.04 s with the fixed Jacobian), and
+one more a call: far from the mode the constant metric mispredicts the
+minimum (on that fixture, below the chi-square reached by up to 741 at
+10 sd, and log p +4e14 above the mode's at 30 sd), so where the prediction
+and the chi-square reached at its point differ by more than 1, log p takes
+the chi-square reached (``test_far_from_the_mode_log_p_falls``).
 `tests/test_marginal.py` also validates the result against plain emcee over
 all parameters on a reduced focal plane.
 """
@@ -165,13 +170,34 @@ class MarginalOffsets:
             delta = delta + step
         return delta - step, b, chi2
 
+    def _chi2(self, theta, offsets):
+        """``r.Pi r + delta.Lambda delta`` at ``(theta, delta = offsets)``,
+        evaluated (no slopes)."""
+        r_psi, r_amp = self.post.residuals(np.concatenate([theta, offsets], axis=1))
+        p_psi, p_amp = self.post.apply_pi(r_psi, r_amp)
+        chi2 = np.sum(r_psi * p_psi, 1) + np.sum(offsets * (offsets @ self._lam), 1)
+        if p_amp is not None:
+            chi2 = chi2 + np.sum(r_amp * p_amp, 1)
+        return np.where(np.isfinite(chi2), chi2, np.inf)
+
     def __call__(self, theta):
+        """log p of each row of ``theta`` (W, 6) [arcsec], up to a constant:
+        ``-chi2 / 2`` at Gauss-Newton's predicted minimum over the offsets;
+        where that prediction and the chi-square reached at the predicted
+        point differ by more than 1 (far from the mode, where the constant
+        metric is not the Hessian, the prediction can run far below zero
+        and log p would grow without bound), the chi-square reached, which
+        bounds the minimum from above. One more evaluation of the
+        residuals a call."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
-        _, b, chi2 = self._conditional(theta)
-        quad = np.sum(b * (b @ self._hinv), axis=1)
-        lp = -0.5 * np.sum((theta / self.post.priors.global_sd_arcsec) ** 2, 1) - 0.5 * chi2 + 0.5 * quad
-        lp = np.where(np.isfinite(lp), lp, -np.inf)
-        return lp
+        with np.errstate(all="ignore"):
+            point, b, chi2 = self._conditional(theta)
+            step = b @ self._hinv
+            predicted = chi2 - np.sum(b * step, axis=1)
+            reached = self._chi2(theta, point + step)
+            chi2 = np.where(np.abs(reached - predicted) > 1.0, reached, predicted)
+            lp = -0.5 * np.sum((theta / self.post.priors.global_sd_arcsec) ** 2, 1) - 0.5 * chi2
+        return np.where(np.isfinite(lp), lp, -np.inf)
 
     def conditional(self, theta):
         """The offsets' conditional mean [arcsec] given each row of
