@@ -36,7 +36,7 @@ import numpy as np
 
 from planck_bayes._io import umask_mode
 from planck_bayes.errors import InputError
-from planck_bayes.tod.streams import AttitudeStream, Epoch, Window
+from planck_bayes.tod.streams import AttitudeStream, Epoch, OpenFile, Window
 
 __all__ = ["FORMAT", "VERSION", "DEFAULT_CHUNK", "NORM_TOLERANCE", "TodWriter", "write_tod", "open_tod",
            "HDF5Tod"]
@@ -330,7 +330,7 @@ def _read_all(dataset) -> np.ndarray:
     return _read(dataset, 0, dataset.shape[0], np.float64)
 
 
-class HDF5Tod:
+class HDF5Tod(OpenFile):
     """A TOD file of the package's layout, read by windows of time
     (a :class:`~planck_bayes.tod.streams.TodSource`). Build it with
     :func:`open_tod`; close it with :meth:`close` or a ``with`` block.
@@ -579,18 +579,6 @@ class HDF5Tod:
                     raise self._err(f"{field}/t_index[{k}]", float(index[k]),
                                     f"disagrees with {field}/t[{k * chunk}] = {t[0]!r}")
                 previous = t[-1]
-
-    def close(self) -> None:
-        if self._h5 is not None:
-            self._h5.close()
-            self._h5 = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
 
     def __repr__(self):
         return (f"HDF5Tod({str(self.path)!r}, {len(self.detectors)} detectors, "

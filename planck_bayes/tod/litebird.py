@@ -57,7 +57,7 @@ import numpy as np
 from astropy.time import Time, TimeDelta
 
 from planck_bayes.errors import InputError
-from planck_bayes.tod.streams import AttitudeStream, Epoch, Window
+from planck_bayes.tod.streams import AttitudeStream, Epoch, OpenFile, Window
 
 __all__ = ["LitebirdTod", "LitebirdTimeWarning", "is_litebird_file", "open_litebird"]
 
@@ -120,7 +120,7 @@ def _parse_time(value, scale, where):
     return t, 0.5 * 10.0 ** -decimals
 
 
-class LitebirdTod:
+class LitebirdTod(OpenFile):
     """One litebird_sim TOD file, read by windows (:func:`open_litebird`).
 
     Attributes
@@ -178,18 +178,6 @@ class LitebirdTod:
             self._runs = {"global_flags": self._read_flags(f, "global_flags")}
             for d in range(len(self.detectors)):
                 self._runs[d] = self._read_flags(f, f"flags_{d:04d}")
-
-    # -- a context manager, as every TodSource detect opens -------------------
-
-    def close(self) -> None:
-        """Nothing to release: every read opens the file and closes it."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
 
     # -- the header ----------------------------------------------------------
 

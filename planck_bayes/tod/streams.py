@@ -26,7 +26,7 @@ from astropy.time import Time, TimeDelta
 
 from planck_bayes.errors import InputError
 
-__all__ = ["Epoch", "Window", "AttitudeStream", "TodSource"]
+__all__ = ["Epoch", "Window", "AttitudeStream", "TodSource", "OpenFile"]
 
 _SCALES = ("tdb", "tt", "utc", "tai")
 
@@ -146,3 +146,23 @@ class TodSource(Protocol):
 
     def attitude(self, t0: float, t1: float) -> AttitudeStream:
         """The attitude stream covering ``[t0, t1]`` (one quaternion beyond each end)."""
+
+
+class OpenFile:
+    """What every reader shares: ``close`` releases the open HDF5 file
+    held as ``_h5`` (None where a reader opens the file for each read), and
+    the reader is its own context manager."""
+
+    _h5 = None
+
+    def close(self) -> None:
+        if self._h5 is not None:
+            self._h5.close()
+            self._h5 = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

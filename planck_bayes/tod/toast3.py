@@ -56,7 +56,7 @@ from astropy.time import Time, TimeDelta
 
 from planck_bayes.errors import InputError
 from planck_bayes.tod.litebird import _text
-from planck_bayes.tod.streams import AttitudeStream, Epoch, Window
+from planck_bayes.tod.streams import AttitudeStream, Epoch, OpenFile, Window
 
 __all__ = ["ToastTod", "open_toast", "is_toast_file", "FORMAT_VERSION", "OBLIQUITY_1976_ARCSEC"]
 
@@ -97,7 +97,7 @@ def _frame_rotation(coord: str) -> np.ndarray:
     return from_matrix(matrix)
 
 
-class ToastTod:
+class ToastTod(OpenFile):
     """One TOAST 3 observation file, read by windows (:func:`open_toast`).
 
     Attributes
@@ -403,18 +403,6 @@ class ToastTod:
                             "not a unit quaternion")
         quat = multiply(multiply(self._rotation, quat), rotation_z(math.pi))
         return AttitudeStream(t=t, quat=quat)
-
-    def close(self) -> None:
-        if self._h5 is not None:
-            self._h5.close()
-            self._h5 = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
 
     def __repr__(self):
         return (f"ToastTod({str(self.path)!r}, {len(self.detectors)} detectors, "
