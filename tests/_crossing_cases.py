@@ -23,6 +23,26 @@ PLANETS = ("jupiter",)
 SAMPLED = ("d1", "d3")
 
 
+def spinning_config(start: str, n_rings: int, focal_plane_path, extra: str = "") -> str:
+    """A mission configuration of LiteBIRD's scan (SpinningScan's defaults)
+    from ``start`` over ``n_rings`` hours, Jupiter only, no nutation, the
+    focal plane at ``focal_plane_path``; ``extra`` is TOML appended."""
+    return f"""
+[mission]
+start = "{start}"
+n_rings = {n_rings}
+planets = ["jupiter"]
+boresight_deg = 50.0
+focal_plane = "{focal_plane_path}"
+[scanning]
+law = "spinning"
+[noise]
+spin_rpm = 0.05
+sigma_nu_arcsec = 0.0
+snr_min = 5.0
+""" + extra
+
+
 def focal_plane() -> FocalPlane:
     """Four 143 GHz detectors (the paper's brightness table), NET 50 uK s^0.5."""
     return FocalPlane(names=["d0", "d1", "d2", "d3"], instrument=["HFI"] * 4,

@@ -21,7 +21,7 @@ from astropy.table import Table
 from astropy.time import Time
 import astropy.units as u
 
-from _crossing_cases import focal_plane
+from _crossing_cases import focal_plane, spinning_config
 from planck_bayes.config import load_config
 from planck_bayes.errors import InputError
 from planck_bayes.mission.scanning import SpinningScan
@@ -36,20 +36,6 @@ START = "2025-02-10"
 DAYS = 3.0
 PLANETS = ("jupiter",)
 RATE_HZ = 20.0
-CONFIG = f"""
-[mission]
-start = "{START}"
-n_rings = 72
-planets = ["jupiter"]
-boresight_deg = 50.0
-focal_plane = "{{fp}}"
-[scanning]
-law = "spinning"
-[noise]
-spin_rpm = 0.05
-sigma_nu_arcsec = 0.0
-snr_min = 5.0
-"""
 
 
 def _truth(fp):
@@ -74,7 +60,7 @@ def config_file(tmp_path, fp=None):
     fp = focal_plane() if fp is None else fp
     _write_focal_plane(fp, tmp_path / "fp.csv")
     path = tmp_path / "mission.toml"
-    path.write_text(CONFIG.replace("{fp}", str(tmp_path / "fp.csv")), encoding="utf-8")
+    path.write_text(spinning_config(START, 72, tmp_path / "fp.csv"), encoding="utf-8")
     return path
 
 

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from astropy.time import Time, TimeDelta
 
-from _crossing_cases import SAMPLED, focal_plane, truth_params
+from _crossing_cases import SAMPLED, focal_plane, spinning_config, truth_params
 from planck_bayes.mission.scanning import SpinningScan
 from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
@@ -34,22 +34,6 @@ DAYS = 14.0
 RATE_HZ = 20.0
 CALIBRATION_ARCSEC = dict(psi_ref0=40.0, alpha_frp0=-25.0, rho0=60.0)  # constant in time
 OFFSETS_ARCSEC = {"d1": (8.0, -6.0), "d3": (-5.0, 4.0)}
-CONFIG = f"""
-[mission]
-start = "{START}"
-n_rings = 336
-planets = ["jupiter"]
-boresight_deg = 50.0
-focal_plane = "{{fp}}"
-[scanning]
-law = "spinning"
-[noise]
-spin_rpm = 0.05
-sigma_nu_arcsec = 0.0
-snr_min = 5.0
-[tod]
-time_scale = "tdb"
-"""
 
 
 def _lines_of_sight(pointings):
@@ -170,7 +154,8 @@ def test_litebird_sims_streams_detected_and_the_truth_recovered(tmp_path):
 
     fp, scan = focal_plane(), SpinningScan()
     _write_focal_plane(fp, tmp_path / "fp.csv")
-    (tmp_path / "m.toml").write_text(CONFIG.replace("{fp}", str(tmp_path / "fp.csv")))
+    (tmp_path / "m.toml").write_text(spinning_config(START, 336, tmp_path / "fp.csv",
+                                                     '[tod]\ntime_scale = "tdb"\n'))
     cfg = load_config(tmp_path / "m.toml")
     start = cfg.start_time.tdb  # litebird_sim's scan and the law share their zero
     dx = np.array([OFFSETS_ARCSEC.get(n, (0.0, 0.0))[0] for n in fp.names]) * ARCSEC
