@@ -85,18 +85,15 @@ _RING_ONLY = (("marginalise_offsets", "--marginalise-offsets"),
 
 def _sample_crossings(args) -> int:
     """``sample`` of a crossing table (a continuous scan's ``simulate``):
-    :class:`~planck_bayes.bayes.posterior.crossing_density.CrossingPosterior`
-    with the offsets of ``--detectors`` (the file's mission; ``--config``'s
-    ``[priors]`` and ``[sampling]``), its mode by Gauss-Newton from the
-    nominal calibration (recentred there, found again) and Laplace
-    covariance, then emcee through the package's driver from that
-    Gaussian until converged (in memory: no RUN.h5, no resume); the
-    summary as the ring sample's and CHAINS_DIR/RUN.nc."""
+    :func:`~planck_bayes.bayes.crossing_job.sample_crossing_posterior` with
+    the offsets of ``--detectors`` (the file's mission; ``--config``'s
+    ``[priors]`` and ``[sampling]``): the mode and Laplace covariance, then
+    emcee until converged, its chain in CHAINS_DIR/RUN.h5 (a rerun of the
+    same inputs resumes it) and CHAINS_DIR/RUN.nc; the summary as the ring
+    sample's, and the Laplace approximation beside it."""
     import numpy as np
 
-    from planck_bayes.bayes.posterior.crossing_density import CrossingPosterior
-    from planck_bayes.bayes.sampling.driver import sample
-    from planck_bayes.bayes.sampling.inference import save_netcdf, summary
+    from planck_bayes.bayes.crossing_job import file_sha256, sample_crossing_posterior
     from planck_bayes.cli._common import _detector_list, _run_lock
     from planck_bayes.config import load_config
     from planck_bayes.simulation.crossing_mission import read_crossings
@@ -115,34 +112,16 @@ def _sample_crossings(args) -> int:
         if d not in names:
             raise InputError("--detectors", d, "not a detector of the crossing table's focal plane")
     run = args.run or Path(args.detections).stem
-    post = CrossingPosterior(crossings, detectors=detectors, priors=given.priors,
-                             ring_errors=not args.independent)
-    x, _ = post.mode()
-    post = post.recentred(x)
-    mode, cov = post.mode()
-    seed = given.seed if args.sampler_seed is None else args.sampler_seed
     with _run_lock(args.chains_dir, run):
-        result = sample(post, mode, cov, names=post.names, settings=given.sampling, seed=seed,
-                        progress=not args.no_progress, max_steps=args.max_steps)
-        truth_arcsec = None
-        if truth is not None:
-            cal = truth["calibration_arcsec"]
-            offs = truth["detector_offsets_arcsec"]
-            truth_arcsec = {n: float(cal[f"{n}_arcsec"]) for n in post.names[:6]}
-            for d in detectors:
-                truth_arcsec[f"dx[{d}]"], truth_arcsec[f"dy[{d}]"] = map(float, offs[d])
-        sd = np.sqrt(np.diag(cov))
-        idata = result.to_inference_data(parameter_data={
-            "truth": truth_arcsec, "laplace_mode": dict(zip(post.names, mode)),
-            "laplace_sd": dict(zip(post.names, sd))})
-        nc = save_netcdf(idata, Path(args.chains_dir) / f"{run}.nc")
-    rows = summary(idata)
-    for r, m, s_ in zip(rows, mode, sd):
-        r["laplace_mode"], r["laplace_sd"] = float(m), float(s_)
+        out = sample_crossing_posterior(
+            crossings, given, table_sha256=file_sha256(args.detections), truth=truth, run=run,
+            chains_dir=args.chains_dir, detectors=detectors, ring_errors=not args.independent,
+            seed=args.sampler_seed, progress=not args.no_progress, max_steps=args.max_steps)
+    rows, result = out.summary(), out.result
     print(f"# Posterior of {args.detections} (crossings)\n")
     print(f"{len(crossings)} crossings; {len(result.chain)} steps x {result.chain.shape[1]} "
           f"walkers, converged: {result.converged}, min ESS {result.ess.min():.0f}, "
-          f"burn-in {result.burn}, thin {result.thin}; wrote {nc}.\n")
+          f"burn-in {result.burn}, thin {result.thin}; wrote {out.h5_path} and {out.nc_path}.\n")
     print(_summary_markdown(rows))
     print("The Laplace approximation at the mode (arcsec):\n\n| parameter | mode | sd |\n"
           "|---|---:|---:|")
@@ -150,5 +129,5 @@ def _sample_crossings(args) -> int:
         print(f"| {r['parameter']} | {r['laplace_mode']:.4f} | {r['laplace_sd']:.4f} |")
     if args.json:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
-    _say(f"wrote {nc}")
+    _say(f"wrote {out.nc_path}")
     return _convergence_status(args, {run: result})
