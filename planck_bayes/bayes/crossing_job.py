@@ -20,6 +20,7 @@ from planck_bayes.bayes.sampling.backend import ChainFile
 from planck_bayes.bayes.sampling.driver import SamplerResult, sample
 from planck_bayes.bayes.sampling.inference import save_netcdf, summary
 from planck_bayes.config import Config
+from planck_bayes.units import ARCSEC
 
 __all__ = ["CrossingRun", "crossing_chain_identity", "file_sha256", "sample_crossing_posterior"]
 
@@ -65,16 +66,34 @@ def file_sha256(path) -> str:
     return h.hexdigest()[:16]
 
 
-def _truth_arcsec(truth: dict | None, names, detectors) -> dict | None:
-    """The crossing table's truth for the posterior's parameters [arcsec]
-    (as simulated: the sampled detectors' offsets are compared in the
-    table's own gauge)."""
+def _truth_arcsec(truth: dict | None, post) -> dict | None:
+    """The crossing table's truth for the posterior's parameters [arcsec].
+    Under the gauge prior (every detector sampled: ``post.gauge`` not None)
+    it is carried into the posterior's gauge first
+    (:func:`~planck_bayes.bayes.model.gauge.to_posterior_gauge`: the
+    sampled offsets' mean and rotation moved into the globals); otherwise
+    as simulated."""
     if truth is None:
         return None
     cal, offs = truth["calibration_arcsec"], truth["detector_offsets_arcsec"]
-    out = {n: float(cal[f"{n}_arcsec"]) for n in names[:6]}
-    for d in detectors:
-        out[f"dx[{d}]"], out[f"dy[{d}]"] = map(float, offs[d])
+    detectors = list(post.detectors)
+    globals_ = np.array([float(cal[f"{n}_arcsec"]) for n in post.names[:6]])
+    dx = np.array([float(offs[d][0]) for d in detectors])
+    dy = np.array([float(offs[d][1]) for d in detectors])
+    if post.gauge is not None:
+        from planck_bayes.bayes.model.gauge import to_posterior_gauge
+        from planck_bayes.model.geometry import CalibrationParameters
+
+        fp = post.obs.focal_plane
+        calibration = CalibrationParameters.from_arcsec(**dict(zip(post.names[:6], globals_)))
+        gauged = to_posterior_gauge(calibration, dx * ARCSEC, dy * ARCSEC, x=fp.x[post.sampled],
+                                    y=fp.y[post.sampled], gauge=post.gauge,
+                                    boresight=post.obs.boresight, clock=post.obs.clock)
+        globals_ = gauged.calibration.as_vector() / ARCSEC
+        dx, dy = gauged.dx / ARCSEC, gauged.dy / ARCSEC
+    out = dict(zip(post.names[:6], map(float, globals_)))
+    for d, a, b in zip(detectors, dx, dy):
+        out[f"dx[{d}]"], out[f"dy[{d}]"] = float(a), float(b)
     return out
 
 
@@ -125,7 +144,7 @@ def sample_crossing_posterior(crossings, config: Config, *, table_sha256: str, t
                     backend=ChainFile(h5, identity), progress=progress, max_steps=max_steps)
     sd = np.sqrt(np.diag(cov))
     idata = result.to_inference_data(parameter_data={
-        "truth": _truth_arcsec(truth, post.names, detectors),
+        "truth": _truth_arcsec(truth, post),
         "laplace_mode": dict(zip(post.names, mode)), "laplace_sd": dict(zip(post.names, sd))})
     nc = save_netcdf(idata, chains_dir / f"{run}.nc")
     return CrossingRun(idata=idata, result=result, posterior=post, mode=mode, sd=sd,
