@@ -128,10 +128,14 @@ def simulate_spinning_tod(path, found, scan, *, truth, clock, start, focal_plane
     t_q = knots * attitude_step_s
     if attitude_gap is not None:
         t_q = t_q[(t_q <= attitude_gap[0]) | (t_q >= attitude_gap[1])]
-    # the law's attitude at the knots: each knot from its nearest pass
-    near = np.clip(np.searchsorted(t_s, t_q), 0, len(t_s) - 1)
-    prev = np.clip(near - 1, 0, len(t_s) - 1)
-    near = np.where(np.abs(t_s[prev] - t_q) < np.abs(t_s[near] - t_q), prev, near)
+    # the law's attitude at the knots: each knot from its nearest pass in
+    # time (each pass's attitude is linearised about its own epoch)
+    by_time = np.argsort(t_s, kind="stable")
+    sorted_t = t_s[by_time]
+    after = np.clip(np.searchsorted(sorted_t, t_q), 0, len(t_s) - 1)
+    before = np.clip(after - 1, 0, len(t_s) - 1)
+    near = by_time[np.where(np.abs(sorted_t[before] - t_q) < np.abs(sorted_t[after] - t_q),
+                            before, after)]
     quat = found["attitude"].subset(near)(t_q - t_s[near])
     with TodWriter(path, epoch=epoch, boresight_deg=scan.boresight / DEG,
                    spin_rpm=60.0 / scan.spin_period_s) as writer:
