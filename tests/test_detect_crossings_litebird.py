@@ -113,26 +113,6 @@ def _write_files(lbs, out, fp, true_fp, scan, start, found, rng):
     return paths
 
 
-def _on_the_stream(crossings, sources, start, scan):
-    """The crossing list with each crossing's attitude the files' stream
-    (litebird_sim's own quaternions, slerped), not the scanning law's."""
-    from planck_bayes.model.local_attitude import StreamAttitude
-
-    ts, qs = [], []
-    for s in sources:
-        a = s.attitude(s.t_start, s.t_stop)
-        ts.append(a.t + float((s.epoch.time(0.0) - start).sec))
-        qs.append(a.quat)
-    t, q = np.concatenate(ts), np.concatenate(qs)
-    order = np.argsort(t)
-    e1, e2 = crossings.epoch_jd
-    epoch_s = ((Time(e1, e2, format="jd", scale="tdb") - start).sec
-               + np.asarray(crossings.time_s))
-    attitude = StreamAttitude(t[order], q[order], epoch_s, 2 * np.pi / scan.spin_period_s,
-                              scan.boresight)
-    return replace(crossings, attitude=attitude)
-
-
 @pytest.mark.slow  # litebird_sim's pointing (numba compiles: 10 s), 14 days of passes
 def test_litebird_sims_streams_detected_and_the_truth_recovered(tmp_path):
     """Jupiter over two weeks on four detectors, made by litebird_sim:
@@ -148,6 +128,7 @@ def test_litebird_sims_streams_detected_and_the_truth_recovered(tmp_path):
     from planck_bayes.detections.crossings import CrossingList
     from planck_bayes.simulation.crossings import CrossingTruth, find_crossings
     from planck_bayes.tod.detect_crossings import detect_crossings
+    from planck_bayes.tod.crossing_attitude import on_attitude_stream
     from planck_bayes.tod.litebird import open_litebird
 
     from test_detect_crossings import _write_focal_plane
@@ -171,7 +152,7 @@ def test_litebird_sims_streams_detected_and_the_truth_recovered(tmp_path):
     crossings = CrossingList.from_table(res.table, scan=scan, focal_plane=fp,
                                         planets=("jupiter",), start=cfg.start_time,
                                         duration_days=DAYS)
-    crossings = _on_the_stream(crossings, sources, cfg.start_time, scan)
+    crossings = on_attitude_stream(crossings, sources, start=cfg.start_time, scan=scan)
     post = CrossingPosterior(crossings, detectors=SAMPLED)
     x, _ = post.mode(iterations=3)
     post = post.recentred(x)
