@@ -181,3 +181,50 @@ def test_the_simulated_stream_is_the_law_at_every_knot(detected):
     angle = 2 * np.arcsin(np.clip(np.linalg.norm(d[:, :3], axis=1), 0, 1))
     print(f"largest: {np.max(angle) / ARCSEC:.2e} arcsec")
     assert np.max(angle) / ARCSEC < 1e-4, np.max(angle) / ARCSEC
+
+
+@pytest.mark.slow  # detect, then two samplings: about 8 s
+def test_sample_takes_the_files_attitude(detected, tmp_path, capsys):
+    """``sample CROSSINGS --attitude TOD``: the chain's identity carries the
+    stream's digest (so a rerun on the law's attitude is refused, not
+    resumed), and an attitude file with a gap over a crossing is one line
+    and exit status 2, before any chain is written."""
+    import json
+
+    from planck_bayes.cli import main
+
+    from test_detect_crossings import config_file
+
+    path = detected[0]
+    table = tmp_path / "crossings.ecsv"
+    assert main(["-q", "detect", str(path), "--config", str(config_file(tmp_path)),
+                 "-o", str(table)]) == 0
+    chains = tmp_path / "c"
+    argv = ["-q", "sample", str(table), "--chains-dir", str(chains), "--no-progress",
+            "--max-steps", "20"]
+    assert main([*argv, "--attitude", str(path)]) == 0
+    capsys.readouterr()
+    with __import__("h5py").File(chains / "crossings.h5") as f:
+        ident = json.loads(f["mcmc"].attrs["planck_bayes_identity"])
+    assert ident["attitude_sha256"] not in ("", "law")
+    assert main(argv) == 2  # the law's attitude: another posterior, refused
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "another attitude" in err[0]
+    other = tmp_path / "other.h5"
+    found = case()[0]
+    t = float(found["t_s"][np.flatnonzero(found["det"] == 1)[0]])
+    streams(other, attitude_gap=(t - 3.0, t + 4.0))  # no attitude over a crossing of d1
+    assert main([*argv, "--run", "x", "--attitude", str(other)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--attitude" in err[0] and "gap" in err[0]
+    assert not (chains / "x.h5").exists()
+
+
+def test_attitude_files_are_for_a_crossing_table_only(tmp_path, capsys):
+    from planck_bayes.cli import main
+
+    ring = tmp_path / "d.ecsv"
+    ring.write_text("# %ECSV 1.0\n# ---\n# datatype:\n# - {name: ring, datatype: int64}\nring\n1\n")
+    assert main(["sample", str(ring), "--attitude", str(tmp_path / "tod.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--attitude" in err[0] and "crossing table only" in err[0]

@@ -22,7 +22,8 @@ from planck_bayes.bayes.sampling.inference import save_netcdf, summary
 from planck_bayes.config import Config
 from planck_bayes.units import ARCSEC
 
-__all__ = ["CrossingRun", "crossing_chain_identity", "file_sha256", "sample_crossing_posterior"]
+__all__ = ["CrossingRun", "attitude_sha256", "crossing_chain_identity", "file_sha256",
+           "sample_crossing_posterior"]
 
 
 @dataclass
@@ -55,6 +56,21 @@ def crossing_chain_identity(table_sha256: str, config: Config, *, detectors,
     return {"crossing_table_sha256": str(table_sha256),
             "priors": json.loads(json.dumps(dataclasses.asdict(config.priors), default=str)),
             "detectors": list(detectors), "ring_errors": bool(ring_errors)}
+
+
+def attitude_sha256(crossings) -> str:
+    """Digest of the crossings' attitude where it is a stream (its time
+    stamps, quaternions and the crossings' epochs on it); ``"law"`` where it
+    is the scanning law's, which the table's mission fixes."""
+    from planck_bayes.model.local_attitude import StreamAttitude
+
+    a = crossings.attitude
+    if not isinstance(a, StreamAttitude):
+        return "law"
+    h = hashlib.sha256()
+    for arr in (a.times_s, a.quaternions, a.epoch_s):
+        h.update(np.ascontiguousarray(arr, dtype=float).tobytes())
+    return h.hexdigest()[:16]
 
 
 def file_sha256(path) -> str:
@@ -138,6 +154,7 @@ def sample_crossing_posterior(crossings, config: Config, *, table_sha256: str, t
     seed = config.seed if seed is None else int(seed)
     identity = crossing_chain_identity(table_sha256, config, detectors=detectors,
                                        ring_errors=ring_errors)
+    identity["attitude_sha256"] = attitude_sha256(crossings)
     chains_dir = Path(chains_dir)
     h5 = chains_dir / f"{run}.h5"
     result = sample(post, mode, cov, names=post.names, settings=config.sampling, seed=seed,

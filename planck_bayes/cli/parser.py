@@ -98,6 +98,9 @@ reads:
   Or a CSV detection list with --config (DETECTIONS ending in .csv; columns
   in docs/data.md): the mission is --config's, its ring table from the
   config's [attitude] file; the truth is unknown.
+  Or a crossing table of a continuous scan (`simulate`'s or `detect`'s),
+  each crossing's attitude the scanning law's, or with --attitude TOD...
+  the attitude streams of those files.
 writes:
   in --chains-dir (default chains/): RUN.h5 (the emcee chain, resumable)
   and RUN.nc (arviz); the summary on standard output, and with --json FILE
@@ -266,6 +269,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", metavar="NAME", help="run name (default: the file's stem)")
     p.add_argument("--json", metavar="FILE", help="also write the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--attitude", nargs="+", metavar="TOD",
+                   help="with a crossing table: each crossing's attitude from these time-ordered "
+                        "data files' attitude (the files detect read), not the scanning law's")
+    p.add_argument("--time-scale", choices=("tdb", "tt", "utc", "tai"),
+                   help="time scale of --attitude files that do not state theirs (default the "
+                        "crossing table's [tod] time_scale)")
+    p.add_argument("--toast-coord", choices=("C", "E"), default="C",
+                   help="frame of TOAST files' boresight quaternions (with --attitude; default C)")
     _sampler_options(p)
     p.set_defaults(func=_cmd_sample)
 

@@ -30,6 +30,9 @@ def _is_crossing_table(path) -> bool:
 def _cmd_sample(args) -> int:
     if _is_crossing_table(args.detections):
         return _sample_crossings(args)
+    if getattr(args, "attitude", None):
+        raise InputError("--attitude", " ".join(args.attitude), "for a crossing table only (a "
+                         "ring detection list has its ring table)")
     sim, config = _read_detections(args)
     run = args.run or Path(args.detections).stem
     out = _sample(sim, args, run, config)
@@ -111,6 +114,8 @@ def _sample_crossings(args) -> int:
     for d in detectors:
         if d not in names:
             raise InputError("--detectors", d, "not a detector of the crossing table's focal plane")
+    if getattr(args, "attitude", None):
+        crossings = _on_the_files_attitude(args, crossings, mission_config)
     run = args.run or Path(args.detections).stem
     with _run_lock(args.chains_dir, run):
         out = sample_crossing_posterior(
@@ -131,3 +136,22 @@ def _sample_crossings(args) -> int:
         _write_text_atomic(args.json, json.dumps(rows, indent=2) + "\n")
     _say(f"wrote {out.nc_path}")
     return _convergence_status(args, {run: result})
+
+
+def _on_the_files_attitude(args, crossings, config):
+    """``crossings`` with each crossing's attitude the streams of the files
+    of ``--attitude`` (:func:`~planck_bayes.tod.crossing_attitude.on_attitude_stream`)."""
+    from contextlib import ExitStack
+    from types import SimpleNamespace
+
+    from planck_bayes.cli.detect import _open_sources
+    from planck_bayes.mission.scanning import spinning_scan_of
+    from planck_bayes.tod.crossing_attitude import on_attitude_stream
+
+    scale = args.time_scale or config.tod.time_scale
+    files = SimpleNamespace(tod=args.attitude, time_scale=args.time_scale,
+                            toast_coord=args.toast_coord)
+    with ExitStack() as stack:
+        sources = _open_sources(files, scale, crossings.focal_plane, stack)
+        return on_attitude_stream(crossings, sources, start=config.start_time,
+                                  scan=spinning_scan_of(config))
