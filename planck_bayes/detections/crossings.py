@@ -139,6 +139,15 @@ class CrossingList:
         amplitude); on a scan without rings ``sigma_star_tracker`` is the
         sd of the pass's attitude error about each ecliptic axis and
         ``sigma_nutation`` must be zero.
+    sigma_attitude_corr : float [rad]
+        On a scan without rings, a correlated attitude error beside it
+        (default none): about each ecliptic axis an AR(1) process over the
+        passes of this stationary sd, constant over a pass, its
+        correlation ``exp(-|dt| / attitude_corr_s)`` between passes
+        ``dt`` apart (``ring`` numbering the spin periods from the start,
+        as the simulator and :meth:`from_table` number them).
+    attitude_corr_s : float [s]
+        Its correlation time; > 0.
     """
 
     ring: np.ndarray
@@ -158,6 +167,8 @@ class CrossingList:
     epoch_jd: tuple | None = None
     sigma_star_tracker: float = 0.0
     sigma_nutation: float = 0.0
+    sigma_attitude_corr: float = 0.0
+    attitude_corr_s: float = 86400.0
 
     def __post_init__(self):
         n = len(self.ring)
@@ -172,6 +183,11 @@ class CrossingList:
             raise ValueError("det must index the focal plane")
         if self.sigma_nutation and not isinstance(self.attitude, RingAttitude):
             raise ValueError("a scan without rings has no nutation: sigma_nutation must be 0")
+        if not (self.sigma_attitude_corr >= 0 and self.attitude_corr_s > 0):
+            raise ValueError("sigma_attitude_corr must be >= 0 and attitude_corr_s > 0")
+        if self.sigma_attitude_corr and isinstance(self.attitude, RingAttitude):
+            raise ValueError("on rings the correlated star tracker is the ring model's "
+                             "(PosteriorOptions.star_tracker_corr): sigma_attitude_corr must be 0")
 
     def __len__(self) -> int:
         return len(self.ring)
@@ -207,7 +223,9 @@ class CrossingList:
                             planet_track=self.planet_track.subset(index),
                             focal_plane=self.focal_plane, planets=self.planets, clock=self.clock,
                             epoch_jd=epoch, sigma_star_tracker=self.sigma_star_tracker,
-                            sigma_nutation=self.sigma_nutation, **arrays)
+                            sigma_nutation=self.sigma_nutation,
+                            sigma_attitude_corr=self.sigma_attitude_corr,
+                            attitude_corr_s=self.attitude_corr_s, **arrays)
 
     def observations(self) -> Observations:
         """The crossings as :class:`Observations`: the phase and its error
@@ -261,7 +279,8 @@ class CrossingList:
     @classmethod
     def from_table(cls, table: Table, *, scan, focal_plane: FocalPlane, planets, start,
                    duration_days, aberration=True, observer=None,
-                   sigma_attitude_arcsec=0.0) -> "CrossingList":
+                   sigma_attitude_arcsec=0.0, sigma_attitude_corr_arcsec=0.0,
+                   attitude_corr_hours=24.0) -> "CrossingList":
         """A crossing table of a spinning scan as a crossing list.
 
         Each crossing's epoch is its observed time (``time_s`` zero), its
@@ -285,6 +304,9 @@ class CrossingList:
             As :func:`~planck_bayes.mission.ephemeris.apparent_vectors`'s.
         sigma_attitude_arcsec : float
             Each pass's attitude error about each ecliptic axis [arcsec].
+        sigma_attitude_corr_arcsec, attitude_corr_hours : float
+            The correlated attitude error's sd [arcsec] and correlation
+            time [h] (``sigma_attitude_corr``, ``attitude_corr_s``).
 
         Raises
         ------
@@ -324,7 +346,9 @@ class CrossingList:
                    amp_err=np.asarray(table["amplitude_err_k"], dtype=float),
                    focal_plane=focal_plane, planets=planets,
                    clock=MissionClock(0.0, float(duration_days)), epoch_jd=epoch,
-                   sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC)
+                   sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC,
+                   sigma_attitude_corr=float(sigma_attitude_corr_arcsec) * ARCSEC,
+                   attitude_corr_s=float(attitude_corr_hours) * 3600.0)
 
     @classmethod
     def from_observations(cls, obs: Observations) -> "CrossingList":

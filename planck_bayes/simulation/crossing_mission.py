@@ -8,10 +8,13 @@ as the configuration selects it (``mission.detectors``,
 ring_hours``, from ``mission.start``), the observer (``[orbit]``) and the
 noise: ``noise.snr_min``, ``sigma_nu_arcsec`` and ``phase_coefficient``
 (eq. 9), ``star_tracker_arcsec`` as each pass's attitude error about each
-ecliptic axis (the crossing model's one attitude error,
-docs/crossings.md). The planets' brightness temperatures are Table 1 with
-the ``[brightness]`` replacements, every channel it lacks interpolated
-linearly in log frequency (:func:`~planck_bayes.model.photometry.interpolated_brightness_table`:
+ecliptic axis (white between passes), and ``star_tracker_corr_arcsec``
+as a correlated one beside it, its correlation time
+``star_tracker_corr_rings * mission.ring_hours`` hours (a "ring" of a
+continuous scan is a unit of time; docs/crossings.md). The planets'
+brightness temperatures are Table 1 with the ``[brightness]``
+replacements, every channel it lacks interpolated linearly in log
+frequency (:func:`~planck_bayes.model.photometry.interpolated_brightness_table`:
 an assumption, docs/litebird.md).
 
 The truth of ``simulate`` is the configuration's ``[truth]``
@@ -62,6 +65,9 @@ class CrossingMission:
     brightness : dict
         ``{planet: {GHz: K}}``, every channel of the focal plane.
     snr_min, sigma_nu_arcsec, phase_coefficient, sigma_attitude_arcsec : float
+    sigma_attitude_corr_arcsec, attitude_corr_hours : float
+        The correlated attitude error's sd [arcsec] (0: none) and
+        correlation time [h].
     aberration : bool
     observer : object
         :func:`~planck_bayes.mission.orbit.observer_of`'s.
@@ -82,6 +88,8 @@ class CrossingMission:
     aberration: bool
     observer: object
     drift: object
+    sigma_attitude_corr_arcsec: float = 0.0
+    attitude_corr_hours: float = 24.0
 
     def find(self, *, duration_days=None, planets=None):
         """:func:`~planck_bayes.simulation.crossings.find_crossings` of the
@@ -118,7 +126,9 @@ def crossing_mission(config: Config) -> CrossingMission:
         snr_min=float(n.snr_min), sigma_nu_arcsec=float(n.sigma_nu_arcsec),
         phase_coefficient=float(n.phase_coefficient),
         sigma_attitude_arcsec=float(n.star_tracker_arcsec), aberration=bool(m.aberration),
-        observer=observer_of(config), drift=None if drift.n_extra == 0 else drift)
+        observer=observer_of(config), drift=None if drift.n_extra == 0 else drift,
+        sigma_attitude_corr_arcsec=float(n.star_tracker_corr_arcsec),
+        attitude_corr_hours=float(n.star_tracker_corr_rings * m.ring_hours))
 
 
 def config_truth(config: Config, focal_plane: FocalPlane) -> CrossingTruth:
@@ -151,8 +161,10 @@ def simulate_mission(mission: CrossingMission, truth: CrossingTruth, *, seed, fo
             duration_days=mission.duration_days, seed=seed, snr_min=mission.snr_min,
             sigma_nu_arcsec=mission.sigma_nu_arcsec, phase_coefficient=mission.phase_coefficient,
             sigma_attitude_arcsec=mission.sigma_attitude_arcsec,
-            brightness_table=mission.brightness, aberration=mission.aberration,
-            observer=mission.observer, found=found, noise_free=noise_free)
+            sigma_attitude_corr_arcsec=mission.sigma_attitude_corr_arcsec,
+            attitude_corr_hours=mission.attitude_corr_hours, brightness_table=mission.brightness,
+            aberration=mission.aberration, observer=mission.observer, found=found,
+            noise_free=noise_free)
 
 
 def write_crossings(sim, config: Config, path) -> list:
@@ -224,7 +236,9 @@ def read_crossings(path, config: Config | None = None):
             table, scan=mission.scan, focal_plane=mission.focal_plane, planets=mission.planets,
             start=mission.start, duration_days=mission.duration_days,
             aberration=mission.aberration, observer=mission.observer,
-            sigma_attitude_arcsec=mission.sigma_attitude_arcsec)
+            sigma_attitude_arcsec=mission.sigma_attitude_arcsec,
+            sigma_attitude_corr_arcsec=mission.sigma_attitude_corr_arcsec,
+            attitude_corr_hours=mission.attitude_corr_hours)
     truth = None
     truth_path = path.with_name(table.meta["truth_file"]) if "truth_file" in table.meta else \
         companion(path, "truth", ".ecsv")

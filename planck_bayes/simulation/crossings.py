@@ -40,6 +40,18 @@ model and the noise added.
    crossing list carries the reconstructed attitude and the sd (as its
    ``sigma_star_tracker``). Drawn after the detections' noise, so the
    default draws do not change.
+5. The correlated attitude error (``sigma_attitude_corr_arcsec`` > 0):
+   a second rotation of each pass, about each ecliptic axis an AR(1)
+   process over the passes of stationary sd ``sigma_attitude_corr_arcsec``
+   and correlation ``exp(-|k - k'| T / tau)`` between passes ``k`` and
+   ``k'`` (``T`` the spin period, ``tau = attitude_corr_hours``): an
+   Ornstein-Uhlenbeck error (a star tracker's slow error, a thermal drift)
+   held constant over each pass (:func:`attitude_errors`). It is drawn for
+   every pass of the span, whether crossed or not, after the white error
+   and only when on; the crossing list carries its sd and time
+   (``sigma_attitude_corr``, ``attitude_corr_s``), which
+   :class:`~planck_bayes.bayes.posterior.crossing_density.CrossingPosterior`
+   marginalises with the same covariance.
 """
 
 from __future__ import annotations
@@ -59,9 +71,11 @@ from planck_bayes.model.geometry import CalibrationParameters
 from planck_bayes.model.local_attitude import RotatedAttitude, crossing_observables
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
 from planck_bayes.model.quaternions import detector_rotation, multiply, rotate
+from planck_bayes.simulation.simulator import ar1_series
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
-__all__ = ["CrossingTruth", "CrossingSimulation", "find_crossings", "simulate_crossings"]
+__all__ = ["CrossingTruth", "CrossingSimulation", "find_crossings", "simulate_crossings",
+           "attitude_errors"]
 
 _Z = np.array([0.0, 0.0, 1.0])
 _DAY = 86400.0
@@ -106,7 +120,8 @@ class CrossingSimulation:
         The noise-free crossing times [s from each epoch] and ordinates [rad]
         (with the attitude errors).
     attitude_error : ndarray, shape (N, 3) [rad]
-        Each crossing's pass's attitude error (rotation vector, ecliptic).
+        Each crossing's pass's attitude error (rotation vector, ecliptic):
+        the white and the correlated parts' sum.
     """
 
     crossings: CrossingList
@@ -275,10 +290,60 @@ def find_crossings(scan, focal_plane, planets, *, start, duration_days, band=Non
                 epoch_jd=(epoch[0][idx], epoch[1][idx]))
 
 
+def attitude_errors(rng, passes, n_passes, *, sigma_white, sigma_corr=0.0, corr_passes=1.0):
+    """Each pass's attitude error, a rotation vector about the ecliptic axes.
+
+    Per axis, the white part ``N(0, sigma_white)`` independent between
+    passes, plus the correlated part: a stationary AR(1) series over all
+    ``n_passes`` passes of the span (:func:`~planck_bayes.simulation.simulator.ar1_series`)
+    of sd ``sigma_corr``, its correlation ``exp(-|k - k'| / corr_passes)``
+    between passes ``k`` and ``k'``. The white draws come first, from
+    ``rng``, one row per pass in ``passes``' sorted order (the draws of the
+    white model alone); the correlated ones after, only when
+    ``sigma_corr > 0``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    passes : ndarray of int, shape (N,)
+        Each crossing's pass, ``0 .. n_passes - 1``.
+    n_passes : int
+        The passes of the span.
+    sigma_white, sigma_corr : float [rad]
+    corr_passes : float
+        The correlation time in passes (``tau / T``); > 0.
+
+    Returns
+    -------
+    ndarray, shape (N, 3) [rad]
+        Each crossing's pass's error.
+
+    Raises
+    ------
+    ValueError
+        A pass outside ``0 .. n_passes - 1``, a non-positive correlation time.
+    """
+    passes = np.asarray(passes, dtype=np.int64)
+    error = np.zeros((len(passes), 3))
+    if sigma_white > 0:
+        ids, which = np.unique(passes, return_inverse=True)
+        error += rng.standard_normal((len(ids), 3))[which] * sigma_white
+    if sigma_corr > 0:
+        if not corr_passes > 0:
+            raise ValueError(f"the correlation time must be positive, got {corr_passes!r} passes")
+        if len(passes) and (passes.min() < 0 or passes.max() >= n_passes):
+            raise ValueError(f"passes must be in 0 .. {n_passes - 1}")
+        series = ar1_series(rng.standard_normal((int(n_passes), 3)), np.exp(-1.0 / corr_passes))
+        error += series[passes] * sigma_corr
+    return error
+
+
 def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, start, duration_days,
                        seed, snr_min=5.0, sigma_nu_arcsec=0.0, phase_coefficient=1.7,
-                       sigma_attitude_arcsec=0.0, brightness_table=None, band=None, step_s=None, aberration=True,
-                       observer=None, found=None, noise_free=False) -> CrossingSimulation:
+                       sigma_attitude_arcsec=0.0, sigma_attitude_corr_arcsec=0.0,
+                       attitude_corr_hours=24.0, brightness_table=None, band=None, step_s=None,
+                       aberration=True, observer=None, found=None,
+                       noise_free=False) -> CrossingSimulation:
     """Simulate the crossing list of a spinning scan.
 
     Parameters
@@ -299,6 +364,10 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         Eq. (9)'s floor [arcsec] and coefficient.
     sigma_attitude_arcsec : float
         Each pass's attitude error about each ecliptic axis [arcsec] (0: none).
+    sigma_attitude_corr_arcsec, attitude_corr_hours : float
+        The correlated attitude error (module notes, 5): its stationary sd
+        about each ecliptic axis [arcsec] (0: none) and its correlation
+        time [h], > 0.
     brightness_table : optional
         :func:`~planck_bayes.model.photometry.brightness_temperature`'s table.
     band, step_s, aberration, observer
@@ -319,8 +388,8 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
     Raises
     ------
     ValueError
-        Offsets not one per detector, a negative attitude error, no
-        crossing in the span.
+        Offsets not one per detector, a negative attitude error or a
+        non-positive correlation time, no crossing in the span.
     """
     if found is None:
         found = find_crossings(scan, focal_plane, planets, start=start,
@@ -333,6 +402,11 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
                              f"per detector of the focal plane ({len(focal_plane)}) [rad]")
     if not sigma_attitude_arcsec >= 0:
         raise ValueError(f"sigma_attitude_arcsec must be >= 0, got {sigma_attitude_arcsec!r}")
+    if not sigma_attitude_corr_arcsec >= 0:
+        raise ValueError(f"sigma_attitude_corr_arcsec must be >= 0, got "
+                         f"{sigma_attitude_corr_arcsec!r}")
+    if not attitude_corr_hours > 0:
+        raise ValueError(f"attitude_corr_hours must be positive, got {attitude_corr_hours!r}")
     rng = np.random.default_rng(seed)
     det, ip = found["det"], found["planet"]
     n = len(det)
@@ -347,10 +421,11 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
     att, track = found["attitude"], found["planet_track"]
     passes = np.floor(found["t_s"] / scan.spin_period_s).astype(np.int64)
     z = rng.standard_normal((n, 2))
-    error = np.zeros((n, 3))
-    if sigma_attitude_arcsec > 0:
-        ids, which = np.unique(passes, return_inverse=True)
-        error = rng.standard_normal((len(ids), 3))[which] * sigma_attitude_arcsec * ARCSEC
+    n_passes = max(int(np.floor(float(duration_days) * _DAY / scan.spin_period_s)),
+                   int(passes.max())) + 1
+    error = attitude_errors(rng, passes, n_passes, sigma_white=sigma_attitude_arcsec * ARCSEC,
+                            sigma_corr=sigma_attitude_corr_arcsec * ARCSEC,
+                            corr_passes=attitude_corr_hours * 3600.0 / scan.spin_period_s)
     if noise_free:
         z[:], error[:] = 0.0, 0.0
     _, eta, t_true = crossing_observables(RotatedAttitude(att, error), track, x, y, psi_ref,
@@ -380,5 +455,7 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         radius=found["radius"][keep], time_s=time_obs[keep], time_err_s=sigma_t[keep],
         amp=amp[keep], amp_err=sigma_a[keep], focal_plane=focal_plane, planets=planets,
         clock=clock, epoch_jd=(e1[keep], e2[keep]),
-        sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC)
+        sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC,
+        sigma_attitude_corr=float(sigma_attitude_corr_arcsec) * ARCSEC,
+        attitude_corr_s=float(attitude_corr_hours) * 3600.0)
     return CrossingSimulation(crossings, truth, t_true[keep], eta[keep], error[keep])

@@ -17,7 +17,16 @@ crossings, of sd ``sigma_star_tracker`` about each ecliptic axis (the
 crossing list's, or the options' ``sigma_star_tracker_arcsec``), its
 effect linearised at the reference
 (:meth:`~planck_bayes.bayes.model.crossing_surrogate.CrossingExpansion.attitude_error_responses`);
-there is no nutation. On a ring's
+there is no nutation. A correlated part beside it (the crossing list's
+``sigma_attitude_corr`` and ``attitude_corr_s``, or the options'
+``star_tracker_corr``, its length then in passes): about each axis an
+AR(1) process over the passes, correlation ``exp(-|dk| / L)`` between
+passes ``dk`` apart, ``L`` the correlation time over the spin period
+(the passes number the spin periods), with the same responses; the
+noise operator's AR(1) chain
+(:class:`~planck_bayes.bayes.noise.RingNoise`'s ``ar1``) marginalises it,
+its second-order effect on the amplitudes taken as if white (as the ring
+posterior's). On a ring's
 detections (:meth:`~planck_bayes.detections.crossings.CrossingList.from_observations`)
 it is the ring posterior (tests/test_crossing_posterior.py).
 """
@@ -51,13 +60,22 @@ class CrossingPosterior(Posterior):
         of ``crossings`` (default: computed; it does not depend on the
         reference, so :meth:`recentred` passes it on).
     **fields
-        Fields of :class:`PosteriorOptions` over ``options``.
+        Fields of :class:`PosteriorOptions` over ``options``. Where neither
+        gives ``star_tracker_corr`` and the crossing list has a correlated
+        attitude error, it is the list's: ``(sd [arcsec], attitude_corr_s
+        / spin period [passes])``; ``star_tracker_corr=(0, 1)`` leaves it
+        out.
     """
 
     def __init__(self, crossings, options=None, *, reference=None, reference_offsets_arcsec=None,
                  reference_drift_arcsec=None, series=None, **fields):
         self.crossings = crossings
         self.series = crossing_series(crossings) if series is None else series
+        given = fields.get("star_tracker_corr", None if options is None
+                           else options.star_tracker_corr)
+        if given is None and crossings.sigma_attitude_corr > 0:
+            fields["star_tracker_corr"] = (crossings.sigma_attitude_corr / ARCSEC,
+                                           crossings.attitude_corr_s * crossings.rate / (2 * np.pi))
         super().__init__(crossings.observations(), options, reference=reference,
                          reference_offsets_arcsec=reference_offsets_arcsec,
                          reference_drift_arcsec=reference_drift_arcsec, **fields)
@@ -83,19 +101,22 @@ class CrossingPosterior(Posterior):
             raise InputError("sigma_nutation", self.sigma_nutation / ARCSEC,
                              "a scan without rings has no nutation model: the passes' attitude "
                              "errors are sigma_star_tracker's")
-        if self.star_tracker_corr is not None:
-            raise InputError("star_tracker_corr", self.star_tracker_corr[0] / ARCSEC,
-                             "not modelled on a scan without rings")
         e = self.expansion
         sd = self.sigma_star_tracker
+        corr = 0.0 if self.star_tracker_corr is None else self.star_tracker_corr[0]
         self.responses, self.blur = None, 0.0
-        if self.ring_errors and sd > 0:
+        if self.ring_errors and (sd > 0 or corr > 0):
             if getattr(self, "_ring_jacobian", None) is None:
                 self._ring_jacobian = e.attitude_error_responses()
             j_psi, j_eta = self._ring_jacobian
-            prior_var = np.full(3, sd**2)
+            # a correlated error without a white one: a white part 1e-3 of
+            # it keeps the pass blocks' prior precision finite (the ring
+            # posterior's choice)
+            white = sd if sd > 0 or corr == 0 else 1e-3 * corr
+            prior_var = np.full(3, white**2)
+            # the AR(1) part: Posterior._noise_terms adds its columns and chain
             self.responses = RingResponses(j_psi, j_eta, prior_var, np.zeros(3, dtype=bool))
-            self.blur = 0.5 * e.s2 * np.sum(j_eta**2 * prior_var, axis=1)
+            self.blur = 0.5 * e.s2 * np.sum(j_eta**2 * (prior_var + corr**2), axis=1)
 
     def recentred(self, params) -> "CrossingPosterior":
         """The same posterior rebuilt with its reference at ``params``
