@@ -7,6 +7,9 @@ random truths with the correlation modelled, as white, and left out."""
 
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -175,3 +178,60 @@ def test_the_correlated_errors_marginalised_recover_truths_and_white_ones_do_not
     assert np.max(np.abs(z)) < 5.0
     assert none.mean() > 30.0
     assert white.mean() > 2.0 + 3 * sd_means
+
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "litebird.toml"
+
+
+def test_the_configuration_names_the_correlated_error():
+    """``noise.star_tracker_corr_arcsec`` on a continuous scan is the
+    correlated attitude error's sd, its time ``star_tracker_corr_rings``
+    rings of ``mission.ring_hours``; off in the example."""
+    from planck_bayes.config import load_config
+    from planck_bayes.simulation.crossing_mission import crossing_mission
+
+    config = load_config(EXAMPLE)
+    with warnings.catch_warnings():  # ERFA's "dubious year" for leap seconds after 2030
+        warnings.simplefilter("ignore")
+        assert crossing_mission(config).sigma_attitude_corr_arcsec == 0.0
+        mission = crossing_mission(config.override(noise__star_tracker_corr_arcsec=2.0,
+                                                   noise__star_tracker_corr_rings=12.0,
+                                                   mission__ring_hours=2.0, mission__n_rings=12))
+    assert mission.sigma_attitude_corr_arcsec == 2.0 and mission.attitude_corr_hours == 24.0
+
+
+@pytest.mark.parametrize("line, message", [
+    ("star_tracker_corr_arcsec = -1.0", "noise.star_tracker_corr_arcsec = -1.0"),
+    ("star_tracker_corr_rings = 0.0", "noise.star_tracker_corr_rings = 0.0"),
+])
+def test_a_bad_correlated_error_is_one_line_and_status_2(tmp_path, capsys, line, message):
+    from planck_bayes.cli import main
+
+    text = EXAMPLE.read_text().replace("[noise]\n", f"[noise]\n{line}\n")
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    assert main(["simulate", "--config", str(path), "-o", str(tmp_path / "x.ecsv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "x.ecsv").exists()
+
+
+@pytest.mark.slow  # a day's search of 22 detectors and its simulation: about 3 s
+def test_a_simulated_table_read_back_carries_the_correlated_error(tmp_path):
+    """``planck-bayes simulate`` with the correlated error on: the table
+    read back carries its sd and time to its posterior."""
+    from planck_bayes.cli import main
+    from planck_bayes.simulation.crossing_mission import read_crossings
+
+    text = EXAMPLE.read_text().replace(
+        "[noise]\n", "[noise]\nstar_tracker_corr_arcsec = 3.0\nstar_tracker_corr_rings = 48.0\n")
+    text = text.replace("n_rings = 720", "n_rings = 72")
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    out = tmp_path / "lb.ecsv"
+    assert main(["-q", "simulate", "--config", str(path), "-o", str(out)]) == 0
+    crossings, _, _ = read_crossings(out)
+    assert crossings.sigma_attitude_corr == 3.0 * ARCSEC
+    assert crossings.attitude_corr_s == 48.0 * 3600.0
+    post = CrossingPosterior(crossings)
+    assert post.star_tracker_corr == pytest.approx((3.0 * ARCSEC, 48.0 * 3600.0 / SPIN_S))
