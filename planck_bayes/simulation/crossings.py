@@ -52,6 +52,12 @@ model and the noise added.
    (``sigma_attitude_corr``, ``attitude_corr_s``), which
    :class:`~planck_bayes.bayes.posterior.crossing_density.CrossingPosterior`
    marginalises with the same covariance.
+6. The beams' widths (``fwhm_scatter_percent`` > 0): each detector's true
+   FWHM is its table value times ``1 + N(0, fwhm_scatter_percent / 100)``
+   (the ring simulator's scatter, docs/robustness.md), drawn last and only
+   when on; the beams stay circular Gaussians. The amplitude is the true
+   beam's; the errors (the time's eq. 9, the amplitude's noise) are the
+   table beam's, as a pipeline reports them (the ring simulator's choice).
 """
 
 from __future__ import annotations
@@ -122,6 +128,9 @@ class CrossingSimulation:
     attitude_error : ndarray, shape (N, 3) [rad]
         Each crossing's pass's attitude error (rotation vector, ecliptic):
         the white and the correlated parts' sum.
+    true_fwhm : ndarray, shape (n_det,) [rad], or None
+        Each detector's true FWHM where it differs from the table's
+        (``fwhm_scatter_percent``).
     """
 
     crossings: CrossingList
@@ -129,6 +138,7 @@ class CrossingSimulation:
     true_time_s: np.ndarray
     true_eta: np.ndarray
     attitude_error: np.ndarray
+    true_fwhm: np.ndarray | None = None
 
 
 def _anti_sun(start, duration_s, observer):
@@ -341,7 +351,8 @@ def attitude_errors(rng, passes, n_passes, *, sigma_white, sigma_corr=0.0, corr_
 def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, start, duration_days,
                        seed, snr_min=5.0, sigma_nu_arcsec=0.0, phase_coefficient=1.7,
                        sigma_attitude_arcsec=0.0, sigma_attitude_corr_arcsec=0.0,
-                       attitude_corr_hours=24.0, brightness_table=None, band=None, step_s=None,
+                       attitude_corr_hours=24.0, fwhm_scatter_percent=0.0,
+                       brightness_table=None, band=None, step_s=None,
                        aberration=True, observer=None, found=None,
                        noise_free=False) -> CrossingSimulation:
     """Simulate the crossing list of a spinning scan.
@@ -368,6 +379,9 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         The correlated attitude error (module notes, 5): its stationary sd
         about each ecliptic axis [arcsec] (0: none) and its correlation
         time [h], > 0.
+    fwhm_scatter_percent : float
+        Each detector's true FWHM off its table value by this sd [%]
+        (module notes, 6; 0: the table's).
     brightness_table : optional
         :func:`~planck_bayes.model.photometry.brightness_temperature`'s table.
     band, step_s, aberration, observer
@@ -407,6 +421,8 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
                          f"{sigma_attitude_corr_arcsec!r}")
     if not attitude_corr_hours > 0:
         raise ValueError(f"attitude_corr_hours must be positive, got {attitude_corr_hours!r}")
+    if not fwhm_scatter_percent >= 0:
+        raise ValueError(f"fwhm_scatter_percent must be >= 0, got {fwhm_scatter_percent!r}")
     rng = np.random.default_rng(seed)
     det, ip = found["det"], found["planet"]
     n = len(det)
@@ -426,6 +442,13 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
     error = attitude_errors(rng, passes, n_passes, sigma_white=sigma_attitude_arcsec * ARCSEC,
                             sigma_corr=sigma_attitude_corr_arcsec * ARCSEC,
                             corr_passes=attitude_corr_hours * 3600.0 / scan.spin_period_s)
+    true_fwhm = None
+    if fwhm_scatter_percent > 0:  # drawn last, only when on: the other draws stay as they were
+        true_fwhm = focal_plane.fwhm * (1.0 + fwhm_scatter_percent / 100.0
+                                        * rng.standard_normal(len(focal_plane)))
+        if np.any(true_fwhm <= 0):
+            raise ValueError(f"fwhm_scatter_percent {fwhm_scatter_percent!r} too large: a true "
+                             "FWHM came out non-positive")
     if noise_free:
         z[:], error[:] = 0.0, 0.0
     _, eta, t_true = crossing_observables(RotatedAttitude(att, error), track, x, y, psi_ref,
@@ -435,7 +458,8 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         sel = ip == k
         t_b[sel] = brightness_temperature(planet, focal_plane.channel_ghz[det[sel]], brightness_table)
     sigma_b = focal_plane.fwhm[det] * FWHM_TO_SIGMA
-    signal = disc_beam_response(eta, found["radius"], sigma_b, t_b)
+    sigma_true = sigma_b if true_fwhm is None else true_fwhm[det] * FWHM_TO_SIGMA
+    signal = disc_beam_response(eta, found["radius"], sigma_true, t_b)
     # the detector's opening angle from the spin axis: a detector across
     # the axis (LiteBIRD's MFT and HFT, y near -100 deg) has alpha_d < 0
     alpha_d = np.abs(scan.boresight + d_alpha + y)
@@ -458,4 +482,4 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC,
         sigma_attitude_corr=float(sigma_attitude_corr_arcsec) * ARCSEC,
         attitude_corr_s=float(attitude_corr_hours) * 3600.0)
-    return CrossingSimulation(crossings, truth, t_true[keep], eta[keep], error[keep])
+    return CrossingSimulation(crossings, truth, t_true[keep], eta[keep], error[keep], true_fwhm)

@@ -37,7 +37,14 @@ the series in ``v``.
 with this geometry: the profile's series, the ring errors' responses (on
 rings; :meth:`CrossingExpansion.attitude_error_responses` gives a pass's
 attitude errors' elsewhere) and the posterior's interface are the ring
-stand-in's. Only circular Gaussian beams (the paper's).
+stand-in's. Only circular Gaussian beams: of the table's FWHM, or (``beams``,
+:class:`~planck_bayes.model.beams.Beams`) of other widths, circular,
+without time constants or a nonlinearity, whose width-scale nuisances
+the posterior then marginalises (the ring stand-in's
+:meth:`~planck_bayes.bayes.model.surrogate.ForwardExpansion.beam_responses`,
+:mod:`planck_bayes.bayes.model.beam_nuisances`): such a beam's profile
+is :func:`~planck_bayes.model.photometry.disc_beam_response` to the
+last bit and it does not move the phase.
 """
 
 from __future__ import annotations
@@ -190,20 +197,25 @@ class CrossingExpansion(ForwardExpansion):
         :func:`crossing_series` of ``crossings`` (default: computed).
     sampled, reference, reference_offsets, model_diameter, groups, width_scale, drift, reference_drift
         As :class:`~planck_bayes.bayes.model.surrogate.ForwardExpansion`'s.
-    beams : None
-        Only circular beams: anything else is refused.
+    beams : Beams, optional
+        Circular beams without time constants or a nonlinearity (module
+        notes); default the table's.
 
     Raises
     ------
     ValueError
-        ``beams`` given, or ``series`` of another length.
+        ``beams`` elliptical, with time constants or a nonlinearity;
+        ``series`` of another length.
     """
 
     def __init__(self, obs, crossings, *, sampled, reference, reference_offsets, series=None,
                  model_diameter=True, groups=None, beams=None, width_scale=None, drift=None,
                  reference_drift=None):
-        if beams is not None:
-            raise ValueError("the crossing model has circular Gaussian beams only (beams=None)")
+        if beams is not None and not (np.all(np.asarray(beams.ellipticity) == 1.0)
+                                      and not np.any(beams.tau_bol)
+                                      and np.all(np.isinf(beams.a_sat))):
+            raise ValueError("the crossing model has circular Gaussian beams only: no "
+                             "ellipticity, time constants or nonlinearity in beams")
         if len(obs) != len(crossings):
             raise ValueError(f"{len(obs)} observations for {len(crossings)} crossings")
         self.obs, self.crossings = obs, crossings
@@ -238,7 +250,7 @@ class CrossingExpansion(ForwardExpansion):
         psi_ref, d_alpha, rho = self.reference_values()
         _, self.eta_ref, _ = crossing_observables(crossings.attitude, crossings.planet_track,
                                                   self._x_ref, self._y_ref, psi_ref, d_alpha, rho)
-        self.beams = None
+        self.beams = beams
         self._opening_angle = obs.boresight + d_alpha + self._y_ref
         self._set_beams(np.ones(len(fp)) if width_scale is None else width_scale)
         self._fast_matrix = self._monomial_matrix()  # (28, 2N)

@@ -26,7 +26,17 @@ passes ``dk`` apart, ``L`` the correlation time over the spin period
 noise operator's AR(1) chain
 (:class:`~planck_bayes.bayes.noise.RingNoise`'s ``ar1``) marginalises it,
 its second-order effect on the amplitudes taken as if white (as the ring
-posterior's). On a ring's
+posterior's).
+
+The beams: circular Gaussians of the table's FWHM, or (``beams``,
+:func:`~planck_bayes.model.beams.nominal_beams` of a circular model) of
+a width known to ``beam_priors.fwhm_frac_sd``: each detector's width
+scale a nuisance, fitted at the reference and marginalised, as the ring
+posterior's (:mod:`planck_bayes.bayes.model.beam_nuisances`). The
+beams' other nuisances (ellipticity, orientation, time constant) are
+refused: on a precessing scan the direction of the scan across a
+detector turns from crossing to crossing, which the ring model's
+per-detector along-scan shift does not hold. On a ring's
 detections (:meth:`~planck_bayes.detections.crossings.CrossingList.from_observations`)
 it is the ring posterior (tests/test_crossing_posterior.py).
 """
@@ -36,6 +46,7 @@ from __future__ import annotations
 import numpy as np
 
 from planck_bayes.bayes.model.crossing_surrogate import CrossingExpansion, crossing_series
+from planck_bayes.bayes.model.options import PosteriorOptions
 from planck_bayes.bayes.posterior.density import Posterior, RingResponses
 from planck_bayes.errors import InputError
 from planck_bayes.model.geometry import CalibrationParameters
@@ -52,7 +63,8 @@ class CrossingPosterior(Posterior):
     ----------
     crossings : CrossingList
     options : PosteriorOptions, optional
-        As :class:`Posterior`'s (``beams`` must be None).
+        As :class:`Posterior`'s; ``beams`` circular (module notes), its
+        ``beam_priors`` the FWHM's only.
     reference, reference_offsets_arcsec, reference_drift_arcsec
         As :class:`Posterior`'s.
     series : CrossingSeries, optional
@@ -71,14 +83,23 @@ class CrossingPosterior(Posterior):
                  reference_drift_arcsec=None, series=None, **fields):
         self.crossings = crossings
         self.series = crossing_series(crossings) if series is None else series
-        given = fields.get("star_tracker_corr", None if options is None
-                           else options.star_tracker_corr)
-        if given is None and crossings.sigma_attitude_corr > 0:
-            fields["star_tracker_corr"] = (crossings.sigma_attitude_corr / ARCSEC,
-                                           crossings.attitude_corr_s * crossings.rate / (2 * np.pi))
-        super().__init__(crossings.observations(), options, reference=reference,
+        opts = PosteriorOptions() if options is None else options
+        if fields:
+            opts = opts.replace(**fields)
+        if opts.star_tracker_corr is None and crossings.sigma_attitude_corr > 0:
+            opts = opts.replace(star_tracker_corr=(
+                crossings.sigma_attitude_corr / ARCSEC,
+                crossings.attitude_corr_s * crossings.rate / (2 * np.pi)))
+        bp = opts.beam_priors
+        if opts.beams is not None and bp is not None:
+            for name in ("ellipticity_sd", "angle_sd_deg", "tau_frac_sd"):
+                if getattr(bp, name) > 0:
+                    raise InputError(f"priors.beams.{name}", getattr(bp, name),
+                                     "not modelled on crossings: the beams' width "
+                                     "(fwhm_frac_sd) only")
+        super().__init__(crossings.observations(), opts, reference=reference,
                          reference_offsets_arcsec=reference_offsets_arcsec,
-                         reference_drift_arcsec=reference_drift_arcsec, **fields)
+                         reference_drift_arcsec=reference_drift_arcsec)
 
     def _expand(self):
         if getattr(self, "expansion", None) is not None:
