@@ -91,7 +91,7 @@ def test_bad_input_is_refused():
     with pytest.raises(ValueError, match="time_err_s"):
         replace(sim.crossings, time_err_s=0 * sim.crossings.time_err_s)
     with pytest.raises(ValueError, match="nutation"):
-        replace(sim.crossings, sigma_nutation=1e-6)
+        replace(sim.crossings, sigma_nutation=-1e-6)
 
 
 def test_the_attitude_errors_are_common_to_a_pass():

@@ -138,7 +138,9 @@ class CrossingList:
         model's (the spin axis's error per coordinate, the nutation's
         amplitude); on a scan without rings ``sigma_star_tracker`` is the
         sd of the pass's attitude error about each ecliptic axis and
-        ``sigma_nutation`` must be zero.
+        ``sigma_nutation`` the amplitude of each pass's body tilt against
+        its spin axis, fixed in the spinning frame, its direction random
+        (:class:`~planck_bayes.model.local_attitude.TiltedAttitude`).
     sigma_attitude_corr : float [rad]
         On a scan without rings, a correlated attitude error beside it
         (default none): about each ecliptic axis an AR(1) process over the
@@ -181,10 +183,10 @@ class CrossingList:
             raise ValueError("time_err_s and amp_err must be positive")
         if n and (np.min(self.det) < 0 or np.max(self.det) >= len(self.focal_plane)):
             raise ValueError("det must index the focal plane")
-        if self.sigma_nutation and not isinstance(self.attitude, RingAttitude):
-            raise ValueError("a scan without rings has no nutation: sigma_nutation must be 0")
-        if not (self.sigma_attitude_corr >= 0 and self.attitude_corr_s > 0):
-            raise ValueError("sigma_attitude_corr must be >= 0 and attitude_corr_s > 0")
+        if not (self.sigma_nutation >= 0 and self.sigma_attitude_corr >= 0
+                and self.attitude_corr_s > 0):
+            raise ValueError("sigma_nutation and sigma_attitude_corr must be >= 0, "
+                             "attitude_corr_s > 0")
         if self.sigma_attitude_corr and isinstance(self.attitude, RingAttitude):
             raise ValueError("on rings the correlated star tracker is the ring model's "
                              "(PosteriorOptions.star_tracker_corr): sigma_attitude_corr must be 0")

@@ -29,7 +29,10 @@ the closest approach and the ordinate out. An attitude error -- the true
 attitude a small rotation ``R(epsilon)`` (ecliptic frame) of the
 reconstructed one, common to a pass -- is :class:`RotatedAttitude`, and
 :func:`attitude_error_responses` its first-order effect on the
-observables.
+observables. A nutation -- the body tilted against its spin axis by a
+small rotation fixed in the spinning frame, so that in the ecliptic it
+turns with the spin -- is :class:`TiltedAttitude`, and
+:func:`nutation_responses` its first-order effect.
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ from planck_bayes.model.quaternions import (boresight_attitude, multiply, rotate
                                             rotation_y, rotation_z, slerp)
 
 __all__ = ["RingAttitude", "PrecessingAttitude", "StreamAttitude", "RotatedAttitude",
-           "LinearPlanet", "crossing_observables", "attitude_error_responses"]
+           "TiltedAttitude", "LinearPlanet", "crossing_observables", "attitude_error_responses",
+           "nutation_responses"]
 
 
 @dataclass(frozen=True)
@@ -270,6 +274,85 @@ class RotatedAttitude:
         return RotatedAttitude(self.base.subset(index), np.asarray(self.rotation)[index])
 
 
+@dataclass(frozen=True)
+class TiltedAttitude:
+    """An attitude whose body is tilted against its spin axis by a small
+    rotation fixed in the spinning frame (a nutation at the spin
+    frequency, the ring model's body-fixed tilt)::
+
+        bore2ecl(t_rel) = F(t_rel) R_z(phase) T R_y(boresight) = base(t_rel) R_y(-boresight) T R_y(boresight)
+
+    ``F R_z(phase)`` the spinning frame (its z the spin axis, its x the
+    direction the boresight leans towards), ``T`` the rotation of vector
+    ``(tilt_x, tilt_y, 0)`` in it: ``tilt_y`` opens the boresight's angle
+    from the spin axis by itself, ``tilt_x`` moves the boresight along the
+    scan by ``cos(boresight) tilt_x`` (tests/test_crossing_nutation.py).
+    The same phase and spin axis as ``base``.
+
+    Parameters
+    ----------
+    base : RingAttitude, PrecessingAttitude, StreamAttitude or RotatedAttitude
+    tilt : ndarray, shape (N, 2) [rad]
+        Each crossing's ``(tilt_x, tilt_y)``.
+    """
+
+    base: object
+    tilt: np.ndarray
+
+    def __len__(self):
+        return len(self.base)
+
+    @property
+    def rate(self):
+        return self.base.rate
+
+    @property
+    def boresight(self):
+        return self.base.boresight
+
+    def _body(self):
+        """``R_y(-boresight) T R_y(boresight)``: T's vector in the boresight frame."""
+        t = np.asarray(self.tilt, dtype=float)
+        c, s = np.cos(self.boresight), np.sin(self.boresight)
+        # R_y(-b) applied to (tx, ty, 0)
+        w = np.stack([c * t[:, 0], t[:, 1], s * t[:, 0]], axis=1)
+        return _rotation_vector_quaternion(w)
+
+    def __call__(self, t_rel):
+        return multiply(self.base(t_rel), self._body())
+
+    def phase(self, t_rel):
+        return self.base.phase(t_rel)
+
+    def spin_axis(self):
+        return self.base.spin_axis()
+
+    def subset(self, index) -> "TiltedAttitude":
+        return TiltedAttitude(self.base.subset(index), np.asarray(self.tilt)[index])
+
+
+def nutation_responses(attitude, planet, x, y, psi_ref, d_alpha, rho, *, step=1e-7):
+    """d(phase, ordinate) / d(tilt_x, tilt_y): the effect of a small body
+    tilt (:class:`TiltedAttitude`), by central differences of
+    :func:`crossing_observables`. Arguments as :func:`attitude_error_responses`'.
+
+    Returns
+    -------
+    j_phase, j_eta : ndarray, shape (N, 2) [rad / rad]
+    """
+    n = len(attitude)
+    cols_p, cols_e = [], []
+    for k in range(2):
+        w = np.zeros((n, 2))
+        w[:, k] = step
+        plus = crossing_observables(TiltedAttitude(attitude, w), planet, x, y, psi_ref, d_alpha, rho)
+        minus = crossing_observables(TiltedAttitude(attitude, -w), planet, x, y, psi_ref, d_alpha,
+                                     rho)
+        cols_p.append((plus[0] - minus[0]) / (2 * step))
+        cols_e.append((plus[1] - minus[1]) / (2 * step))
+    return np.stack(cols_p, axis=1), np.stack(cols_e, axis=1)
+
+
 def attitude_error_responses(attitude, planet, x, y, psi_ref, d_alpha, rho, *, step=1e-7):
     """d(phase, ordinate) / d(attitude error): the effect of a small
     rotation of the true attitude against the reconstructed one, about
@@ -331,7 +414,7 @@ def crossing_observables(attitude, planet, x, y, psi_ref, d_alpha, rho, *, t_gue
 
     Parameters
     ----------
-    attitude : RingAttitude, PrecessingAttitude, StreamAttitude or RotatedAttitude
+    attitude : RingAttitude, PrecessingAttitude, StreamAttitude, RotatedAttitude or TiltedAttitude
         Each crossing's attitude (N crossings).
     planet : LinearPlanet
         Each crossing's planet.

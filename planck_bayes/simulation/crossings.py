@@ -54,10 +54,21 @@ model and the noise added.
    marginalises with the same covariance.
 6. The beams' widths (``fwhm_scatter_percent`` > 0): each detector's true
    FWHM is its table value times ``1 + N(0, fwhm_scatter_percent / 100)``
-   (the ring simulator's scatter, docs/robustness.md), drawn last and only
-   when on; the beams stay circular Gaussians. The amplitude is the true
+   (the ring simulator's scatter, docs/robustness.md), drawn after the
+   attitude errors and only when on; the beams stay circular Gaussians. The amplitude is the true
    beam's; the errors (the time's eq. 9, the amplitude's noise) are the
    table beam's, as a pipeline reports them (the ring simulator's choice).
+7. The nutation (``nutation_arcsec`` > 0): each pass's body tilted
+   against its spin axis by ``nutation_arcsec`` towards a direction fixed
+   in the spinning frame, its angle uniform in [0, 2 pi) and drawn per
+   pass (:class:`~planck_bayes.model.local_attitude.TiltedAttitude`): the
+   ring simulator's nutation (docs/geometry.md) on the passes, a wobble
+   at the spin frequency that turns with the spin in the ecliptic. Drawn
+   last, for every pass of the span, only when on; the crossing list
+   carries its amplitude (``sigma_nutation``), which the posterior
+   marginalises as the ring posterior does (two Gaussian components of
+   variance ``A^2 / 2``, the fixed amplitude's fourth moments in the
+   second-order columns).
 """
 
 from __future__ import annotations
@@ -74,7 +85,7 @@ from planck_bayes.model.clock import MissionClock
 from planck_bayes.model.crossing import closest_approach
 from planck_bayes.model.drift import calibration_at
 from planck_bayes.model.geometry import CalibrationParameters
-from planck_bayes.model.local_attitude import RotatedAttitude, crossing_observables
+from planck_bayes.model.local_attitude import RotatedAttitude, TiltedAttitude, crossing_observables
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
 from planck_bayes.model.quaternions import detector_rotation, multiply, rotate
 from planck_bayes.simulation.simulator import ar1_series
@@ -131,6 +142,8 @@ class CrossingSimulation:
     true_fwhm : ndarray, shape (n_det,) [rad], or None
         Each detector's true FWHM where it differs from the table's
         (``fwhm_scatter_percent``).
+    nutation_tilt : ndarray, shape (N, 2) [rad], or None
+        Each crossing's pass's body tilt (``TiltedAttitude``'s ``tilt``).
     """
 
     crossings: CrossingList
@@ -139,6 +152,7 @@ class CrossingSimulation:
     true_eta: np.ndarray
     attitude_error: np.ndarray
     true_fwhm: np.ndarray | None = None
+    nutation_tilt: np.ndarray | None = None
 
 
 def _anti_sun(start, duration_s, observer):
@@ -351,7 +365,7 @@ def attitude_errors(rng, passes, n_passes, *, sigma_white, sigma_corr=0.0, corr_
 def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, start, duration_days,
                        seed, snr_min=5.0, sigma_nu_arcsec=0.0, phase_coefficient=1.7,
                        sigma_attitude_arcsec=0.0, sigma_attitude_corr_arcsec=0.0,
-                       attitude_corr_hours=24.0, fwhm_scatter_percent=0.0,
+                       attitude_corr_hours=24.0, fwhm_scatter_percent=0.0, nutation_arcsec=0.0,
                        brightness_table=None, band=None, step_s=None,
                        aberration=True, observer=None, found=None,
                        noise_free=False) -> CrossingSimulation:
@@ -382,6 +396,8 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
     fwhm_scatter_percent : float
         Each detector's true FWHM off its table value by this sd [%]
         (module notes, 6; 0: the table's).
+    nutation_arcsec : float
+        The nutation's amplitude [arcsec] (module notes, 7; 0: none).
     brightness_table : optional
         :func:`~planck_bayes.model.photometry.brightness_temperature`'s table.
     band, step_s, aberration, observer
@@ -423,6 +439,8 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         raise ValueError(f"attitude_corr_hours must be positive, got {attitude_corr_hours!r}")
     if not fwhm_scatter_percent >= 0:
         raise ValueError(f"fwhm_scatter_percent must be >= 0, got {fwhm_scatter_percent!r}")
+    if not nutation_arcsec >= 0:
+        raise ValueError(f"nutation_arcsec must be >= 0, got {nutation_arcsec!r}")
     rng = np.random.default_rng(seed)
     det, ip = found["det"], found["planet"]
     n = len(det)
@@ -449,10 +467,16 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         if np.any(true_fwhm <= 0):
             raise ValueError(f"fwhm_scatter_percent {fwhm_scatter_percent!r} too large: a true "
                              "FWHM came out non-positive")
+    tilt = np.zeros((n, 2))
+    if nutation_arcsec > 0:  # drawn last, only when on
+        angle = rng.uniform(0.0, 2 * np.pi, n_passes)[passes]
+        tilt = nutation_arcsec * ARCSEC * np.stack([np.cos(angle), np.sin(angle)], axis=1)
     if noise_free:
-        z[:], error[:] = 0.0, 0.0
-    _, eta, t_true = crossing_observables(RotatedAttitude(att, error), track, x, y, psi_ref,
-                                          d_alpha, rho)
+        z[:], error[:], tilt[:] = 0.0, 0.0, 0.0
+    true_att = RotatedAttitude(att, error)
+    if nutation_arcsec > 0:
+        true_att = TiltedAttitude(true_att, tilt)
+    _, eta, t_true = crossing_observables(true_att, track, x, y, psi_ref, d_alpha, rho)
     t_b = np.empty(n)
     for k, planet in enumerate(planets):
         sel = ip == k
@@ -481,5 +505,7 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         clock=clock, epoch_jd=(e1[keep], e2[keep]),
         sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC,
         sigma_attitude_corr=float(sigma_attitude_corr_arcsec) * ARCSEC,
-        attitude_corr_s=float(attitude_corr_hours) * 3600.0)
-    return CrossingSimulation(crossings, truth, t_true[keep], eta[keep], error[keep], true_fwhm)
+        attitude_corr_s=float(attitude_corr_hours) * 3600.0,
+        sigma_nutation=float(nutation_arcsec) * ARCSEC)
+    return CrossingSimulation(crossings, truth, t_true[keep], eta[keep], error[keep], true_fwhm,
+                              tilt[keep])

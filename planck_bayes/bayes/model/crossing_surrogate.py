@@ -55,7 +55,8 @@ import numpy as np
 
 from planck_bayes.bayes.model.crossing_track import track_observables
 from planck_bayes.bayes.model.surrogate import ForwardExpansion
-from planck_bayes.model.local_attitude import attitude_error_responses, crossing_observables
+from planck_bayes.model.local_attitude import (attitude_error_responses, crossing_observables,
+                                               nutation_responses)
 
 __all__ = ["CrossingSeries", "crossing_series", "CrossingExpansion", "global_monomials", "STEP"]
 
@@ -351,6 +352,14 @@ class CrossingExpansion(ForwardExpansion):
         c = self.crossings
         return attitude_error_responses(c.attitude, c.planet_track, self._x_ref, self._y_ref,
                                         *self.reference_values())
+
+    def nutation_responses(self):
+        """d(observed phase, ordinate) / d(body tilt) at the reference,
+        each (N, 2): the body tilted against its spin axis, fixed in the
+        spinning frame (:func:`~planck_bayes.model.local_attitude.nutation_responses`)."""
+        c = self.crossings
+        return nutation_responses(c.attitude, c.planet_track, self._x_ref, self._y_ref,
+                                  *self.reference_values())
 
     def exact(self, theta, offsets):
         """What the stand-in stands for: the exact crossing model and

@@ -16,8 +16,15 @@ rings, each pass's attitude is off by a small rotation common to its
 crossings, of sd ``sigma_star_tracker`` about each ecliptic axis (the
 crossing list's, or the options' ``sigma_star_tracker_arcsec``), its
 effect linearised at the reference
-(:meth:`~planck_bayes.bayes.model.crossing_surrogate.CrossingExpansion.attitude_error_responses`);
-there is no nutation. A correlated part beside it (the crossing list's
+(:meth:`~planck_bayes.bayes.model.crossing_surrogate.CrossingExpansion.attitude_error_responses`).
+The nutation (``sigma_nutation``, the crossing list's or the options'):
+each pass's body tilted against its spin axis by that amplitude towards
+a random direction fixed in the spinning frame
+(:class:`~planck_bayes.model.local_attitude.TiltedAttitude`), taken as
+the ring posterior takes its nutation: two Gaussian components of
+variance ``A^2 / 2``, linearised at the reference
+(:meth:`~planck_bayes.bayes.model.crossing_surrogate.CrossingExpansion.nutation_responses`),
+the fixed amplitude's fourth moments in the second-order columns. A correlated part beside it (the crossing list's
 ``sigma_attitude_corr`` and ``attitude_corr_s``, or the options'
 ``star_tracker_corr``, its length then in passes): about each axis an
 AR(1) process over the passes, correlation ``exp(-|dk| / L)`` between
@@ -118,26 +125,29 @@ class CrossingPosterior(Posterior):
         attitude errors (module notes), their prior variances and blur."""
         if isinstance(self.crossings.attitude, RingAttitude):
             return super()._ring_responses()
-        if self.sigma_nutation > 0 and self.ring_errors:
-            raise InputError("sigma_nutation", self.sigma_nutation / ARCSEC,
-                             "a scan without rings has no nutation model: the passes' attitude "
-                             "errors are sigma_star_tracker's")
         e = self.expansion
-        sd = self.sigma_star_tracker
+        sd, nut = self.sigma_star_tracker, self.sigma_nutation
         corr = 0.0 if self.star_tracker_corr is None else self.star_tracker_corr[0]
         self.responses, self.blur = None, 0.0
-        if self.ring_errors and (sd > 0 or corr > 0):
+        if self.ring_errors and (sd > 0 or corr > 0 or nut > 0):
             if getattr(self, "_ring_jacobian", None) is None:
-                self._ring_jacobian = e.attitude_error_responses()
-            j_psi, j_eta = self._ring_jacobian
+                self._ring_jacobian = tuple(np.concatenate(pair, axis=1) for pair in zip(
+                    e.attitude_error_responses(), e.nutation_responses()))
+            j_psi, j_eta = self._ring_jacobian  # (N, 5): three ecliptic axes, two tilts
             # a correlated error without a white one: a white part 1e-3 of
             # it keeps the pass blocks' prior precision finite (the ring
             # posterior's choice)
             white = sd if sd > 0 or corr == 0 else 1e-3 * corr
-            prior_var = np.full(3, white**2)
-            # the AR(1) part: Posterior._noise_terms adds its columns and chain
-            self.responses = RingResponses(j_psi, j_eta, prior_var, np.zeros(3, dtype=bool))
-            self.blur = 0.5 * e.s2 * np.sum(j_eta**2 * (prior_var + corr**2), axis=1)
+            # the nutation's two components, Gaussian of its covariance (A^2 / 2 each)
+            prior_var = np.array([white**2] * 3 + [nut**2 / 2] * 2)
+            nutation = np.array([False] * 3 + [True] * 2)
+            keep = prior_var > 0
+            # the AR(1) part: Posterior._noise_terms adds its columns (the
+            # ecliptic axes') and chain
+            self.responses = RingResponses(j_psi[:, keep], j_eta[:, keep], prior_var[keep],
+                                           nutation[keep])
+            total = prior_var + np.where(nutation, 0.0, corr**2)
+            self.blur = 0.5 * e.s2 * np.sum(j_eta[:, keep]**2 * total[keep], axis=1)
 
     def recentred(self, params) -> "CrossingPosterior":
         """The same posterior rebuilt with its reference at ``params``
