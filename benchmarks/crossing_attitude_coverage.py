@@ -3,6 +3,7 @@ random truths, with the correlation modelled, as white and left out, and
 the posterior's cost with it.
 
     python benchmarks/crossing_attitude_coverage.py [--realisations 100] [--hours 6 72 336]
+                                                    [--first-seed 1000]
 
 The LiteBIRD-like case of the tests (tests/_crossing_cases.py: LiteBIRD's
 scan, four detectors, Jupiter over two weeks, two detectors' offsets
@@ -90,9 +91,11 @@ def main():
     ap.add_argument("--hours", type=float, nargs="+", default=[6.0, 72.0, 336.0])
     ap.add_argument("--white", type=float, default=1.0, help="arcsec")
     ap.add_argument("--corr", type=float, default=5.0, help="arcsec")
+    ap.add_argument("--first-seed", type=int, default=1000,
+                    help="realisation k's truth and noise from default_rng(first_seed + k)")
     args = ap.parse_args()
     for hours in args.hours:
-        coverage(args.realisations, hours, args.white, args.corr)
+        coverage(args.realisations, hours, args.white, args.corr, first_seed=args.first_seed)
     costs(args.white, args.corr)
 
 

@@ -280,7 +280,8 @@ class TiltedAttitude:
     rotation fixed in the spinning frame (a nutation at the spin
     frequency, the ring model's body-fixed tilt)::
 
-        bore2ecl(t_rel) = F(t_rel) R_z(phase) T R_y(boresight) = base(t_rel) R_y(-boresight) T R_y(boresight)
+        bore2ecl(t_rel) = F(t_rel) R_z(phase) T R_y(boresight)
+                        = base(t_rel) R_y(-boresight) T R_y(boresight)
 
     ``F R_z(phase)`` the spinning frame (its z the spin axis, its x the
     direction the boresight leans towards), ``T`` the rotation of vector
@@ -345,9 +346,10 @@ def nutation_responses(attitude, planet, x, y, psi_ref, d_alpha, rho, *, step=1e
     for k in range(2):
         w = np.zeros((n, 2))
         w[:, k] = step
-        plus = crossing_observables(TiltedAttitude(attitude, w), planet, x, y, psi_ref, d_alpha, rho)
-        minus = crossing_observables(TiltedAttitude(attitude, -w), planet, x, y, psi_ref, d_alpha,
-                                     rho)
+        plus = crossing_observables(TiltedAttitude(attitude, w), planet, x, y, psi_ref, d_alpha,
+                                    rho)
+        minus = crossing_observables(TiltedAttitude(attitude, -w), planet, x, y, psi_ref,
+                                     d_alpha, rho)
         cols_p.append((plus[0] - minus[0]) / (2 * step))
         cols_e.append((plus[1] - minus[1]) / (2 * step))
     return np.stack(cols_p, axis=1), np.stack(cols_e, axis=1)

@@ -24,7 +24,8 @@ a random direction fixed in the spinning frame
 the ring posterior takes its nutation: two Gaussian components of
 variance ``A^2 / 2``, linearised at the reference
 (:meth:`~planck_bayes.bayes.model.crossing_surrogate.CrossingExpansion.nutation_responses`),
-the fixed amplitude's fourth moments in the second-order columns. A correlated part beside it (the crossing list's
+the fixed amplitude's fourth moments in the second-order columns. A
+correlated part beside the white one (the crossing list's
 ``sigma_attitude_corr`` and ``attitude_corr_s``, or the options'
 ``star_tracker_corr``, its length then in passes): about each axis an
 AR(1) process over the passes, correlation ``exp(-|dk| / L)`` between
@@ -130,10 +131,17 @@ class CrossingPosterior(Posterior):
         corr = 0.0 if self.star_tracker_corr is None else self.star_tracker_corr[0]
         self.responses, self.blur = None, 0.0
         if self.ring_errors and (sd > 0 or corr > 0 or nut > 0):
+            # geometry only, computed once (the nutation's where it is on)
             if getattr(self, "_ring_jacobian", None) is None:
-                self._ring_jacobian = tuple(np.concatenate(pair, axis=1) for pair in zip(
-                    e.attitude_error_responses(), e.nutation_responses()))
-            j_psi, j_eta = self._ring_jacobian  # (N, 5): three ecliptic axes, two tilts
+                self._ring_jacobian = e.attitude_error_responses()
+            tilts = (np.zeros((len(self.obs), 2)),) * 2  # (phase, ordinate) responses
+            if nut > 0:
+                if getattr(self, "_nutation_jacobian", None) is None:
+                    self._nutation_jacobian = e.nutation_responses()
+                tilts = self._nutation_jacobian
+            # (N, 5) each: three ecliptic axes, two tilts
+            j_psi, j_eta = (np.concatenate([a, b], axis=1)
+                            for a, b in zip(self._ring_jacobian, tilts))
             # a correlated error without a white one: a white part 1e-3 of
             # it keeps the pass blocks' prior precision finite (the ring
             # posterior's choice)
