@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _crossing_cases import SAMPLED, random_truth, simulate, truth_params
+from _crossing_cases import SAMPLED, focal_plane, random_truth, simulate, truth_params
 from planck_bayes.bayes.posterior.crossing_density import CrossingPosterior
 from planck_bayes.mission.scanning import SpinningScan
 from planck_bayes.simulation.crossings import attitude_errors
@@ -235,3 +235,39 @@ def test_a_simulated_table_read_back_carries_the_correlated_error(tmp_path):
     assert crossings.attitude_corr_s == 48.0 * 3600.0
     post = CrossingPosterior(crossings)
     assert post.star_tracker_corr == pytest.approx((3.0 * ARCSEC, 48.0 * 3600.0 / SPIN_S))
+
+
+@pytest.mark.slow
+def test_every_attitude_and_beam_error_at_once_is_calibrated():
+    """Forty random truths with each pass off by a white 1 arcsec, a
+    correlated 3 arcsec (48 h) and a 3 arcsec nutation, and each FWHM off
+    by 3 %: the posterior with all of them (the list's attitude errors,
+    the widths' nuisances) gives a mean squared Mahalanobis distance of
+    the chi-square's 10 (sd 0.71; 3 of it allowed), every z-score within
+    5; the AR(1) chain's and the nutation's columns are both there."""
+    from planck_bayes.config import BeamPriorsConfig, BeamsConfig
+    from planck_bayes.model.beams import nominal_beams
+
+    beams = nominal_beams(BeamsConfig(), focal_plane())
+    d2, z = [], []
+    for seed in range(900, 940):
+        rng = np.random.default_rng(seed)
+        truth = random_truth(rng)
+        sim = simulate(int(rng.integers(2**31)), truth, sigma_attitude_arcsec=1.0,
+                       sigma_attitude_corr_arcsec=3.0, attitude_corr_hours=48.0,
+                       nutation_arcsec=3.0, fwhm_scatter_percent=3.0)
+        post = CrossingPosterior(sim.crossings, detectors=SAMPLED, beams=beams,
+                                 beam_priors=BeamPriorsConfig(fwhm_frac_sd=0.03))
+        assert post.star_tracker_corr is not None and post.responses.nutation.sum() == 2
+        x, _ = post.mode(iterations=3)
+        post = post.recentred(x)
+        x, cov = post.mode(iterations=2)
+        r = x - truth_params(truth)
+        d2.append(float(r @ np.linalg.solve(cov, r)))
+        z.append(r / np.sqrt(np.diag(cov)))
+    d2, z = np.array(d2), np.array(z)
+    sd = np.sqrt(2 * 10 / len(d2))
+    print(f"all at once: mean d2 {d2.mean():.2f} (10 +- {sd:.2f}), rms z "
+          f"{np.sqrt(np.mean(z**2, axis=0)).round(2)}")
+    assert abs(d2.mean() - 10.0) < 3 * sd
+    assert np.max(np.abs(z)) < 5.0
