@@ -40,6 +40,35 @@ model and the noise added.
    crossing list carries the reconstructed attitude and the sd (as its
    ``sigma_star_tracker``). Drawn after the detections' noise, so the
    default draws do not change.
+5. The correlated attitude error (``sigma_attitude_corr_arcsec`` > 0):
+   a second rotation of each pass, about each ecliptic axis an AR(1)
+   process over the passes of stationary sd ``sigma_attitude_corr_arcsec``
+   and correlation ``exp(-|k - k'| T / tau)`` between passes ``k`` and
+   ``k'`` (``T`` the spin period, ``tau = attitude_corr_hours``): an
+   Ornstein-Uhlenbeck error (a star tracker's slow error, a thermal drift)
+   held constant over each pass (:func:`attitude_errors`). It is drawn for
+   every pass of the span, whether crossed or not, after the white error
+   and only when on; the crossing list carries its sd and time
+   (``sigma_attitude_corr``, ``attitude_corr_s``), which
+   :class:`~planck_bayes.bayes.posterior.crossing_density.CrossingPosterior`
+   marginalises with the same covariance.
+6. The beams' widths (``fwhm_scatter_percent`` > 0): each detector's true
+   FWHM is its table value times ``1 + N(0, fwhm_scatter_percent / 100)``
+   (the ring simulator's scatter, docs/robustness.md), drawn after the
+   attitude errors and only when on; the beams stay circular Gaussians. The amplitude is the true
+   beam's; the errors (the time's eq. 9, the amplitude's noise) are the
+   table beam's, as a pipeline reports them (the ring simulator's choice).
+7. The nutation (``nutation_arcsec`` > 0): each pass's body tilted
+   against its spin axis by ``nutation_arcsec`` towards a direction fixed
+   in the spinning frame, its angle uniform in [0, 2 pi) and drawn per
+   pass (:class:`~planck_bayes.model.local_attitude.TiltedAttitude`): the
+   ring simulator's nutation (docs/geometry.md) on the passes, a wobble
+   at the spin frequency that turns with the spin in the ecliptic. Drawn
+   last, for every pass of the span, only when on; the crossing list
+   carries its amplitude (``sigma_nutation``), which the posterior
+   marginalises as the ring posterior does (two Gaussian components of
+   variance ``A^2 / 2``, the fixed amplitude's fourth moments in the
+   second-order columns).
 """
 
 from __future__ import annotations
@@ -56,12 +85,14 @@ from planck_bayes.model.clock import MissionClock
 from planck_bayes.model.crossing import closest_approach
 from planck_bayes.model.drift import calibration_at
 from planck_bayes.model.geometry import CalibrationParameters
-from planck_bayes.model.local_attitude import RotatedAttitude, crossing_observables
+from planck_bayes.model.local_attitude import RotatedAttitude, TiltedAttitude, crossing_observables
 from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, phase_error, ring_noise
 from planck_bayes.model.quaternions import detector_rotation, multiply, rotate
+from planck_bayes.simulation.simulator import ar1_series
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
-__all__ = ["CrossingTruth", "CrossingSimulation", "find_crossings", "simulate_crossings"]
+__all__ = ["CrossingTruth", "CrossingSimulation", "find_crossings", "simulate_crossings",
+           "attitude_errors"]
 
 _Z = np.array([0.0, 0.0, 1.0])
 _DAY = 86400.0
@@ -106,7 +137,13 @@ class CrossingSimulation:
         The noise-free crossing times [s from each epoch] and ordinates [rad]
         (with the attitude errors).
     attitude_error : ndarray, shape (N, 3) [rad]
-        Each crossing's pass's attitude error (rotation vector, ecliptic).
+        Each crossing's pass's attitude error (rotation vector, ecliptic):
+        the white and the correlated parts' sum.
+    true_fwhm : ndarray, shape (n_det,) [rad], or None
+        Each detector's true FWHM where it differs from the table's
+        (``fwhm_scatter_percent``).
+    nutation_tilt : ndarray, shape (N, 2) [rad], or None
+        Each crossing's pass's body tilt (``TiltedAttitude``'s ``tilt``).
     """
 
     crossings: CrossingList
@@ -114,6 +151,8 @@ class CrossingSimulation:
     true_time_s: np.ndarray
     true_eta: np.ndarray
     attitude_error: np.ndarray
+    true_fwhm: np.ndarray | None = None
+    nutation_tilt: np.ndarray | None = None
 
 
 def _anti_sun(start, duration_s, observer):
@@ -275,10 +314,61 @@ def find_crossings(scan, focal_plane, planets, *, start, duration_days, band=Non
                 epoch_jd=(epoch[0][idx], epoch[1][idx]))
 
 
+def attitude_errors(rng, passes, n_passes, *, sigma_white, sigma_corr=0.0, corr_passes=1.0):
+    """Each pass's attitude error, a rotation vector about the ecliptic axes.
+
+    Per axis, the white part ``N(0, sigma_white)`` independent between
+    passes, plus the correlated part: a stationary AR(1) series over all
+    ``n_passes`` passes of the span (:func:`~planck_bayes.simulation.simulator.ar1_series`)
+    of sd ``sigma_corr``, its correlation ``exp(-|k - k'| / corr_passes)``
+    between passes ``k`` and ``k'``. The white draws come first, from
+    ``rng``, one row per pass in ``passes``' sorted order (the draws of the
+    white model alone); the correlated ones after, only when
+    ``sigma_corr > 0``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    passes : ndarray of int, shape (N,)
+        Each crossing's pass, ``0 .. n_passes - 1``.
+    n_passes : int
+        The passes of the span.
+    sigma_white, sigma_corr : float [rad]
+    corr_passes : float
+        The correlation time in passes (``tau / T``); > 0.
+
+    Returns
+    -------
+    ndarray, shape (N, 3) [rad]
+        Each crossing's pass's error.
+
+    Raises
+    ------
+    ValueError
+        A pass outside ``0 .. n_passes - 1``, a non-positive correlation time.
+    """
+    passes = np.asarray(passes, dtype=np.int64)
+    error = np.zeros((len(passes), 3))
+    if sigma_white > 0:
+        ids, which = np.unique(passes, return_inverse=True)
+        error += rng.standard_normal((len(ids), 3))[which] * sigma_white
+    if sigma_corr > 0:
+        if not corr_passes > 0:
+            raise ValueError(f"the correlation time must be positive, got {corr_passes!r} passes")
+        if len(passes) and (passes.min() < 0 or passes.max() >= n_passes):
+            raise ValueError(f"passes must be in 0 .. {n_passes - 1}")
+        series = ar1_series(rng.standard_normal((int(n_passes), 3)), np.exp(-1.0 / corr_passes))
+        error += series[passes] * sigma_corr
+    return error
+
+
 def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, start, duration_days,
                        seed, snr_min=5.0, sigma_nu_arcsec=0.0, phase_coefficient=1.7,
-                       sigma_attitude_arcsec=0.0, brightness_table=None, band=None, step_s=None, aberration=True,
-                       observer=None, found=None, noise_free=False) -> CrossingSimulation:
+                       sigma_attitude_arcsec=0.0, sigma_attitude_corr_arcsec=0.0,
+                       attitude_corr_hours=24.0, fwhm_scatter_percent=0.0, nutation_arcsec=0.0,
+                       brightness_table=None, band=None, step_s=None,
+                       aberration=True, observer=None, found=None,
+                       noise_free=False) -> CrossingSimulation:
     """Simulate the crossing list of a spinning scan.
 
     Parameters
@@ -299,6 +389,15 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         Eq. (9)'s floor [arcsec] and coefficient.
     sigma_attitude_arcsec : float
         Each pass's attitude error about each ecliptic axis [arcsec] (0: none).
+    sigma_attitude_corr_arcsec, attitude_corr_hours : float
+        The correlated attitude error (module notes, 5): its stationary sd
+        about each ecliptic axis [arcsec] (0: none) and its correlation
+        time [h], > 0.
+    fwhm_scatter_percent : float
+        Each detector's true FWHM off its table value by this sd [%]
+        (module notes, 6; 0: the table's).
+    nutation_arcsec : float
+        The nutation's amplitude [arcsec] (module notes, 7; 0: none).
     brightness_table : optional
         :func:`~planck_bayes.model.photometry.brightness_temperature`'s table.
     band, step_s, aberration, observer
@@ -319,8 +418,8 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
     Raises
     ------
     ValueError
-        Offsets not one per detector, a negative attitude error, no
-        crossing in the span.
+        Offsets not one per detector, a negative attitude error or a
+        non-positive correlation time, no crossing in the span.
     """
     if found is None:
         found = find_crossings(scan, focal_plane, planets, start=start,
@@ -333,6 +432,15 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
                              f"per detector of the focal plane ({len(focal_plane)}) [rad]")
     if not sigma_attitude_arcsec >= 0:
         raise ValueError(f"sigma_attitude_arcsec must be >= 0, got {sigma_attitude_arcsec!r}")
+    if not sigma_attitude_corr_arcsec >= 0:
+        raise ValueError(f"sigma_attitude_corr_arcsec must be >= 0, got "
+                         f"{sigma_attitude_corr_arcsec!r}")
+    if not attitude_corr_hours > 0:
+        raise ValueError(f"attitude_corr_hours must be positive, got {attitude_corr_hours!r}")
+    if not fwhm_scatter_percent >= 0:
+        raise ValueError(f"fwhm_scatter_percent must be >= 0, got {fwhm_scatter_percent!r}")
+    if not nutation_arcsec >= 0:
+        raise ValueError(f"nutation_arcsec must be >= 0, got {nutation_arcsec!r}")
     rng = np.random.default_rng(seed)
     det, ip = found["det"], found["planet"]
     n = len(det)
@@ -347,20 +455,35 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
     att, track = found["attitude"], found["planet_track"]
     passes = np.floor(found["t_s"] / scan.spin_period_s).astype(np.int64)
     z = rng.standard_normal((n, 2))
-    error = np.zeros((n, 3))
-    if sigma_attitude_arcsec > 0:
-        ids, which = np.unique(passes, return_inverse=True)
-        error = rng.standard_normal((len(ids), 3))[which] * sigma_attitude_arcsec * ARCSEC
+    n_passes = max(int(np.floor(float(duration_days) * _DAY / scan.spin_period_s)),
+                   int(passes.max())) + 1
+    error = attitude_errors(rng, passes, n_passes, sigma_white=sigma_attitude_arcsec * ARCSEC,
+                            sigma_corr=sigma_attitude_corr_arcsec * ARCSEC,
+                            corr_passes=attitude_corr_hours * 3600.0 / scan.spin_period_s)
+    true_fwhm = None
+    if fwhm_scatter_percent > 0:  # drawn last, only when on: the other draws stay as they were
+        true_fwhm = focal_plane.fwhm * (1.0 + fwhm_scatter_percent / 100.0
+                                        * rng.standard_normal(len(focal_plane)))
+        if np.any(true_fwhm <= 0):
+            raise ValueError(f"fwhm_scatter_percent {fwhm_scatter_percent!r} too large: a true "
+                             "FWHM came out non-positive")
+    tilt = np.zeros((n, 2))
+    if nutation_arcsec > 0:  # drawn last, only when on
+        angle = rng.uniform(0.0, 2 * np.pi, n_passes)[passes]
+        tilt = nutation_arcsec * ARCSEC * np.stack([np.cos(angle), np.sin(angle)], axis=1)
     if noise_free:
-        z[:], error[:] = 0.0, 0.0
-    _, eta, t_true = crossing_observables(RotatedAttitude(att, error), track, x, y, psi_ref,
-                                          d_alpha, rho)
+        z[:], error[:], tilt[:] = 0.0, 0.0, 0.0
+    true_att = RotatedAttitude(att, error)
+    if nutation_arcsec > 0:
+        true_att = TiltedAttitude(true_att, tilt)
+    _, eta, t_true = crossing_observables(true_att, track, x, y, psi_ref, d_alpha, rho)
     t_b = np.empty(n)
     for k, planet in enumerate(planets):
         sel = ip == k
         t_b[sel] = brightness_temperature(planet, focal_plane.channel_ghz[det[sel]], brightness_table)
     sigma_b = focal_plane.fwhm[det] * FWHM_TO_SIGMA
-    signal = disc_beam_response(eta, found["radius"], sigma_b, t_b)
+    sigma_true = sigma_b if true_fwhm is None else true_fwhm[det] * FWHM_TO_SIGMA
+    signal = disc_beam_response(eta, found["radius"], sigma_true, t_b)
     # the detector's opening angle from the spin axis: a detector across
     # the axis (LiteBIRD's MFT and HFT, y near -100 deg) has alpha_d < 0
     alpha_d = np.abs(scan.boresight + d_alpha + y)
@@ -380,5 +503,9 @@ def simulate_crossings(scan, focal_plane, truth: CrossingTruth, *, planets, star
         radius=found["radius"][keep], time_s=time_obs[keep], time_err_s=sigma_t[keep],
         amp=amp[keep], amp_err=sigma_a[keep], focal_plane=focal_plane, planets=planets,
         clock=clock, epoch_jd=(e1[keep], e2[keep]),
-        sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC)
-    return CrossingSimulation(crossings, truth, t_true[keep], eta[keep], error[keep])
+        sigma_star_tracker=float(sigma_attitude_arcsec) * ARCSEC,
+        sigma_attitude_corr=float(sigma_attitude_corr_arcsec) * ARCSEC,
+        attitude_corr_s=float(attitude_corr_hours) * 3600.0,
+        sigma_nutation=float(nutation_arcsec) * ARCSEC)
+    return CrossingSimulation(crossings, truth, t_true[keep], eta[keep], error[keep], true_fwhm,
+                              tilt[keep])
