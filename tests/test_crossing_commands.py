@@ -117,3 +117,26 @@ def test_validate_on_a_local_cluster_gives_the_records_of_two_workers(tmp_path):
     dask, pool = _records(tmp_path / "dask"), _records(tmp_path / "pool")
     assert [r["index"] for r in dask] == [0, 1, 2, 3]
     assert dask == pool
+
+
+@pytest.mark.parametrize("extra, key", [
+    ("[noise]\nnutation_arcsec = 2.0\n", "noise.nutation_arcsec"),
+    ("[noise]\ngain_drift_percent = 1.0\n", "noise.gain_drift_percent"),
+    ("[noise]\nplanet_at_crossing = true\n", "noise.planet_at_crossing"),
+    ("[beams]\nellipticity = 0.1\n", "beams"),
+    ("[priors.beams]\nfwhm_frac_sd = 0.03\n", "priors.beams"),
+])
+def test_ring_only_options_refused_on_a_continuous_scan(tmp_path, capsys, extra, key):
+    """Options the crossing model does not read are refused in one line,
+    not ignored; a nutation of 0 (none, as the crossing model has by
+    default) is taken."""
+    text = Path(EXAMPLE).read_text()
+    section, body = extra.split("\n", 1)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text.replace(section + "\n", extra, 1) if section in text else text + "\n" + extra)
+    assert main(["simulate", "--config", str(cfg), "--rings", "24", "-o", str(tmp_path / "x.ecsv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0], err
+    zero = tmp_path / "z.toml"
+    zero.write_text(text.replace("[noise]\n", "[noise]\nnutation_arcsec = 0.0\n", 1))
+    load_config(zero)

@@ -281,6 +281,19 @@ def _validate_scan(config: "Config", source: str) -> None:
     if config.attitude.file:
         raise InputError(f"{source}: attitude.file", config.attitude.file,
                          'an attitude table is a ring scan: not with scanning.law = "spinning"')
+    ring_only = NoiseConfig()
+    for key in ("nutation_arcsec", "gain_drift_percent", "planet_at_crossing"):
+        value = getattr(config.noise, key)
+        if value != getattr(ring_only, key) and not (key == "nutation_arcsec" and value == 0):
+            raise InputError(f"{source}: noise.{key}", value,
+                             'a ring-scan option, not read with scanning.law = "spinning" '
+                             "(docs/crossings.md: the crossing model's noise)")
+    if not config.beams.is_default:
+        raise InputError(f"{source}: beams", "set", 'the true beams are circular with '
+                         'scanning.law = "spinning" (docs/crossings.md); [beams] is not read')
+    if config.priors.beams != type(config.priors.beams)():
+        raise InputError(f"{source}: priors.beams", "set", 'not read with scanning.law = '
+                         '"spinning": the commands\' crossing posterior has the table\'s beams')
 
 
 def _validate_preset(config: "Config", source: str) -> None:
