@@ -186,32 +186,43 @@ def _detector_list(text):
     return tuple(d.strip() for d in text.split(",") if d.strip())
 
 
-def _sample(sim, args, run, config=None):
+@contextmanager
+def _sampler_warnings():
+    """The sampler's warnings (not converged, a misfit accepted...) said once
+    each, as ``planck-bayes: warning: ...`` lines on standard error when the
+    block ends; arviz's own notices of a short chain left to the summary."""
     import warnings as _w
 
-    from planck_bayes.bayes.job import sample_posterior
     from planck_bayes.bayes.sampling.driver import ConvergenceWarning
 
-    with _run_lock(args.chains_dir, run), _w.catch_warnings(record=True) as caught:
+    with _w.catch_warnings(record=True) as caught:
         _w.simplefilter("always", ConvergenceWarning)
         _w.simplefilter("always", UserWarning)
-        out = sample_posterior(sim, run=run, chains_dir=args.chains_dir,
-                               detectors=_detector_list(args.detectors),
-                               ring_errors=not args.independent,
-                               model_diameter=not args.fixed_diameter, config=config,
-                               seed=args.sampler_seed, progress=not args.no_progress,
-                               max_steps=args.max_steps,
-                               marginalise_offsets=getattr(args, "marginalise_offsets", False),
-                               beams=getattr(args, "beams", "auto"),
-                               misfit="warn" if getattr(args, "accept_misfit", False) else "refuse")
-    said = set()
-    for w in caught:  # each once; arviz's own notices of a short chain left to the summary
-        text = str(w.message)
-        from_arviz = "arviz" in text.lower() or f"{os.sep}arviz{os.sep}" in str(w.filename)
-        if issubclass(w.category, UserWarning) and not from_arviz and text not in said:
-            said.add(text)
-            print(f"planck-bayes: warning: {text}", file=sys.stderr)
-    return out
+        try:
+            yield
+        finally:
+            said = set()
+            for w in caught:
+                text = str(w.message)
+                from_arviz = "arviz" in text.lower() or f"{os.sep}arviz{os.sep}" in str(w.filename)
+                if issubclass(w.category, UserWarning) and not from_arviz and text not in said:
+                    said.add(text)
+                    print(f"planck-bayes: warning: {text}", file=sys.stderr)
+
+
+def _sample(sim, args, run, config=None):
+    from planck_bayes.bayes.job import sample_posterior
+
+    with _run_lock(args.chains_dir, run), _sampler_warnings():
+        return sample_posterior(sim, run=run, chains_dir=args.chains_dir,
+                                detectors=_detector_list(args.detectors),
+                                ring_errors=not args.independent,
+                                model_diameter=not args.fixed_diameter, config=config,
+                                seed=args.sampler_seed, progress=not args.no_progress,
+                                max_steps=args.max_steps,
+                                marginalise_offsets=getattr(args, "marginalise_offsets", False),
+                                beams=getattr(args, "beams", "auto"),
+                                misfit="warn" if getattr(args, "accept_misfit", False) else "refuse")
 
 
 def _run_lock(chains_dir, run):

@@ -97,7 +97,7 @@ def _sample_crossings(args) -> int:
     import numpy as np
 
     from planck_bayes.bayes.crossing_job import file_sha256, sample_crossing_posterior
-    from planck_bayes.cli._common import _detector_list, _run_lock
+    from planck_bayes.cli._common import _detector_list, _run_lock, _sampler_warnings
     from planck_bayes.config import load_config
     from planck_bayes.simulation.crossing_mission import read_crossings
 
@@ -117,7 +117,7 @@ def _sample_crossings(args) -> int:
     if getattr(args, "attitude", None):
         crossings = _on_the_files_attitude(args, crossings, mission_config)
     run = args.run or Path(args.detections).stem
-    with _run_lock(args.chains_dir, run):
+    with _run_lock(args.chains_dir, run), _sampler_warnings():
         out = sample_crossing_posterior(
             crossings, given, table_sha256=file_sha256(args.detections), truth=truth, run=run,
             chains_dir=args.chains_dir, detectors=detectors, ring_errors=not args.independent,
