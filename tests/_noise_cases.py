@@ -32,6 +32,13 @@ W = 5
 
 def build(name, seed=0):
     """The operator of case ``name`` and (W, N) residuals for it."""
+    args, kw, r_psi, r_amp = arguments(name, seed)
+    return RingNoise(*args, **kw), r_psi, r_amp
+
+
+def arguments(name, seed=0):
+    """The arguments of case ``name``'s operator, ``(ring, phase_var,
+    amp_var)`` and its keywords, and (W, N) residuals for it."""
     o = CASES[name]
     rng = np.random.default_rng(seed)
     n_rings, per_ring, m = 6, 7, 4
@@ -65,10 +72,9 @@ def build(name, seed=0):
                   extra_var=rng.uniform(0.5, 2.0, q))
     if o["ar1"] is not None:
         kw.update(ar1=((0, 2), 0.7, 5.0))
-    op = RingNoise(ring, phase_var, amp_var if o["amplitudes"] else None, **kw)
     r_psi = rng.normal(size=(W, n))
     r_amp = rng.normal(size=(W, n)) * 2 if o["amplitudes"] else None
-    return op, r_psi, r_amp
+    return (ring, phase_var, amp_var if o["amplitudes"] else None), kw, r_psi, r_amp
 
 
 def _call(f, *args, **kwargs):

@@ -48,24 +48,54 @@ class RingCovariance:
 
     def _build_rings(self, j_psi, j_amp, prior_var, ar1, span):
         n_r = len(self._rings)
+        self._ar1 = None
         if ar1 is not None:  # the correlated components: more latent columns
             cols, var, length = ar1
             if not (var > 0 and length > 0):
                 raise ValueError("ar1: var and length must be positive")
-            cols = np.asarray(cols, dtype=np.int64)
+            self._ar1 = (np.asarray(cols, dtype=np.int64), float(var), float(length), span)
+            cols = self._ar1[0]
             j_psi = np.concatenate([j_psi, j_psi[:, cols]], axis=1)
             if j_amp is not None:
                 j_amp = np.concatenate([j_amp, j_amp[:, cols]], axis=1)
         self._j = RingResponses(self._r, n_r, j_psi, j_amp if self.use_amplitudes else None,
                                 self._w_psi, self._w_a)
+        self._factorise(prior_var)
+
+    def _factorise(self, prior_var):
+        """The latent precision's factor from the responses' ``J^T N^-1 J``
+        (overwritten) and the prior variances."""
         mat = self._j.normal
         m0 = len(prior_var)
         mat[:, np.arange(m0), np.arange(m0)] += 1.0 / prior_var
-        if ar1 is None:
+        if self._ar1 is None:
             self._factor = RingBlocks(mat, prior_var)
         else:
-            self._factor = AR1Chain(mat, prior_var, self._rings, self._r, len(cols), float(var),
-                                    float(length), span)
+            cols, var, length, span = self._ar1
+            self._factor = AR1Chain(mat, prior_var, self._rings, self._r, len(cols), var, length,
+                                    span)
+
+    def _refill_rings(self, j_amp, prior_var):
+        """The ring nuisances with other amplitude responses ``j_amp`` and
+        prior variances ``prior_var`` (the phases' responses kept): the
+        responses' values placed in their patterns, the factor rebuilt.
+
+        Raises
+        ------
+        ValueError
+            Without ring nuisances and amplitudes, or where ``j_amp`` or
+            ``prior_var`` has another shape than the operator's.
+        """
+        if self._j is None or not self.use_amplitudes:
+            raise ValueError("no ring nuisances' amplitude responses to replace")
+        j_amp = np.asarray(j_amp, dtype=float)
+        prior_var = np.asarray(prior_var, dtype=float)
+        if self._ar1 is not None:
+            j_amp = np.concatenate([j_amp, j_amp[:, self._ar1[0]]], axis=1)
+        if prior_var.shape != (self._j.m - (0 if self._ar1 is None else len(self._ar1[0])),):
+            raise ValueError(f"prior_var has shape {prior_var.shape}, not the operator's")
+        self._j = self._j.with_amplitudes(j_amp, self._w_a)
+        self._factorise(prior_var)
 
     @property
     def coupled_rings(self) -> bool:

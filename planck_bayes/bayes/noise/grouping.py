@@ -5,8 +5,9 @@ import numpy as np
 __all__ = ["sum_by_ring"]
 
 
-def sum_by_ring(values, ring, n_rings):
-    """``out[k] = sum of values[i] over ring[i] == k``, shape (n_rings, ...).
+def sum_by_ring(values, ring, n_rings, *, initial=None):
+    """``out[k] = initial[k] + sum of values[i] over ring[i] == k``, shape
+    (n_rings, ...).
 
     The terms of each ring are added in the detections' order, one after
     the other, as ``np.add.at`` adds them (the same floating-point sums):
@@ -21,10 +22,16 @@ def sum_by_ring(values, ring, n_rings):
     ring : ndarray of int, shape (N,)
         In ``0 .. n_rings - 1``.
     n_rings : int
+    initial : ndarray, shape (n_rings, ...), optional
+        What the sums start from (default zero; not overwritten): the sums
+        of earlier terms, so that ``sum_by_ring(b, r, n, initial=sum_by_ring(a,
+        r, n))`` adds the same numbers in the same order as
+        ``sum_by_ring(concatenate([a, b]), concatenate([r, r]), n)``.
     """
     values = np.asarray(values)
     ring = np.asarray(ring, dtype=np.int64)
-    out = np.zeros((n_rings,) + values.shape[1:], dtype=values.dtype)
+    out = (np.zeros((n_rings,) + values.shape[1:], dtype=values.dtype) if initial is None
+           else np.array(initial, dtype=values.dtype))
     if len(ring) == 0:
         return out
     order = np.argsort(ring, kind="stable")

@@ -2,6 +2,8 @@
 nuisances projected out, ``Pi`` (the package notes:
 :mod:`planck_bayes.bayes.noise`)."""
 
+import copy
+
 import numpy as np
 from scipy import sparse
 
@@ -63,33 +65,64 @@ class RingNoise(RingCovariance):
         super().__init__(ring, phase_var, amp_var, j_psi=j_psi, j_amp=j_amp, prior_var=prior_var,
                          ar1=ar1, span=np.asarray(group_block)[np.asarray(groups)] if grouped
                          else None)
-        self._linear = None
+        self._linear = self._linear_args = None
         if grouped or extra_var is not None:
-            self._build_linear(groups if grouped else None, profile, group_block, extra_psi,
-                               extra_amp, extra_var)
+            self._linear_args = (groups if grouped else None, profile, group_block, extra_psi,
+                                 extra_amp, extra_var)
+            self._build_linear(*self._linear_args)
 
-    def _build_linear(self, groups, profile, group_block, e_psi, e_amp, var):
+    def with_ring_amplitudes(self, j_amp, prior_var) -> "RingNoise":
+        """The same operator with other amplitude responses of the ring
+        nuisances ``j_amp`` (N, m) and other prior variances ``prior_var``
+        (m,): the white noise, the phases' responses, the AR(1) part, the
+        groups and the Gaussian-prior nuisances as they are (the
+        ring-error widths' nodes). Equal to ``RingNoise(..., j_amp=j_amp,
+        prior_var=prior_var)`` with this operator's other arguments, value
+        for value: the sparse maps that do not depend on ``j_amp`` are
+        shared, those that do are refilled in their patterns, found once
+        (:class:`~planck_bayes.bayes.noise.layout.Layout`).
+
+        Raises
+        ------
+        ValueError
+            Without ring nuisances and amplitudes, or where ``j_amp`` or
+            ``prior_var`` has another shape than this operator's.
+        """
+        out = copy.copy(self)
+        out._refill_rings(j_amp, prior_var)
+        if self._linear_args is not None:
+            out._build_linear(*self._linear_args, like=self._white)
+        return out
+
+    def _build_linear(self, groups, profile, group_block, e_psi, e_amp, var, like=None):
         """``K = [S, E]`` of the stacked residuals, its whitened operators,
         and the factors of ``G``: the groups' transit blocks (with the AR(1)
         coupling, its segments), then the Gaussian-prior nuisances' Schur
-        complement."""
+        complement. ``like``: the :class:`Whitened` of an operator with the
+        same ``K`` and white noise, whose ``K`` is taken as it is."""
         n, amp = self.n, self.use_amplitudes
         n_g = 0 if groups is None else len(group_block)
-        columns, s, blocks = [], None, None
-        if groups is not None:
-            self._g, self._s0, self.n_groups = np.asarray(groups), np.asarray(profile, float), n_g
-            s = sparse.csr_matrix((self._s0, (np.arange(n), self._g)), shape=(n, n_g))
-            columns.append(sparse.vstack([sparse.csr_matrix((n, n_g)), s]))
-        if var is not None:
-            var = np.asarray(var, dtype=float)
-            if np.any(var <= 0):
-                raise ValueError("extra_var must be positive")
-            e = [sparse.csr_matrix((n, len(var))) if x is None else sparse.csr_matrix(x)
-                 for x in (e_psi, e_amp)][:1 + amp]
-            columns.append(sparse.vstack(e))
-        root_w = np.sqrt(np.concatenate([self._w_psi, self._w_a]) if amp else self._w_psi)
-        self._white = Whitened(root_w, self._j, self._factor, sparse.hstack(columns).tocsr(),
-                               amplitudes_only=var is None)
+        var = None if var is None else np.asarray(var, dtype=float)
+        blocks = None
+        if like is None:
+            columns, s, e = [], None, None
+            if groups is not None:
+                self._g, self._s0, self.n_groups = np.asarray(groups), np.asarray(profile, float), n_g
+                s = sparse.csr_matrix((self._s0, (np.arange(n), self._g)), shape=(n, n_g))
+                columns.append(sparse.vstack([sparse.csr_matrix((n, n_g)), s]))
+            if var is not None:
+                if np.any(var <= 0):
+                    raise ValueError("extra_var must be positive")
+                e = [sparse.csr_matrix((n, len(var))) if x is None else sparse.csr_matrix(x)
+                     for x in (e_psi, e_amp)][:1 + amp]
+                columns.append(sparse.vstack(e))
+            self._k_parts = s, e
+            root_w = np.sqrt(np.concatenate([self._w_psi, self._w_a]) if amp else self._w_psi)
+            self._white = Whitened(root_w, self._j, self._factor, sparse.hstack(columns).tocsr(),
+                                   amplitudes_only=var is None)
+        else:  # S, E and K of the operator copied
+            s, e = self._k_parts
+            self._white = like.refilled(self._j, self._factor)
         if groups is not None:
             group_block = np.asarray(group_block)
             if self.coupled_rings:  # the blocks follow the AR(1) segments

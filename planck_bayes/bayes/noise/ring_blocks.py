@@ -2,10 +2,25 @@
 one ``m x m`` block ``M_r = P^-1 + J_r^T N_r^-1 J_r`` per ring, factorised
 once (``M_r = L_r L_r^T``)."""
 
+import functools
+
 import numpy as np
 from scipy import sparse
 
+from planck_bayes.bayes.noise.layout import Layout
+
 __all__ = ["RingBlocks"]
+
+
+@functools.lru_cache(maxsize=8)
+def _block_layout(n_r, m):
+    """The :class:`Layout` of the block-diagonal sparse matrix of ``n_r``
+    dense ``m x m`` blocks, from their values ring by ring, row by row."""
+    rows = np.repeat(np.arange(n_r * m), m)
+    cols = (np.arange(n_r)[:, None, None] * m + np.arange(m)[None, None, :]
+            + np.zeros((1, m, 1), dtype=np.int64)).ravel()
+    return Layout(lambda v: sparse.csr_matrix((v, (rows, cols)), shape=(n_r * m,) * 2),
+                  n_r * m * m)
 
 
 class RingBlocks:
@@ -64,11 +79,7 @@ class RingBlocks:
     def image(self, pk):
         """The linear nuisances' image ``L^-1 J^T N^-1 K`` in those
         coordinates, for their sparse (rings * m, G + Q) ``J^T N^-1 K``."""
-        m, n_r = self.m, self.n_rings
-        rows = np.repeat(np.arange(n_r * m), m)
-        cols = (np.arange(n_r)[:, None, None] * m + np.arange(m)[None, None, :]
-                + np.zeros((1, m, 1), dtype=np.int64)).ravel()
-        linv = sparse.csr_matrix((self.linv.ravel(), (rows, cols)), shape=(n_r * m,) * 2)
+        linv = _block_layout(self.n_rings, self.m).fill(self.linv.ravel())
         z = (linv @ pk).tocsr()
         z.eliminate_zeros()
         return z

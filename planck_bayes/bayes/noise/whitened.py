@@ -3,8 +3,12 @@ layout: the residuals times ``N^-1/2``, the phases' rows then the
 amplitudes' (detections down, walkers across), the layout of the sparse
 products (no strided arrays enter the element-wise work)."""
 
+import copy
+
 import numpy as np
 from scipy import sparse
+
+from planck_bayes.bayes.noise.layout import Layout
 
 __all__ = ["Whitened"]
 
@@ -31,16 +35,48 @@ class Whitened:
 
     def __init__(self, root_w, responses, factor, k, amplitudes_only):
         n = len(root_w) // 2 if amplitudes_only else 0
-        self.root_w, self.factor = root_w, factor
+        self.root_w = root_w
         self.rows = slice(n, None)
         self._ones = np.ones(len(root_w))
         self.k_stacked = k = sparse.csr_matrix(k)  # K, unwhitened
         kw = (sparse.diags(root_w[n:]) @ k[n:]).tocsr()
         self.k, self.k_t = kw, kw.T.tocsr()
+        self._layouts = {}
+        self._set_rings(responses, factor)
+
+    def refilled(self, responses, factor) -> "Whitened":
+        """The same ``K`` and white noise with other ring responses and
+        factor: ``K``'s operators shared, ``J^T N^-1/2`` placed in its
+        pattern (found once) where no entry of it is zero (otherwise scipy's
+        product, which drops the zeros)."""
+        out = copy.copy(self)
+        out._set_rings(responses, factor, refill=True)
+        return out
+
+    def _whitened_responses(self, p, refill):
+        """``J^T N^-1/2`` from ``J^T N^-1`` (``p``): scipy's product by the
+        diagonal, or (``refill``) each entry ``p_ij / root_w_j`` placed where
+        that product puts it."""
+        inv = 1.0 / self.root_w
+        if refill:
+            values = p.data * inv[p.indices]
+            if np.all(values != 0):  # the product keeps every entry
+                if "p" not in self._layouts:
+                    self._layouts["p"] = (p.indices, p.indptr, Layout(lambda v: sparse.csr_matrix(
+                        (v, p.indices, p.indptr), shape=p.shape) @ sparse.diags(np.ones(len(inv))),
+                        p.nnz))
+                indices, indptr, lay = self._layouts["p"]
+                if np.array_equal(indptr, p.indptr) and np.array_equal(indices, p.indices):
+                    return lay.fill(values)
+        return (p @ sparse.diags(inv)).tocsr()
+
+    def _set_rings(self, responses, factor, refill=False):
+        self.factor = factor
         self.p = self.z = self.image = None
+        k = self.k_stacked
         if responses is not None:
             p = responses.stacked()
-            self.p = (p @ sparse.diags(1.0 / root_w)).tocsr()  # J^T N^-1/2
+            self.p = self._whitened_responses(p, refill)  # J^T N^-1/2
             #: K's image in the ring factor's coordinates, (rings * m, G + Q)
             self.image = factor.image((p @ k).tocsr())
             # formed for the products where it is no denser than P (the

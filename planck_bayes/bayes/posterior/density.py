@@ -291,6 +291,24 @@ class Posterior(LogPosterior):
         the groups and their profile, the beams' and other nuisances)."""
         obs, e = self.obs, self.expansion
         var_a = obs.amp_err**2 if self.use_amplitudes else None
+        kw = self._ring_terms(peak)
+        if self.use_amplitudes:
+            kw.update(groups=self.groups, profile=e.s0, group_block=self._group_transit)
+        self.beam_nuisances = bn = beam_nuisances(e, peak, self.groups, self.beam_priors,
+                                                  self.width_scale)
+        self._shift = (0.0, 0.0)
+        if bn is not None:
+            kw.update(extra_psi=bn.e_psi, extra_amp=bn.e_amp, extra_var=bn.var)
+            self._shift = bn.shift()
+        return obs.ring, obs.phase_err**2, var_a, kw
+
+    def _ring_terms(self, peak) -> dict:
+        """The ring nuisances' keywords of the noise operator (``j_psi``,
+        ``j_amp``, ``prior_var``, and ``ar1`` with the correlated star
+        tracker), for the groups' peak amplitudes ``peak``: the ring errors'
+        first- and second-order responses, and the ring gain; empty without
+        ring nuisances."""
+        obs, e = self.obs, self.expansion
         kw = {}
         if self.responses is not None:
             j_psi, j_eta, prior_var, nutation = self.responses
@@ -322,15 +340,7 @@ class Posterior(LogPosterior):
                 kw["prior_var"] = np.concatenate([kw["prior_var"], [self.ring_gain**2]])
             else:
                 kw = dict(j_psi=np.zeros_like(g_amp), j_amp=g_amp, prior_var=np.array([self.ring_gain**2]))
-        if self.use_amplitudes:
-            kw.update(groups=self.groups, profile=e.s0, group_block=self._group_transit)
-        self.beam_nuisances = bn = beam_nuisances(e, peak, self.groups, self.beam_priors,
-                                                  self.width_scale)
-        self._shift = (0.0, 0.0)
-        if bn is not None:
-            kw.update(extra_psi=bn.e_psi, extra_amp=bn.e_amp, extra_var=bn.var)
-            self._shift = bn.shift()
-        return obs.ring, obs.phase_err**2, var_a, kw
+        return kw
 
     def with_widths(self, sigma_star_tracker=None, sigma_nutation=None) -> "Posterior":
         """The same posterior with other ring-error widths [rad] (None:
@@ -344,8 +354,23 @@ class Posterior(LogPosterior):
         if sigma_nutation is not None:
             out.sigma_nutation = float(sigma_nutation)
         out._ring_responses()
-        out.noise = out._noise(out.peak_amplitudes)
+        out.noise = out._noise_like(self)
         return out
+
+    def _noise_like(self, base) -> RingNoise:
+        """The noise operator at this posterior's widths, from ``base``'s (a
+        posterior that differs in its ring-error widths alone): where the
+        ring errors' phase responses are the same, only the amplitude
+        responses and the prior variances change, and
+        :meth:`RingNoise.with_ring_amplitudes` refills ``base``'s operator
+        (the same values as :meth:`_noise`'s build); otherwise it is built
+        afresh."""
+        a, b = self.responses, base.responses
+        if (a is None or b is None or not self.use_amplitudes or a.j_psi.shape != b.j_psi.shape
+                or not np.array_equal(a.nutation, b.nutation) or not np.array_equal(a.j_psi, b.j_psi)):
+            return self._noise(self.peak_amplitudes)
+        kw = self._ring_terms(self.peak_amplitudes)
+        return base.noise.with_ring_amplitudes(kw["j_amp"], kw["prior_var"])
 
     # ------------------------------------------------------------------
     def split(self, params):
