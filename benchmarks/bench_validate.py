@@ -3,6 +3,17 @@ process pool of ``--workers`` workers.
 
     python benchmarks/bench_validate.py                       # both targets
     python benchmarks/bench_validate.py --laplace 100 --emcee 0
+    python benchmarks/bench_validate.py --config examples/realistic_beams.toml \
+        --start 2008-09-15 --rings 1500 --laplace 100 --emcee 0   # the real beams' figure
+
+``--config FILE``, ``--start DATE``, ``--rings N``: the mission validated
+(default the built-in configuration), as ``planck-bayes validate`` takes
+them; ``--hyper-widths star_tracker,nutation`` (with ``--width-log-sd``,
+``--width-nodes``): those widths marginalised, as tests/test_validate.py's
+width-interval tests have them:
+
+    python benchmarks/bench_validate.py --start 2008-09-15 --rings 1500 --laplace 20 \
+        --emcee 0 --hyper-widths star_tracker,nutation --width-log-sd 0.5 --width-nodes 2
 
 Runs the default configuration's validation (the six globals and the four
 default detectors' offsets, focal plane fixed) with ``--method laplace``
@@ -48,8 +59,7 @@ def children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run(method: str, n: int, workers: int) -> dict:
-    config = load_config(None)
+def run(method: str, n: int, workers: int, config) -> dict:
     options = ValidationOptions(method=method)
     load0 = os.getloadavg()[0]
     cpu0 = children_cpu()
@@ -75,12 +85,29 @@ def main(argv=None) -> int:
     ap.add_argument("--laplace", type=int, default=1000, help="Laplace realisations (0: skip)")
     ap.add_argument("--emcee", type=int, default=200, help="emcee realisations (0: skip)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--config", default=None, help="mission TOML (default: the built-in one)")
+    ap.add_argument("--start", default=None, help="mission start date")
+    ap.add_argument("--rings", type=int, default=None, help="number of rings")
+    ap.add_argument("--hyper-widths", default=None,
+                    help="widths marginalised, comma-separated (priors.hyper_widths)")
+    ap.add_argument("--width-log-sd", type=float, default=None, help="priors.width_log_sd")
+    ap.add_argument("--width-nodes", type=int, default=None, help="priors.width_nodes")
     args = ap.parse_args(argv)
-    print(f"validate benchmark: {args.workers} workers, {os.cpu_count()} cores")
+    config = load_config(args.config)
+    over = {k: v for k, v in (("mission__start", args.start), ("mission__n_rings", args.rings),
+                              ("priors__hyper_widths", args.hyper_widths and
+                               args.hyper_widths.split(",")),
+                              ("priors__width_log_sd", args.width_log_sd),
+                              ("priors__width_nodes", args.width_nodes)) if v is not None}
+    config = config.override(**over) if over else config
+    print(f"validate benchmark: {args.workers} workers, {os.cpu_count()} cores; "
+          f"config {args.config or 'built-in'}, start {config.mission.start}, "
+          f"{config.mission.n_rings} rings, widths marginalised "
+          f"{list(config.priors.hyper_widths) or 'none'}")
     for method, n in (("laplace", args.laplace), ("emcee", args.emcee)):
         if n <= 0:
             continue
-        r = run(method, n, args.workers)
+        r = run(method, n, args.workers, config)
         print(f"\n{method}: {n} realisations in {r['wall']:.1f} s wall "
               f"(load average {r['load0']:.2f} before, {r['load1']:.2f} after)")
         print(f"  CPU per realisation: {r['cpu_per']:.2f} s")
