@@ -1,4 +1,5 @@
-"""Shared fixtures: one short simulated mission for the posterior's tests."""
+"""Shared fixtures: one short simulated mission for the posterior's tests;
+and the tests that share a module's fixture kept on one xdist worker."""
 
 import pytest
 
@@ -39,3 +40,37 @@ def realistic_beams():
     return replace(cfg, noise=NoiseConfig(), drift=DriftConfig(),
                    truth=replace(cfg.truth, drift_arcsec=Config().truth.drift_arcsec),
                    priors=replace(PriorsConfig(), beams=cfg.priors.beams))
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tests that share one of the module-scoped fixtures a test module
+    names in ``XDIST_SHARED`` (the expensive ones: a Monte Carlo of Tables
+    2-5, a simulated mission) are put in one ``xdist_group`` per module
+    and fixture, so that under ``-n`` (pyproject's ``--dist loadgroup``)
+    one worker builds the fixture once, instead of each worker that draws
+    one of its tests building it again. Every other test is scheduled on
+    its own; without ``-n`` the marks do nothing.
+
+    Raises
+    ------
+    pytest.UsageError
+        Where a name in ``XDIST_SHARED`` is not a fixture of its module
+        (renamed or removed) or not module-scoped.
+    """
+    for item in items:
+        module = getattr(item, "module", None)
+        shared = getattr(module, "XDIST_SHARED", ())
+        info = getattr(item, "_fixtureinfo", None)
+        if not shared or info is None:
+            continue
+        path = item.nodeid.split("::")[0]
+        used = []
+        for name in shared:
+            defs = info.name2fixturedefs.get(name) if name in info.names_closure else None
+            if not hasattr(module, name) or (defs and defs[-1].scope != "module"):
+                raise pytest.UsageError(f"{path}: XDIST_SHARED names {name!r}, not a "
+                                        "module-scoped fixture of the module")
+            if defs:
+                used.append(name)
+        if used:
+            item.add_marker(pytest.mark.xdist_group(f"{path}::{used[0]}"))

@@ -52,6 +52,10 @@ def test_clock_scales_epochs_to_first_and_last():
 
 
 # -- the default mission: the paper's eq. (1) is the special case --------------------
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("default_mission",)
+
+
 @pytest.fixture(scope="module")
 def default_mission():
     config = Config()

@@ -25,6 +25,10 @@ def _read(table):
                                        sigma_attitude_arcsec=5.0)
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("case",)
+
+
 @pytest.fixture(scope="module")
 def case(tmp_path_factory):
     truth = random_truth(np.random.default_rng(3))

@@ -122,6 +122,10 @@ def test_sample_phase_is_slerps(drift, wobble, tolerance):
 # -- statistics on known crossings ---------------------------------------------
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("simulated", "moderate")
+
+
 @pytest.fixture(scope="module")
 def fake():
     return make_fake(n_periods=2)

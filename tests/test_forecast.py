@@ -34,6 +34,10 @@ from planck_bayes.units import ARCSEC
 TINY = Config().override(mission__start="2008-09-15", mission__n_rings=600)
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("means",)
+
+
 @pytest.fixture(scope="module")
 def short_noise_free():
     return noise_free_simulation(SHORT)

@@ -19,6 +19,10 @@ from planck_bayes.simulation.simulator import simulate
 from planck_bayes.units import ARCSEC
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("wide",)
+
+
 @pytest.fixture(scope="module")
 def wide():
     """A short mission simulated with a 1.5 arcsec star tracker, its

@@ -87,6 +87,10 @@ def test_ring_split_matches_dense_algebra(extra):
     assert np.isclose(op.ring_logdet().sum() + op.shared_logdet(), op.logdet(), rtol=1e-14)
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("laplace_draws",)
+
+
 @pytest.fixture(scope="module")
 def laplace_draws(short_mission):
     """The short mission's posterior (one detector's offsets sampled) at

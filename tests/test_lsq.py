@@ -24,6 +24,10 @@ from planck_bayes.simulation.simulator import prepare, simulate
 from planck_bayes.units import ARCSEC
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("monte_carlo", "mission")
+
+
 @pytest.fixture(scope="module")
 def mission():
     config = Config()

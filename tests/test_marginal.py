@@ -61,6 +61,10 @@ def test_marginal_sampler_matches_plain_emcee(short_mission):
         assert abs(sm / sp - 1) < 4 * err_ratio, name
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("arcsec_offsets",)
+
+
 @pytest.fixture(scope="module")
 def arcsec_offsets():
     """The short mission with true detector offsets of arcsec (every

@@ -21,6 +21,10 @@ def _same(a, b):
         assert np.array_equal(a.single[k][0], b.single[k][0])
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("reference",)
+
+
 @pytest.fixture(scope="module")
 def reference():
     return run_monte_carlo(CONFIG, realisations=6, max_workers=1, chunk_size=6, progress=False)

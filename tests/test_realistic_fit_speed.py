@@ -167,6 +167,10 @@ class _ResponseBefore:
         return _detection_response_before(eta, self.radius, t_b, **self.kw)[1]
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("records_now", "realistic_posterior")
+
+
 @pytest.fixture(scope="module")
 def records_now():
     """Validate's records of two realistic realisations, as the code is."""

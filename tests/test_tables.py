@@ -39,6 +39,10 @@ def test_los_errors_by_hand():
     assert np.allclose(scan[0], 0, atol=1e-12) and np.allclose(cross[0], 0, atol=1e-12)
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("cells",)
+
+
 @pytest.fixture(scope="module")
 def cells(tmp_path_factory):
     out = tmp_path_factory.mktemp("tables") / "tables.json"

@@ -36,6 +36,10 @@ def _circles(t, signal, gap=1.0):
     return list(zip(np.split(t, cut), np.split(signal, cut)))
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("noisy",)
+
+
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
     """Noise-free list and streams (no star tracker, no nutation)."""

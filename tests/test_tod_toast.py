@@ -93,6 +93,10 @@ def write_toast_layout(path, source, *, coord="C", detector_flags=None, quat_shi
     return path
 
 
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("streams",)
+
+
 @pytest.fixture(scope="module")
 def streams():
     """Two rings' full streams at 100 Hz with noise, and the same streams with

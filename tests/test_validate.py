@@ -246,6 +246,10 @@ def test_bad_prior_in_toml(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------- the record file, damaged or shared
+#: module fixtures built once under -n: their tests on one worker (tests/conftest.py)
+XDIST_SHARED = ("two_records",)
+
+
 @pytest.fixture(scope="module")
 def two_records(tmp_path_factory):
     """The record file of two realisations, as the command writes it: the
