@@ -71,6 +71,8 @@ class Whitened:
         return (p @ sparse.diags(inv)).tocsr()
 
     def _set_rings(self, responses, factor, refill=False):
+        """What depends on the ring responses and factor: ``J^T N^-1/2`` and
+        ``K``'s image (``refill``: :meth:`refilled`'s)."""
         self.factor = factor
         self.p = self.z = self.image = None
         k = self.k_stacked

@@ -344,10 +344,12 @@ class Posterior(LogPosterior):
 
     def with_widths(self, sigma_star_tracker=None, sigma_nutation=None) -> "Posterior":
         """The same posterior with other ring-error widths [rad] (None:
-        unchanged): the responses' prior variances, the blur and the noise
-        operator rebuilt, the stand-in of the forward model, the reference
-        and the groups' peak amplitudes shared (the hyperparameters'
-        nodes, :mod:`planck_bayes.bayes.posterior.hyper`)."""
+        unchanged): the responses' prior variances and the blur rebuilt, the
+        noise operator refilled with the new amplitude responses and prior
+        variances (:meth:`_noise_like`: the values of a fresh build), the
+        stand-in of the forward model, the reference and the groups' peak
+        amplitudes shared (the hyperparameters' nodes,
+        :mod:`planck_bayes.bayes.posterior.hyper`)."""
         out = copy.copy(self)
         if sigma_star_tracker is not None:
             out.sigma_star_tracker = float(sigma_star_tracker)
