@@ -30,3 +30,20 @@ def test_the_same_sums_as_add_at(order):
 
 def test_no_detection():
     assert np.array_equal(sum_by_ring(np.zeros((0, 2)), np.zeros(0, dtype=int), 3), np.zeros((3, 2)))
+
+
+def test_sums_continued_from_earlier_terms_are_the_sums_of_both():
+    """``initial``: the sums of a first set of terms, continued with a
+    second, bit for bit the sums of both sets concatenated (each ring's
+    terms in the same order), the initial array left alone."""
+    rng = np.random.default_rng(4)
+    ring = rng.integers(0, 30, 300)
+    a = rng.standard_normal((300, 2, 2)) * 10.0 ** rng.uniform(-8, 8, (300, 1, 1))
+    b = rng.standard_normal((300, 2, 2)) * 10.0 ** rng.uniform(-8, 8, (300, 1, 1))
+    first = sum_by_ring(a, ring, 32)
+    kept = first.copy()
+    both = sum_by_ring(np.concatenate([a, b]), np.concatenate([ring, ring]), 32)
+    assert sum_by_ring(b, ring, 32, initial=first).tobytes() == both.tobytes()
+    assert first.tobytes() == kept.tobytes()
+    # the control: the two sets summed apart and then added round otherwise
+    assert not np.array_equal(first + sum_by_ring(b, ring, 32), both)
