@@ -100,7 +100,8 @@ from planck_bayes.mission.orbit import observer_of
 from planck_bayes.mission.scanning import spinning_scan_of
 from planck_bayes.model.crossing import closest_approach
 from planck_bayes.model.local_attitude import LinearPlanet, StreamAttitude
-from planck_bayes.model.photometry import brightness_temperature, disc_beam_response, ring_noise
+from planck_bayes.model.photometry import (brightness_temperature, disc_beam_response,
+                                           interpolated_brightness_table, ring_noise)
 from planck_bayes.model.quaternions import conjugate, detector_rotation, multiply, rotate
 from planck_bayes.units import ARCSEC, DEG, FWHM_TO_SIGMA
 
@@ -311,7 +312,8 @@ def _detect_source(source, config, fp, scan, planets, counts, rows):
     window_fwhm = float(config.tod.window_fwhm)
     quarter = 0.25 * scan.spin_period_s
     speed_nom = rate * np.sin(scan.boresight)
-    t_b_table = config.brightness_table()
+    # every channel of the focal plane, Table 1 interpolated in frequency where it lacks one
+    t_b_table = interpolated_brightness_table(config.brightness_table(), fp.channel_ghz[dets])
     where = getattr(source, "path", "TOD")
     probe = source.attitude(source.t_start, min(source.t_start + 600.0, source.t_stop))
     typical = float(np.median(np.diff(probe.t))) if len(probe.t) > 1 else np.inf
@@ -486,7 +488,9 @@ def detect_crossings(sources, config, *, focal_plane=None) -> CrossingDetections
         ``[scanning] law = "spinning"`` (its time zero ``mission.start``),
         ``mission`` (planets, boresight angle, observer, aberration),
         ``noise.snr_min``, ``noise.sigma_nu_arcsec``, ``noise.spin_rpm``,
-        ``[tod] window_fwhm``, the brightness table.
+        ``[tod] window_fwhm``, the brightness table (Table 1 interpolated
+        linearly in log frequency to the bands it lacks, as the crossing
+        simulator takes it).
     focal_plane : FocalPlane, optional
         The mission's (default: the configuration's).
 
