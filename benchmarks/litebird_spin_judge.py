@@ -2,7 +2,8 @@
 crossings on LiteBIRD's scan, made by litebird_sim's pointing code.
 
     python benchmarks/litebird_spin_judge.py -o DIR --config mission.toml
-        [--fknee-mhz 20] [--alpha 1] [--fmin-hz 1e-5] [--no-noise] [--no-star-tracker]
+        [--fknee-mhz 20] [--alpha 1] [--fmin-hz 1e-5] [--white-only] [--no-noise]
+        [--no-star-tracker]
 
 needs litebird_sim (``pip install ".[interop]"``). The configuration is a
 continuous scan (``[scanning] law = "spinning"``, its time zero
@@ -45,7 +46,8 @@ What makes the data (litebird_sim's code throughout the pointing):
 * white and 1/f noise from litebird_sim's ``add_noise_to_observations``
   (``one_over_f``, its ``toast`` model: the focal plane's NET,
   ``--fknee-mhz``, ``--alpha``, ``--fmin-hz``; defaults the IMo's 20 mHz,
-  1, 1e-5 Hz), one numpy Generator per file from the seed. The noise is
+  1, 1e-5 Hz; ``--white-only``: its ``white``), one numpy Generator per
+  file from the seed. The noise is
   generated over each file alone: 1/f power below one over the file's
   length (20-60 s) is not in it.
 
@@ -97,6 +99,7 @@ def _parse(argv):
     p.add_argument("--fknee-mhz", type=float, default=20.0, help="1/f knee [mHz] (the IMo's 20)")
     p.add_argument("--alpha", type=float, default=1.0, help="1/f slope (the IMo's 1)")
     p.add_argument("--fmin-hz", type=float, default=1e-5, help="1/f low-frequency limit [Hz]")
+    p.add_argument("--white-only", action="store_true", help="white noise only (no 1/f)")
     p.add_argument("--no-noise", action="store_true", help="signal only (no white or 1/f noise)")
     p.add_argument("--no-star-tracker", action="store_true",
                    help="the reconstructed attitude is the true one")
@@ -211,9 +214,9 @@ def main(argv=None) -> int:
               "offsets_arcsec": {str(n): [float(a) / ARCSEC, float(b) / ARCSEC]
                                  for n, a, b in zip(fp.names, truth.dx, truth.dy)},
               "star_tracker_arcsec": sigma_att / ARCSEC,
-              "noise": None if args.no_noise else {
-                  "model": "litebird_sim one_over_f (toast)", "fknee_mhz": args.fknee_mhz,
-                  "alpha": args.alpha, "fmin_hz": args.fmin_hz},
+              "noise": None if args.no_noise else {"model": "litebird_sim white"} if args.white_only
+              else {"model": "litebird_sim one_over_f (toast)", "fknee_mhz": args.fknee_mhz,
+                    "alpha": args.alpha, "fmin_hz": args.fmin_hz},
               "files": [], "pass_rotation_arcsec": {}}
     rates = np.unique(fp.f_samp_hz)
     if len(rates) != 1:
@@ -277,7 +280,7 @@ def main(argv=None) -> int:
             record["pass_rotation_arcsec"][str(int(kp))] = [float(v) / ARCSEC for v in epsilon[kp]]
         true_obs.tod[0] = signal.astype(true_obs.tod.dtype)
         if not args.no_noise:
-            lbs.add_noise_to_observations(true_obs, "one_over_f",
+            lbs.add_noise_to_observations(true_obs, "white" if args.white_only else "one_over_f",
                                           dets_random=[np.random.default_rng(file_seeds[k])])
         written = lbs.Observation(detectors=[dict(nominal_detectors[det])], n_samples_global=n,
                                   start_time_global=t0, sampling_rate_hz=rate)

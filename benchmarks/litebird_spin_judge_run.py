@@ -78,9 +78,10 @@ from pathlib import Path
 
 import numpy as np
 
-# one thread for BLAS and numba (litebird_sim's pointing) in this process and its children
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+#: One thread for BLAS and numba (litebird_sim's pointing) in the run and its children
+#: (``main`` sets each unless it is set).
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                    "NUMBA_NUM_THREADS")
 
 GLOBALS = ("psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1", "rho0", "rho1")
 CONSTANT_HALFWIDTH_ARCSEC = 60.0
@@ -103,6 +104,11 @@ def _parse(argv):
     p.add_argument("--realisations", type=int, default=50)
     p.add_argument("--seed", type=int, default=23, help="base seed (default 23)")
     p.add_argument("--days", type=float, default=7.0, help="the mission's span [days] (default 7)")
+    p.add_argument("--fknee-mhz", type=float, default=20.0,
+                   help="the 1/f noise's knee [mHz] (default the IMo's 20; 0: white noise only)")
+    p.add_argument("--star-tracker-arcsec", type=float, default=1.0,
+                   help="each pass's attitude error about each ecliptic axis [arcsec], in the "
+                        "data and the posterior (default 1)")
     p.add_argument("--records", type=Path, help="records file (default WORK_DIR/records.jsonl)")
     p.add_argument("--emcee-every", type=int, default=0,
                    help="also run emcee on every N-th realisation (default 0: none)")
@@ -115,6 +121,10 @@ def _parse(argv):
         raise SystemExit(2 if exc.code else 0)
     if args.realisations < 1:
         print(f"litebird_spin_judge_run: --realisations {args.realisations}: must be >= 1",
+              file=sys.stderr)
+        raise SystemExit(2)
+    if not args.fknee_mhz >= 0 or not args.star_tracker_arcsec >= 0:
+        print("litebird_spin_judge_run: --fknee-mhz and --star-tracker-arcsec must be >= 0",
               file=sys.stderr)
         raise SystemExit(2)
     if not args.days > 0:
@@ -138,7 +148,7 @@ def draw_truth(seed: int, k: int) -> dict:
             "mission_seed": int(ss.generate_state(1)[0])}
 
 
-def mission_toml(truth: dict, days: float) -> str:
+def mission_toml(truth: dict, days: float, star_tracker_arcsec: float = 1.0) -> str:
     """The realisation's mission configuration (module notes)."""
     g = truth["globals"]
     names = ", ".join(f'"{n}"' for n in DETECTORS)
@@ -146,7 +156,7 @@ def mission_toml(truth: dict, days: float) -> str:
              f"n_rings = {int(round(days * 24))}", "ring_hours = 1.0", 'planets = ["jupiter"]',
              "boresight_deg = 50.0", f"detectors = [{names}]", "", "[scanning]",
              'law = "spinning"', "", "[focal_plane]", 'preset = "litebird-like"', "", "[noise]",
-             "spin_rpm = 0.05", "snr_min = 5.0", "star_tracker_arcsec = 1.0",
+             "spin_rpm = 0.05", "snr_min = 5.0", f"star_tracker_arcsec = {star_tracker_arcsec!r}",
              "sigma_nu_arcsec = 0.0", "", "[tod]", 'time_scale = "tdb"', "", "[truth]"]
     lines += [f"{n}_arcsec = {g[n]!r}" for n in GLOBALS]
     lines += ['detector_offsets = "none"', "", "[truth.offsets]"]
@@ -215,6 +225,17 @@ def laplace(crossings, detectors):
     return post, x, cov
 
 
+def residual_chi2(post, x):
+    """The mode's phase and amplitude residuals over their stated errors,
+    each's sum of squares over the crossings (white errors; the passes'
+    attitude errors and the groups' peaks not counted)."""
+    r_psi, r_amp = post.residuals(np.asarray(x)[None])
+    n = len(post.obs.phase_err)
+    chi_psi = float(np.sum((r_psi[0] / post.obs.phase_err) ** 2)) / n
+    chi_amp = None if r_amp is None else float(np.sum((r_amp[0] / post.obs.amp_err) ** 2)) / n
+    return chi_psi, chi_amp
+
+
 def z_scores(post, x, cov, gauged):
     sd = np.sqrt(np.diag(cov))
     z = {n: float((m - gauged[n]) / s) for n, m, s in zip(post.names, x, sd)}
@@ -253,13 +274,16 @@ def run_one(k: int, args, generator) -> dict:
         shutil.rmtree(out)  # a realisation cut short: start it again
     out.mkdir(parents=True)
     config_path = out / "judge.toml"
-    config_path.write_text(mission_toml(truth, args.days), encoding="utf-8")
+    config_path.write_text(mission_toml(truth, args.days, args.star_tracker_arcsec),
+                           encoding="utf-8")
     record = {"k": k, "seed": args.seed, "mission_seed": truth["mission_seed"], "days": args.days,
+              "fknee_mhz": args.fknee_mhz, "star_tracker_arcsec": args.star_tracker_arcsec,
               "truth_arcsec": truth["globals"], "offsets_arcsec": truth["offsets"]}
     log = out / "log.txt"
     timing = {}
     t, c = time.perf_counter(), time.process_time()
-    status = generator.main(["-o", str(out), "--config", str(config_path)])
+    noise = ["--fknee-mhz", str(args.fknee_mhz)] if args.fknee_mhz > 0 else ["--white-only"]
+    status = generator.main(["-o", str(out), "--config", str(config_path), *noise])
     timing["generate_s"], timing["generate_cpu_s"] = time.perf_counter() - t, time.process_time() - c
     if status != 0:
         return {**record, "status": "failed", "stage": "generate", "exit": status, **timing}
@@ -292,6 +316,7 @@ def run_one(k: int, args, generator) -> dict:
         "names": list(post.names), "gauged_truth_arcsec": gauged,
         "mode_arcsec": [float(v) for v in x], "sd_arcsec": [float(v) for v in sd],
         "z": z, "d2": d2, "dof": len(post.names),
+        "chi2_per_crossing": dict(zip(("phase", "amplitude"), residual_chi2(post, x))),
         "z_law": z_law, "d2_law": d2_law, "sd_law_arcsec": [float(v) for v in sd_law],
         "time_z_chi2_red_median": float(np.median(np.asarray(table["chi2_red"], float)))})
     if args.emcee_every and k % args.emcee_every == 0:
@@ -424,6 +449,8 @@ def summarise_emcee(records: list[dict]) -> str:
 
 def main(argv=None) -> int:
     args = _parse(argv)
+    for var in THREAD_VARIABLES:
+        os.environ.setdefault(var, "1")
     args.work_dir.mkdir(parents=True, exist_ok=True)
     records_path = args.records or args.work_dir / "records.jsonl"
     records = read_records(records_path)
