@@ -454,6 +454,16 @@ def main(argv=None) -> int:
     args.work_dir.mkdir(parents=True, exist_ok=True)
     records_path = args.records or args.work_dir / "records.jsonl"
     records = read_records(records_path)
+    settings = {"days": args.days, "fknee_mhz": args.fknee_mhz,
+                "star_tracker_arcsec": args.star_tracker_arcsec}
+    defaults = {"fknee_mhz": 20.0, "star_tracker_arcsec": 1.0}  # records that predate the keys
+    for r in records:
+        other = {key: r.get(key, defaults.get(key)) for key in settings}
+        if r.get("seed") == args.seed and other != settings:
+            print(f"litebird_spin_judge_run: {records_path}: realisation {r.get('k')} was run with "
+                  f"{other}, not {settings}: use another --work-dir or --records",
+                  file=sys.stderr)
+            return 2
     if not args.summary_only:
         seen = {(r["seed"], r["k"]) for r in records}
         todo = [k for k in range(args.realisations) if (args.seed, k) not in seen]

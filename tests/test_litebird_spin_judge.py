@@ -122,3 +122,19 @@ def test_truths_differ_between_realisations_and_repeat_with_the_seed(tmp_path):
         assert np.allclose([truth.dx[i] / ARCSEC, truth.dy[i] / ARCSEC], a["offsets"][str(n)],
                            atol=1e-9)
     assert config.seed == a["mission_seed"] and config.tod.time_scale == "tdb"
+
+
+def test_records_of_other_settings_are_refused(tmp_path, capsys):
+    """A records file of another noise, span or attitude error is not
+    resumed or summarised with these: one line, status 2."""
+    run = _runner()
+    run._append(tmp_path / "records.jsonl", {"k": 0, "seed": 1, "status": "failed",
+                                             "stage": "detect", "exit": 2, "days": 7.0,
+                                             "fknee_mhz": 20.0, "star_tracker_arcsec": 1.0})
+    assert run.main(["--work-dir", str(tmp_path), "--seed", "1", "--realisations", "1",
+                     "--summary-only"]) == 1
+    capsys.readouterr()
+    assert run.main(["--work-dir", str(tmp_path), "--seed", "1", "--realisations", "1",
+                     "--fknee-mhz", "0"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "fknee_mhz" in err
