@@ -458,7 +458,7 @@ def main(argv=None) -> int:
                 "star_tracker_arcsec": args.star_tracker_arcsec}
     defaults = {"fknee_mhz": 20.0, "star_tracker_arcsec": 1.0}  # records that predate the keys
     for r in records:
-        other = {key: r.get(key, defaults.get(key)) for key in settings}
+        other = {key: r.get(key, defaults.get(key, value)) for key, value in settings.items()}
         if r.get("seed") == args.seed and other != settings:
             print(f"litebird_spin_judge_run: {records_path}: realisation {r.get('k')} was run with "
                   f"{other}, not {settings}: use another --work-dir or --records",
