@@ -56,7 +56,9 @@ needs litebird_sim (``pip install ".[interop]"``). Realisation k:
 One JSON line per realisation is appended to ``DIR/records.jsonl``
 (flushed and synced: an interruption loses at most the realisation under
 way; a rerun skips the realisations recorded, failures included, and a
-damaged last line is dropped with a warning); each realisation's files
+damaged last line is dropped with a warning; records of another
+``--days``, ``--fknee-mhz`` or ``--star-tracker-arcsec`` are refused, exit
+status 2); each realisation's files
 are removed once recorded (``--keep`` keeps them). The summary, per
 parameter (the six globals, then the offsets pooled): mean z, rms z, the
 coverage of mean +- 1 and 1.96 sd (68 % and 95 %), against the criterion
