@@ -14,7 +14,8 @@ within ``ETA_MAX_FWHM`` (2) FWHM of the planet on the scanning law (the
 package's search, ``find_crossings``; farther passes peak below 1.5e-5 of
 an on-axis one and get no file), it writes one file of that detector
 (``DIR/tod/passNNNN.h5``, by ``litebird_sim.write_list_of_observations``;
-a detector's passes less than two minutes apart share one) over its
+a detector's passes closer in time than 14 of its FWHM along the scan
+plus 60 s share one) over its
 nominal crossing +- ``PAD_FWHM`` (7) of its FWHM along the scan, and
 ``DIR/truth.json``.
 
