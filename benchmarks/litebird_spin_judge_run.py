@@ -318,6 +318,9 @@ def run_one(k: int, args, generator) -> dict:
         "names": list(post.names), "gauged_truth_arcsec": gauged,
         "mode_arcsec": [float(v) for v in x], "sd_arcsec": [float(v) for v in sd],
         "z": z, "d2": d2, "dof": len(post.names),
+        # the gauge prior fixes three combinations of the offsets, at zero in the
+        # mode and in the gauged truth alike: d2 has dof - 3 degrees of freedom
+        "gauge_constraints": 0 if post.gauge is None else int(post.gauge.shape[0]),
         "chi2_per_crossing": dict(zip(("phase", "amplitude"), residual_chi2(post, x))),
         "z_law": z_law, "d2_law": d2_law, "sd_law_arcsec": [float(v) for v in sd_law],
         "time_z_chi2_red_median": float(np.median(np.asarray(table["chi2_red"], float)))})
@@ -419,9 +422,10 @@ def summarise(records: list[dict], key: str = "z") -> tuple[str, bool]:
                 lines.append(_row(n, z)[2] + " |")
     if ok:
         d2 = np.array([r["d2" if key == "z" else "d2_law"] for r in ok])
-        dof = ok[0]["dof"]
+        dof = ok[0]["dof"] - ok[0].get("gauge_constraints", 3)
         lines += ["", f"squared Mahalanobis distance of the truth: mean {np.mean(d2):.2f} for "
-                  f"{dof} parameters, median {np.median(d2):.2f}, largest {np.max(d2):.1f}"]
+                  f"{dof} degrees of freedom ({ok[0]['dof']} parameters less the gauge's "
+                  f"{ok[0]['dof'] - dof}), median {np.median(d2):.2f}, largest {np.max(d2):.1f}"]
         if key == "z":
             cost = np.array([[r["generate_s"], r["detect_s"], r["posterior_s"], r["total_s"],
                               r["total_cpu_s"]] for r in ok])

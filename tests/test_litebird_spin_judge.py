@@ -32,7 +32,8 @@ def test_two_realisations_recover_their_truths_and_resume(tmp_path, monkeypatch,
     """Realisations 0 and 1 of base seed 5 (their truths from the script's
     prior, a week of Jupiter on six LFT detectors): each one's truth in the
     posterior's gauge within the chi-square's 0.9999 quantile of the
-    Laplace mode (squared Mahalanobis distance, 18 parameters), over 30
+    Laplace mode (squared Mahalanobis distance, 18 parameters less the
+    gauge's three combinations: 15 degrees of freedom), over 30
     crossings each, the files removed once recorded; a rerun runs nothing.
     A negative control: the truth NOT carried into the gauge (the offsets'
     mean and rotation, 25 arcsec and more, left out of the globals) is far
@@ -40,7 +41,10 @@ def test_two_realisations_recover_their_truths_and_resume(tmp_path, monkeypatch,
     pytest.importorskip("litebird_sim")
     from scipy.stats import chi2
 
-    bound = chi2.ppf(0.9999, 18)  # 49.19: a fair posterior exceeds it with probability 1e-4
+    # 15 degrees of freedom: 18 parameters less the three offset combinations the gauge
+    # prior fixes (zero in the mode and the gauged truth alike); 44.3, exceeded by a fair
+    # posterior with probability 1e-4
+    bound = chi2.ppf(0.9999, 15)
     monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
     run = _runner()
     assert run.main(["--work-dir", str(tmp_path), "--realisations", "2", "--seed", "5"]) in (0, 1)
@@ -50,7 +54,7 @@ def test_two_realisations_recover_their_truths_and_resume(tmp_path, monkeypatch,
         assert r["status"] == "ok", r
         assert r["n_crossings"] > 30
         assert set(run.GLOBALS) <= set(r["z"]) and len(r["z"]) == 6 + 2 * len(run.DETECTORS)
-        assert r["dof"] == 18 and r["d2"] < bound, r["z"]
+        assert r["dof"] == 18 and r["gauge_constraints"] == 3 and r["d2"] < bound, r["z"]
         json.dumps(r)
         # negative control: the truth as drawn, not in the gauge
         names, mode = r["names"], np.array(r["mode_arcsec"])
