@@ -14,9 +14,10 @@ needs litebird_sim (``pip install ".[interop]"``). Realisation k:
    the three linear drifts (``psi_ref1``, ``alpha_frp1``, ``rho1``, the
    change over the mission's clock, docs/drift.md) uniform within +-
    ``DRIFT_HALFWIDTH_ARCSEC`` (30); every detector's (dx, dy) normal with
-   ``OFFSET_SD_ARCSEC`` (60) sd, the posterior's own offset prior (one
-   pass measures an offset to some 5-40 arcsec, so the prior counts and the
-   truth must come from it: docs/litebird.md, "Validation and forecast").
+   ``OFFSET_SD_ARCSEC`` (60) sd, the posterior's own offset prior, so that
+   the truth's prior is the posterior's wherever it counts (a week measures
+   the offsets to 0.9-5.2 arcsec, where it hardly does; docs/litebird.md,
+   "Validation and forecast").
    The mission's seed (the star tracker's rotations, the noise) is the
    same SeedSequence's first word. The mission (:func:`mission_toml`):
    LiteBIRD's scan from 2025-02-10 (TDB time stamps), ``--days`` of it,
