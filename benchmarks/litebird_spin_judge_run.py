@@ -189,31 +189,19 @@ def gauged_truth(truth: dict, post) -> dict:
 
 def on_the_stream(crossings, paths, start, scan):
     """``crossings`` with each crossing's attitude the files' stream
-    (litebird_sim's quaternions, slerped), not the scanning law's."""
-    from dataclasses import replace
+    (litebird_sim's quaternions, slerped), not the scanning law's: the
+    package's :func:`~planck_bayes.tod.crossing_attitude.on_attitude_stream`,
+    as ``planck-bayes sample --attitude`` takes it."""
+    from contextlib import ExitStack
 
-    from astropy.time import Time
-
-    from planck_bayes.model.local_attitude import StreamAttitude
+    from planck_bayes.tod.crossing_attitude import on_attitude_stream
     from planck_bayes.tod.litebird import open_litebird
+    from planck_bayes.tod.sources import managed
 
-    ts, qs = [], []
-    for path in paths:
-        s = open_litebird(path, time_scale="tdb", focal_plane=crossings.focal_plane)
-        a = s.attitude(s.t_start, s.t_stop)
-        ts.append(a.t + float((s.epoch.time(0.0) - start).sec))
-        qs.append(a.quat)
-        if hasattr(s, "close"):
-            s.close()
-    t, q = np.concatenate(ts), np.concatenate(qs)
-    order = np.argsort(t, kind="stable")
-    t, q = t[order], q[order]
-    keep = np.concatenate([[True], np.diff(t) > 0])  # a knot shared by two files once
-    e1, e2 = crossings.epoch_jd
-    epoch_s = (Time(e1, e2, format="jd", scale="tdb") - start).sec + np.asarray(crossings.time_s)
-    attitude = StreamAttitude(t[keep], q[keep], epoch_s, 2 * np.pi / scan.spin_period_s,
-                              scan.boresight)
-    return replace(crossings, attitude=attitude)
+    with ExitStack() as stack:
+        sources = [stack.enter_context(managed(open_litebird(
+            path, time_scale="tdb", focal_plane=crossings.focal_plane))) for path in paths]
+        return on_attitude_stream(crossings, sources, start=start, scan=scan)
 
 
 def laplace(crossings, detectors):
