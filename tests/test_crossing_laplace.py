@@ -153,3 +153,24 @@ def test_the_marginal_needs_the_mode():
     post = _case(0.0)[0]
     with pytest.raises(ValueError, match="mode"):
         MarginalCrossings(SparseLaplace(post))
+
+
+@pytest.mark.parametrize("sigma_attitude_arcsec", [0.0, 5.0])
+def test_the_sparse_projection_is_the_noise_operators(sigma_attitude_arcsec):
+    """``NuisanceProjection.apply`` (the groups, then the passes) against
+    the noise operator's ``apply_pi`` (the passes, then the groups), at 5
+    points 1 arcsec about the mode: within 1e-10 of the largest value
+    (measured 2e-16 to 3e-15); and it kills the groups' flat-prior
+    amplitudes' columns (``Pi S = 0``) to 1e-10 of the weights' ``W S``."""
+    from planck_bayes.bayes.posterior.crossing_laplace import NuisanceProjection
+
+    post, x, cov, lap, xs, _ = _case(sigma_attitude_arcsec)
+    pi = NuisanceProjection(lap)
+    p = xs + np.random.default_rng(1).standard_normal((5, post.ndim))
+    r = post.residuals(p)
+    for u, v in zip(post.apply_pi(*r), pi.apply(*r)):
+        assert np.max(np.abs(u - v)) < 1e-10 * np.max(np.abs(u))
+    k = lap.nuisance_columns().toarray().T[:pi.n_groups]  # (G, 2N): S
+    u = np.concatenate(pi.apply(k[:, :lap.n], k[:, lap.n:]), axis=1)
+    white = lap._w * k
+    assert np.max(np.abs(u)) < 1e-10 * np.max(np.abs(white))

@@ -35,7 +35,9 @@ mode by Gauss-Newton from their conditional mean under the Laplace
 approximation (the gradient at each step's own point, the Laplace
 Hessian without the globals as the metric), and ``log p(theta) = log p0(theta) - chi2 / 2 + b^T H^-1 b / 2``
 there (the offsets' Jacobian by differentiating the stand-in's series,
-:func:`own_offset_slopes`). What is not modelled: a non-linear drift, the correlated star
+:func:`own_offset_slopes`; ``Pi r`` by :class:`NuisanceProjection`, the
+nuisances of the sparse system, not the noise operator's dense block of a
+transit's groups). What is not modelled: a non-linear drift, the correlated star
 tracker, the beams' nuisances, a ring gain (refused).
 """
 
@@ -45,7 +47,8 @@ import numpy as np
 import scipy.linalg
 from scipy import sparse
 
-__all__ = ["SparseLaplace", "LaplaceFactors", "MarginalCrossings", "own_offset_slopes"]
+__all__ = ["SparseLaplace", "LaplaceFactors", "MarginalCrossings", "NuisanceProjection",
+           "own_offset_slopes"]
 
 #: Crossing-evaluations of the residuals per chunk of parameter vectors:
 #: the series' (N, 14, W) products stay near 2e8 bytes.
@@ -230,6 +233,23 @@ class SparseLaplace:
                                                          np.concatenate(cols))),
                                  shape=(2 * n, self.n_unknowns))
 
+    def nuisance_columns(self):
+        """The nuisances' columns of the design, sparse (2N, G + m R): each
+        group's peak amplitude (``-S`` on its amplitudes' rows), then each
+        pass's attitude errors (``-J`` on its crossings' rows); constant."""
+        n, g = self.n, self.n_off
+        rows = [n + np.arange(n)]
+        cols = [self._groups]
+        vals = [-self._profile]
+        for k in range(self._m):
+            for o, j in enumerate((self._j_psi, self._j_amp)):
+                rows.append(o * n + np.arange(n))
+                cols.append(self.n_loc - g + self._r * self._m + k)
+                vals.append(-j[:, k])
+        return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                         np.concatenate(cols))),
+                                 shape=(2 * n, self.n_loc - g + self.n_ring))
+
     def _hessian(self, design):
         """``D^T W D`` plus the priors, and the gauge's coupling."""
         h = (design.T @ sparse.diags(self._w) @ design).tocsr()
@@ -390,6 +410,7 @@ class MarginalCrossings:
         cross = lap.factor.solve(e)  # (6, unknowns): the globals' columns of the covariance
         self._slope = np.linalg.solve(cross[:, lap.i_glob], cross[:, :lap.n_off])  # (6, 2 D)
         self._x = lap.x
+        self._pi = NuisanceProjection(lap)
 
     def _point(self, theta, delta):
         """At offsets ``delta`` (W, 2 D): ``b`` (minus the gradient of
@@ -410,7 +431,7 @@ class MarginalCrossings:
             j_psi = (r_psi[:, 1::2] - r_psi[:, 2::2]) / (2 * h)  # (W, 2, N)
             j_amp = (r_amp[:, 1::2] - r_amp[:, 2::2]) / (2 * h)
             r_psi, r_amp = r_psi[:, 0], r_amp[:, 0]
-        u_psi, u_amp = post.apply_pi(r_psi, r_amp)
+        u_psi, u_amp = self._pi.apply(r_psi, r_amp)
         grad = np.empty_like(delta)
         for c in range(2):  # d chi2/2 / d(dx | dy) of each detector
             grad[:, c::2] = (u_psi * j_psi[:, c] + u_amp * j_amp[:, c]) @ self._select
@@ -435,7 +456,7 @@ class MarginalCrossings:
         """``chi2`` (:meth:`_point`'s) at offsets ``delta``, evaluated."""
         post = self.post
         r_psi, r_amp = _residuals(post, np.concatenate([theta, delta], axis=1))
-        u_psi, u_amp = post.apply_pi(r_psi, r_amp)
+        u_psi, u_amp = self._pi.apply(r_psi, r_amp)
         chi2 = (np.sum(r_psi * u_psi, 1) + np.sum(r_amp * u_amp, 1)
                 + np.sum(delta**2, 1) / post.priors.offset_sd_arcsec**2)
         if self.lap._u is not None:
@@ -466,6 +487,63 @@ class MarginalCrossings:
             chi2 = np.where(reached - predicted > 1.0, reached, predicted)
             lp = -0.5 * np.sum((theta / self.post.priors.global_sd_arcsec) ** 2, 1) - 0.5 * chi2
         return np.where(np.isfinite(lp), lp, -np.inf)
+
+
+class NuisanceProjection:
+    """``Pi r``, the noise operator's projection
+    (:meth:`~planck_bayes.bayes.posterior.density.Posterior.apply_pi`),
+    through the sparse system's nuisances: ``Pi r = W (r + K a)`` with
+    ``a = -(K^T W K + P)^-1 K^T W r`` the nuisances' conditional minimum
+    (``K`` :meth:`SparseLaplace.nuisance_columns`, ``P`` their prior
+    precision, zero for the groups' flat amplitudes). The groups' block of
+    ``K^T W K`` is diagonal (a crossing is in one group); its Schur
+    complement over the passes' attitude errors is dense, ``m R`` square,
+    factorised once. The noise operator marginalises the passes first,
+    which leaves the groups of a transit one dense block (``G`` square, a
+    ``G^2`` product a walker); here a walker costs the ``K`` products and
+    one ``(m R)^2`` solve.
+
+    Parameters
+    ----------
+    laplace : SparseLaplace
+    """
+
+    def __init__(self, laplace: SparseLaplace):
+        lap = laplace
+        self.n, self._w = lap.n, lap._w
+        k = lap.nuisance_columns().tocsc()
+        self._k, self._kt = k.tocsr(), k.T.tocsr()
+        n_g = k.shape[1] - lap.n_ring
+        self.n_groups = n_g
+        kwk = (k.T @ sparse.diags(self._w) @ k).tocsr()
+        d = kwk.diagonal()[:n_g]
+        if np.any(d <= 0):
+            raise ValueError("a group without weight in the amplitudes")
+        self._d_inv = 1.0 / d
+        self._schur = None
+        if lap.n_ring:
+            b = kwk[:n_g, n_g:].toarray()  # (G, m R)
+            e = kwk[n_g:, n_g:].toarray() + np.diag(lap._prior[lap.n_loc:lap.n_loc + lap.n_ring])
+            self._b = sparse.csr_matrix(b)
+            s = e - b.T @ (self._d_inv[:, None] * b)
+            self._schur = scipy.linalg.cho_factor(0.5 * (s + s.T), lower=True)
+
+    def nuisances(self, r):
+        """The nuisances' conditional minimum ``a`` (W, G + m R) for
+        stacked residuals ``r`` (W, 2N) (phases, then amplitudes)."""
+        g = (self._kt @ (self._w * r).T)  # (G + m R, W)
+        n_g = self.n_groups
+        y = self._d_inv[:, None] * g[:n_g]
+        if self._schur is None:
+            return -y.T
+        z = scipy.linalg.cho_solve(self._schur, g[n_g:] - self._b.T @ y)
+        return -np.concatenate([y - self._d_inv[:, None] * (self._b @ z), z]).T
+
+    def apply(self, r_psi, r_amp):
+        """``Pi r`` of (W, N) phase and amplitude residuals: (u_psi, u_amp)."""
+        r = np.concatenate([r_psi, r_amp], axis=1)
+        u = self._w * (r + (self._k @ self.nuisances(r).T).T)
+        return u[:, :self.n], u[:, self.n:]
 
 
 class _Factor:
