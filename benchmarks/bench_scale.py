@@ -50,7 +50,7 @@ from astropy.time import Time  # noqa: E402
 from planck_bayes.bayes.model.crossing_surrogate import crossing_series  # noqa: E402
 from planck_bayes.bayes.posterior.crossing_density import CrossingPosterior  # noqa: E402
 from planck_bayes.bayes.posterior.crossing_laplace import (MarginalCrossings,  # noqa: E402
-                                                           SparseLaplace)
+                                                           PolynomialMarginal, SparseLaplace)
 from planck_bayes.mission.litebird_focalplane import litebird_like_focal_plane  # noqa: E402
 from planck_bayes.mission.scanning import SpinningScan  # noqa: E402
 from planck_bayes.model.geometry import CalibrationParameters  # noqa: E402
@@ -82,7 +82,7 @@ def stage(f):
     return out, time.process_time() - t0, tracemalloc.get_traced_memory()[1] - base
 
 
-def run(n_det, days, emcee_steps, seed=0, moves_name="stretch"):
+def run(n_det, days, emcee_steps, seed=0, moves_name="stretch", fit_steps=4000):
     rng = np.random.default_rng(seed)
     full = litebird_like_focal_plane()
     names = np.asarray(full.names)[np.unique(np.linspace(0, len(full) - 1, n_det).astype(int))]
@@ -139,23 +139,45 @@ def run(n_det, days, emcee_steps, seed=0, moves_name="stretch"):
     lp0, row["marginal_call"], row["marginal_mem"] = stage(lambda: marg(start))
     lp2 = MarginalCrossings(lap, refine=2)(start)
     row["refine_err"] = float(np.max(np.abs((lp0 - lp0.mean()) - (lp2 - lp2.mean()))))
+    fit, row["fit_build"], _ = stage(lambda: PolynomialMarginal(marg, x[:6], cov_g, seed=seed))
+    row["fit_terms"], row["fit_design"] = fit.n_terms, fit.n_design
+    row["fit_err"] = fit.error((1.0, 2.0, 3.0), n=16, seed=seed + 1)
+    u = rng.standard_normal((64, 6))
+    _, t_fit_call, _ = stage(lambda: fit(fit.theta(u)))
+    row["fit_call"] = t_fit_call / 64
+    if fit_steps:
+        row.update(_emcee(fit, fit.theta(0.1 * rng.standard_normal((32, 6))), fit_steps,
+                          moves_name, prefix="fit_"))
+        row["fit_ess1000"] += row["fit_build"]
+        draws = row.pop("fit_draws")
+        row["fit_sd_ratio"] = np.std(draws, axis=0) / np.sqrt(np.diag(cov_g))
+        row["fit_mean_z"] = (np.mean(draws, axis=0) - x[:6]) / np.sqrt(np.diag(cov_g))
     if emcee_steps:
-        import emcee
-
-        moves = None if moves_name == "stretch" else [(emcee.moves.DEMove(), 0.8),
-                                                     (emcee.moves.DESnookerMove(), 0.2)]
-        sampler = emcee.EnsembleSampler(32, 6, marg, vectorize=True, moves=moves)
-        _, t_run, _ = stage(lambda: sampler.run_mcmc(start, emcee_steps, progress=False))
-        chain = sampler.get_chain()
-        tau = float(np.max(emcee.autocorr.integrated_time(chain, quiet=True)))
-        per_step = t_run / emcee_steps
-        need = 5 * tau + 1000 * tau / 32
-        row["tau"], row["emcee_step"] = tau, per_step
-        row["ess_steps"] = need
-        row["ess1000"] = need * per_step
-        burn = int(5 * tau)
-        row["ess_reached"] = (emcee_steps - burn) * 32 / tau if emcee_steps > burn else 0.0
+        row.update(_emcee(marg, start, emcee_steps, moves_name))
+        row.pop("draws")
     return row
+
+
+def _emcee(logp, start, steps, moves_name, prefix=""):
+    """emcee on ``logp`` (32 walkers from ``start``, ``steps`` steps):
+    tau, CPU a step, the steps and CPU time to ESS 1000 (burn-in 5 tau),
+    the ESS reached, and the draws after the burn-in."""
+    import emcee
+
+    moves = None if moves_name == "stretch" else [(emcee.moves.DEMove(), 0.8),
+                                                 (emcee.moves.DESnookerMove(), 0.2)]
+    sampler = emcee.EnsembleSampler(32, 6, logp, vectorize=True, moves=moves)
+    state = emcee.State(start, random_state=np.random.RandomState(0).get_state())
+    _, t_run, _ = stage(lambda: sampler.run_mcmc(state, steps, progress=False))
+    chain = sampler.get_chain()
+    tau = float(np.max(emcee.autocorr.integrated_time(chain, quiet=True)))
+    per_step = t_run / steps
+    need = 5 * tau + 1000 * tau / 32
+    burn = int(5 * tau)
+    return {prefix + "tau": tau, prefix + "emcee_step": per_step, prefix + "ess_steps": need,
+            prefix + "ess1000": need * per_step, prefix + "run": t_run,
+            prefix + "ess_reached": (steps - burn) * 32 / tau if steps > burn else 0.0,
+            prefix + "draws": chain[burn:].reshape(-1, 6)}
 
 
 def year_passes():
@@ -176,8 +198,11 @@ def year_passes():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--detectors", type=int, nargs="+", default=[74, 500, 4500])
-    ap.add_argument("--days", type=float, default=2.0)
-    ap.add_argument("--emcee-steps", type=int, default=300)
+    ap.add_argument("--days", type=float, nargs="+", default=[2.0])
+    ap.add_argument("--emcee-steps", type=int, default=0,
+                    help="steps of emcee on MarginalCrossings itself (default none)")
+    ap.add_argument("--fit-steps", type=int, default=4000,
+                    help="steps of emcee on its PolynomialMarginal")
     ap.add_argument("--year", action="store_true")
     ap.add_argument("--moves", choices=("stretch", "de"), default="stretch",
                     help="emcee's moves: its default stretch, or DEMove 0.8 + DESnookerMove 0.2")
@@ -185,43 +210,14 @@ def main(argv=None):
     warnings.simplefilter("ignore")  # ERFA's "dubious year" after 2030
     tracemalloc.start()
     rows = []
-    for n_det in args.detectors:
-        row = run(n_det, args.days, args.emcee_steps, moves_name=args.moves)
-        rows.append(row)
-        print(f"\n{row['detectors']} detectors, {args.days:g} days of Jupiter: {row['crossings']} "
-              f"crossings above SNR 5 in {row['passes']} passes; border of the sparse system "
-              f"{row['border']} unknowns")
-        for key, what in (("search", "search (find_crossings)"), ("simulate", "simulation"),
-                          ("series_track", "series, track"), ("posterior", "posterior build"),
-                          ("laplace", "mode + Laplace, all offsets free")):
-            print(f"  {what:34s} {row[key]:9.2f} s CPU   heap peak "
-                  f"{row[key + '_mem'] / 2**20:8.0f} MiB")
-        print(f"  {'series, exact (scaled)':34s} {row['series_exact']:9.2f} s CPU")
-        print(f"  log posterior, every offset moved  {1e3 * row['logp_per_walker']:9.3f} ms "
-              f"CPU per walker")
-        print(f"  offsets-marginalised globals' log p: build {row['marginal_build']:.2f} s, "
-              f"{1e3 * row['marginal_call'] / 32:.2f} ms CPU per walker "
-              f"(heap peak {row['marginal_mem'] / 2**20:.0f} MiB a call of 32); against two "
-              f"refinements {row['refine_err']:.1e} nat at 1 sd")
-        print(f"  Laplace mode against the truth: globals' max |z| {row['globals_z_max']:.2f}, "
-              f"offsets' rms z {row['offsets_z_rms']:.2f} over the {row['seen']} detectors "
-              f"with crossings")
-        if "tau" in row:
-            how = "measured" if row["ess_reached"] >= 1000 else "estimated from tau and the step"
-            print(f"  emcee ({args.moves}), 32 walkers, {args.emcee_steps} steps: tau {row['tau']:.1f} steps, "
-                  f"{row['emcee_step']:.3f} s CPU a step; ESS 1000 (burn-in 5 tau) in "
-                  f"{row['ess_steps']:.0f} steps, {row['ess1000']:.1f} s CPU ({how}; ESS "
-                  f"{row['ess_reached']:.0f} reached)")
-    if len(rows) > 1:
-        n = np.log([r["crossings"] for r in rows])
-        print("\nslope of log CPU time against log crossings "
-              f"({', '.join(str(r['crossings']) for r in rows)} crossings):")
-        for key in ("search", "simulate", "series_exact", "series_track", "posterior",
-                    "logp_per_walker", "laplace", "marginal_call"):
-            print(f"  {key:16s} {np.polyfit(n, np.log([r[key] for r in rows]), 1)[0]:5.2f}")
-        print("slope of log heap peak against log crossings:")
-        for key in ("series_track_mem", "posterior_mem", "laplace_mem", "marginal_mem"):
-            print(f"  {key:16s} {np.polyfit(n, np.log([r[key] for r in rows]), 1)[0]:5.2f}")
+    for days in args.days:
+        for n_det in args.detectors:
+            row = run(n_det, days, args.emcee_steps, moves_name=args.moves,
+                      fit_steps=args.fit_steps)
+            row["days"] = days
+            rows.append(row)
+            _report(row, args)
+    _slopes(rows)
     if args.year:
         t0 = time.process_time()
         f = year_passes()[365.0]
@@ -229,6 +225,70 @@ def main(argv=None):
         print(f"\na year (2030) at the boresight: {len(f['det'])} passes within the band on "
               f"{len(days)} days ({time.process_time() - t0:.0f} s CPU)")
     print(f"\nprocess peak resident memory {_maxrss_mib():.0f} MiB")
+
+
+def _report(row, args):
+    print(f"\n{row['detectors']} detectors, {row['days']:g} days of Jupiter: {row['crossings']} "
+          f"crossings above SNR 5 in {row['passes']} passes; border of the sparse system "
+          f"{row['border']} unknowns")
+    for key, what in (("search", "search (find_crossings)"), ("simulate", "simulation"),
+                      ("series_track", "series, track"), ("posterior", "posterior build"),
+                      ("laplace", "mode + Laplace, all offsets free")):
+        print(f"  {what:34s} {row[key]:9.2f} s CPU   heap peak "
+              f"{row[key + '_mem'] / 2**20:8.0f} MiB")
+    print(f"  {'series, exact (scaled)':34s} {row['series_exact']:9.2f} s CPU")
+    print(f"  log posterior, every offset moved  {1e3 * row['logp_per_walker']:9.3f} ms "
+          f"CPU per walker")
+    print(f"  offsets-marginalised globals' log p (MarginalCrossings): build "
+          f"{row['marginal_build']:.2f} s, {1e3 * row['marginal_call'] / 32:.2f} ms CPU per walker "
+          f"(heap peak {row['marginal_mem'] / 2**20:.0f} MiB a call of 32); against two "
+          f"refinements {row['refine_err']:.1e} nat at 1 sd")
+    e = row["fit_err"]
+    print(f"  its PolynomialMarginal ({row['fit_terms']} monomials, {row['fit_design']} design "
+          f"points): build {row['fit_build']:.1f} s CPU, {1e6 * row['fit_call']:.1f} us CPU per "
+          f"walker; against MarginalCrossings {e[0]:.1e}, {e[1]:.1e}, {e[2]:.1e} nat at 1, 2, 3 sd")
+    print(f"  Laplace mode against the truth: globals' max |z| {row['globals_z_max']:.2f}, "
+          f"offsets' rms z {row['offsets_z_rms']:.2f} over the {row['seen']} detectors "
+          f"with crossings")
+    for prefix, what, steps in (("", "MarginalCrossings", args.emcee_steps),
+                                ("fit_", "PolynomialMarginal", args.fit_steps)):
+        if prefix + "tau" not in row:
+            continue
+        how = "measured" if row[prefix + "ess_reached"] >= 1000 else "estimated from tau and the step"
+        build = " with the fit's build" if prefix else ""
+        print(f"  emcee ({args.moves}) on {what}, 32 walkers, {steps} steps: tau "
+              f"{row[prefix + 'tau']:.1f} steps, {row[prefix + 'emcee_step']:.4f} s CPU a step; "
+              f"ESS 1000 (burn-in 5 tau) in {row[prefix + 'ess_steps']:.0f} steps, "
+              f"{row[prefix + 'ess1000']:.1f} s CPU{build} ({how}; ESS "
+              f"{row[prefix + 'ess_reached']:.0f} reached)")
+    if "fit_sd_ratio" in row:
+        print("    its sd over the Laplace sd: " + " ".join(f"{v:.3f}" for v in row["fit_sd_ratio"])
+              + "; mean from the mode [sd]: " + " ".join(f"{v:+.3f}" for v in row["fit_mean_z"]))
+
+
+COSTS = ("search", "simulate", "series_exact", "series_track", "posterior", "logp_per_walker",
+         "laplace", "marginal_call", "fit_build", "fit_call")
+
+
+def _slopes(rows):
+    """The slopes of log CPU time against log crossings: across the
+    detector counts at each span, and across the spans at each count."""
+    for label, key, other in (("detectors", "days", "detectors"), ("span", "detectors", "days")):
+        for value in sorted({r[key] for r in rows}):
+            group = [r for r in rows if r[key] == value]
+            if len(group) < 2:
+                continue
+            n = np.log([r["crossings"] for r in group])
+            where = f"{value:g} days" if key == "days" else f"{value} detectors"
+            print(f"\nslope of log CPU time against log crossings across the {label} ({where}; "
+                  + ", ".join(f"{r[other]:g}" for r in group) + f" {other}; "
+                  + ", ".join(str(r["crossings"]) for r in group) + " crossings):")
+            for c in COSTS:
+                print(f"  {c:16s} {np.polyfit(n, np.log([r[c] for r in group]), 1)[0]:5.2f}")
+            if label == "detectors":
+                print("slope of log heap peak against log crossings:")
+                for c in ("series_track_mem", "posterior_mem", "laplace_mem", "marginal_mem"):
+                    print(f"  {c:16s} {np.polyfit(n, np.log([r[c] for r in group]), 1)[0]:5.2f}")
 
 
 def _maxrss_mib():

@@ -37,7 +37,9 @@ Hessian without the globals as the metric), and ``log p(theta) = log p0(theta) -
 there (the offsets' Jacobian by differentiating the stand-in's series,
 :func:`own_offset_slopes`; ``Pi r`` by :class:`NuisanceProjection`, the
 nuisances of the sparse system, not the noise operator's dense block of a
-transit's groups). What is not modelled: a non-linear drift, the correlated star
+transit's groups). :class:`PolynomialMarginal` stands in for it: a
+polynomial in the whitened globals fitted to its log p near the mode, for
+emcee at a cost that does not grow with the crossings. What is not modelled: a non-linear drift, the correlated star
 tracker, the beams' nuisances, a ring gain (refused).
 """
 
@@ -48,7 +50,7 @@ import scipy.linalg
 from scipy import sparse
 
 __all__ = ["SparseLaplace", "LaplaceFactors", "MarginalCrossings", "NuisanceProjection",
-           "own_offset_slopes"]
+           "PolynomialMarginal", "own_offset_slopes"]
 
 #: Crossing-evaluations of the residuals per chunk of parameter vectors:
 #: the series' (N, 14, W) products stay near 2e8 bytes.
@@ -487,6 +489,146 @@ class MarginalCrossings:
             chi2 = np.where(reached - predicted > 1.0, reached, predicted)
             lp = -0.5 * np.sum((theta / self.post.priors.global_sd_arcsec) ** 2, 1) - 0.5 * chi2
         return np.where(np.isfinite(lp), lp, -np.inf)
+
+
+def _monomial_plan(n_var, degree):
+    """Each monomial of degree <= ``degree`` in ``n_var`` variables as
+    (parent, variable): the monomial is its parent's (an earlier one)
+    times that variable; the first, 1, has parent -1. Graded order, each
+    degree's monomials by non-decreasing variable indices."""
+    plan, last = [(-1, -1)], {0: -1}  # last variable of each monomial
+    previous = [0]
+    for _ in range(degree):
+        current = []
+        for parent in previous:
+            for v in range(max(last[parent], 0), n_var):
+                last[len(plan)] = v
+                current.append(len(plan))
+                plan.append((parent, v))
+        previous = current
+    return plan
+
+
+def _monomials(u, plan):
+    """The monomials of ``plan`` (:func:`_monomial_plan`) at ``u`` (W, n), (W, M)."""
+    out = np.empty((len(u), len(plan)))
+    out[:, 0] = 1.0
+    for k, (parent, v) in enumerate(plan[1:], start=1):
+        np.multiply(out[:, parent], u[:, v], out=out[:, k])
+    return out
+
+
+class PolynomialMarginal:
+    """A stand-in of the globals' marginal log p: a polynomial in the
+    whitened globals fitted to a reference marginal (:class:`MarginalCrossings`)
+    near its mode, whose cost does not depend on the crossings.
+
+    With ``u = L^-1 (theta - centre)`` (``L L^T`` the globals' Laplace
+    covariance), the reference's log p is evaluated at ``n_design``
+    points within ``|u| <= radius`` (directions uniform on the sphere, the
+    radius uniform in ``[0, radius]``, and the centre), and a polynomial of
+    ``degree`` in ``u`` (210 monomials at degree 4 in six globals) fitted
+    to them by least squares. A call evaluates the polynomial where
+    ``|u| <= radius``; beyond, where the fit is not held to anything, the
+    polynomial at the point's projection on the sphere less ``(|u|^2 -
+    radius^2) / 2``, the Laplace approximation's fall continued (a
+    Gaussian in six dimensions has ``P(|u| > 5) = 3.7e-4``: the tail there
+    is the Laplace's, not the reference's). This is an approximation of
+    the reference: its error against the reference is measured by
+    :meth:`error` at points not in the design.
+
+    Parameters
+    ----------
+    reference : callable
+        log p of globals (W, 6) [arcsec] -> (W,), e.g. :class:`MarginalCrossings`.
+    centre : array_like, shape (6,) [arcsec]
+        The globals' mode.
+    covariance : array_like, shape (6, 6) [arcsec^2]
+        Their Laplace covariance (:meth:`LaplaceFactors.globals_covariance`).
+    degree : int
+        The polynomial's degree (at least 2).
+    radius : float
+        The fit's reach in whitened globals (sd).
+    n_design : int, optional
+        Design points; default three times the monomials.
+    seed : int
+        Seed of the design's Generator.
+    chunk : int
+        Design points a call of the reference.
+
+    Raises
+    ------
+    ValueError
+        A degree below 2, fewer design points than monomials, a covariance
+        not positive definite, or a reference not finite at a design point.
+    """
+
+    def __init__(self, reference, centre, covariance, *, degree: int = 4, radius: float = 5.0,
+                 n_design: int | None = None, seed: int = 0, chunk: int = 64):
+        centre = np.asarray(centre, dtype=float)
+        n = len(centre)
+        if int(degree) < 2:
+            raise ValueError(f"degree must be at least 2, got {degree}")
+        self._plan = _monomial_plan(n, int(degree))
+        n_terms = len(self._plan)
+        n_design = 3 * n_terms if n_design is None else int(n_design)
+        if n_design < n_terms:
+            raise ValueError(f"{n_design} design points for {n_terms} monomials")
+        self.reference, self.centre, self.radius = reference, centre, float(radius)
+        self.ndim, self.names = n, list(getattr(reference, "names", [])) or None
+        self._l = np.linalg.cholesky(np.asarray(covariance, dtype=float))
+        self._l_inv = np.linalg.inv(self._l)
+        rng = np.random.default_rng(seed)
+        u = rng.standard_normal((n_design - 1, n))
+        u *= (self.radius * rng.uniform(size=(n_design - 1, 1))) / np.linalg.norm(u, axis=1)[:, None]
+        u = np.concatenate([np.zeros((1, n)), u])
+        theta = self.theta(u)
+        y = np.concatenate([np.asarray(reference(theta[a:a + chunk]), dtype=float)
+                            for a in range(0, n_design, chunk)])
+        if not np.all(np.isfinite(y)):
+            raise ValueError("the reference's log p is not finite at a design point")
+        self._y0 = y[0]
+        a = _monomials(u, self._plan)
+        self.coef, *_ = np.linalg.lstsq(a, y - self._y0, rcond=None)
+        fit = a @ self.coef
+        #: The fit's largest residual at the design points [nat].
+        self.design_error = float(np.max(np.abs(fit - (y - self._y0))))
+        self.n_design, self.n_terms = n_design, n_terms
+
+    def theta(self, u):
+        """Globals [arcsec] (W, 6) of whitened globals ``u`` (W, 6)."""
+        return self.centre + np.asarray(u, dtype=float) @ self._l.T
+
+    def whitened(self, theta):
+        """Whitened globals ``u`` (W, 6) of globals ``theta`` [arcsec] (W, 6)."""
+        return (np.asarray(theta, dtype=float) - self.centre) @ self._l_inv.T
+
+    def __call__(self, theta):
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        u = self.whitened(theta)
+        r2 = np.sum(u * u, axis=1)
+        far = r2 > self.radius**2
+        tail = np.zeros(len(u))
+        if np.any(far):
+            u = u.copy()
+            u[far] *= self.radius / np.sqrt(r2[far])[:, None]
+            tail[far] = 0.5 * (r2[far] - self.radius**2)
+        lp = self._y0 + _monomials(u, self._plan) @ self.coef - tail
+        return np.where(np.isfinite(lp), lp, -np.inf)
+
+    def error(self, radii=(1.0, 2.0, 3.0), *, n: int = 32, seed: int = 1):
+        """The fit against the reference at ``n`` random directions at each
+        whitened radius (not the design's points): the largest difference of
+        log p, each less its value at the centre [nat], one per radius."""
+        rng = np.random.default_rng(seed)
+        out = []
+        top = self.reference(self.centre[None])[0] - self(self.centre[None])[0]
+        for k in radii:
+            u = rng.standard_normal((n, self.ndim))
+            u *= k / np.linalg.norm(u, axis=1)[:, None]
+            theta = self.theta(u)
+            out.append(float(np.max(np.abs(self.reference(theta) - self(theta) - top))))
+        return np.array(out)
 
 
 class NuisanceProjection:
