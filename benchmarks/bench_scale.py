@@ -1,31 +1,36 @@
 """The crossing model's cost against the number of detectors and crossings.
 
-    python benchmarks/bench_scale.py [--detectors 74 500 4500] [--days 2]
-                                     [--emcee-steps 300] [--moves de] [--year]
+    python benchmarks/bench_scale.py [--detectors 74 500 4500] [--days 2 [14 ...]]
+                                     [--fit-steps 4000] [--emcee-steps 0] [--moves de] [--year]
 
-For each number of detectors (evenly spaced subsets of the LiteBIRD-like
-focal plane, ``litebird_like_focal_plane()``, all of them sampled) and
-``--days`` of Jupiter from 2030-03-15 on LiteBIRD's scan, with each pass's
-attitude off by 5 arcsec (marginalised), prints the CPU time (one thread)
-and the peak of the Python heap (tracemalloc) of each stage: the crossing
-search (``find_crossings``), the simulation, the series (exact: 33 Newton
-solves on the attitude a crossing, timed on at most 2000 crossings and
-scaled; track: ``method="track"``), the posterior's build (its attitude
-errors' responses), its log posterior per walker (64 walkers, every
-offset moved), the block-sparse mode and Laplace covariance with every
-offset free (``SparseLaplace``: two Gauss-Newton steps from the nominal,
-the posterior recentred there, one more step, the globals' and every
-detector's 2 x 2 covariance; the log posterior is then timed at 64 points
-1 sd about the mode), and
-the globals' posterior with the offsets marginalised
-(``MarginalCrossings``, 32 walkers a call; its default, one refinement,
-against two, at 32 draws 1 sd about the mode). Then emcee on that posterior
-(32 walkers, ``--emcee-steps``; ``--moves de``: DEMove 0.8 and
-DESnookerMove 0.2 instead of the stretch move), its autocorrelation time and the CPU time
+For each span (``--days``) and number of detectors (evenly spaced subsets
+of the LiteBIRD-like focal plane, ``litebird_like_focal_plane()``, all of
+them sampled), Jupiter from 2030-03-15 on LiteBIRD's scan, with each
+pass's attitude off by 5 arcsec (marginalised), prints the CPU time (one
+thread) and the peak of the Python heap (tracemalloc) of each stage: the
+crossing search (``find_crossings``), the simulation, the series (exact:
+33 Newton solves on the attitude a crossing, timed on at most 2000
+crossings and scaled; track: ``method="track"``), the posterior's build
+(its attitude errors' responses and noise operator), its log posterior per
+walker (64 walkers, every offset moved), the block-sparse mode and Laplace
+covariance with every offset free (``SparseLaplace``: two Gauss-Newton
+steps from the nominal, the posterior recentred there, one more step, the
+globals' and every detector's 2 x 2 covariance; the log posterior is then
+timed at 64 points 1 sd about the mode), the globals' posterior with the
+offsets marginalised (``MarginalCrossings``, 32 walkers a call; its
+default, one refinement, against two, at 32 draws 1 sd about the mode),
+and its polynomial stand-in (``PolynomialMarginal``: the build, its 630
+evaluations of ``MarginalCrossings`` included; its largest difference from
+it at 16 directions at 1, 2 and 3 sd; its cost a walker). Then emcee on
+the stand-in (32 walkers, ``--fit-steps``) and, with ``--emcee-steps``, on
+``MarginalCrossings`` itself (``--moves de``: emcee's DEMove, the
+package's driver's default, instead of the stretch move): the autocorrelation time and the CPU time
 to an effective sample size of 1000 (``steps to ESS 1000 = 1000 tau / 32``,
-with the burn-in of 5 tau), measured where the run reached it, estimated
-from tau and the cost of a step otherwise (said which). Last the slopes of
-log cost against log crossings across the detector counts.
+with the burn-in of 5 tau; the stand-in's build added), measured where
+the run reached it, estimated from tau and the cost of a step otherwise
+(said which), and the stand-in's sample sd over the Laplace sd. Last the
+slopes of log CPU time against log crossings, across the detector counts
+at each span and across the spans at each count.
 
 ``--year``: the passes of one detector at the boresight over 365 days,
 to scale the span's crossings to a year's.
@@ -164,8 +169,9 @@ def _emcee(logp, start, steps, moves_name, prefix=""):
     the ESS reached, and the draws after the burn-in."""
     import emcee
 
-    moves = None if moves_name == "stretch" else [(emcee.moves.DEMove(), 0.8),
-                                                 (emcee.moves.DESnookerMove(), 0.2)]
+    # DEMove alone, as the package's driver: emcee's mixture with
+    # DESnookerMove samples a 6-D Gaussian's sd 4-5 % low (docs/bayes.md)
+    moves = None if moves_name == "stretch" else emcee.moves.DEMove()
     sampler = emcee.EnsembleSampler(32, 6, logp, vectorize=True, moves=moves)
     state = emcee.State(start, random_state=np.random.RandomState(0).get_state())
     _, t_run, _ = stage(lambda: sampler.run_mcmc(state, steps, progress=False))
@@ -205,7 +211,7 @@ def main(argv=None):
                     help="steps of emcee on its PolynomialMarginal")
     ap.add_argument("--year", action="store_true")
     ap.add_argument("--moves", choices=("stretch", "de"), default="stretch",
-                    help="emcee's moves: its default stretch, or DEMove 0.8 + DESnookerMove 0.2")
+                    help="emcee's moves: its default stretch, or DEMove (the package's driver's)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")  # ERFA's "dubious year" after 2030
     tracemalloc.start()

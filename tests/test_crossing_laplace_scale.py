@@ -83,8 +83,8 @@ def test_the_polynomial_refuses_what_it_cannot_fit():
 
 @pytest.mark.slow
 def test_emcee_on_the_polynomial_samples_the_laplace():
-    """emcee (DEMove 0.8, DESnookerMove 0.2; 32 walkers, 2000 steps) on the
-    quartic (2000 steps): each global's mean within 4 Monte Carlo errors of the mode
+    """emcee (DEMove, the package driver's move; 32 walkers, 2000 steps) on
+    the quartic: each global's mean within 4 Monte Carlo errors of the mode
     and sd within 4 of the Laplace sd (the reference departs from its
     Laplace approximation by 9e-3 nat at 2 sd, a 0.3 % change of the sd at
     most); the control, the reference's log p times 0.8 (sd 1.118 times
@@ -95,8 +95,7 @@ def test_emcee_on_the_polynomial_samples_the_laplace():
     sd = np.sqrt(np.diag(fit._l @ fit._l.T))
 
     def sample(logp):
-        moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
-        sampler = emcee.EnsembleSampler(32, 6, logp, vectorize=True, moves=moves)
+        sampler = emcee.EnsembleSampler(32, 6, logp, vectorize=True, moves=emcee.moves.DEMove())
         start = fit.theta(0.1 * np.random.default_rng(7).standard_normal((32, 6)))
         state = emcee.State(start, random_state=np.random.RandomState(7).get_state())
         sampler.run_mcmc(state, 2000, progress=False)
