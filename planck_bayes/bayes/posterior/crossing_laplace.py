@@ -289,7 +289,8 @@ class SparseLaplace:
         x = h[:n_loc][:, border].tocsc()
         y = (a_inv @ x).tocsc()
         s = h[border][:, border].toarray() - (x.T @ y).toarray()
-        return _Factor(a_inv, y, scipy.linalg.lu_factor(s), s)
+        # S factorised in place: the border's one dense matrix held once
+        return _Factor(a_inv, y, scipy.linalg.lu_factor(s, overwrite_a=True, check_finite=False))
 
     def build(self, p):
         """The system at ``p`` [arcsec]: residuals, design and factors."""
@@ -689,11 +690,11 @@ class NuisanceProjection:
 
 
 class _Factor:
-    """``A^-1`` (sparse), ``Y = A^-1 X`` (sparse), the LU of ``S`` and ``S``."""
+    """``A^-1`` (sparse), ``Y = A^-1 X`` (sparse) and the LU of ``S``."""
 
-    def __init__(self, a_inv, y, lu, s):
-        self.a_inv, self.y, self.lu, self.s = a_inv, y, lu, s
-        self.n_loc = a_inv.shape[0]
+    def __init__(self, a_inv, y, lu):
+        self.a_inv, self.y, self.lu = a_inv, y, lu
+        self.n_loc, self.n_border = a_inv.shape[0], len(lu[1])
 
     def solve(self, g):
         """``H^-1 g`` for right-hand sides ``g`` (W, unknowns)."""
@@ -713,7 +714,7 @@ class LaplaceFactors:
         """The six globals' covariance [arcsec^2], (6, 6): ``S^-1``'s block."""
         lap = self._lap
         g = lap.i_glob - lap.n_loc
-        e = np.zeros((len(self._f.s), 6))
+        e = np.zeros((self._f.n_border, 6))
         e[g, np.arange(6)] = 1.0
         return scipy.linalg.lu_solve(self._f.lu, e)[g]
 
