@@ -366,10 +366,10 @@ class MarginalCrossings:
         tests/test_crossing_laplace.py's case (4 detectors), against eight
         refinements: none, log p within 2.3e-7 nat at 1 sd of the globals,
         2.9e-6 at 2 sd; one, 6e-10 at 2 sd. On benchmarks/bench_scale.py's
-        4500 detectors over 3 days, against six, log p less its mean over
-        32 draws: none, 3.4e-3 nat at 1 sd and 0.12 at 2 sd; one, 1.9e-4
-        and 0.028; two, 4.4e-5 and 8.8e-3 (MarginalOffsets' default, two,
-        1.3e-2 at 2 sd on its case). ``benchmarks/bench_scale.py`` prints
+        4500 detectors over 3 days (11628 crossings), against six, log p
+        less its mean over 32 directions at 1 and 2 sd: none, 2.0e-4 and
+        5.3e-4 nat; one, 5.2e-5 and 5.3e-5; two, 2.5e-5 and 1.5e-5
+        (MarginalOffsets' default, two, 1.3e-2 at 2 sd on its case). ``benchmarks/bench_scale.py`` prints
         the default's difference from two refinements.
     slopes : {"series", "differences"}
         The offsets' Jacobian at each step's point: the stand-in's series
