@@ -581,7 +581,8 @@ class PolynomialMarginal:
         self._l_inv = np.linalg.inv(self._l)
         rng = np.random.default_rng(seed)
         u = rng.standard_normal((n_design - 1, n))
-        u *= (self.radius * rng.uniform(size=(n_design - 1, 1))) / np.linalg.norm(u, axis=1)[:, None]
+        radii = self.radius * rng.uniform(size=(n_design - 1, 1))
+        u *= radii / np.linalg.norm(u, axis=1)[:, None]
         u = np.concatenate([np.zeros((1, n)), u])
         theta = self.theta(u)
         y = np.concatenate([np.asarray(reference(theta[a:a + chunk]), dtype=float)
