@@ -288,8 +288,9 @@ class SparseLaplace:
                                   shape=(n_loc, n_loc))
         x = h[:n_loc][:, border].tocsc()
         y = (a_inv @ x).tocsc()
-        s = h[border][:, border].toarray() - (x.T @ y).toarray()
-        # S factorised in place: the border's one dense matrix held once
+        # S formed from the sparse difference and factorised in place: the
+        # border's one dense matrix held once
+        s = (h[border][:, border] - x.T @ y).toarray()
         return _Factor(a_inv, y, scipy.linalg.lu_factor(s, overwrite_a=True, check_finite=False))
 
     def build(self, p):
