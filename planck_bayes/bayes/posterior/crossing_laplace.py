@@ -35,7 +35,11 @@ mode by Gauss-Newton from their conditional mean under the Laplace
 approximation (the gradient at each step's own point, the Laplace
 Hessian without the globals as the metric), and ``log p(theta) = log p0(theta) - chi2 / 2 + b^T H^-1 b / 2``
 there (the offsets' Jacobian by differentiating the stand-in's series,
-:func:`own_offset_slopes`). What is not modelled: a non-linear drift, the correlated star
+:func:`own_offset_slopes`; ``Pi r`` by :class:`NuisanceProjection`, the
+nuisances of the sparse system, not the noise operator's dense block of a
+transit's groups). :class:`PolynomialMarginal` stands in for it: a
+polynomial in the whitened globals fitted to its log p near the mode, for
+emcee at a cost that does not grow with the crossings. What is not modelled: a non-linear drift, the correlated star
 tracker, the beams' nuisances, a ring gain (refused).
 """
 
@@ -45,7 +49,8 @@ import numpy as np
 import scipy.linalg
 from scipy import sparse
 
-__all__ = ["SparseLaplace", "LaplaceFactors", "MarginalCrossings", "own_offset_slopes"]
+__all__ = ["SparseLaplace", "LaplaceFactors", "MarginalCrossings", "NuisanceProjection",
+           "PolynomialMarginal", "own_offset_slopes"]
 
 #: Crossing-evaluations of the residuals per chunk of parameter vectors:
 #: the series' (N, 14, W) products stay near 2e8 bytes.
@@ -230,6 +235,23 @@ class SparseLaplace:
                                                          np.concatenate(cols))),
                                  shape=(2 * n, self.n_unknowns))
 
+    def nuisance_columns(self):
+        """The nuisances' columns of the design, sparse (2N, G + m R): each
+        group's peak amplitude (``-S`` on its amplitudes' rows), then each
+        pass's attitude errors (``-J`` on its crossings' rows); constant."""
+        n, g = self.n, self.n_off
+        rows = [n + np.arange(n)]
+        cols = [self._groups]
+        vals = [-self._profile]
+        for k in range(self._m):
+            for o, j in enumerate((self._j_psi, self._j_amp)):
+                rows.append(o * n + np.arange(n))
+                cols.append(self.n_loc - g + self._r * self._m + k)
+                vals.append(-j[:, k])
+        return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                         np.concatenate(cols))),
+                                 shape=(2 * n, self.n_loc - g + self.n_ring))
+
     def _hessian(self, design):
         """``D^T W D`` plus the priors, and the gauge's coupling."""
         h = (design.T @ sparse.diags(self._w) @ design).tocsr()
@@ -266,8 +288,10 @@ class SparseLaplace:
                                   shape=(n_loc, n_loc))
         x = h[:n_loc][:, border].tocsc()
         y = (a_inv @ x).tocsc()
-        s = h[border][:, border].toarray() - (x.T @ y).toarray()
-        return _Factor(a_inv, y, scipy.linalg.lu_factor(s), s)
+        # S formed from the sparse difference and factorised in place: the
+        # border's one dense matrix held once
+        s = (h[border][:, border] - x.T @ y).toarray()
+        return _Factor(a_inv, y, scipy.linalg.lu_factor(s, overwrite_a=True, check_finite=False))
 
     def build(self, p):
         """The system at ``p`` [arcsec]: residuals, design and factors."""
@@ -343,10 +367,10 @@ class MarginalCrossings:
         tests/test_crossing_laplace.py's case (4 detectors), against eight
         refinements: none, log p within 2.3e-7 nat at 1 sd of the globals,
         2.9e-6 at 2 sd; one, 6e-10 at 2 sd. On benchmarks/bench_scale.py's
-        4500 detectors over 3 days, against six, log p less its mean over
-        32 draws: none, 3.4e-3 nat at 1 sd and 0.12 at 2 sd; one, 1.9e-4
-        and 0.028; two, 4.4e-5 and 8.8e-3 (MarginalOffsets' default, two,
-        1.3e-2 at 2 sd on its case). ``benchmarks/bench_scale.py`` prints
+        4500 detectors over 3 days (11628 crossings), against six, log p
+        less its mean over 32 directions at 1 and 2 sd: none, 2.0e-4 and
+        5.3e-4 nat; one, 5.2e-5 and 5.3e-5; two, 2.5e-5 and 1.5e-5
+        (MarginalOffsets' default, two, 1.3e-2 at 2 sd on its case). ``benchmarks/bench_scale.py`` prints
         the default's difference from two refinements.
     slopes : {"series", "differences"}
         The offsets' Jacobian at each step's point: the stand-in's series
@@ -390,6 +414,7 @@ class MarginalCrossings:
         cross = lap.factor.solve(e)  # (6, unknowns): the globals' columns of the covariance
         self._slope = np.linalg.solve(cross[:, lap.i_glob], cross[:, :lap.n_off])  # (6, 2 D)
         self._x = lap.x
+        self._pi = NuisanceProjection(lap)
 
     def _point(self, theta, delta):
         """At offsets ``delta`` (W, 2 D): ``b`` (minus the gradient of
@@ -410,7 +435,7 @@ class MarginalCrossings:
             j_psi = (r_psi[:, 1::2] - r_psi[:, 2::2]) / (2 * h)  # (W, 2, N)
             j_amp = (r_amp[:, 1::2] - r_amp[:, 2::2]) / (2 * h)
             r_psi, r_amp = r_psi[:, 0], r_amp[:, 0]
-        u_psi, u_amp = post.apply_pi(r_psi, r_amp)
+        u_psi, u_amp = self._pi.apply(r_psi, r_amp)
         grad = np.empty_like(delta)
         for c in range(2):  # d chi2/2 / d(dx | dy) of each detector
             grad[:, c::2] = (u_psi * j_psi[:, c] + u_amp * j_amp[:, c]) @ self._select
@@ -435,7 +460,7 @@ class MarginalCrossings:
         """``chi2`` (:meth:`_point`'s) at offsets ``delta``, evaluated."""
         post = self.post
         r_psi, r_amp = _residuals(post, np.concatenate([theta, delta], axis=1))
-        u_psi, u_amp = post.apply_pi(r_psi, r_amp)
+        u_psi, u_amp = self._pi.apply(r_psi, r_amp)
         chi2 = (np.sum(r_psi * u_psi, 1) + np.sum(r_amp * u_amp, 1)
                 + np.sum(delta**2, 1) / post.priors.offset_sd_arcsec**2)
         if self.lap._u is not None:
@@ -468,12 +493,210 @@ class MarginalCrossings:
         return np.where(np.isfinite(lp), lp, -np.inf)
 
 
-class _Factor:
-    """``A^-1`` (sparse), ``Y = A^-1 X`` (sparse), the LU of ``S`` and ``S``."""
+def _monomial_plan(n_var, degree):
+    """Each monomial of degree <= ``degree`` in ``n_var`` variables as
+    (parent, variable): the monomial is its parent's (an earlier one)
+    times that variable; the first, 1, has parent -1. Graded order, each
+    degree's monomials by non-decreasing variable indices."""
+    plan, last = [(-1, -1)], {0: -1}  # last variable of each monomial
+    previous = [0]
+    for _ in range(degree):
+        current = []
+        for parent in previous:
+            for v in range(max(last[parent], 0), n_var):
+                last[len(plan)] = v
+                current.append(len(plan))
+                plan.append((parent, v))
+        previous = current
+    return plan
 
-    def __init__(self, a_inv, y, lu, s):
-        self.a_inv, self.y, self.lu, self.s = a_inv, y, lu, s
-        self.n_loc = a_inv.shape[0]
+
+def _monomials(u, plan):
+    """The monomials of ``plan`` (:func:`_monomial_plan`) at ``u`` (W, n), (W, M)."""
+    out = np.empty((len(u), len(plan)))
+    out[:, 0] = 1.0
+    for k, (parent, v) in enumerate(plan[1:], start=1):
+        np.multiply(out[:, parent], u[:, v], out=out[:, k])
+    return out
+
+
+class PolynomialMarginal:
+    """A stand-in of the globals' marginal log p: a polynomial in the
+    whitened globals fitted to a reference marginal (:class:`MarginalCrossings`)
+    near its mode, whose cost does not depend on the crossings.
+
+    With ``u = L^-1 (theta - centre)`` (``L L^T`` the globals' Laplace
+    covariance), the reference's log p is evaluated at ``n_design``
+    points within ``|u| <= radius`` (directions uniform on the sphere, the
+    radius uniform in ``[0, radius]``, and the centre), and a polynomial of
+    ``degree`` in ``u`` (210 monomials at degree 4 in six globals) fitted
+    to them by least squares. A call evaluates the polynomial where
+    ``|u| <= radius``; beyond, where the fit is not held to anything, the
+    polynomial at the point's projection on the sphere less ``(|u|^2 -
+    radius^2) / 2``, the Laplace approximation's fall continued (a
+    Gaussian in six dimensions has ``P(|u| > 5) = 3.7e-4``: the tail there
+    is the Laplace's, not the reference's). This is an approximation of
+    the reference: its error against the reference is measured by
+    :meth:`error` at points not in the design.
+
+    Parameters
+    ----------
+    reference : callable
+        log p of globals (W, 6) [arcsec] -> (W,), e.g. :class:`MarginalCrossings`.
+    centre : array_like, shape (6,) [arcsec]
+        The globals' mode.
+    covariance : array_like, shape (6, 6) [arcsec^2]
+        Their Laplace covariance (:meth:`LaplaceFactors.globals_covariance`).
+    degree : int
+        The polynomial's degree (at least 2).
+    radius : float
+        The fit's reach in whitened globals (sd).
+    n_design : int, optional
+        Design points; default three times the monomials.
+    seed : int
+        Seed of the design's Generator.
+    chunk : int
+        Design points a call of the reference.
+
+    Raises
+    ------
+    ValueError
+        A degree below 2, fewer design points than monomials, a covariance
+        not positive definite, or a reference not finite at a design point.
+    """
+
+    def __init__(self, reference, centre, covariance, *, degree: int = 4, radius: float = 5.0,
+                 n_design: int | None = None, seed: int = 0, chunk: int = 64):
+        centre = np.asarray(centre, dtype=float)
+        n = len(centre)
+        if int(degree) < 2:
+            raise ValueError(f"degree must be at least 2, got {degree}")
+        self._plan = _monomial_plan(n, int(degree))
+        n_terms = len(self._plan)
+        n_design = 3 * n_terms if n_design is None else int(n_design)
+        if n_design < n_terms:
+            raise ValueError(f"{n_design} design points for {n_terms} monomials")
+        self.reference, self.centre, self.radius = reference, centre, float(radius)
+        self.ndim, self.names = n, list(getattr(reference, "names", [])) or None
+        self._l = np.linalg.cholesky(np.asarray(covariance, dtype=float))
+        self._l_inv = np.linalg.inv(self._l)
+        rng = np.random.default_rng(seed)
+        u = rng.standard_normal((n_design - 1, n))
+        radii = self.radius * rng.uniform(size=(n_design - 1, 1))
+        u *= radii / np.linalg.norm(u, axis=1)[:, None]
+        u = np.concatenate([np.zeros((1, n)), u])
+        theta = self.theta(u)
+        y = np.concatenate([np.asarray(reference(theta[a:a + chunk]), dtype=float)
+                            for a in range(0, n_design, chunk)])
+        if not np.all(np.isfinite(y)):
+            raise ValueError("the reference's log p is not finite at a design point")
+        self._y0 = y[0]
+        a = _monomials(u, self._plan)
+        self.coef, *_ = np.linalg.lstsq(a, y - self._y0, rcond=None)
+        fit = a @ self.coef
+        #: The fit's largest residual at the design points [nat].
+        self.design_error = float(np.max(np.abs(fit - (y - self._y0))))
+        self.n_design, self.n_terms = n_design, n_terms
+
+    def theta(self, u):
+        """Globals [arcsec] (W, 6) of whitened globals ``u`` (W, 6)."""
+        return self.centre + np.asarray(u, dtype=float) @ self._l.T
+
+    def whitened(self, theta):
+        """Whitened globals ``u`` (W, 6) of globals ``theta`` [arcsec] (W, 6)."""
+        return (np.asarray(theta, dtype=float) - self.centre) @ self._l_inv.T
+
+    def __call__(self, theta):
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        u = self.whitened(theta)
+        r2 = np.sum(u * u, axis=1)
+        far = r2 > self.radius**2
+        tail = np.zeros(len(u))
+        if np.any(far):
+            u = u.copy()
+            u[far] *= self.radius / np.sqrt(r2[far])[:, None]
+            tail[far] = 0.5 * (r2[far] - self.radius**2)
+        lp = self._y0 + _monomials(u, self._plan) @ self.coef - tail
+        return np.where(np.isfinite(lp), lp, -np.inf)
+
+    def error(self, radii=(1.0, 2.0, 3.0), *, n: int = 32, seed: int = 1):
+        """The fit against the reference at ``n`` random directions at each
+        whitened radius (not the design's points): the largest difference of
+        log p, each less its value at the centre [nat], one per radius."""
+        rng = np.random.default_rng(seed)
+        out = []
+        top = self.reference(self.centre[None])[0] - self(self.centre[None])[0]
+        for k in radii:
+            u = rng.standard_normal((n, self.ndim))
+            u *= k / np.linalg.norm(u, axis=1)[:, None]
+            theta = self.theta(u)
+            out.append(float(np.max(np.abs(self.reference(theta) - self(theta) - top))))
+        return np.array(out)
+
+
+class NuisanceProjection:
+    """``Pi r``, the noise operator's projection
+    (:meth:`~planck_bayes.bayes.posterior.density.Posterior.apply_pi`),
+    through the sparse system's nuisances: ``Pi r = W (r + K a)`` with
+    ``a = -(K^T W K + P)^-1 K^T W r`` the nuisances' conditional minimum
+    (``K`` :meth:`SparseLaplace.nuisance_columns`, ``P`` their prior
+    precision, zero for the groups' flat amplitudes). The groups' block of
+    ``K^T W K`` is diagonal (a crossing is in one group); its Schur
+    complement over the passes' attitude errors is dense, ``m R`` square,
+    factorised once. The noise operator marginalises the passes first,
+    which leaves the groups of a transit one dense block (``G`` square, a
+    ``G^2`` product a walker); here a walker costs the ``K`` products and
+    one ``(m R)^2`` solve.
+
+    Parameters
+    ----------
+    laplace : SparseLaplace
+    """
+
+    def __init__(self, laplace: SparseLaplace):
+        lap = laplace
+        self.n, self._w = lap.n, lap._w
+        k = lap.nuisance_columns().tocsc()
+        self._k, self._kt = k.tocsr(), k.T.tocsr()
+        n_g = k.shape[1] - lap.n_ring
+        self.n_groups = n_g
+        kwk = (k.T @ sparse.diags(self._w) @ k).tocsr()
+        d = kwk.diagonal()[:n_g]
+        if np.any(d <= 0):
+            raise ValueError("a group without weight in the amplitudes")
+        self._d_inv = 1.0 / d
+        self._schur = None
+        if lap.n_ring:
+            b = kwk[:n_g, n_g:].toarray()  # (G, m R)
+            e = kwk[n_g:, n_g:].toarray() + np.diag(lap._prior[lap.n_loc:lap.n_loc + lap.n_ring])
+            self._b = sparse.csr_matrix(b)
+            s = e - b.T @ (self._d_inv[:, None] * b)
+            self._schur = scipy.linalg.cho_factor(0.5 * (s + s.T), lower=True)
+
+    def nuisances(self, r):
+        """The nuisances' conditional minimum ``a`` (W, G + m R) for
+        stacked residuals ``r`` (W, 2N) (phases, then amplitudes)."""
+        g = (self._kt @ (self._w * r).T)  # (G + m R, W)
+        n_g = self.n_groups
+        y = self._d_inv[:, None] * g[:n_g]
+        if self._schur is None:
+            return -y.T
+        z = scipy.linalg.cho_solve(self._schur, g[n_g:] - self._b.T @ y)
+        return -np.concatenate([y - self._d_inv[:, None] * (self._b @ z), z]).T
+
+    def apply(self, r_psi, r_amp):
+        """``Pi r`` of (W, N) phase and amplitude residuals: (u_psi, u_amp)."""
+        r = np.concatenate([r_psi, r_amp], axis=1)
+        u = self._w * (r + (self._k @ self.nuisances(r).T).T)
+        return u[:, :self.n], u[:, self.n:]
+
+
+class _Factor:
+    """``A^-1`` (sparse), ``Y = A^-1 X`` (sparse) and the LU of ``S``."""
+
+    def __init__(self, a_inv, y, lu):
+        self.a_inv, self.y, self.lu = a_inv, y, lu
+        self.n_loc, self.n_border = a_inv.shape[0], len(lu[1])
 
     def solve(self, g):
         """``H^-1 g`` for right-hand sides ``g`` (W, unknowns)."""
@@ -493,7 +716,7 @@ class LaplaceFactors:
         """The six globals' covariance [arcsec^2], (6, 6): ``S^-1``'s block."""
         lap = self._lap
         g = lap.i_glob - lap.n_loc
-        e = np.zeros((len(self._f.s), 6))
+        e = np.zeros((self._f.n_border, 6))
         e[g, np.arange(6)] = 1.0
         return scipy.linalg.lu_solve(self._f.lu, e)[g]
 
