@@ -190,7 +190,8 @@ def _detector_list(text):
 def _sampler_warnings():
     """The sampler's warnings (not converged, a misfit accepted...) said once
     each, as ``planck-bayes: warning: ...`` lines on standard error when the
-    block ends; arviz's own notices of a short chain left to the summary."""
+    block ends without an error (with one, its line alone); arviz's own
+    notices of a short chain left to the summary."""
     import warnings as _w
 
     from planck_bayes.bayes.sampling.driver import ConvergenceWarning
@@ -198,16 +199,14 @@ def _sampler_warnings():
     with _w.catch_warnings(record=True) as caught:
         _w.simplefilter("always", ConvergenceWarning)
         _w.simplefilter("always", UserWarning)
-        try:
-            yield
-        finally:
-            said = set()
-            for w in caught:
-                text = str(w.message)
-                from_arviz = "arviz" in text.lower() or f"{os.sep}arviz{os.sep}" in str(w.filename)
-                if issubclass(w.category, UserWarning) and not from_arviz and text not in said:
-                    said.add(text)
-                    print(f"planck-bayes: warning: {text}", file=sys.stderr)
+        yield  # an error in the block propagates alone: its one line is the command's
+    said = set()
+    for w in caught:
+        text = str(w.message)
+        from_arviz = "arviz" in text.lower() or f"{os.sep}arviz{os.sep}" in str(w.filename)
+        if issubclass(w.category, UserWarning) and not from_arviz and text not in said:
+            said.add(text)
+            print(f"planck-bayes: warning: {text}", file=sys.stderr)
 
 
 def _sample(sim, args, run, config=None):
