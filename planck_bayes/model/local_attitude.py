@@ -234,8 +234,27 @@ def _rotation_vector_quaternion(w):
     return np.concatenate([w * k, np.cos(half)], axis=-1)
 
 
+class _OnBase:
+    """What an attitude changed about ``base`` keeps of it: the crossings,
+    the spin rate, the nominal boresight angle and the phase."""
+
+    def __len__(self):
+        return len(self.base)
+
+    @property
+    def rate(self):
+        return self.base.rate
+
+    @property
+    def boresight(self):
+        return self.base.boresight
+
+    def phase(self, t_rel):
+        return self.base.phase(t_rel)
+
+
 @dataclass(frozen=True)
-class RotatedAttitude:
+class RotatedAttitude(_OnBase):
     """An attitude turned by a small rotation in the ecliptic frame:
     ``R(epsilon) base(t_rel)``, the same phase (the true attitude when the
     reconstructed one, ``base``, is off by ``epsilon``).
@@ -250,22 +269,9 @@ class RotatedAttitude:
     base: object
     rotation: np.ndarray
 
-    def __len__(self):
-        return len(self.base)
-
-    @property
-    def rate(self):
-        return self.base.rate
-
-    @property
-    def boresight(self):
-        return self.base.boresight
 
     def __call__(self, t_rel):
         return multiply(_rotation_vector_quaternion(self.rotation), self.base(t_rel))
-
-    def phase(self, t_rel):
-        return self.base.phase(t_rel)
 
     def spin_axis(self):
         return rotate(_rotation_vector_quaternion(self.rotation), self.base.spin_axis())
@@ -275,7 +281,7 @@ class RotatedAttitude:
 
 
 @dataclass(frozen=True)
-class TiltedAttitude:
+class TiltedAttitude(_OnBase):
     """An attitude whose body is tilted against its spin axis by a small
     rotation fixed in the spinning frame (a nutation at the spin
     frequency, the ring model's body-fixed tilt)::
@@ -300,16 +306,6 @@ class TiltedAttitude:
     base: object
     tilt: np.ndarray
 
-    def __len__(self):
-        return len(self.base)
-
-    @property
-    def rate(self):
-        return self.base.rate
-
-    @property
-    def boresight(self):
-        return self.base.boresight
 
     def _body(self):
         """``R_y(-boresight) T R_y(boresight)``: T's vector in the boresight frame."""
@@ -321,9 +317,6 @@ class TiltedAttitude:
 
     def __call__(self, t_rel):
         return multiply(self.base(t_rel), self._body())
-
-    def phase(self, t_rel):
-        return self.base.phase(t_rel)
 
     def spin_axis(self):
         return self.base.spin_axis()
