@@ -59,16 +59,16 @@ input. ``--summary-only`` prints the summary of the records as they are.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
-import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _judge_records as _records  # noqa: E402  (benchmarks/_judge_records.py)
 
 GLOBALS = ("psi_ref0", "psi_ref1", "alpha_frp0", "alpha_frp1", "rho0", "rho1")
 #: the built-in truth the globals are drawn about [arcsec]
@@ -162,20 +162,12 @@ def gauged_truth(config, truth: dict) -> dict:
 
 
 def _generator():
-    script = Path(__file__).resolve().parent / "litebird_judge.py"
-    spec = importlib.util.spec_from_file_location("litebird_judge", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return _records.load_script("litebird_judge")
 
 
 def _cli(*argv, log):
     """``planck-bayes ARGV`` in a child process; its output to ``log``."""
-    with open(log, "a", encoding="utf-8") as f:
-        f.write("$ planck-bayes " + " ".join(map(str, argv)) + "\n")
-        f.flush()
-        return subprocess.run([sys.executable, "-m", "planck_bayes", *map(str, argv)],
-                              stdout=f, stderr=subprocess.STDOUT).returncode
+    return _records.cli(*argv, log=log)
 
 
 def run_one(k: int, args, generator) -> dict:
@@ -240,32 +232,10 @@ def run_one(k: int, args, generator) -> dict:
 
 
 def read_records(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    records = []
-    lines = path.read_text(encoding="utf-8").splitlines()
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
-            if i == len(lines) - 1:
-                print(f"litebird_judge_run: {path}: last line {i + 1} cut short, dropped",
-                      file=sys.stderr)
-                continue
-            raise SystemExit(f"litebird_judge_run: {path}: line {i + 1} is not JSON")
-    return records
+    return _records.read_records(path, "litebird_judge_run")
 
 
-def _append(path: Path, record: dict) -> None:
-    text = path.read_text(encoding="utf-8") if path.is_file() else ""
-    if text and not text.endswith("\n"):  # a line cut short by a kill
-        path.write_text(text[: text.rfind("\n") + 1], encoding="utf-8")
-    with open(path, "a", encoding="utf-8") as f:
-        f.write(json.dumps(record) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+_append = _records.append
 
 
 def summarise(records: list[dict]) -> tuple[str, bool]:
